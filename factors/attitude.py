@@ -1,0 +1,72 @@
+"""Base attitude convention: ``C_nt = Rz(-heading) @ Rx(pitch) @ Ry(roll)``, ``C_tb = Rz(theta)``.
+
+Heading is the azimuth of the y axis, clockwise from true north; see conventions.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def Rx(a: float) -> np.ndarray:
+    """Right-handed rotation about x by ``a`` [rad], shape (3, 3)."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def Ry(a: float) -> np.ndarray:
+    """Right-handed rotation about y by ``a`` [rad], shape (3, 3)."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def Rz(a: float) -> np.ndarray:
+    """Right-handed rotation about z by ``a`` [rad], shape (3, 3)."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def Rz_batch(a: np.ndarray) -> np.ndarray:
+    """Rotations about z, shape (N, 3, 3), for angles ``a`` [rad] of shape (N,)."""
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros(a.shape + (3, 3))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def C_nt_from_euler(heading: float, pitch: float, roll: float) -> np.ndarray:
+    """``C_nt = Rz(-heading) Rx(pitch) Ry(roll)``, angles [rad], shape (3, 3)."""
+    return Rz(-heading) @ Rx(pitch) @ Ry(roll)
+
+
+def euler_from_C(C: np.ndarray) -> tuple[float, float, float]:
+    """Inverse of :func:`C_nt_from_euler`: (heading in [0, 2 pi), pitch, roll) [rad]."""
+    C = np.asarray(C, dtype=float)
+    heading = math.atan2(C[0, 1], C[1, 1]) % (2.0 * math.pi)
+    pitch = math.asin(max(-1.0, min(1.0, C[2, 1])))
+    roll = math.atan2(-C[2, 0], C[2, 2])
+    return heading, pitch, roll
+
+
+def wrap_pi(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles [rad] into [-pi, pi)."""
+    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrix ``[v]x``, shape (..., 3, 3), of vectors (..., 3)."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out

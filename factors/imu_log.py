@@ -1,0 +1,100 @@
+"""The in-memory IMU log: plain numpy arrays, SI units, seconds from the first sample.
+
+Sample ``k`` stamped ``t[k]`` holds the mean of each sensor's output over ``(t[k-1], t[k]]``
+(``interval_mean=True``, the default) or the instantaneous value at ``t[k]``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ImuLog:
+    """A turntable IMU log.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Sample stamps [s] from the first sample (``t[0] == 0``), strictly increasing.
+    omega_ib_b : ndarray, shape (N, 3)
+        Gyro output [rad/s].
+    f_ib_b : ndarray, shape (N, 3)
+        Accelerometer output, specific force [m/s^2].
+    t_encoder, theta_encoder : ndarray, shape (M,), optional
+        Encoder stamps [s] (same time origin as ``t``) and table angle ``theta`` [rad].
+    interval_mean : bool
+        True when samples are interval means (conventions), False for instantaneous samples.
+    site : dict
+        ``latitude_deg``, ``height_m`` and optionally ``imu`` (a dict of Kalibr noise keys and
+        ``model``), as stored in the MCAP metadata ``northfinder.site``.
+    truth : dict or None
+        Simulator truth (metadata ``northfinder.truth``); estimators never read it.
+    t0_ns : int
+        Absolute time of the first sample [ns] (MCAP log time).
+    """
+
+    t: np.ndarray
+    omega_ib_b: np.ndarray
+    f_ib_b: np.ndarray
+    t_encoder: np.ndarray | None = None
+    theta_encoder: np.ndarray | None = None
+    interval_mean: bool = True
+    site: dict[str, Any] = field(default_factory=dict)
+    truth: dict[str, Any] | None = None
+    t0_ns: int = 0
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        if self.omega_ib_b.shape != (n, 3) or self.f_ib_b.shape != (n, 3):
+            raise ValueError(
+                f"IMU arrays must be (N, 3) with N = len(t) = {n}; got "
+                f"{self.omega_ib_b.shape} and {self.f_ib_b.shape}")
+        if (self.t_encoder is None) != (self.theta_encoder is None):
+            raise ValueError("t_encoder and theta_encoder must be given together")
+        if self.t_encoder is not None and len(self.t_encoder) != len(self.theta_encoder):
+            raise ValueError("t_encoder and theta_encoder differ in length")
+
+    @property
+    def n(self) -> int:
+        """Number of IMU samples."""
+        return len(self.t)
+
+    @property
+    def has_encoder(self) -> bool:
+        """True when an encoder channel with at least two samples is present."""
+        return self.t_encoder is not None and len(self.t_encoder) >= 2
+
+    @property
+    def duration_s(self) -> float:
+        """Time from first to last sample [s]."""
+        return float(self.t[-1] - self.t[0]) if self.n else 0.0
+
+    @property
+    def rate_hz(self) -> float:
+        """Nominal sample rate [Hz] from the median stamp spacing."""
+        if self.n < 2:
+            return 0.0
+        return float(1.0 / np.median(np.diff(self.t)))
+
+    @property
+    def latitude_rad(self) -> float:
+        """Site latitude [rad] from ``site['latitude_deg']``."""
+        return float(np.deg2rad(float(self.site["latitude_deg"])))
+
+    @property
+    def height_m(self) -> float:
+        """Site height [m] (0 when absent)."""
+        return float(self.site.get("height_m", 0.0))
+
+    def slice_time(self, t_start: float, t_end: float) -> "ImuLog":
+        """Samples with ``t_start <= t < t_end`` (and the encoder samples in that span)."""
+        m = (self.t >= t_start) & (self.t < t_end)
+        te = th = None
+        if self.t_encoder is not None:
+            me = (self.t_encoder >= t_start - 1.0) & (self.t_encoder < t_end + 1.0)
+            te, th = self.t_encoder[me], self.theta_encoder[me]
+        return ImuLog(self.t[m], self.omega_ib_b[m], self.f_ib_b[m], te, th,
+                      self.interval_mean, self.site, self.truth, self.t0_ns)

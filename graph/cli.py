@@ -1,0 +1,75 @@
+"""The ``northfinder`` command line: one sub-command per module ``graph.cmd_<name>``.
+
+Every error the user can cause ends as one line ``northfinder: error: ...`` on stderr and exit
+code 2; Ctrl-C exits 130 after the command has saved what it had.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+from .errors import NorthfinderError
+
+#: sub-command modules, in the order of ``northfinder --help``
+COMMAND_MODULES = (
+    "graph.cmd_demo",
+    "graph.cmd_simulate",
+    "graph.cmd_info",
+    "graph.cmd_smooth",
+    "graph.cmd_calibrate",
+    "graph.cmd_kf",
+    "graph.cmd_plan",
+    "graph.cmd_report",
+    "graph.cmd_allan",
+    "graph.cmd_bench",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are a single line and exit 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"northfinder: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser with every available sub-command."""
+    p = _Parser(prog="northfinder", description="North-finding with a rotating strapdown IMU.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name == name:
+                continue  # not built yet
+            raise
+        mod.register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except NorthfinderError as e:
+        sys.stderr.write(f"northfinder: error: {e}\n")
+        return e.exit_code
+    except KeyboardInterrupt:
+        sys.stderr.write("northfinder: interrupted; results so far were saved\n")
+        return 130
+    except (ValueError, OSError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        sys.stderr.write(f"northfinder: error: {msg}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
