@@ -1,0 +1,1 @@
+"""Baselines and benchmarks that the factor-graph estimator is measured against."""
