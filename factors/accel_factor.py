@@ -1,0 +1,232 @@
+"""Accelerometer block factor of a stationary base with inner and outer arms, compressed exactly.
+
+Each accelerometer ``a`` reads, averaged over its sample interval (conventions)::
+
+    f_a = e_a . ( M C_bn(t_m) (-g_n) + K rho_a_b ) + b_a + n_a,
+    C_bn(t_m) = Q^T C_nb(t_k)^T Exp(omega_ie_n tau),   K = [alpha]x + mean([omega]x^2),
+    M = I + dt^2/24 [omega]x^2 (interval mean of the rotating gravity vector),
+
+with the keyframe attitude ``R = C_nb(t_k)``, the gyro-propagated mid-sample attitude ``Q``
+(preintegration), ``omega = omega_ib_b`` bias- and scale-corrected (earth rate included, so the
+proof-mass Coriolis term is part of ``K``), and the proof-mass positions (conventions)::
+
+    rho_x_b = [r1 + d_x, d_y, z_x],  rho_y_b = [d_x, r2 + d_y, z_y],  rho_z_b = [d_x + e_x, d_y + e_y, z_z].
+
+Given ``R``, the model is linear in ``z = [vec(R) (9), b_g - b_g_ (3), s - s_ (1), b_a (3), p (4)]``
+with ``p = [r1, r2, d_x, d_y]`` (the gyro bias and scale enter through ``Q`` to first order). A block
+of ``M`` samples, whitened, ``|| W (H z - y) ||^2``, is therefore compressed *exactly* by one QR,
+``W H = Q_h R_u``, into the 20-dimensional residual ``e = R_u z - Q_h^T W y`` (up to a constant).
+At the truth ``e ~ N(0, I_20)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from .attitude import skew
+from .preintegration import SampleAttitudes, lever_matrix
+from . import so3
+
+N_Z = 20  #: dimension of the compressed block residual
+SL_R, SL_BG, SL_S, SL_BA, SL_P = slice(0, 9), slice(9, 12), slice(12, 13), slice(13, 16), slice(16, 20)
+
+
+@dataclass(frozen=True)
+class ArmGeometry:
+    """Proof-mass coordinates held fixed (not observable from rotation about z) [m].
+
+    Parameters
+    ----------
+    z_x, z_y : float
+        Heights ``rho_x_b[z]``, ``rho_y_b[z]`` of the x and y proof masses above the xy plane.
+    rho_z_offset_b : tuple of 3 floats
+        ``rho_z_b - [d_x, d_y, 0]``: the z proof mass relative to the axis crossing point O.
+    """
+
+    z_x: float = 0.0
+    z_y: float = 0.0
+    rho_z_offset_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        vals = [self.z_x, self.z_y, *self.rho_z_offset_b]
+        if len(self.rho_z_offset_b) != 3 or not np.all(np.isfinite(vals)):
+            raise ValueError("ArmGeometry needs finite z_x, z_y and a 3-vector rho_z_offset_b")
+        if max(abs(v) for v in vals) > 1.0:
+            raise ValueError("fixed proof-mass offsets over 1 m are not plausible")
+
+
+def arms_to_rho(p: np.ndarray, geom: ArmGeometry = ArmGeometry()) -> tuple[np.ndarray, ...]:
+    """Proof-mass positions ``(rho_x_b, rho_y_b, rho_z_b)`` [m] from ``p = [r1, r2, d_x, d_y]``."""
+    r1, r2, dx, dy = np.asarray(p, dtype=float)
+    ex, ey, zz = geom.rho_z_offset_b
+    return (np.array([r1 + dx, dy, geom.z_x]), np.array([dx, r2 + dy, geom.z_y]),
+            np.array([dx + ex, dy + ey, zz]))
+
+
+def rho_to_arms(rho_x_b: np.ndarray, rho_y_b: np.ndarray) -> np.ndarray:
+    """``[r1, r2, d_x, d_y]`` [m] from the x and y proof-mass positions (conventions)."""
+    return np.array([rho_x_b[0] - rho_y_b[0], rho_y_b[1] - rho_x_b[1], rho_y_b[0], rho_x_b[1]])
+
+
+def block_design(sa: SampleAttitudes, f_ib_b: np.ndarray, R_hat: np.ndarray,
+                 omega_ie_n: np.ndarray, g_n: np.ndarray, geom: ArmGeometry,
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Unwhitened design ``H`` (K, M, 3, 20) and data ``y`` (K, M, 3) of a set of blocks.
+
+    ``f_ib_b`` (K, M, 3) [m/s^2] are the accelerometer samples; ``R_hat`` (K, 3, 3) the current
+    keyframe attitudes (used only for the small gyro-bias / scale columns).
+    """
+    Kb, Mb = sa.tau.shape
+    gam = so3.exp(sa.tau[..., None] * omega_ie_n) @ (-np.asarray(g_n))      # (K, M, 3)
+    W = skew(sa.omega)
+    Mg = np.eye(3) + (sa.dt[..., None, None] ** 2 / 24.0) * (W @ W)
+    B = Mg @ np.swapaxes(sa.Q, -1, -2)                                      # M Q^T
+    H = np.zeros((Kb, Mb, 3, N_Z))
+    H[..., SL_R] = (gam[..., None, :, None] * B[..., :, None, :]).reshape(Kb, Mb, 3, 9)
+    c_hat = np.einsum("kmji,kmj->kmi", sa.Q, np.einsum("kji,kmj->kmi", R_hat, gam))
+    Cx = Mg @ skew(c_hat)
+    H[..., SL_BG] = Cx @ sa.Jg
+    H[..., 12] = np.einsum("kmij,kmj->kmi", Cx, sa.Js)
+    H[..., SL_BA] = np.eye(3)
+    K = lever_matrix(sa.omega, sa.alpha, sa.dt)
+    H[..., 0, 16] = K[..., 0, 0]
+    H[..., 1, 17] = K[..., 1, 1]
+    H[..., 0, 18] = K[..., 0, 0]
+    H[..., 1, 18] = K[..., 1, 0]
+    H[..., 2, 18] = K[..., 2, 0]
+    H[..., 0, 19] = K[..., 0, 1]
+    H[..., 1, 19] = K[..., 1, 1]
+    H[..., 2, 19] = K[..., 2, 1]
+    ex, ey, zz = geom.rho_z_offset_b
+    const = np.stack([K[..., 0, 2] * geom.z_x, K[..., 1, 2] * geom.z_y,
+                      K[..., 2, 0] * ex + K[..., 2, 1] * ey + K[..., 2, 2] * zz], axis=-1)
+    return H, f_ib_b - const
+
+
+@dataclass(frozen=True)
+class AccelBlocks:
+    """Compressed accelerometer blocks.
+
+    Attributes
+    ----------
+    R_u : ndarray, shape (K, 20, 20)
+        Upper-triangular whitened design.
+    c : ndarray, shape (K, 20)
+        Compressed whitened data.
+    rest_chi2 : ndarray, shape (K,)
+        Residual sum of squares the compression leaves out (at the block's own best fit).
+    rest_dof : ndarray, shape (K,)
+        Its degrees of freedom (rows minus rank).
+    b_g_lin, s_lin
+        Linearisation point of the gyro bias [rad/s] and scale factor.
+    """
+
+    R_u: np.ndarray
+    c: np.ndarray
+    rest_chi2: np.ndarray
+    rest_dof: np.ndarray
+    b_g_lin: np.ndarray
+    s_lin: float
+
+
+def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R_hat: np.ndarray,
+                    omega_ie_n: np.ndarray, g_n: np.ndarray, accel_noise_density: float,
+                    geom: ArmGeometry, b_g_lin: np.ndarray, s_lin: float) -> AccelBlocks:
+    """Whiten and QR-compress a set of blocks (see module docstring).
+
+    Parameters
+    ----------
+    sa : SampleAttitudes
+        Per-sample attitudes of the blocks, (K, M, ...).
+    f_ib_b : ndarray, shape (K, M, 3)
+        Accelerometer samples [m/s^2].
+    mask : ndarray, shape (K, M)
+        Real (True) or padding samples.
+    R_hat : ndarray, shape (K, 3, 3)
+        Keyframe attitude estimates ``C_nb(t_k)``.
+    omega_ie_n, g_n : ndarray, shape (3,)
+        Earth rate [rad/s] and gravity [m/s^2] in n.
+    accel_noise_density : float
+        [m/s^2/sqrt(Hz)].
+    geom : ArmGeometry
+        Fixed proof-mass coordinates.
+    b_g_lin, s_lin
+        Linearisation point used by the preintegration.
+    """
+    H, y = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
+    wgt = np.where(mask, np.sqrt(np.maximum(sa.dt, 1e-300)) / accel_noise_density, 0.0)
+    Kb, Mb = mask.shape
+    Hw = (H * wgt[..., None, None]).reshape(Kb, Mb * 3, N_Z)
+    yw = (y * wgt[..., None]).reshape(Kb, Mb * 3)
+    Qh, R_u = np.linalg.qr(Hw, mode="reduced")
+    c = np.einsum("kri,kr->ki", Qh, yw)
+    rest = np.einsum("kr,kr->k", yw, yw) - np.einsum("ki,ki->k", c, c)
+    rank = np.sum(np.abs(np.diagonal(R_u, axis1=-2, axis2=-1)) > 1e-9 * np.abs(R_u).max(), axis=-1)
+    dof = 3 * mask.sum(axis=1) - rank
+    return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin))
+
+
+def _vec_R_jacobian(R: np.ndarray) -> np.ndarray:
+    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (9, 3)."""
+    J = np.empty((9, 3))
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = 1.0
+        J[:, i] = (R @ skew(e)).reshape(9)
+    return J
+
+
+def accel_block_error(R_u: np.ndarray, c: np.ndarray, R: np.ndarray, b_g: np.ndarray, s_z: float,
+                      b_a: np.ndarray, p: np.ndarray, b_g_lin: np.ndarray, s_lin: float,
+                      jacobians: bool = False):
+    """Whitened compressed residual ``e = R_u z - c``, shape (20,), and optional Jacobians.
+
+    Parameters
+    ----------
+    R_u, c : ndarray, shapes (20, 20), (20,)
+        One compressed block.
+    R : ndarray, shape (3, 3)
+        Keyframe attitude ``C_nb``.
+    b_g : (3,) [rad/s]; s_z : float; b_a : (3,) [m/s^2]; p : (4,) ``[r1, r2, d_x, d_y]`` [m].
+
+    Returns
+    -------
+    e or (e, D_err_R (20, 3), D_err_b_g (20, 3), D_err_s (20, 1), D_err_b_a (20, 3), D_err_p (20, 4))
+    """
+    z = np.concatenate([R.reshape(9), np.asarray(b_g) - b_g_lin, [s_z - s_lin], b_a, p])
+    e = R_u @ z - c
+    if not jacobians:
+        return e
+    return (e, R_u[:, SL_R] @ _vec_R_jacobian(R), R_u[:, SL_BG], R_u[:, SL_S], R_u[:, SL_BA],
+            R_u[:, SL_P])
+
+
+def accel_callback(keys: tuple[int, int, int, int, int], R_u: np.ndarray, c: np.ndarray,
+                   b_g_lin: np.ndarray, s_lin: float):
+    """The ``CustomFactor`` callback ``f(this, values, H)`` of one block."""
+    kR, kg, ks, ka, kp = keys
+    R_u = np.ascontiguousarray(R_u)
+    c = np.ascontiguousarray(c)
+    b_g_lin = np.asarray(b_g_lin, float).copy()
+
+    def f(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
+        R = v.atRot3(kR).matrix()
+        args = (R_u, c, R, v.atVector(kg), float(v.atVector(ks)[0]), v.atVector(ka),
+                v.atVector(kp), b_g_lin, s_lin)
+        if H is None:
+            return accel_block_error(*args)
+        e, H[0], H[1], H[2], H[3], H[4] = accel_block_error(*args, jacobians=True)
+        return e
+
+    return f
+
+
+def make_accel_factor(keys: tuple[int, int, int, int, int], R_u: np.ndarray, c: np.ndarray,
+                      b_g_lin: np.ndarray, s_lin: float,
+                      robust: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
+    """GTSAM factor on (R_k: Rot3, b_g: Vector3, s: Vector1, b_a: Vector3, p: Vector4)."""
+    f = accel_callback(keys, R_u, c, b_g_lin, s_lin)
+    noise = robust if robust is not None else gtsam.noiseModel.Unit.Create(N_Z)
+    return gtsam.CustomFactor(noise, list(keys), f)

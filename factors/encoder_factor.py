@@ -1,0 +1,57 @@
+"""Encoder factor: the IMU attitude is the base attitude turned by the table angle::
+
+    e = Log( (C_nt Rz(theta))^T C_nb ),  noise diag(sigma_tilt, sigma_tilt, sigma_theta),
+
+``sigma_theta`` from encoder noise and resolution (``res / sqrt(12)``), ``sigma_tilt`` the
+mounting / axis-wobble tolerance of the IMU on the table.
+"""
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+
+from . import so3
+from .attitude import Rz
+
+
+def encoder_error(T: np.ndarray, R: np.ndarray, theta: float, jacobians: bool = False):
+    """Residual [rad], shape (3,), of base attitude ``T = C_nt``, IMU attitude ``R = C_nb`` and
+    encoder angle ``theta`` [rad]; optional Jacobians ``(D_err_T, D_err_R)``, each (3, 3)."""
+    Z = Rz(theta)
+    A = Z.T @ T.T @ R
+    e = so3.log(A)
+    if not jacobians:
+        return e
+    Jinv = so3.right_jacobian_inv(e)
+    return e, -Jinv @ A.T @ Z.T, Jinv
+
+
+def encoder_sigmas(noise_rad: float, resolution_rad: float, tilt_rad: float) -> np.ndarray:
+    """Per-axis 1-sigma [rad], shape (3,): (tilt, tilt, sqrt(noise^2 + res^2/12))."""
+    s_theta = math.sqrt(noise_rad**2 + resolution_rad**2 / 12.0)
+    return np.array([tilt_rad, tilt_rad, max(s_theta, 1e-9)])
+
+
+def encoder_callback(keys: tuple[int, int], theta: float):
+    """The ``CustomFactor`` callback ``f(this, values, H)`` of one reading."""
+    kT, kR = keys
+    theta = float(theta)
+
+    def f(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
+        T, R = v.atRot3(kT).matrix(), v.atRot3(kR).matrix()
+        if H is None:
+            return encoder_error(T, R, theta)
+        e, H[0], H[1] = encoder_error(T, R, theta, jacobians=True)
+        return e
+
+    return f
+
+
+def make_encoder_factor(keys: tuple[int, int], theta: float, sigmas: np.ndarray,
+                        robust: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
+    """GTSAM factor on (C_nt: Rot3, C_nb: Rot3) for one encoder reading."""
+    f = encoder_callback(keys, theta)
+    noise = robust if robust is not None else gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigmas))
+    return gtsam.CustomFactor(noise, list(keys), f)

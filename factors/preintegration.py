@@ -1,0 +1,274 @@
+"""Preintegration of interval-mean gyro samples between keyframes, with earth rate handled exactly.
+
+For a stationary base the body attitude in the (rotating, earth-fixed) ENU frame obeys exactly::
+
+    C_nb(t_j) = Exp(-omega_ie_n (t_j - t_i)) C_nb(t_i) DeltaR_ij,
+    DeltaR_ij = prod_k Exp(phi_k),  phi_k = theta_k + (theta_{k-1} x theta_k) / 12,
+
+with ``theta_k = D(s) (omega_k - b_g) dt_k`` the bias- and scale-corrected increment of sample ``k``
+(``D(s) = diag(1, 1, 1/(1+s))``) and the two-sample coning correction. Bias and scale enter to first
+order, ``DeltaR(b, s) ~= DeltaR(b_, s_) Exp(J_g (b - b_) + J_s (s - s_))`` with::
+
+    J_g = -DeltaR^T sum_k P_k J_r(phi_k) D dt_k,   J_s = -DeltaR^T sum_k P_k J_r(phi_k) e_z w_k dt_k/(1+s)
+
+(``P_k`` the prefix product up to sample ``k``). White gyro noise of density ``N`` gives an isotropic
+covariance ``N^2 (t_j - t_i) I``. The prefix products are a Hillis-Steele scan over quaternions:
+no Python loop over samples. The same pass yields, for every sample, the attitude at the sample's
+mid-time relative to its keyframe, which the accelerometer blocks need.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import so3
+from .attitude import skew
+
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+def sample_dt(t: np.ndarray) -> np.ndarray:
+    """Length [s] of each sample's interval ``(t_{k-1}, t_k]``, shape (N,); the first copies the second."""
+    dt = np.empty_like(t, dtype=float)
+    dt[1:] = np.diff(t)
+    dt[0] = dt[1] if len(t) > 1 else 0.0
+    return dt
+
+
+def corrected_rates(omega_ib_b: np.ndarray, b_g: np.ndarray, s_z: float) -> np.ndarray:
+    """``D(s) (omega - b_g)``, shape (N, 3) [rad/s]: the bias- and scale-corrected rate."""
+    w = np.asarray(omega_ib_b, dtype=float) - np.asarray(b_g, dtype=float)
+    w[:, 2] /= 1.0 + s_z
+    return w
+
+
+def angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True) -> np.ndarray:
+    """Angular acceleration [rad/s^2], shape (N, 3), at each sample's mid-time (interval means) or
+    stamp (instantaneous): central differences of the rates, one-sided at the ends."""
+    tm = t - 0.5 * sample_dt(t) if interval_mean else t
+    if len(t) < 3:
+        return np.zeros_like(omega)
+    return np.gradient(omega, tm, axis=0)
+
+
+def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
+    """Sample indices of keyframes, shape (K+1,), nearest to multiples of ``spacing_s`` from ``t[0]``.
+
+    The last sample is always a keyframe; a final interval shorter than half the spacing is merged.
+    """
+    if not np.isfinite(spacing_s) or spacing_s <= 0:
+        raise ValueError(f"keyframe spacing must be > 0 s, got {spacing_s}")
+    n = len(t)
+    if n < 3:
+        raise ValueError("a log needs at least 3 samples")
+    targets = np.arange(t[0], t[-1] + 1e-9, spacing_s)
+    idx = np.unique(np.clip(np.searchsorted(t, targets), 0, n - 1))
+    if idx[-1] != n - 1:
+        if t[-1] - t[idx[-1]] < 0.5 * spacing_s and len(idx) > 1:
+            idx[-1] = n - 1
+        else:
+            idx = np.append(idx, n - 1)
+    if len(idx) < 2:
+        idx = np.array([0, n - 1])
+    return idx
+
+
+@dataclass(frozen=True)
+class BlockIndex:
+    """Samples of each keyframe interval as a padded (K, M) index array.
+
+    Attributes
+    ----------
+    kf : ndarray, shape (K+1,)
+        Keyframe sample indices; interval ``k`` holds samples ``kf[k]+1 .. kf[k+1]``.
+    idx : ndarray, shape (K, M)
+        Sample index per slot (padding slots repeat a valid index).
+    mask : ndarray, shape (K, M)
+        True for real samples.
+    """
+
+    kf: np.ndarray
+    idx: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def from_keyframes(cls, kf: np.ndarray) -> "BlockIndex":
+        """Build from keyframe sample indices."""
+        kf = np.asarray(kf, dtype=np.int64)
+        lens = np.diff(kf)
+        if np.any(lens < 1):
+            raise ValueError("keyframe indices must be strictly increasing")
+        m = int(lens.max())
+        off = np.arange(m)
+        mask = off[None, :] < lens[:, None]
+        idx = np.where(mask, kf[:-1, None] + 1 + off[None, :], kf[1:, None])
+        return cls(kf, idx, mask)
+
+    @property
+    def n_blocks(self) -> int:
+        """Number of keyframe intervals K."""
+        return len(self.kf) - 1
+
+
+@dataclass(frozen=True)
+class RotationPreintegration:
+    """Preintegrated gyro rotation of each keyframe interval.
+
+    Attributes
+    ----------
+    dt : ndarray, shape (K,)
+        Interval length [s].
+    dR : ndarray, shape (K, 3, 3)
+        ``DeltaR`` at the linearisation point.
+    J_g : ndarray, shape (K, 3, 3)
+        d(DeltaR) / d(b_g) in the right tangent space [rad per rad/s].
+    J_s : ndarray, shape (K, 3)
+        d(DeltaR) / d(s_z) [rad].
+    sigma : ndarray, shape (K,)
+        Isotropic 1-sigma of the rotation error [rad].
+    b_g_lin : ndarray, shape (3,)
+        Gyro bias linearisation point [rad/s].
+    s_lin : float
+        Scale-factor linearisation point.
+    """
+
+    dt: np.ndarray
+    dR: np.ndarray
+    J_g: np.ndarray
+    J_s: np.ndarray
+    sigma: np.ndarray
+    b_g_lin: np.ndarray
+    s_lin: float
+
+
+@dataclass(frozen=True)
+class SampleAttitudes:
+    """Per-sample quantities of a set of blocks, shape (K, M, ...), padded as :class:`BlockIndex`.
+
+    Attributes
+    ----------
+    tau : (K, M)
+        Sample mid-time minus keyframe time [s].
+    dt : (K, M)
+        Sample interval [s] (0 on padding).
+    Q : (K, M, 3, 3)
+        Body attitude at the sample mid-time relative to the keyframe body frame (gyro only).
+    Jg : (K, M, 3, 3)
+        d(Q)/d(b_g), right tangent [rad per rad/s].
+    Js : (K, M, 3)
+        d(Q)/d(s_z) [rad].
+    omega : (K, M, 3)
+        Corrected rate ``D(s)(omega - b_g)`` [rad/s].
+    alpha : (K, M, 3)
+        Corrected angular acceleration [rad/s^2].
+    """
+
+    tau: np.ndarray
+    dt: np.ndarray
+    Q: np.ndarray
+    Jg: np.ndarray
+    Js: np.ndarray
+    omega: np.ndarray
+    alpha: np.ndarray
+
+
+def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g: np.ndarray,
+                 s_z: float, gyro_noise_density: float, *, alpha: np.ndarray | None = None,
+                 with_samples: bool = True, interval_mean: bool = True,
+                 ) -> tuple[RotationPreintegration, SampleAttitudes | None]:
+    """Preintegrate all keyframe intervals of ``blocks`` at once.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample stamps [s].
+    omega_ib_b : ndarray, shape (N, 3)
+        Gyro samples [rad/s] (interval means unless ``interval_mean`` is False).
+    blocks : BlockIndex
+        Keyframe intervals to preintegrate (may be a subset of the log).
+    b_g : ndarray, shape (3,)
+        Gyro bias linearisation point [rad/s].
+    s_z : float
+        z-gyro scale-factor linearisation point.
+    gyro_noise_density : float
+        [rad/s/sqrt(Hz)].
+    alpha : ndarray, shape (N, 3), optional
+        Angular acceleration of the raw rates; computed when omitted.
+    with_samples : bool
+        Also return the per-sample :class:`SampleAttitudes`.
+
+    Returns
+    -------
+    RotationPreintegration, SampleAttitudes or None
+    """
+    b_g = np.asarray(b_g, dtype=float).reshape(3)
+    dt_all = sample_dt(t)
+    w_all = corrected_rates(omega_ib_b, b_g, s_z)
+    idx, mask = blocks.idx, blocks.mask
+    dt = np.where(mask, dt_all[idx], 0.0)                      # (K, M)
+    w = w_all[idx]                                             # (K, M, 3)
+    theta = w * dt[..., None]
+    # two-sample coning correction (previous sample may sit in the previous block)
+    prev = np.where(idx - 1 >= 0, idx - 1, 0)
+    theta_prev = w_all[prev] * dt_all[prev][..., None]
+    if not interval_mean:
+        phi = theta
+    else:
+        phi = theta + np.cross(theta_prev, theta) / 12.0
+    phi = np.where(mask[..., None], phi, 0.0)
+    q = so3.quat_exp(phi)
+    P = so3.quat_prefix_product(q)                              # inclusive prefix (K, M, 4)
+    Pm = so3.quat_to_matrix(P)                                 # (K, M, 3, 3)
+    dR = Pm[:, -1]
+    Jr = so3.right_jacobian(phi)
+    Wg = Pm @ Jr * dt[..., None, None]                          # (K, M, 3, 3)
+    D = np.diag([1.0, 1.0, 1.0 / (1.0 + s_z)])
+    S = np.cumsum(Wg, axis=1)
+    dRt = np.swapaxes(dR, -1, -2)
+    J_g = -dRt @ S[:, -1] @ D
+    Wz = Wg[..., :, 2] * (w[..., 2] / (1.0 + s_z))[..., None]   # (K, M, 3)
+    T = np.cumsum(Wz, axis=1)
+    J_s = -np.einsum("kij,kj->ki", dRt, T[:, -1])
+    tk = t[blocks.kf[:-1]]
+    dt_blk = t[blocks.kf[1:]] - tk
+    rot = RotationPreintegration(dt_blk, dR, J_g, J_s, gyro_noise_density * np.sqrt(dt_blk),
+                                 b_g.copy(), float(s_z))
+    if not with_samples:
+        return rot, None
+    # attitude at each sample's mid-time: P_{j-1} Exp(theta_j / 2)
+    P_prev = np.concatenate([np.broadcast_to([1.0, 0, 0, 0], P[:, :1].shape), P[:, :-1]], axis=1)
+    Qq = so3.quat_mul(P_prev, so3.quat_exp(0.5 * theta)) if interval_mean else P
+    Q = so3.quat_to_matrix(Qq)
+    Qt = np.swapaxes(Q, -1, -2)
+    Pprev_m = so3.quat_to_matrix(P_prev)
+    S_prev = S - Wg
+    T_prev = T - Wz
+    if interval_mean:
+        half_g = S_prev + 0.5 * Pprev_m * dt[..., None, None]
+        half_s = T_prev + 0.5 * Pprev_m[..., :, 2] * (w[..., 2] * dt / (1.0 + s_z))[..., None]
+    else:
+        half_g, half_s = S, T
+    Jg = -Qt @ half_g @ D
+    Js = -np.einsum("kmij,kmj->kmi", Qt, half_s)
+    tm = t[idx] - (0.5 * dt if interval_mean else 0.0)
+    tau = np.where(mask, tm - tk[:, None], 0.0)
+    if alpha is None:
+        alpha = angular_acceleration(t, omega_ib_b, interval_mean)
+    a = alpha[idx].copy()
+    a[..., 2] /= 1.0 + s_z
+    return rot, SampleAttitudes(tau, dt, Q, Jg, Js, w, a)
+
+
+def lever_matrix(omega: np.ndarray, alpha: np.ndarray, dt: np.ndarray | None = None) -> np.ndarray:
+    """``K = [alpha]x + mean([omega]x^2)``, shape (..., 3, 3) [1/s^2]: the acceleration of a point
+    at ``rho`` relative to the rotation centre is ``K rho``. With ``dt`` the interval mean of
+    ``[omega]x^2`` adds the within-sample spread ``(alpha alpha^T - |alpha|^2 I) dt^2 / 12``."""
+    W = skew(omega)
+    K = skew(alpha) + W @ W
+    if dt is not None:
+        a = alpha
+        aa = a[..., :, None] * a[..., None, :]
+        K = K + (aa - np.einsum("...i,...i->...", a, a)[..., None, None] * np.eye(3)) * (
+            dt[..., None, None] ** 2 / 12.0)
+    return K

@@ -1,0 +1,78 @@
+"""Gyro rotation factor between keyframes of a stationary base, earth rate exact::
+
+    e = Log( (Exp(-omega_ie_n dt) R_i DeltaR(b_g, s))^T R_j ),
+    DeltaR(b_g, s) = DeltaR_ Exp(J_g (b_g - b_g_) + J_s (s - s_)),
+
+with ``R = C_nb`` at the keyframes (n is the earth-fixed ENU frame, which turns by
+``omega_ie_n dt`` in inertial space over the interval) and the preintegrated ``DeltaR_``.
+Noise: isotropic ``N^2 dt``.
+"""
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from . import so3
+
+
+def rotation_error(R_i: np.ndarray, R_j: np.ndarray, b_g: np.ndarray, s_z: float, dR: np.ndarray,
+                   J_g: np.ndarray, J_s: np.ndarray, E_ie: np.ndarray, b_g_lin: np.ndarray,
+                   s_lin: float, jacobians: bool = False):
+    """Rotation residual [rad], shape (3,), unwhitened, and optional Jacobians.
+
+    Parameters
+    ----------
+    R_i, R_j : ndarray, shape (3, 3)
+        ``C_nb`` at the two keyframes.
+    b_g : ndarray, shape (3,)
+        Gyro bias [rad/s].
+    s_z : float
+        z-gyro scale factor.
+    dR, J_g, J_s : ndarray, shapes (3, 3), (3, 3), (3,)
+        Preintegrated rotation and its bias / scale Jacobians.
+    E_ie : ndarray, shape (3, 3)
+        ``Exp(-omega_ie_n dt)``.
+    b_g_lin, s_lin
+        Linearisation point of the preintegration.
+
+    Returns
+    -------
+    e or (e, D_err_R_i (3, 3), D_err_R_j (3, 3), D_err_b_g (3, 3), D_err_s (3, 1))
+    """
+    delta = J_g @ (np.asarray(b_g) - b_g_lin) + J_s * (s_z - s_lin)
+    dRc = dR @ so3.exp(delta)
+    A = dRc.T @ R_i.T @ E_ie.T @ R_j
+    e = so3.log(A)
+    if not jacobians:
+        return e
+    Jinv = so3.right_jacobian_inv(e)
+    D_Rj = Jinv
+    D_Ri = -Jinv @ (R_j.T @ E_ie @ R_i)
+    D_delta = -Jinv @ A.T @ so3.right_jacobian(delta)
+    return e, D_Ri, D_Rj, D_delta @ J_g, (D_delta @ J_s).reshape(3, 1)
+
+
+def rotation_callback(keys: tuple[int, int, int, int], dR: np.ndarray, J_g: np.ndarray,
+                      J_s: np.ndarray, E_ie: np.ndarray, b_g_lin: np.ndarray, s_lin: float):
+    """The ``CustomFactor`` callback ``f(this, values, H)`` of one interval."""
+    ki, kj, kg, ks = keys
+    consts = (np.array(dR), np.array(J_g), np.array(J_s), np.array(E_ie),
+              np.asarray(b_g_lin, float).copy(), float(s_lin))
+
+    def f(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
+        args = (v.atRot3(ki).matrix(), v.atRot3(kj).matrix(), v.atVector(kg),
+                float(v.atVector(ks)[0]), *consts)
+        if H is None:
+            return rotation_error(*args)
+        e, H[0], H[1], H[2], H[3] = rotation_error(*args, jacobians=True)
+        return e
+
+    return f
+
+
+def make_rotation_factor(keys: tuple[int, int, int, int], dR: np.ndarray, J_g: np.ndarray,
+                         J_s: np.ndarray, E_ie: np.ndarray, sigma: float, b_g_lin: np.ndarray,
+                         s_lin: float) -> gtsam.CustomFactor:
+    """GTSAM factor on (R_i: Rot3, R_j: Rot3, b_g: Vector3, s: Vector1)."""
+    f = rotation_callback(keys, dR, J_g, J_s, E_ie, b_g_lin, s_lin)
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, float(sigma)), list(keys), f)

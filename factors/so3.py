@@ -1,0 +1,136 @@
+"""Vectorised SO(3) algebra: ``Exp(phi) = I + sin|phi|/|phi| [phi]x + (1-cos|phi|)/|phi|^2 [phi]x^2``,
+its logarithm, the right Jacobian ``J_r`` and its inverse, and quaternion prefix products.
+
+Right perturbations as GTSAM: ``R Exp(delta)``. Arrays carry leading batch dimensions ``(...)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .attitude import skew
+
+_SMALL = 1e-8
+
+
+def exp(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of rotation vectors ``phi`` (..., 3) [rad]."""
+    phi = np.asarray(phi, dtype=float)
+    th2 = np.einsum("...i,...i->...", phi, phi)
+    th = np.sqrt(th2)
+    small = th < _SMALL
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    K = skew(phi)
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def log(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) [rad] of rotation matrices (..., 3, 3); accurate near 0 and pi."""
+    R = np.asarray(R, dtype=float)
+    tr = np.trace(R, axis1=-2, axis2=-1)
+    c = np.clip(0.5 * (tr - 1.0), -1.0, 1.0)
+    th = np.arccos(c)
+    v = 0.5 * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                        R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    s = np.sqrt(np.einsum("...i,...i->...", v, v))  # = sin(th)
+    small = th < 1e-5
+    ratio = np.where(small, 1.0 + th * th / 6.0, th / np.where(small, 1.0, np.maximum(s, 1e-300)))
+    out = v * ratio[..., None]
+    near_pi = th > np.pi - 1e-3
+    if np.any(near_pi):
+        shape = out.shape
+        out = out.reshape(-1, 3)
+        Rf, cf, thf, vf = R.reshape(-1, 3, 3), c.reshape(-1), th.reshape(-1), v.reshape(-1, 3)
+        m = near_pi.reshape(-1)
+        # axis from the symmetric part: (R + R^T)/2 - cos I = (1 - cos) a a^T
+        B = 0.5 * (Rf[m] + np.swapaxes(Rf[m], -1, -2)) - cf[m][:, None, None] * np.eye(3)
+        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
+        col = B[np.arange(len(k)), :, k]
+        ax = col / np.linalg.norm(col, axis=-1, keepdims=True)
+        sign = np.sign(np.einsum("...i,...i->...", ax, vf[m]))
+        sign = np.where(sign == 0, 1.0, sign)
+        out[m] = ax * (sign * thf[m])[:, None]
+        out = out.reshape(shape)
+    return out
+
+
+def right_jacobian(phi: np.ndarray) -> np.ndarray:
+    """``J_r(phi)``, shape (..., 3, 3): ``Exp(phi + d) ~= Exp(phi) Exp(J_r(phi) d)``."""
+    phi = np.asarray(phi, dtype=float)
+    th2 = np.einsum("...i,...i->...", phi, phi)
+    th = np.sqrt(th2)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / (ths**3))
+    K = skew(phi)
+    return np.eye(3) - a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
+    """``J_r(phi)^-1``, shape (..., 3, 3): ``Log(Exp(phi) Exp(d)) ~= phi + J_r^-1(phi) d``."""
+    phi = np.asarray(phi, dtype=float)
+    th2 = np.einsum("...i,...i->...", phi, phi)
+    th = np.sqrt(th2)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    b = np.where(small, 1.0 / 12.0 + th2 / 720.0,
+                 1.0 / (ths * ths) - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)))
+    K = skew(phi)
+    return np.eye(3) + 0.5 * K + b[..., None, None] * (K @ K)
+
+
+# --- quaternions [w, x, y, z], Hamilton convention, q(R1 R2) = q1 * q2 ---------------------------
+
+def quat_exp(phi: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors (..., 3)."""
+    phi = np.asarray(phi, dtype=float)
+    th = np.sqrt(np.einsum("...i,...i->...", phi, phi))
+    half = 0.5 * th
+    small = th < _SMALL
+    k = np.where(small, 0.5 - th * th / 48.0, np.sin(half) / np.where(small, 1.0, th))
+    return np.concatenate([np.cos(half)[..., None], phi * k[..., None]], axis=-1)
+
+
+def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products ``p * q`` (..., 4)."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    ], axis=-1)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) (renormalised)."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def quat_prefix_product(q: np.ndarray) -> np.ndarray:
+    """Inclusive prefix products along axis -2: ``out[..., j, :] = q_0 * q_1 * ... * q_j``.
+
+    Hillis-Steele scan: ``ceil(log2 M)`` vectorised passes, no loop over samples.
+    """
+    out = np.array(q, dtype=float, copy=True)
+    m = out.shape[-2]
+    s = 1
+    while s < m:
+        out[..., s:, :] = quat_mul(out[..., :-s, :], out[..., s:, :])
+        s *= 2
+    return out
