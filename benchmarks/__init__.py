@@ -1,1 +1,1 @@
-"""Baselines and benchmarks that the factor-graph estimator is measured against."""
+"""Benchmarks: ``python -m benchmarks.<name>``; see benchmarks/README.md."""

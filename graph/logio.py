@@ -1,0 +1,1399 @@
+"""MCAP lab logs (ROS 2 profile): numpy in, numpy out, byte-identical to the standard CDR encoder.
+
+A ``sensor_msgs/msg/Imu`` or ``sensor_msgs/msg/JointState`` message whose variable-length fields
+(``frame_id``, joint names, sequence counts) are the same in every message is a *fixed-size CDR
+record*: with ``L = len(frame_id) + 1`` the Imu layout after the 4-byte encapsulation header is::
+
+    sec:i4 @0, nanosec:u4 @4, strlen:u4 @8, frame_id @12, pad to 8, orientation:4f8 @p,
+    orientation_covariance:9f8 @p+32, angular_velocity:3f8 @p+104, (9f8), linear_acceleration:3f8
+    @p+200, (9f8)                 with  p = 8 * ceil((12 + L) / 8)   (CDR alignment from byte 4)
+
+so a whole chunk of messages is one numpy structured array. The writer encodes with that dtype
+and writes MCAP records itself (chunks hold the IMU block then the encoder block of one time
+window, with message indexes, summary and footer); the reader scans the file record by record,
+decompresses chunks, locates messages through the chunk's message index (or by walking the
+records when there is none), checks the fixed layout message by message and decodes the rest with
+the standard ``mcap_ros2`` decoder.
+
+Time: MCAP ``log_time = publish_time = header.stamp`` [int64 ns]; in memory float64 seconds from
+the first IMU sample. Metadata records ``northfinder.site``, ``northfinder.truth`` and
+``northfinder.log`` store each key as its own entry, JSON-encoded (MCAP metadata values are
+strings). See conventions.md "Logs".
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import struct
+import tempfile
+import warnings
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from factors.imu_log import ImuLog
+
+from .errors import NorthfinderError
+
+__all__ = [
+    "LogWriter", "read_log", "read_metadata", "scan_log", "log_from_scan", "LogReadError",
+    "LogWarning", "LogScan", "TopicInfo", "encode_imu_cdr", "encode_joint_state_cdr",
+    "IMU_TYPE", "JOINT_STATE_TYPE", "IMU_MSGDEF", "JOINT_STATE_MSGDEF", "QOS_PROFILE_YAML",
+]
+
+# ----------------------------------------------------------------------------------------------
+# constants
+# ----------------------------------------------------------------------------------------------
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+_IMU_TYPES = {IMU_TYPE, "sensor_msgs/Imu"}
+_JOINT_STATE_TYPES = {JOINT_STATE_TYPE, "sensor_msgs/JointState"}
+
+_SEP = "=" * 80 + "\n"
+#: ROS 2 message definition (``ros2msg`` schema, dependencies concatenated as rosbag2 does)
+IMU_MSGDEF = (
+    "std_msgs/Header header\n"
+    "geometry_msgs/Quaternion orientation\n"
+    "float64[9] orientation_covariance\n"
+    "geometry_msgs/Vector3 angular_velocity\n"
+    "float64[9] angular_velocity_covariance\n"
+    "geometry_msgs/Vector3 linear_acceleration\n"
+    "float64[9] linear_acceleration_covariance\n"
+    + _SEP + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+    + _SEP + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+    + _SEP + "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+    + _SEP + "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+)
+JOINT_STATE_MSGDEF = (
+    "std_msgs/Header header\n"
+    "string[] name\n"
+    "float64[] position\n"
+    "float64[] velocity\n"
+    "float64[] effort\n"
+    + _SEP + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+    + _SEP + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+)
+#: rosbag2 (Humble-style, numeric) offered QoS: reliable, volatile, keep-last 1000, no deadlines
+QOS_PROFILE_YAML = (
+    "- history: 1\n"
+    "  depth: 1000\n"
+    "  reliability: 1\n"
+    "  durability: 2\n"
+    "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
+    "  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n"
+    "  liveliness: 1\n"
+    "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
+    "  avoid_ros_namespace_conventions: false\n"
+)
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA = 0x07, 0x08, 0x0B, 0x0C
+OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0D, 0x0E, 0x0F
+
+META_SITE = "northfinder.site"
+META_TRUTH = "northfinder.truth"
+META_LOG = "northfinder.log"
+
+NS_PER_S = 1_000_000_000
+DEFAULT_T0_NS = 1_700_000_000 * NS_PER_S
+#: chunk target, uncompressed [bytes]: ~15 s of 200 Hz IMU + encoder per chunk
+CHUNK_BYTES = 1 << 20
+#: the largest chunk the reader will inflate [bytes]; guards against corrupt size fields
+MAX_CHUNK_BYTES = 1 << 30
+#: a message record's fixed prefix: opcode u8, length u64, channel u16, sequence u32, 2 x time u64
+_MSG_PREFIX = 31
+_CDR_LE = b"\x00\x01\x00\x00"
+#: if only the IMU stream is being written, flush chunks once this many samples are pending
+_MAX_PENDING_ONE_STREAM = 2_000_000
+
+
+class LogReadError(NorthfinderError):
+    """The log cannot be read (not MCAP, no IMU topic, wrong schema, no messages)."""
+
+
+class LogWarning(UserWarning):
+    """Recoverable damage in a log: lost chunks, skipped messages."""
+
+
+# ----------------------------------------------------------------------------------------------
+# CDR layouts (numpy structured dtypes)
+# ----------------------------------------------------------------------------------------------
+
+def _align(pos: int, n: int) -> int:
+    """Next CDR-aligned position; CDR alignment counts from the byte after the encapsulation."""
+    return 4 + ((pos - 4 + n - 1) // n) * n
+
+
+def _imu_data_dtype(frame_len: int) -> np.dtype:
+    """Structured dtype of one Imu CDR payload with a ``frame_len``-byte frame_id (incl. NUL)."""
+    p = _align(16 + frame_len, 8)
+    return np.dtype({
+        "names": ["encap", "sec", "nanosec", "strlen", "frame_id", "orientation",
+                  "orientation_covariance", "angular_velocity", "angular_velocity_covariance",
+                  "linear_acceleration", "linear_acceleration_covariance"],
+        "formats": ["V4", "<i4", "<u4", "<u4", f"V{frame_len}", ("<f8", 4), ("<f8", 9),
+                    ("<f8", 3), ("<f8", 9), ("<f8", 3), ("<f8", 9)],
+        "offsets": [0, 4, 8, 12, 16, p, p + 32, p + 104, p + 128, p + 200, p + 224],
+        "itemsize": p + 296,
+    })
+
+
+def _joint_data_dtype(frame_len: int, name_lens: tuple[int, ...], n_pos: int, n_vel: int,
+                      n_eff: int) -> np.dtype:
+    """Structured dtype of one JointState CDR payload with the given string / sequence sizes."""
+    names: list[str] = ["encap", "sec", "nanosec", "strlen", "frame_id"]
+    formats: list[Any] = ["V4", "<i4", "<u4", "<u4", f"V{frame_len}"]
+    offsets = [0, 4, 8, 12, 16]
+    pos = _align(16 + frame_len, 4)
+    names.append("n_name"); formats.append("<u4"); offsets.append(pos); pos += 4
+    for i, ln in enumerate(name_lens):
+        pos = _align(pos, 4)
+        names += [f"name_len{i}", f"name{i}"]
+        formats += ["<u4", f"V{ln}"]
+        offsets += [pos, pos + 4]
+        pos += 4 + ln
+    for key, cnt in (("position", n_pos), ("velocity", n_vel), ("effort", n_eff)):
+        pos = _align(pos, 4)
+        names.append(f"n_{key}"); formats.append("<u4"); offsets.append(pos); pos += 4
+        if cnt:
+            pos = _align(pos, 8)
+            names.append(key); formats.append(("<f8", cnt)); offsets.append(pos)
+            pos += 8 * cnt
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": pos})
+
+
+def _split_ns(ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """int64 ns -> (sec int32, nanosec uint32) as builtin_interfaces/Time."""
+    sec, nsec = np.divmod(ns, NS_PER_S)
+    if ns.size and (sec.min() < -(2**31) or sec.max() >= 2**31):
+        raise ValueError("stamps outside the int32 seconds range of builtin_interfaces/Time")
+    return sec.astype("<i4"), nsec.astype("<u4")
+
+
+def _fill_string(arr: np.ndarray, length_field: str, bytes_field: str, s: bytes) -> None:
+    arr[length_field] = len(s) + 1
+    raw = arr.view(np.uint8).reshape(len(arr), arr.dtype.itemsize)
+    off = arr.dtype.fields[bytes_field][1]
+    raw[:, off:off + len(s)] = np.frombuffer(s, np.uint8)
+
+
+def encode_imu_cdr(stamp_ns: np.ndarray, omega_ib_b: np.ndarray, f_ib_b: np.ndarray,
+                   frame_id: str = "imu") -> np.ndarray:
+    """Encode Imu messages as CDR, vectorised, byte-identical to the standard encoder.
+
+    Parameters
+    ----------
+    stamp_ns : ndarray, shape (N,), int64
+        ``header.stamp`` [ns].
+    omega_ib_b, f_ib_b : ndarray, shape (N, 3)
+        ``angular_velocity`` [rad/s] and ``linear_acceleration`` [m/s^2].
+    frame_id : str
+        ``header.frame_id``.
+
+    Returns
+    -------
+    ndarray, shape (N,), structured
+        One CDR payload per element (``.tobytes()`` of element k is message k); orientation is
+        the identity quaternion with ``orientation_covariance[0] = -1`` (no orientation), the
+        other covariances are zero (unknown).
+    """
+    fid = frame_id.encode()
+    dt = _imu_data_dtype(len(fid) + 1)
+    n = len(stamp_ns)
+    out = np.zeros(n, dt)
+    out["encap"] = np.void(_CDR_LE)
+    out["sec"], out["nanosec"] = _split_ns(np.asarray(stamp_ns, np.int64))
+    _fill_string(out, "strlen", "frame_id", fid)
+    out["orientation"][:, 3] = 1.0
+    out["orientation_covariance"][:, 0] = -1.0
+    out["angular_velocity"] = omega_ib_b
+    out["linear_acceleration"] = f_ib_b
+    return out
+
+
+def encode_joint_state_cdr(stamp_ns: np.ndarray, theta: np.ndarray, frame_id: str = "",
+                           joint_name: str = "table") -> np.ndarray:
+    """Encode single-joint JointState messages (position only) as CDR, vectorised.
+
+    Parameters
+    ----------
+    stamp_ns : ndarray, shape (M,), int64
+        ``header.stamp`` [ns].
+    theta : ndarray, shape (M,)
+        ``position[0]``, the table angle [rad].
+
+    Returns
+    -------
+    ndarray, shape (M,), structured
+        CDR payloads; ``velocity`` and ``effort`` are empty.
+    """
+    fid, name = frame_id.encode(), joint_name.encode()
+    dt = _joint_data_dtype(len(fid) + 1, (len(name) + 1,), 1, 0, 0)
+    out = np.zeros(len(stamp_ns), dt)
+    out["encap"] = np.void(_CDR_LE)
+    out["sec"], out["nanosec"] = _split_ns(np.asarray(stamp_ns, np.int64))
+    _fill_string(out, "strlen", "frame_id", fid)
+    out["n_name"] = 1
+    _fill_string(out, "name_len0", "name0", name)
+    out["n_position"] = 1
+    out["position"][:, 0] = theta
+    return out
+
+
+def _message_records(payload: np.ndarray, channel_id: int, seq0: int,
+                     log_ns: np.ndarray) -> np.ndarray:
+    """Wrap CDR payloads into MCAP Message records, shape (N,) of itemsize 31 + payload."""
+    size = payload.dtype.itemsize
+    dt = np.dtype({"names": ["op", "len", "chan", "seq", "log", "pub", "data"],
+                   "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8", f"V{size}"],
+                   "offsets": [0, 1, 9, 11, 15, 23, 31], "itemsize": _MSG_PREFIX + size})
+    rec = np.empty(len(payload), dt)
+    rec["op"] = OP_MESSAGE
+    rec["len"] = size + 22
+    rec["chan"] = channel_id
+    rec["seq"] = (seq0 + np.arange(len(payload))) % (2**32)
+    rec["log"] = log_ns
+    rec["pub"] = log_ns
+    rec["data"] = payload.view(f"V{size}")
+    return rec
+
+
+# ----------------------------------------------------------------------------------------------
+# low-level record serialisation
+# ----------------------------------------------------------------------------------------------
+
+def _s(text: str) -> bytes:
+    b = text.encode()
+    return struct.pack("<I", len(b)) + b
+
+
+def _b(data: bytes) -> bytes:
+    return struct.pack("<I", len(data)) + data
+
+
+def _map(d: dict[str, str]) -> bytes:
+    body = b"".join(_s(k) + _s(v) for k, v in sorted(d.items()))
+    return struct.pack("<I", len(body)) + body
+
+
+def _record(op: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", op, len(body)) + body
+
+
+def _encode_meta(d: dict[str, Any]) -> dict[str, str]:
+    out = {}
+    for k, v in d.items():
+        try:
+            out[str(k)] = json.dumps(v, default=_json_default, allow_nan=True)
+        except TypeError as e:
+            raise ValueError(f"metadata value for {k!r} is not JSON-serialisable: {e}") from None
+    return out
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+def _decode_meta(d: dict[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        try:
+            out[k] = json.loads(v)
+        except (ValueError, RecursionError):
+            out[k] = v  # a plain string written by another tool
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# writer
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class _Stream:
+    """Pending samples of one channel, kept as arrays until a chunk window is complete."""
+
+    channel_id: int
+    ns: list[np.ndarray] = field(default_factory=list)
+    values: list[tuple[np.ndarray, ...]] = field(default_factory=list)
+    count_pending: int = 0
+    seq: int = 0
+    last_ns: int | None = None
+    total: int = 0
+
+    def push(self, ns: np.ndarray, *vals: np.ndarray) -> None:
+        if len(ns) == 0:
+            return
+        self.ns.append(ns)
+        self.values.append(vals)
+        self.count_pending += len(ns)
+        self.last_ns = int(ns[-1])
+        self.total += len(ns)
+
+    def take_all(self, widths: tuple[int, ...]) -> tuple[np.ndarray, list[np.ndarray]]:
+        if not self.ns:
+            return np.zeros(0, np.int64), [np.zeros((0, w) if w else 0) for w in widths]
+        ns = np.concatenate(self.ns)
+        vals = [np.concatenate([v[i] for v in self.values]) for i in range(len(self.values[0]))]
+        return ns, vals
+
+    def keep(self, ns: np.ndarray, vals: list[np.ndarray], start: int) -> None:
+        self.ns, self.values, self.count_pending = [], [], 0
+        if start < len(ns):
+            self.ns = [ns[start:]]
+            self.values = [tuple(v[start:] for v in vals)]
+            self.count_pending = len(ns) - start
+
+
+class LogWriter:
+    """Write an IMU (+ encoder) lab log as a ROS 2 MCAP file, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; written to a temporary file beside it and moved into place by
+        ``os.replace`` on success. On an exception (or KeyboardInterrupt) inside the ``with``
+        block the temporary file is removed and ``path`` is left untouched.
+    site : dict
+        Site description (``latitude_deg``, ``height_m``, ``imu`` ...), metadata
+        ``northfinder.site``.
+    truth : dict, optional
+        Simulator truth, metadata ``northfinder.truth``.
+    imu_topic, encoder_topic : str
+        Topic names.
+    t0_ns : int
+        Absolute time [ns] of ``t = 0``.
+    interval_mean : bool
+        Whether samples are interval means (stored in metadata ``northfinder.log``).
+    frame_id : str
+        ``header.frame_id`` of the Imu messages.
+    compression : {"zstd", "lz4", ""}
+        Chunk compression.
+    chunk_bytes : int
+        Target uncompressed chunk size [bytes].
+
+    Examples
+    --------
+    >>> with LogWriter("run.mcap", site={"latitude_deg": 52.0}) as w:   # doctest: +SKIP
+    ...     w.write_imu(t, omega_ib_b, f_ib_b)
+    ...     w.write_encoder(t_enc, theta_enc)
+    """
+
+    def __init__(self, path: str | os.PathLike[str], site: dict[str, Any],
+                 truth: dict[str, Any] | None = None, imu_topic: str = "/imu/data_raw",
+                 encoder_topic: str = "/turntable/joint_states",
+                 t0_ns: int = DEFAULT_T0_NS, interval_mean: bool = True, *,
+                 frame_id: str = "imu", joint_name: str = "table", compression: str = "zstd",
+                 chunk_bytes: int = CHUNK_BYTES) -> None:
+        if not isinstance(site, dict):
+            raise ValueError(f"site must be a dict, got {type(site).__name__}")
+        if truth is not None and not isinstance(truth, dict):
+            raise ValueError(f"truth must be a dict or None, got {type(truth).__name__}")
+        if compression not in ("zstd", "lz4", ""):
+            raise ValueError(f"compression must be 'zstd', 'lz4' or '', got {compression!r}")
+        if not imu_topic or not encoder_topic or imu_topic == encoder_topic:
+            raise ValueError("imu_topic and encoder_topic must be distinct, non-empty names")
+        if chunk_bytes < 1024:
+            raise ValueError(f"chunk_bytes must be >= 1024, got {chunk_bytes}")
+        self.path = Path(path)
+        self._t0_ns = int(t0_ns)
+        self._frame_id = frame_id
+        self._joint_name = joint_name
+        self._compression = compression
+        self._chunk_bytes = int(chunk_bytes)
+        self._imu_rec_size = _MSG_PREFIX + _imu_data_dtype(len(frame_id.encode()) + 1).itemsize
+        self._meta = {META_SITE: _encode_meta(site)}
+        if truth is not None:
+            self._meta[META_TRUTH] = _encode_meta(truth)
+        self._meta[META_LOG] = _encode_meta({
+            "interval_mean": bool(interval_mean), "format_version": 1,
+            "writer": "northfinder.graph.logio", "imu_topic": imu_topic,
+            "encoder_topic": encoder_topic})
+        self._topics = (imu_topic, encoder_topic)
+        self._imu = _Stream(channel_id=1)
+        self._enc = _Stream(channel_id=2)
+        self._chunk_index: list[bytes] = []
+        self._meta_index: list[bytes] = []
+        self._chunk_count = 0
+        self._t_start: int | None = None
+        self._t_end: int | None = None
+        self._fh: Any = None
+        self._tmp: str | None = None
+        self._closed = False
+
+    # -- context management ------------------------------------------------------------------
+    def __enter__(self) -> "LogWriter":
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def open(self) -> None:
+        """Create the temporary file and write header, schemas, channels and metadata."""
+        if self._fh is not None:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part",
+                                         dir=self.path.parent)
+        self._fh = os.fdopen(fd, "wb")
+        try:
+            from mcap_ros2 import __version__ as ros2_version
+        except ImportError:  # pragma: no cover
+            ros2_version = "?"
+        head = _record(OP_HEADER, _s("ros2") + _s(f"northfinder-logio mcap-ros2-support/{ros2_version}"))
+        self._fh.write(MAGIC + head)
+        self._schemas = [_record(OP_SCHEMA, struct.pack("<H", 1) + _s(IMU_TYPE) + _s("ros2msg")
+                                 + _b(IMU_MSGDEF.encode())),
+                         _record(OP_SCHEMA, struct.pack("<H", 2) + _s(JOINT_STATE_TYPE)
+                                 + _s("ros2msg") + _b(JOINT_STATE_MSGDEF.encode()))]
+        chmeta = {"offered_qos_profiles": QOS_PROFILE_YAML}
+        self._channels = [
+            _record(OP_CHANNEL, struct.pack("<HH", cid, cid) + _s(topic) + _s("cdr") + _map(chmeta))
+            for cid, topic in ((1, self._topics[0]), (2, self._topics[1]))]
+        for r in self._schemas + self._channels:
+            self._fh.write(r)
+        for name, d in self._meta.items():
+            off = self._fh.tell()
+            rec = _record(OP_METADATA, _s(name) + _map(d))
+            self._fh.write(rec)
+            self._meta_index.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", off, len(rec))
+                                            + _s(name)))
+
+    def _to_ns(self, t: np.ndarray) -> np.ndarray:
+        return self._t0_ns + np.round(t * NS_PER_S).astype(np.int64)
+
+    def _check_time(self, t: Any, stream: _Stream, what: str) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        if t.ndim != 1:
+            raise ValueError(f"{what} stamps must be 1-D, got shape {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f"{what} stamps contain NaN or Inf")
+        if np.any(np.abs(t) > 1e8):
+            raise ValueError(f"{what} stamps must be seconds from the first sample (|t| <= 1e8 s)")
+        ns = self._to_ns(t)
+        if len(ns) and (np.any(np.diff(ns) < 0) or (stream.last_ns is not None
+                                                     and ns[0] < stream.last_ns)):
+            raise ValueError(f"{what} stamps go backwards; chunks must arrive in time order")
+        return ns
+
+    def write_imu(self, t: np.ndarray, omega_ib_b: np.ndarray, f_ib_b: np.ndarray) -> None:
+        """Append IMU samples.
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+            Stamps [s] from the first sample, non-decreasing across calls.
+        omega_ib_b : ndarray, shape (N, 3)
+            Gyro output [rad/s].
+        f_ib_b : ndarray, shape (N, 3)
+            Specific force [m/s^2].
+        """
+        self._require_open()
+        ns = self._check_time(t, self._imu, "IMU")
+        w = np.asarray(omega_ib_b, np.float64)
+        f = np.asarray(f_ib_b, np.float64)
+        if w.shape != (len(ns), 3) or f.shape != (len(ns), 3):
+            raise ValueError(f"omega_ib_b and f_ib_b must be shape ({len(ns)}, 3), got "
+                             f"{w.shape} and {f.shape}")
+        self._imu.push(ns, w.copy(), f.copy())
+        self._flush(final=False)
+
+    def write_encoder(self, t_encoder: np.ndarray, theta_encoder: np.ndarray) -> None:
+        """Append encoder samples.
+
+        Parameters
+        ----------
+        t_encoder : ndarray, shape (M,)
+            Stamps [s], same origin as the IMU, non-decreasing across calls.
+        theta_encoder : ndarray, shape (M,)
+            Table angle ``theta`` [rad].
+        """
+        self._require_open()
+        ns = self._check_time(t_encoder, self._enc, "encoder")
+        th = np.asarray(theta_encoder, np.float64)
+        if th.shape != ns.shape:
+            raise ValueError(f"theta_encoder must be shape {ns.shape}, got {th.shape}")
+        self._enc.push(ns, th.copy())
+        self._flush(final=False)
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise ValueError("LogWriter is closed")
+        if self._fh is None:
+            self.open()
+
+    # -- chunking ----------------------------------------------------------------------------
+    def _flush(self, final: bool) -> None:
+        imu, enc = self._imu, self._enc
+        per_chunk = max(1, self._chunk_bytes // self._imu_rec_size)
+        if not final:
+            if imu.count_pending < per_chunk + 1:
+                return
+            if enc.total == 0 and imu.count_pending < _MAX_PENDING_ONE_STREAM:
+                return
+        ins, ivals = imu.take_all((3, 3))
+        ens, evals = enc.take_all((0,))
+        if enc.total > 0 and not final:
+            safe = min(int(ins[-1]), int(enc.last_ns))   # all samples up to here have arrived
+        else:
+            safe = None
+        n_ready = len(ins) if safe is None else int(np.searchsorted(ins, safe, side="right"))
+        # chunk j holds IMU rows [j*C, (j+1)*C) and the encoder rows up to the next chunk's start
+        n_chunks = n_ready // per_chunk if not final else -(-len(ins) // per_chunk)
+        if not final and n_ready % per_chunk == 0 and n_chunks:
+            n_chunks -= 1                       # the window end (next chunk's first stamp) is unknown
+        i_used = min(n_chunks * per_chunk, len(ins))
+        if n_chunks:
+            bounds_i = np.arange(n_chunks + 1) * per_chunk
+            bounds_i[-1] = i_used
+            t_end = ins[bounds_i[1:]] if not final else None
+            if final:
+                e_cut = np.searchsorted(ens, ins[np.minimum(bounds_i[1:], len(ins) - 1)], "left")
+                e_cut[-1] = len(ens)
+            else:
+                e_cut = np.searchsorted(ens, t_end, "left")
+            e_start = np.concatenate([[0], e_cut[:-1]])
+            e_used = int(e_cut[-1])
+            irec = _message_records(encode_imu_cdr(ins[:i_used], ivals[0][:i_used],
+                                                   ivals[1][:i_used], self._frame_id),
+                                    imu.channel_id, imu.seq, ins[:i_used])
+            erec = _message_records(encode_joint_state_cdr(ens[:e_used], evals[0][:e_used],
+                                                           joint_name=self._joint_name),
+                                    enc.channel_id, enc.seq, ens[:e_used])
+            for j in range(n_chunks):
+                self._write_chunk(irec[bounds_i[j]:bounds_i[j + 1]], erec[e_start[j]:e_cut[j]])
+            imu.seq += i_used
+            enc.seq += e_used
+        else:
+            e_used = 0
+        if final and e_used < len(ens):         # encoder only (no IMU at all): plain chunks
+            erec = _message_records(encode_joint_state_cdr(ens[e_used:], evals[0][e_used:],
+                                                           joint_name=self._joint_name),
+                                    enc.channel_id, enc.seq, ens[e_used:])
+            per_e = max(1, self._chunk_bytes // erec.dtype.itemsize)
+            for j in range(0, len(erec), per_e):
+                self._write_chunk(erec[:0], erec[j:j + per_e])
+            enc.seq += len(erec)
+            e_used = len(ens)
+        imu.keep(ins, ivals, i_used)
+        enc.keep(ens, evals, e_used)
+
+    def _write_chunk(self, irec: np.ndarray, erec: np.ndarray) -> None:
+        if len(irec) + len(erec) == 0:
+            return
+        data = irec.tobytes() + erec.tobytes()
+        times = [int(a["log"][k]) for a in (irec, erec) if len(a) for k in (0, -1)]
+        t_lo, t_hi = min(times), max(times)
+        if self._compression == "zstd":
+            import zstandard
+            comp = zstandard.ZstdCompressor(level=1).compress(data)
+        elif self._compression == "lz4":
+            import lz4.frame
+            comp = lz4.frame.compress(data)
+        else:
+            comp = data
+        fh = self._fh
+        chunk_off = fh.tell()
+        body = (struct.pack("<QQQI", t_lo, t_hi, len(data), zlib.crc32(data))
+                + _s(self._compression) + struct.pack("<Q", len(comp)))
+        fh.write(struct.pack("<BQ", OP_CHUNK, len(body) + len(comp)) + body)
+        fh.write(comp)
+        chunk_len = fh.tell() - chunk_off
+        idx_start = fh.tell()
+        offsets: dict[int, int] = {}
+        pos = 0
+        for a, cid in ((irec, self._imu.channel_id), (erec, self._enc.channel_id)):
+            if not len(a):
+                continue
+            entries = np.empty((len(a), 2), "<u8")
+            entries[:, 0] = a["log"]
+            entries[:, 1] = pos + np.arange(len(a), dtype=np.uint64) * a.dtype.itemsize
+            pos += len(a) * a.dtype.itemsize
+            offsets[cid] = fh.tell()
+            eb = entries.tobytes()
+            fh.write(_record(OP_MESSAGE_INDEX, struct.pack("<H", cid) + _b(eb)))
+        idx_len = fh.tell() - idx_start
+        offs_b = b"".join(struct.pack("<HQ", k, v) for k, v in offsets.items())
+        self._chunk_index.append(_record(OP_CHUNK_INDEX, struct.pack("<QQQQ", t_lo, t_hi, chunk_off,
+                                                                     chunk_len)
+                                         + struct.pack("<I", len(offs_b)) + offs_b
+                                         + struct.pack("<Q", idx_len) + _s(self._compression)
+                                         + struct.pack("<QQ", len(comp), len(data))))
+        self._chunk_count += 1
+        self._t_start = t_lo if self._t_start is None else min(self._t_start, t_lo)
+        self._t_end = t_hi if self._t_end is None else max(self._t_end, t_hi)
+
+    # -- finishing ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Write the remaining chunks, the summary and the footer; move the file into place."""
+        if self._closed:
+            return
+        if self._fh is None:
+            self.open()
+        try:
+            self._flush(final=True)
+            self._finish()
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+            os.replace(self._tmp, self.path)
+            self._closed = True
+        except BaseException:
+            self.abort()
+            raise
+
+    def abort(self) -> None:
+        """Discard the temporary file; ``path`` is not created or changed."""
+        self._closed = True
+        if self._fh is not None:
+            with contextlib.suppress(OSError):
+                self._fh.close()
+        if self._tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self._tmp)
+
+    def _finish(self) -> None:
+        fh = self._fh
+        fh.write(_record(OP_DATA_END, struct.pack("<I", 0)))
+        summary_start = fh.tell()
+        groups: list[tuple[int, bytes]] = [(OP_SCHEMA, b"".join(self._schemas)),
+                                           (OP_CHANNEL, b"".join(self._channels))]
+        counts = {1: self._imu.total, 2: self._enc.total}
+        cnt_b = b"".join(struct.pack("<HQ", k, v) for k, v in counts.items())
+        stats = _record(OP_STATISTICS, struct.pack(
+            "<QHIIII", sum(counts.values()), 2, 2, 0, len(self._meta), self._chunk_count)
+            + struct.pack("<QQ", self._t_start or 0, self._t_end or 0)
+            + struct.pack("<I", len(cnt_b)) + cnt_b)
+        groups.append((OP_STATISTICS, stats))
+        if self._chunk_index:
+            groups.append((OP_CHUNK_INDEX, b"".join(self._chunk_index)))
+        groups.append((OP_METADATA_INDEX, b"".join(self._meta_index)))
+        summary = bytearray()
+        offsets = bytearray()
+        for op, blob in groups:
+            offsets += _record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", op, summary_start + len(summary),
+                                                              len(blob)))
+            summary += blob
+        summary_offset_start = summary_start + len(summary)
+        summary += offsets
+        footer_head = struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, summary_offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(bytes(summary)))
+        fh.write(bytes(summary) + footer_head + struct.pack("<I", crc) + MAGIC)
+
+
+# ----------------------------------------------------------------------------------------------
+# reader
+# ----------------------------------------------------------------------------------------------
+
+class _Corrupt(Exception):
+    """Internal: a record body does not parse."""
+
+
+class _Buf:
+    """Bounds-checked little-endian parsing of one record body."""
+
+    __slots__ = ("b", "p", "end")
+
+    def __init__(self, b: bytes | memoryview, p: int = 0, end: int | None = None) -> None:
+        self.b, self.p, self.end = b, p, len(b) if end is None else end
+
+    def take(self, n: int) -> bytes:
+        if n < 0 or self.p + n > self.end:
+            raise _Corrupt("field runs past the end of its record")
+        v = bytes(self.b[self.p:self.p + n])
+        self.p += n
+        return v
+
+    def u(self, fmt: str) -> int:
+        n = struct.calcsize(fmt)
+        if self.p + n > self.end:
+            raise _Corrupt("field runs past the end of its record")
+        (v,) = struct.unpack_from(fmt, self.b, self.p)
+        self.p += n
+        return v
+
+    def str(self) -> str:
+        try:
+            return self.take(self.u("<I")).decode()
+        except UnicodeDecodeError:
+            raise _Corrupt("string is not UTF-8") from None
+
+    def map(self) -> dict[str, str]:
+        n = self.u("<I")
+        sub = _Buf(self.b, self.p, self.p + n)
+        if sub.end > self.end:
+            raise _Corrupt("map runs past the end of its record")
+        out = {}
+        while sub.p < sub.end:
+            k = sub.str()
+            out[k] = sub.str()
+        self.p = sub.end
+        return out
+
+
+@dataclass
+class TopicInfo:
+    """One channel of a log: topic, message type and number of readable messages."""
+
+    topic: str
+    type: str
+    count: int
+    channel_id: int
+    encoding: str = "cdr"
+
+
+@dataclass
+class _Piece:
+    """Message records of one channel inside one buffer (a chunk or the file)."""
+
+    buf: bytes
+    rec_off: np.ndarray   #: int64 offsets of message records in buf
+    rec_len: np.ndarray   #: int64 record body lengths (opcode and length field excluded)
+
+
+@dataclass
+class LogScan:
+    """Everything readable in an MCAP file, messages still undecoded."""
+
+    path: str
+    profile: str = ""
+    schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)
+    channels: dict[int, tuple[str, int, str, dict[str, str]]] = field(default_factory=dict)
+    metadata: dict[str, dict[str, Any]] = field(default_factory=dict)
+    pieces: dict[int, list[_Piece]] = field(default_factory=dict)
+    lost_chunks: int = 0
+    lost_ns: int = 0
+    truncated: bool = False
+    bad_records: int = 0
+    chunk_count: int = 0
+
+    def count(self, channel_id: int) -> int:
+        """Readable message records on a channel."""
+        return int(sum(len(p.rec_off) for p in self.pieces.get(channel_id, [])))
+
+    @property
+    def topics(self) -> list[TopicInfo]:
+        """Channels in id order with their types and message counts."""
+        out = []
+        for cid, (topic, sid, enc, _meta) in sorted(self.channels.items()):
+            typ = self.schemas.get(sid, ("", "", b""))[0] or "(no schema)"
+            out.append(TopicInfo(topic, typ, self.count(cid), cid, enc))
+        return out
+
+
+def _decompress(comp: bytes | memoryview, compression: str, size: int, partial: bool) -> bytes:
+    if compression == "":
+        return bytes(comp)
+    if compression == "zstd":
+        import zstandard
+        if partial:
+            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(comp))
+        return zstandard.ZstdDecompressor().decompress(bytes(comp), max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+        if partial:
+            return lz4.frame.LZ4FrameDecompressor().decompress(bytes(comp))
+        return lz4.frame.decompress(bytes(comp))
+    raise _Corrupt(f"unsupported chunk compression {compression!r}")
+
+
+def _walk(buf: bytes, scan: LogScan, on_other: Any = None) -> dict[int, list[tuple[int, int]]]:
+    """Walk records of a buffer in Python; returns {channel: [(offset, length)]} of messages."""
+    msgs: dict[int, list[tuple[int, int]]] = {}
+    p, n = 0, len(buf)
+    unpack = struct.unpack_from
+    while p + 9 <= n:
+        op, ln = unpack("<BQ", buf, p)
+        if p + 9 + ln > n:
+            break
+        if op == OP_MESSAGE:
+            if ln >= 22:
+                (cid,) = unpack("<H", buf, p + 9)
+                msgs.setdefault(cid, []).append((p, ln))
+            else:
+                scan.bad_records += 1
+        elif on_other is not None:
+            on_other(op, buf, p + 9, ln)
+        p += 9 + ln
+    return msgs
+
+
+def _index_pieces(buf: bytes, index: dict[int, np.ndarray]) -> dict[int, tuple[np.ndarray, np.ndarray]] | None:
+    """Validate a chunk's message indexes; None unless they cover every byte of the chunk."""
+    u8 = np.frombuffer(buf, np.uint8)
+    n = len(buf)
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    covered = 0
+    for cid, ent in index.items():
+        off = ent[:, 1]
+        if len(off) == 0:
+            continue
+        if off.max() > n - _MSG_PREFIX:
+            return None
+        off = off.astype(np.int64)
+        if np.any(u8[off] != OP_MESSAGE):
+            return None
+        ln = np.zeros(len(off), np.uint64)
+        lv = ln.view(np.uint8).reshape(-1, 8)
+        lv[:] = u8[off[:, None] + np.arange(1, 9)]
+        if np.any(ln < 22) or np.any(ln > n):
+            return None
+        ln = ln.astype(np.int64)
+        if np.any(off + 9 + ln > n):
+            return None
+        ch = u8[off + 9].astype(np.int64) | (u8[off + 10].astype(np.int64) << 8)
+        if np.any(ch != cid):
+            return None
+        covered += int(np.sum(ln + 9))
+        out[cid] = (off, ln)
+    if covered != n:
+        return None   # other records (schemas, channels) or a bad index: walk the chunk
+    return out
+
+
+def scan_log(path: str | os.PathLike[str], *, decode_chunks: bool = True,
+             progress: bool = False) -> LogScan:
+    """Read every record of an MCAP file that can be read.
+
+    Damage is tolerated: a bad chunk (CRC, size, decompression) is skipped and counted; a file
+    cut short keeps what precedes the cut (the complete messages of a truncated chunk
+    included); one :class:`LogWarning` reports the loss.
+
+    Raises
+    ------
+    LogReadError
+        Empty file, not an MCAP file.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except IsADirectoryError:
+        raise LogReadError(f"{p} is a directory, not an MCAP file (for a rosbag2 folder pass "
+                           "the .mcap file inside it)") from None
+    except FileNotFoundError:
+        raise LogReadError(f"{p}: no such file") from None
+    except OSError as e:
+        raise LogReadError(f"cannot read {p}: {e.strerror or e}") from None
+    if len(data) == 0:
+        raise LogReadError(f"{p} is empty (0 bytes), not an MCAP log")
+    if not data.startswith(MAGIC):
+        raise LogReadError(f"{p} is not an MCAP file (bad magic bytes)")
+    scan = LogScan(path=str(p))
+    try:
+        _scan_records(data, scan, decode_chunks, progress)
+    except RecursionError:  # pragma: no cover - defensive
+        raise LogReadError(f"{p}: corrupt MCAP file") from None
+    if scan.lost_chunks or scan.truncated:
+        secs = scan.lost_ns / NS_PER_S
+        what = []
+        if scan.truncated:
+            what.append("the file is truncated")
+        if scan.lost_chunks:
+            what.append(f"{scan.lost_chunks} chunk(s) could not be read")
+        warnings.warn(f"{p.name}: {' and '.join(what)}; about {secs:.3g} s of messages lost"
+                      + (" (and whatever followed the cut)" if scan.truncated else ""),
+                      LogWarning, stacklevel=3)
+    return scan
+
+
+def _scan_records(data: bytes, scan: LogScan, decode_chunks: bool, progress: bool) -> None:
+    n = len(data)
+    p = len(MAGIC)
+    pending: dict[str, Any] | None = None   # last chunk, waiting for its message indexes
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, unit="B", unit_scale=True, desc="reading log", leave=False)
+
+    def on_other(op: int, b: bytes, start: int, ln: int) -> None:
+        try:
+            _parse_small(op, _Buf(b, start, start + ln), scan)
+        except _Corrupt:
+            scan.bad_records += 1
+
+    def finish_chunk(ch: dict[str, Any]) -> None:
+        buf = ch["buf"]
+        got = _index_pieces(buf, ch["index"]) if ch["index"] and not ch["partial"] else None
+        if got is None:
+            walked = _walk(buf, scan, on_other)
+            got = {cid: (np.array([o for o, _ in v], np.int64), np.array([ln for _, ln in v],
+                                                                           np.int64))
+                   for cid, v in walked.items()}
+        for cid, (off, ln) in got.items():
+            scan.pieces.setdefault(cid, []).append(_Piece(buf, off, ln))
+        if ch["partial"] and ch["t_hi"] is not None:
+            last = 0
+            for off, _ in got.values():
+                if len(off):
+                    u8 = np.frombuffer(buf, np.uint8)
+                    lt = u8[off[:, None] + np.arange(15, 23)].copy().view("<u8").ravel()
+                    last = max(last, int(lt.max()))
+            if last:
+                scan.lost_ns += max(0, ch["t_hi"] - last)
+            else:
+                scan.lost_ns += max(0, ch["t_hi"] - ch["t_lo"])
+
+    top_msgs: list[tuple[int, int, int]] = []
+    while p < n:
+        if p + 9 > n:
+            scan.truncated = True
+            break
+        op, ln = struct.unpack_from("<BQ", data, p)
+        body = p + 9
+        if ln > n - body:                     # record cut short
+            scan.truncated = True
+            if op == OP_CHUNK and decode_chunks:
+                if pending is not None:
+                    finish_chunk(pending)
+                    pending = None
+                ch = _read_chunk(data, body, n, scan, partial=True)
+                if ch is not None:
+                    finish_chunk(ch)
+                else:
+                    scan.lost_chunks += 1
+            break
+        if op != OP_MESSAGE_INDEX and pending is not None:
+            finish_chunk(pending)
+            pending = None
+        if op == OP_CHUNK:
+            scan.chunk_count += 1
+            if decode_chunks:
+                ch = _read_chunk(data, body, body + ln, scan, partial=False)
+                if ch is None:
+                    scan.lost_chunks += 1
+                else:
+                    pending = ch
+        elif op == OP_MESSAGE_INDEX:
+            if pending is not None:
+                try:
+                    b = _Buf(data, body, body + ln)
+                    cid = b.u("<H")
+                    nb = b.u("<I")
+                    if nb % 16 or b.p + nb > b.end:
+                        raise _Corrupt("bad message index")
+                    pending["index"][cid] = np.frombuffer(data, "<u8", nb // 8, b.p).reshape(-1, 2)
+                except _Corrupt:
+                    pending["index"] = {}
+                    scan.bad_records += 1
+        elif op == OP_MESSAGE:
+            if ln >= 22:
+                (cid,) = struct.unpack_from("<H", data, body)
+                top_msgs.append((cid, p, ln))
+            else:
+                scan.bad_records += 1
+        elif op == OP_FOOTER:
+            break
+        else:
+            on_other(op, data, body, ln)
+        p = body + ln
+        if bar is not None:
+            bar.update(9 + ln)
+    if pending is not None:
+        finish_chunk(pending)
+    if bar is not None:
+        bar.close()
+    if top_msgs:
+        arr = np.array(top_msgs, np.int64)
+        for cid in np.unique(arr[:, 0]):
+            m = arr[:, 0] == cid
+            scan.pieces.setdefault(int(cid), []).append(_Piece(data, arr[m, 1], arr[m, 2]))
+
+
+def _read_chunk(data: bytes, body: int, end: int, scan: LogScan,
+                partial: bool) -> dict[str, Any] | None:
+    """Decompress and check one chunk; None when nothing of it can be used."""
+    b = _Buf(data, body, end)
+    try:
+        t_lo, t_hi = b.u("<Q"), b.u("<Q")
+        size, crc = b.u("<Q"), b.u("<I")
+        compression = b.str()
+        clen = b.u("<Q")
+    except _Corrupt:
+        return None
+    span = (t_lo, t_hi) if t_hi >= t_lo else None
+    if size > MAX_CHUNK_BYTES:
+        if span:
+            scan.lost_ns += span[1] - span[0]
+        return None
+    avail = min(clen, end - b.p)
+    if not partial and avail != clen:
+        if span:
+            scan.lost_ns += span[1] - span[0]
+        return None
+    comp = memoryview(data)[b.p:b.p + avail]
+    try:
+        raw = _decompress(comp, compression, size, partial)
+    except Exception:  # noqa: BLE001 - any decompressor failure means a lost chunk
+        if span:
+            scan.lost_ns += span[1] - span[0]
+        return None
+    if not partial:
+        if len(raw) != size or (crc and zlib.crc32(raw) != crc):
+            if span:
+                scan.lost_ns += span[1] - span[0]
+            return None
+    else:
+        raw = raw[:size]
+    return {"buf": raw, "index": {}, "partial": partial,
+            "t_lo": span[0] if span else None, "t_hi": span[1] if span else None}
+
+
+def _parse_small(op: int, b: _Buf, scan: LogScan) -> None:
+    if op == OP_HEADER:
+        scan.profile = b.str()
+    elif op == OP_SCHEMA:
+        sid = b.u("<H")
+        name, enc = b.str(), b.str()
+        sdata = b.take(b.u("<I"))
+        if sid != 0:
+            scan.schemas[sid] = (name, enc, sdata)
+    elif op == OP_CHANNEL:
+        cid = b.u("<H")
+        sid = b.u("<H")
+        topic, enc = b.str(), b.str()
+        meta = b.map()
+        scan.channels[cid] = (topic, sid, enc, meta)
+    elif op == OP_METADATA:
+        name = b.str()
+        scan.metadata[name] = _decode_meta(b.map())
+
+
+# ---- decoding --------------------------------------------------------------------------------
+
+def _gather(buf: bytes, starts: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Bytes ``buf[starts[k] + cols]`` as a (K, len(cols)) uint8 matrix (strided when regular)."""
+    u8 = np.frombuffer(buf, np.uint8)
+    k = len(starts)
+    if k > 1:
+        d = np.diff(starts)
+        if d[0] > 0 and np.all(d == d[0]) and starts[0] + (k - 1) * d[0] + cols.max() < len(u8):
+            view = np.lib.stride_tricks.as_strided(u8[starts[0]:], shape=(k, int(cols.max()) + 1),
+                                                   strides=(int(d[0]), 1), writeable=False)
+            return view[:, cols]
+    return u8[starts[:, None] + cols[None, :]]
+
+
+class _Decoder:
+    """Decode one channel's messages: fixed-layout numpy path, standard decoder for the rest."""
+
+    def __init__(self, scan: LogScan, cid: int, kind: str, joint_name: str | None = None) -> None:
+        self.scan, self.cid, self.kind = scan, cid, kind
+        self.joint_name = joint_name
+        self.skipped = 0
+        self._std: Any = None
+
+    def _standard(self) -> Any:
+        if self._std is None:
+            from mcap.records import Schema
+            from mcap_ros2.decoder import DecoderFactory
+            topic, sid, enc, _ = self.scan.channels[self.cid]
+            name, senc, sdata = self.scan.schemas[sid]
+            try:
+                dec = DecoderFactory().decoder_for(enc, Schema(sid, name, senc, sdata))
+            except Exception as e:  # noqa: BLE001 - a schema the ROS 2 parser refuses
+                raise LogReadError(f"cannot parse the schema of {topic} ({name}): "
+                                   f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
+                                   ) from None
+            if dec is None:
+                raise LogReadError(f"{topic}: cannot decode message encoding {enc!r} with schema "
+                                   f"encoding {senc!r} (expected cdr / ros2msg)")
+            self._std = dec
+        return self._std
+
+    def decode(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Returns (log_ns, stamp_ns, values) ordered as in the file; values (K, 6) or (K,)."""
+        logs, stamps, vals = [], [], []
+        width = 6 if self.kind == "imu" else 1
+        for piece in self.scan.pieces.get(self.cid, []):
+            lt, st, v = self._decode_piece(piece, width)
+            logs.append(lt), stamps.append(st), vals.append(v)
+        if not logs:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, width))
+        return np.concatenate(logs), np.concatenate(stamps), np.concatenate(vals)
+
+    def _layout(self, payload: bytes) -> tuple[np.dtype, list[str]] | None:
+        """Fixed layout of a (little-endian CDR) payload, or None."""
+        if len(payload) < 16 or payload[:2] != b"\x00\x01":
+            return None
+        (strlen,) = struct.unpack_from("<I", payload, 12)
+        if strlen < 1 or 16 + strlen > len(payload):
+            return None
+        if self.kind == "imu":
+            dt = _imu_data_dtype(strlen)
+            return (dt, ["strlen"]) if dt.itemsize == len(payload) else None
+        try:
+            b = _Buf(payload, _align(16 + strlen, 4))
+            nn = b.u("<I")
+            if nn > 64:
+                return None
+            lens = []
+            for _ in range(nn):
+                b.p = _align(b.p, 4)
+                ln = b.u("<I")
+                lens.append(ln)
+                b.take(ln)
+            counts = []
+            for _ in range(3):
+                b.p = _align(b.p, 4)
+                c = b.u("<I")
+                if c > 64:
+                    return None
+                counts.append(c)
+                if c:
+                    b.p = _align(b.p, 8)
+                    b.take(8 * c)
+        except _Corrupt:
+            return None
+        dt = _joint_data_dtype(strlen, tuple(lens), *counts)
+        if dt.itemsize != len(payload):
+            return None
+        checks = ["strlen", "n_name", "n_position", "n_velocity", "n_effort"] + \
+            [f"name_len{i}" for i in range(nn)]
+        return dt, checks
+
+    def _joint_index(self, names: list[str], n_pos: int) -> int | None:
+        if n_pos == 0:
+            return None
+        want = self.joint_name
+        if want is not None and want in names:
+            i = names.index(want)
+        elif "table" in names:
+            i = names.index("table")
+        else:
+            i = 0
+        return i if i < n_pos else None
+
+    def _decode_piece(self, piece: _Piece, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        buf, off, ln = piece.buf, piece.rec_off, piece.rec_len
+        k = len(off)
+        u8 = np.frombuffer(buf, np.uint8)
+        head = _gather(buf, off, np.arange(15, 23))
+        log_ns = head.copy().view("<u8").ravel().astype(np.int64)
+        data_start = off + _MSG_PREFIX
+        data_len = ln - 22
+        stamp = np.zeros(k, np.int64)
+        vals = np.full((k, width), np.nan)
+        done = np.zeros(k, bool)
+        ok_rows = data_len > 0
+        if k and ok_rows.any():
+            first = int(np.argmax(ok_rows))
+            s0 = int(data_start[first])
+            payload0 = bytes(u8[s0:s0 + int(data_len[first])])
+            lay = self._layout(payload0)
+            if lay is not None:
+                dt, checks = lay
+                ref = np.frombuffer(payload0, dt, 1)[0]
+                cand = np.nonzero(data_len == dt.itemsize)[0]
+                if len(cand):
+                    fields = ["encap", "sec", "nanosec"] + checks
+                    if self.kind == "imu":
+                        fields += ["angular_velocity", "linear_acceleration"]
+                        ji = 0
+                    else:
+                        names = [ref[f"name{i}"].tobytes().rstrip(b"\0").decode("utf-8", "replace")
+                                 for i in range(int(ref["n_name"]))]
+                        ji = self._joint_index(names, int(ref["n_position"]))
+                        if ji is not None:
+                            fields.append("position")
+                    if self.kind == "imu" or ji is not None:
+                        cols = np.concatenate([np.arange(dt.fields[f][1],
+                                                         dt.fields[f][1] + dt.fields[f][0].itemsize)
+                                               for f in fields])
+                        # pack the needed columns, then read them through a compact dtype
+                        g = np.ascontiguousarray(_gather(buf, data_start[cand], cols))
+                        pos, offs = 0, []
+                        for f in fields:
+                            offs.append(pos)
+                            pos += dt.fields[f][0].itemsize
+                        compact = np.dtype({"names": fields, "formats": [dt.fields[f][0] for f in fields],
+                                            "offsets": offs, "itemsize": pos})
+                        rec = g.view(compact).ravel()
+                        e = g[:, :4]
+                        good = (e[:, 0] == 0) & (e[:, 1] == 1)
+                        for f in checks:
+                            good &= rec[f] == ref[f]
+                        rows = cand[good]
+                        rg = rec[good]
+                        stamp[rows] = rg["sec"].astype(np.int64) * NS_PER_S + rg["nanosec"]
+                        if self.kind == "imu":
+                            vals[rows, :3] = rg["angular_velocity"]
+                            vals[rows, 3:] = rg["linear_acceleration"]
+                        else:
+                            vals[rows, 0] = rg["position"][:, ji]
+                        done[rows] = True
+        # standard decoder for everything else
+        rest = np.nonzero(~done)[0]
+        if len(rest):
+            dec = self._standard()
+            for r in rest:
+                s, L = int(data_start[r]), int(data_len[r])
+                if L <= 0:
+                    continue
+                try:
+                    m = dec(bytes(u8[s:s + L]))
+                    stamp[r] = int(m.header.stamp.sec) * NS_PER_S + int(m.header.stamp.nanosec)
+                    if self.kind == "imu":
+                        av, la = m.angular_velocity, m.linear_acceleration
+                        vals[r] = (av.x, av.y, av.z, la.x, la.y, la.z)
+                    else:
+                        ji = self._joint_index(list(m.name), len(m.position))
+                        if ji is None:
+                            continue
+                        vals[r, 0] = m.position[ji]
+                    done[r] = True
+                except Exception:  # noqa: BLE001 - undecodable message: skipped and counted
+                    continue
+        self.skipped += int(k - done.sum())
+        return log_ns[done], stamp[done], vals[done]
+
+
+def _find_channel(scan: LogScan, topic: str, types: set[str], what: str,
+                  required: bool) -> int | None:
+    cids = [cid for cid, ch in scan.channels.items() if ch[0] == topic]
+    if not cids:
+        if not required:
+            return None
+        present = ", ".join(f"{t.topic} ({t.type}, {t.count} msgs)" for t in scan.topics) or "none"
+        same_type = [t.topic for t in scan.topics if t.type in types]
+        hint = f"; try --{what}-topic {same_type[0]}" if same_type else ""
+        raise LogReadError(f"no {what.upper() if what == 'imu' else what} topic {topic!r} in "
+                           f"{Path(scan.path).name}; topics present: {present}{hint}")
+    for cid in cids:
+        sid = scan.channels[cid][1]
+        typ = scan.schemas.get(sid, ("(no schema)",))[0]
+        if typ not in types:
+            raise LogReadError(f"topic {topic!r} has type {typ!r}, expected "
+                               f"{sorted(types)[-1]!r}")
+    if len(cids) > 1:
+        # several channels with one topic (e.g. split recordings): take the busiest
+        cids.sort(key=scan.count, reverse=True)
+    return cids[0]
+
+
+def log_from_scan(scan: LogScan, imu_topic: str = "/imu/data_raw",
+                  encoder_topic: str = "/turntable/joint_states",
+                  instantaneous: bool | None = None, use_encoder: bool = True,
+                  joint_name: str | None = None) -> ImuLog:
+    """Decode an :class:`LogScan` into an :class:`ImuLog` (see :func:`read_log`)."""
+    cid = _find_channel(scan, imu_topic, _IMU_TYPES, "imu", required=True)
+    assert cid is not None
+    dec = _Decoder(scan, cid, "imu")
+    log_ns, stamp, vals = dec.decode()
+    skipped = dec.skipped
+    if len(log_ns) == 0:
+        raise LogReadError(f"no readable messages on {imu_topic!r} in {Path(scan.path).name}"
+                           + (f" ({skipped} undecodable)" if skipped else ""))
+    # messages in log-time order (the order a player would publish them)
+    if np.any(np.diff(log_ns) < 0):
+        order = np.argsort(log_ns, kind="stable")
+        stamp, vals = stamp[order], vals[order]
+    if np.all(stamp == 0):
+        stamp = log_ns if not np.any(np.diff(log_ns) < 0) else np.sort(log_ns)
+    t0 = int(stamp[0])
+    t = (stamp - t0).astype(np.float64) / NS_PER_S
+    te = th = None
+    if use_encoder:
+        ecid = _find_channel(scan, encoder_topic, _JOINT_STATE_TYPES, "encoder", required=False)
+        if ecid is not None:
+            edec = _Decoder(scan, ecid, "joint", joint_name)
+            elog, estamp, evals = edec.decode()
+            skipped += edec.skipped
+            if len(elog):
+                if np.any(np.diff(elog) < 0):
+                    order = np.argsort(elog, kind="stable")
+                    estamp, evals = estamp[order], evals[order]
+                if np.all(estamp == 0):
+                    estamp = np.sort(elog)
+                te = (estamp - t0).astype(np.float64) / NS_PER_S
+                th = evals[:, 0].copy()
+    if skipped:
+        warnings.warn(f"{Path(scan.path).name}: skipped {skipped} zero-length or undecodable "
+                      "message(s)", LogWarning, stacklevel=3)
+    meta = scan.metadata
+    log_meta = meta.get(META_LOG, {})
+    if instantaneous is None:
+        interval_mean = bool(log_meta.get("interval_mean", True))
+    else:
+        interval_mean = not instantaneous
+    site = meta.get(META_SITE, {})
+    truth = meta.get(META_TRUTH)
+    return ImuLog(t=t, omega_ib_b=np.ascontiguousarray(vals[:, :3]),
+                  f_ib_b=np.ascontiguousarray(vals[:, 3:]), t_encoder=te, theta_encoder=th,
+                  interval_mean=interval_mean, site=dict(site) if isinstance(site, dict) else {},
+                  truth=dict(truth) if isinstance(truth, dict) else None, t0_ns=t0)
+
+
+def read_log(path: str | os.PathLike[str], imu_topic: str = "/imu/data_raw",
+             encoder_topic: str = "/turntable/joint_states", instantaneous: bool | None = None,
+             use_encoder: bool = True, progress: bool = False, *,
+             joint_name: str | None = None) -> ImuLog:
+    """Read an IMU (+ encoder) log from a ROS 2 MCAP file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (never modified).
+    imu_topic : str
+        ``sensor_msgs/msg/Imu`` topic.
+    encoder_topic : str
+        ``sensor_msgs/msg/JointState`` topic; absent is fine (no encoder).
+    instantaneous : bool, optional
+        Override the sample convention; default: the ``northfinder.log`` metadata, or
+        interval means (conventions) when the file has none.
+    use_encoder : bool
+        Set False to ignore the encoder.
+    progress : bool
+        Show a progress bar.
+    joint_name : str, optional
+        Joint of a multi-joint JointState to use (default ``"table"``, else the first).
+
+    Returns
+    -------
+    ImuLog
+        ``t`` [s] from the first IMU stamp (``header.stamp``), ``t0_ns`` the absolute first
+        stamp, site / truth from metadata.
+
+    Raises
+    ------
+    LogReadError
+        Not an MCAP file, empty file, no IMU topic, an unexpected schema on it, no messages.
+
+    Warns
+    -----
+    LogWarning
+        Lost chunks / truncation (once), skipped undecodable messages (once).
+    """
+    scan = scan_log(path, progress=progress)
+    try:
+        return log_from_scan(scan, imu_topic, encoder_topic, instantaneous, use_encoder,
+                             joint_name)
+    except LogReadError:
+        raise
+    except (ValueError, struct.error, IndexError, KeyError, UnicodeDecodeError) as e:
+        raise LogReadError(f"{Path(path).name}: corrupt log ({type(e).__name__}: "
+                           f"{str(e).splitlines()[0] if str(e) else ''})") from None
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """All MCAP metadata records of a file, ``{name: {key: decoded JSON value}}``.
+
+    Chunks are not decompressed, so this is fast; ``result.get("northfinder.site", {})`` is the
+    site description.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogWarning)
+        return scan_log(path, decode_chunks=False).metadata
