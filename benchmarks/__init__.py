@@ -1,1 +1,4 @@
-"""Benchmarks: ``python -m benchmarks.<name>``; see benchmarks/README.md."""
+"""Baselines and benchmarks that the factor-graph estimator is measured against.
+
+Run one with ``python -m benchmarks.<name>``; see benchmarks/README.md.
+"""
