@@ -1,0 +1,13 @@
+"""KF baseline (the paper's method): SINS coarse alignment + 12-state fine-alignment Kalman filter
+with zero-velocity updates, accelerometer inner-arm compensation ``a0 = ap - w x (w x r)``
+(paper eq. 20, plus ``dw/dt x r``) or arms as extra states.
+
+Public API: :func:`run_kf`, :class:`KfResult`, :class:`KfConfig`, :class:`ArmSpec`.
+"""
+from .arms import ARM_NAMES, ArmSpec, parse_arms, parse_arms_mm
+from .coarse import coarse_align
+from .filter import KfConfig, run_kf
+from .result import JSON_KEYS, KfResult
+
+__all__ = ["ARM_NAMES", "ArmSpec", "JSON_KEYS", "KfConfig", "KfResult", "coarse_align",
+           "parse_arms", "parse_arms_mm", "run_kf"]

@@ -1,0 +1,149 @@
+"""Inner/outer lever arms of the accelerometers: paper eq. 20 with the tangential term.
+
+Accelerometer ``a`` with sensitive axis ``u_a`` and proof mass at ``rho_a_b`` reads, besides the
+specific force at the table-axis point,
+
+    f_a += u_a . ( omega x (omega x rho_a) + domega/dt x rho_a ) = (K rho_a)_a,
+    K = [omega]x^2 + [domega/dt]x,
+
+and the paper's compensation is ``a0 = ap - omega x (omega x r)`` (eq. 20) per accelerometer, here
+with the ``domega/dt x r`` term for an outer arm. Arms per conventions::
+
+    rho_x_b = [r1 + d_x, d_y, 0],  rho_y_b = [d_x, r2 + d_y, 0],  rho_z_b = [d_x, d_y, 0]
+
+so the arm effect is linear in ``p = [r1, r2, d_x, d_y]``: ``f_arm = A(t) p`` with ``A`` (3 x 4)::
+
+    A = [[K00, 0,   K00, K01],
+         [0,   K11, K10, K11],
+         [0,   0,   K20, K21]]
+
+(rotation about z: ``f_x -= w^2 (r1 + d_x) + dw/dt d_y``, ``f_y += dw/dt d_x - w^2 (r2 + d_y)``).
+``domega/dt`` is a zero-phase Savitzky-Golay derivative of the gyro.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from factors.attitude import skew
+from factors.units import MM
+
+#: names of the arm parameters, in state order
+ARM_NAMES: tuple[str, ...] = ("r1_m", "r2_m", "outer_arm_x_m", "outer_arm_y_m")
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """Arms given to the filter.
+
+    Parameters
+    ----------
+    p_m : ndarray, shape (4,)
+        ``[r1, r2, d_x, d_y]`` [m].
+    sigma_m : ndarray, shape (4,)
+        1-sigma of ``p_m`` [m] (used as the prior of the augmented filter).
+    gyro_z_scale : float
+        z-gyro scale factor error [ratio]; the gyro is divided by ``1 + s`` on z.
+    source : str
+        ``none``, ``mm`` or ``calibration``.
+    """
+
+    p_m: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    sigma_m: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    gyro_z_scale: float = 0.0
+    source: str = "none"
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.p_m, dtype=float).reshape(-1)
+        s = np.asarray(self.sigma_m, dtype=float).reshape(-1)
+        if p.shape != (4,) or s.shape != (4,):
+            raise ValueError("arms need 4 values [r1, r2, d_x, d_y] and 4 sigmas")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(s)) and np.all(s >= 0)):
+            raise ValueError("arms and their sigmas must be finite (sigmas >= 0)")
+        if np.max(np.abs(p)) > 1.0:
+            raise ValueError(f"arms over 1 m are not plausible: {p.tolist()} m")
+        if not math.isfinite(self.gyro_z_scale) or abs(self.gyro_z_scale) > 0.1:
+            raise ValueError(f"gyro z scale error {self.gyro_z_scale!r} is not plausible")
+        object.__setattr__(self, "p_m", p)
+        object.__setattr__(self, "sigma_m", s)
+
+    @property
+    def is_zero(self) -> bool:
+        """True when no arm is given."""
+        return bool(np.all(self.p_m == 0.0))
+
+
+def parse_arms(arms: object) -> ArmSpec:
+    """Turn the ``arms`` argument of :func:`run_kf` into an :class:`ArmSpec`.
+
+    Accepts ``'none'``/None, an ``ArmCalibration`` (duck-typed: ``r1_m``, ``r2_m``,
+    ``outer_arm_m``, ``gyro_z_scale``, ``sigmas``), a tuple ``(r1, r2)`` or ``(r1, r2, d_x, d_y)``
+    in metres, or an :class:`ArmSpec`.
+    """
+    if arms is None or (isinstance(arms, str) and arms.lower() == "none"):
+        return ArmSpec()
+    if isinstance(arms, ArmSpec):
+        return arms
+    if isinstance(arms, str):
+        raise ValueError(f"arms must be 'none', a calibration or a tuple of metres, got {arms!r}")
+    if hasattr(arms, "r1_m") and hasattr(arms, "outer_arm_m"):
+        d = np.asarray(arms.outer_arm_m, dtype=float).reshape(-1)
+        sig = np.asarray(getattr(arms, "sigmas", np.zeros(5)), dtype=float).reshape(-1)
+        return ArmSpec(np.array([arms.r1_m, arms.r2_m, d[0], d[1]]), sig[:4],
+                       float(getattr(arms, "gyro_z_scale", 0.0)), "calibration")
+    try:
+        vals = [float(v) for v in arms]  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise ValueError(f"cannot read arms from {arms!r}") from None
+    if len(vals) == 2:
+        vals += [0.0, 0.0]
+    if len(vals) != 4:
+        raise ValueError(f"arms tuple needs (r1, r2) or (r1, r2, d_x, d_y) in m, got {len(vals)} values")
+    return ArmSpec(np.array(vals), np.zeros(4), 0.0, "tuple")
+
+
+def parse_arms_mm(text: str) -> ArmSpec:
+    """``"R1_MM,R2_MM"`` (millimetres, outer arm 0) -> :class:`ArmSpec`."""
+    parts = [s.strip() for s in text.split(",")]
+    if len(parts) != 2:
+        raise ValueError(f"--arms expects none, a calibration file or R1_MM,R2_MM; got {text!r}")
+    try:
+        r1_mm, r2_mm = (float(s) for s in parts)
+    except ValueError:
+        raise ValueError(f"--arms R1_MM,R2_MM must be numbers, got {text!r}") from None
+    return ArmSpec(np.array([r1_mm * MM, r2_mm * MM, 0.0, 0.0]), np.zeros(4), 0.0, "mm")
+
+
+def angular_acceleration(t: np.ndarray, omega_ib_b: np.ndarray,
+                         window_s: float = 0.05) -> np.ndarray:
+    """Zero-phase low-pass derivative of the gyro, shape (N, 3) [rad/s^2].
+
+    Savitzky-Golay (quadratic) over ``window_s``; for interval-mean samples it is the mean of
+    ``domega/dt`` over each sample interval.
+    """
+    n = len(t)
+    if n < 5:
+        return np.zeros_like(omega_ib_b)
+    dt = float(np.median(np.diff(t)))
+    w = max(5, int(round(window_s / dt)) | 1)
+    w = min(w, n if n % 2 else n - 1)
+    return savgol_filter(omega_ib_b, w, 2, deriv=1, delta=dt, axis=0, mode="interp")
+
+
+def arm_regressor(omega_ib_b: np.ndarray, domega: np.ndarray) -> np.ndarray:
+    """Per-sample ``A`` with ``f_arm = A p``, shape (N, 3, 4) [1/s^2], ``p = [r1, r2, d_x, d_y]``."""
+    W = skew(omega_ib_b)
+    K = W @ W + skew(domega)
+    A = np.zeros((len(omega_ib_b), 3, 4))
+    A[:, 0, 0] = K[:, 0, 0]
+    A[:, 0, 2] = K[:, 0, 0]
+    A[:, 0, 3] = K[:, 0, 1]
+    A[:, 1, 1] = K[:, 1, 1]
+    A[:, 1, 2] = K[:, 1, 0]
+    A[:, 1, 3] = K[:, 1, 1]
+    A[:, 2, 2] = K[:, 2, 0]
+    A[:, 2, 3] = K[:, 2, 1]
+    return A
