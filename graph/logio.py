@@ -1103,7 +1103,8 @@ class _Decoder:
             topic, sid, enc, _ = self.scan.channels[self.cid]
             name, senc, sdata = self.scan.schemas[sid]
             try:
-                dec = DecoderFactory().decoder_for(enc, Schema(sid, name, senc, sdata))
+                dec = DecoderFactory().decoder_for(enc, Schema(id=sid, name=name, encoding=senc,
+                                                                 data=sdata))
             except Exception as e:  # noqa: BLE001 - a schema the ROS 2 parser refuses
                 raise LogReadError(f"cannot parse the schema of {topic} ({name}): "
                                    f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
