@@ -228,10 +228,17 @@ def _carry_back(C_t: np.ndarray, eps: np.ndarray, P: np.ndarray, t: float, R_t: 
     return C0, Jm @ Pb @ Jm.T
 
 
-def _encoder_theta(log: ImuLog, t: float) -> float:
-    """Table angle ``theta`` [rad] at ``t`` [s], interpolated from the (unwrapped) encoder."""
-    te = np.asarray(log.t_encoder, dtype=float)
+def _encoder_track(log: ImuLog) -> tuple[np.ndarray, np.ndarray]:
+    """Encoder stamps [s] from the first IMU sample and the unwrapped table angle [rad]."""
+    te = np.asarray(log.t_encoder, dtype=float) - float(log.t[0])
     th = np.unwrap(np.asarray(log.theta_encoder, dtype=float))
+    if not np.all(np.isfinite(te)) or not np.all(np.isfinite(th)):
+        raise ValueError("encoder channel contains non-finite samples")
+    return te, th
+
+
+def _encoder_theta(te: np.ndarray, th: np.ndarray, t: float) -> float:
+    """Table angle ``theta`` [rad] at ``t`` [s], interpolated from the unwrapped encoder."""
     if t < te[0] - 1.0 or t > te[-1] + 1.0:
         raise ValueError(f"encoder does not cover t = {t:.3f} s (spans {te[0]:.3f}..{te[-1]:.3f} s)")
     return float(np.interp(t, te, th))
@@ -339,12 +346,14 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
     out = _filter_pass(ii, C0, P0, Qc, Rm, w_ie, g, rec_every, dp0)
 
     use_enc = log.has_encoder
+    if use_enc:
+        te, th = _encoder_track(log)
 
     def attitude(jr: int, C_t: np.ndarray, eps: np.ndarray, P: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
         k = ii.k_end[jr]
         if use_enc:
-            C_ref = C_t @ Rz(_encoder_theta(log, float(log.t[k]) - float(log.t[0]))).T
+            C_ref = C_t @ Rz(_encoder_theta(te, th, float(t[k]))).T
             P_ref = P[PHI, PHI]
         else:
             C_ref, P_ref = _carry_back(C_t, eps, P, float(t[k]), inc.R[k], ii.Mc[jr], w_ie)
