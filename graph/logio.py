@@ -23,6 +23,7 @@ strings). See conventions.md "Logs".
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import os
@@ -1103,8 +1104,11 @@ class _Decoder:
             topic, sid, enc, _ = self.scan.channels[self.cid]
             name, senc, sdata = self.scan.schemas[sid]
             try:
-                dec = DecoderFactory().decoder_for(enc, Schema(id=sid, name=name, encoding=senc,
-                                                                 data=sdata))
+                # the vendored rosidl parser prints its complaints; keep them off the console
+                with contextlib.redirect_stdout(io.StringIO()), \
+                        contextlib.redirect_stderr(io.StringIO()):
+                    dec = DecoderFactory().decoder_for(enc, Schema(id=sid, name=name, encoding=senc,
+                                                                     data=sdata))
             except Exception as e:  # noqa: BLE001 - a schema the ROS 2 parser refuses
                 raise LogReadError(f"cannot parse the schema of {topic} ({name}): "
                                    f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"

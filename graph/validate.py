@@ -1,0 +1,453 @@
+"""Log validation: repair what is safe to repair, refuse what would give a silently wrong heading.
+
+The estimators assume (conventions.md) strictly increasing stamps ``t_k``, sample ``k`` the mean
+over ``(t_{k-1}, t_k]``, SI units, finite values. :func:`check_log` enforces that, in this order:
+
+1. **Non-finite stamps / samples** are dropped; more than ``MAX_BAD_FRACTION`` (1 %) refuses.
+2. **Stamps**: exact repeats are dropped (first kept); a *small reordering* (fewer than 1 % of
+   the steps go backwards and none by more than ``MAX_REORDER_SAMPLES`` = 10 periods) is sorted;
+   anything else refuses (concatenated or corrupt recordings).
+3. **Rate**: the median step gives the rate; a claimed rate (argument, ``site['rate_hz']`` or the
+   Kalibr key ``site['imu']['update_rate']``) that differs by more than ``RATE_TOL_REFUSE``
+   (5 %) refuses, by more than ``RATE_TOL_WARN`` (0.5 %) warns.
+4. **Gaps**: a step longer than ``GAP_FACTOR`` (1.5) periods is a dropout of
+   ``round(dt / T) - 1`` samples. Up to ``MAX_BRIDGE_SAMPLES`` (5) missing samples are bridged:
+   the stamps are kept as they are, so the next sample still means the mean over the (longer)
+   interval since the previous one. Longer gaps are reported; :func:`find_gaps` lists them as
+   ``(t_start, t_end)`` and :func:`split_at_gaps` cuts the log into gap-free segments.
+5. **Stuck / saturated channels**: identical consecutive values for more than
+   ``STUCK_S`` (1 s) warn; a channel constant over the whole log while another axis of the same
+   triad varies refuses (dead axis). A channel pinned at its extreme value (at least 3
+   consecutive samples exactly at ``max |x|``, that level more than 5 robust sigmas from the
+   median) is saturated: warn, refuse above 1 % of samples.
+6. **Units**: the median ``|f|`` must be near g: ``|f| in [0.8, 1.2]`` means g units,
+   ``[800, 1200]`` milli-g, outside ``g (1 +- 0.1)`` refuses. The gyro mean over stationary
+   parts (no table motion), as a norm per stationary segment, compared with earth rate:
+   28-115 x ``OMEGA_IE`` (i.e. 57.3 x within a factor 2) or a 99th-percentile ``|w|`` above
+   10 rad/s means deg/s. With a turning encoder, ``w_z`` regressed on ``dtheta/dt`` must have slope
+   ~1: ~57 means gyro in deg/s, ~1/57 encoder in degrees, ~-1 a sign mismatch.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from factors.earth import OMEGA_IE, normal_gravity
+from factors.imu_log import ImuLog
+from factors.units import DEG, G0
+
+from .errors import NorthfinderError
+
+__all__ = ["check_log", "find_gaps", "split_at_gaps", "LogCheck", "inspect_log",
+           "claimed_rate_hz"]
+
+MAX_BAD_FRACTION = 0.01        #: NaN/Inf samples above this fraction refuse the log
+MAX_BACKWARDS_FRACTION = 0.01  #: backward steps above this fraction are not a "small reordering"
+MAX_REORDER_SAMPLES = 10       #: a backward step of more than this many periods refuses
+RATE_TOL_WARN = 0.005          #: relative rate mismatch that warns
+RATE_TOL_REFUSE = 0.05         #: relative rate mismatch that refuses
+GAP_FACTOR = 1.5               #: a step longer than this many periods is a gap
+MAX_BRIDGE_SAMPLES = 5         #: gaps of up to this many missing samples are bridged
+STUCK_S = 1.0                  #: identical consecutive values for longer than this warn [s]
+SAT_MIN_RUN = 3                #: consecutive samples at the extreme that mean saturation
+SAT_SIGMAS = 5.0               #: the extreme must be this many robust sigmas from the median
+G_UNITS_BAND = (0.8, 1.2)      #: median |f| in this band [m/s^2] means the accelerometer is in g
+MG_UNITS_BAND = (800.0, 1200.0)  #: ... and in this band, milli-g
+ACCEL_NORM_TOL = 0.10          #: |f| must be within this fraction of normal gravity
+STATIONARY_RATE = 1e-2         #: |w| or encoder rate below this is "not turning" [rad/s]
+MIN_STATIONARY_S = 0.5         #: stationary segments shorter than this are ignored [s]
+DEGPS_RATIO_BAND = (0.5 / DEG, 2.0 / DEG)  #: |mean w| / OMEGA_IE in this band means deg/s
+MAX_PLAUSIBLE_RATE = 10.0      #: a 99th-percentile |w| above this [rad/s] means deg/s
+
+_AXES = ("x", "y", "z")
+
+
+@dataclass
+class LogCheck:
+    """Result of :func:`inspect_log`: cleaned log, warnings and what was measured."""
+
+    log: ImuLog
+    warnings: list[str] = field(default_factory=list)
+    rate_hz: float = 0.0
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    bridged: int = 0
+    dropped_nonfinite: int = 0
+    dropped_repeats: int = 0
+    reordered: int = 0
+
+
+def claimed_rate_hz(log: ImuLog) -> float | None:
+    """The sample rate [Hz] claimed by the log's site metadata, if any."""
+    site = log.site or {}
+    for v in (site.get("rate_hz"), site.get("nominal_rate_hz"),
+              (site.get("imu") or {}).get("update_rate") if isinstance(site.get("imu"), dict)
+              else None,
+              (site.get("imu") or {}).get("rate_hz") if isinstance(site.get("imu"), dict)
+              else None):
+        if v is not None:
+            try:
+                r = float(v)
+            except (TypeError, ValueError):
+                continue
+            if math.isfinite(r) and r > 0:
+                return r
+    return None
+
+
+def _take(log: ImuLog, keep: np.ndarray) -> ImuLog:
+    return replace(log, t=log.t[keep], omega_ib_b=log.omega_ib_b[keep], f_ib_b=log.f_ib_b[keep])
+
+
+def _rebase(log: ImuLog) -> ImuLog:
+    """Shift the time origin so that ``t[0] == 0`` (``t0_ns`` and the encoder follow)."""
+    if log.n == 0 or log.t[0] == 0.0:
+        return log
+    s = float(log.t[0])
+    te = None if log.t_encoder is None else log.t_encoder - s
+    return replace(log, t=log.t - s, t_encoder=te, t0_ns=int(log.t0_ns + round(s * 1e9)))
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) indices of the True runs of a boolean array."""
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    d = np.diff(m)
+    return np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]
+
+
+def _period(log: ImuLog, nominal_rate_hz: float | None) -> float:
+    if nominal_rate_hz:
+        return 1.0 / nominal_rate_hz
+    dt = np.diff(log.t)
+    return float(np.median(dt)) if len(dt) else 0.0
+
+
+def find_gaps(log: ImuLog, *, nominal_rate_hz: float | None = None,
+              max_bridge: int = MAX_BRIDGE_SAMPLES) -> list[tuple[float, float]]:
+    """Dropouts longer than ``max_bridge`` missing samples.
+
+    Parameters
+    ----------
+    log : ImuLog
+        Log with increasing stamps.
+    nominal_rate_hz : float, optional
+        Sample rate [Hz]; default the median step.
+    max_bridge : int
+        Gaps of up to this many missing samples are not reported (they are bridged).
+
+    Returns
+    -------
+    list of (float, float)
+        ``(t_start, t_end)`` [s]: the stamps of the samples before and after each gap.
+    """
+    if log.n < 2:
+        return []
+    T = _period(log, nominal_rate_hz)
+    dt = np.diff(log.t)
+    missing = np.rint(dt / T).astype(np.int64) - 1
+    big = np.nonzero((dt > GAP_FACTOR * T) & (missing > max_bridge))[0]
+    return [(float(log.t[k]), float(log.t[k + 1])) for k in big]
+
+
+def split_at_gaps(log: ImuLog, gaps: list[tuple[float, float]] | None = None, *,
+                  nominal_rate_hz: float | None = None, min_duration_s: float = 0.0,
+                  rebase: bool = True) -> list[ImuLog]:
+    """Cut a log into gap-free segments.
+
+    Parameters
+    ----------
+    log : ImuLog
+        The log.
+    gaps : list of (float, float), optional
+        From :func:`find_gaps` (computed when not given).
+    nominal_rate_hz : float, optional
+        Sample rate [Hz] for :func:`find_gaps`.
+    min_duration_s : float
+        Segments shorter than this [s] are dropped.
+    rebase : bool
+        Shift each segment's time origin to its first sample (``t0_ns`` follows, so the
+        absolute time is kept).
+
+    Returns
+    -------
+    list of ImuLog
+        Segments in time order; the first sample after a gap starts a segment (as the first
+        sample of any log, it only marks the segment's start time).
+    """
+    if gaps is None:
+        gaps = find_gaps(log, nominal_rate_hz=nominal_rate_hz)
+    edges = [0]
+    for _t0, t1 in gaps:
+        k = int(np.searchsorted(log.t, t1, side="left"))
+        edges.append(k)
+    edges.append(log.n)
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b - a < 2:
+            continue
+        seg = replace(log.slice_time(float(log.t[a]), float(log.t[b - 1])),
+                      t=log.t[a:b], omega_ib_b=log.omega_ib_b[a:b], f_ib_b=log.f_ib_b[a:b])
+        if seg.duration_s < min_duration_s:
+            continue
+        out.append(_rebase(seg) if rebase else seg)
+    return out
+
+
+def check_log(log: ImuLog, *, nominal_rate_hz: float | None = None) -> tuple[ImuLog, list[str]]:
+    """Clean a log and list what was wrong with it (see the module docstring for the rules).
+
+    Parameters
+    ----------
+    log : ImuLog
+        As read by :func:`graph.logio.read_log`.
+    nominal_rate_hz : float, optional
+        The rate [Hz] the user says the IMU runs at; default the rate claimed in the site
+        metadata, else none (the median step is used).
+
+    Returns
+    -------
+    ImuLog
+        Finite, strictly increasing stamps starting at 0.
+    list of str
+        Human-readable warnings (empty for a clean log).
+
+    Raises
+    ------
+    NorthfinderError
+        For what cannot be repaired: too many NaN/Inf, scrambled stamps, wrong units, a rate
+        inconsistent with the claimed one, dead or heavily saturated channels, too few samples.
+    """
+    c = inspect_log(log, nominal_rate_hz=nominal_rate_hz)
+    return c.log, c.warnings
+
+
+def inspect_log(log: ImuLog, *, nominal_rate_hz: float | None = None) -> LogCheck:
+    """:func:`check_log` with the measured rate, gaps and counts (used by ``northfinder info``)."""
+    if nominal_rate_hz is not None and not (math.isfinite(nominal_rate_hz) and nominal_rate_hz > 0):
+        raise ValueError(f"nominal_rate_hz must be a positive number, got {nominal_rate_hz}")
+    warn: list[str] = []
+    n0 = log.n
+    if n0 < 2:
+        raise NorthfinderError(f"log has {n0} IMU sample(s); at least 2 are needed")
+    res = LogCheck(log=log)
+
+    # 1. non-finite stamps and samples
+    bad = ~np.isfinite(log.t) | ~np.all(np.isfinite(log.omega_ib_b), axis=1) \
+        | ~np.all(np.isfinite(log.f_ib_b), axis=1)
+    nbad = int(bad.sum())
+    if nbad:
+        frac = nbad / n0
+        if frac > MAX_BAD_FRACTION:
+            raise NorthfinderError(f"{nbad} of {n0} IMU samples ({100 * frac:.2g} %) are NaN/Inf; "
+                                   f"more than {100 * MAX_BAD_FRACTION:g} % is refused")
+        log = _take(log, ~bad)
+        warn.append(f"dropped {nbad} IMU sample(s) with NaN/Inf ({100 * frac:.2g} %)")
+        res.dropped_nonfinite = nbad
+    if log.t_encoder is not None:
+        eb = ~np.isfinite(log.t_encoder) | ~np.isfinite(log.theta_encoder)
+        if eb.any():
+            log = replace(log, t_encoder=log.t_encoder[~eb], theta_encoder=log.theta_encoder[~eb])
+            warn.append(f"dropped {int(eb.sum())} encoder sample(s) with NaN/Inf")
+
+    # 2. stamps: repeats and small reorderings
+    dt = np.diff(log.t)
+    back = dt < 0
+    if back.any():
+        nback = int(back.sum())
+        T_est = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 0.0
+        worst = float(-dt.min())
+        if nback > MAX_BACKWARDS_FRACTION * len(dt) or T_est == 0.0 \
+                or worst > MAX_REORDER_SAMPLES * T_est:
+            raise NorthfinderError(
+                f"IMU stamps go backwards {nback} time(s), by up to {worst:.6g} s: not a small "
+                "reordering (concatenated or corrupt recording?); fix the stamps")
+        order = np.argsort(log.t, kind="stable")
+        log = _take(log, order)
+        warn.append(f"sorted {nback} out-of-order IMU stamp(s) (each by <= {worst:.3g} s)")
+        res.reordered = nback
+    rep = np.concatenate([[False], np.diff(log.t) == 0])
+    if rep.any():
+        nrep = int(rep.sum())
+        log = _take(log, ~rep)
+        warn.append(f"dropped {nrep} IMU sample(s) with a repeated stamp")
+        res.dropped_repeats = nrep
+    if log.t_encoder is not None and len(log.t_encoder) > 1:
+        de = np.diff(log.t_encoder)
+        if np.any(de <= 0):
+            order = np.argsort(log.t_encoder, kind="stable")
+            te, th = log.t_encoder[order], log.theta_encoder[order]
+            keep = np.concatenate([[True], np.diff(te) > 0])
+            log = replace(log, t_encoder=te[keep], theta_encoder=th[keep])
+            warn.append(f"sorted the encoder stamps and dropped {int((~keep).sum())} repeat(s)")
+    if log.n < 2:
+        raise NorthfinderError("fewer than 2 usable IMU samples after cleaning")
+    log = _rebase(log)
+
+    # 3. rate
+    dt = np.diff(log.t)
+    T_med = float(np.median(dt))
+    rate = 1.0 / T_med
+    claimed = nominal_rate_hz if nominal_rate_hz is not None else claimed_rate_hz(log)
+    src = "given" if nominal_rate_hz is not None else "claimed in the metadata"
+    if claimed is not None:
+        rel = abs(rate - claimed) / claimed
+        if rel > RATE_TOL_REFUSE:
+            raise NorthfinderError(f"stamps say {rate:.6g} Hz but {claimed:.6g} Hz is {src}: "
+                                   "fix the rate or the stamps")
+        if rel > RATE_TOL_WARN:
+            warn.append(f"stamps say {rate:.6g} Hz, {claimed:.6g} Hz is {src} "
+                        f"({100 * rel:.2g} % apart); using the stamps")
+    res.rate_hz = rate
+    T = T_med
+    jitter = np.abs(dt - T) > 0.25 * T
+    gapmask = dt > GAP_FACTOR * T
+    nj = int(np.sum(jitter & ~gapmask))
+    if nj > 0.01 * len(dt):
+        warn.append(f"{nj} IMU steps ({100 * nj / len(dt):.2g} %) deviate by more than 25 % from "
+                    f"the {1e3 * T:.4g} ms period (jittery stamps)")
+
+    # 4. gaps
+    missing = np.rint(dt / T).astype(np.int64) - 1
+    small = gapmask & (missing <= MAX_BRIDGE_SAMPLES)
+    if small.any():
+        res.bridged = int(small.sum())
+        warn.append(f"bridged {res.bridged} short dropout(s) of <= {MAX_BRIDGE_SAMPLES} samples "
+                    f"({int(missing[small].sum())} samples missing; stamps kept, interval means "
+                    "still hold)")
+    res.gaps = find_gaps(log, nominal_rate_hz=rate)
+    if res.gaps:
+        lost = sum(b - a for a, b in res.gaps)
+        shown = ", ".join(f"({a:.3f}, {b:.3f})" for a, b in res.gaps[:5])
+        more = f" and {len(res.gaps) - 5} more" if len(res.gaps) > 5 else ""
+        warn.append(f"{len(res.gaps)} gap(s) longer than {MAX_BRIDGE_SAMPLES} samples, "
+                    f"{lost:.3g} s in total, at (t_start, t_end) s: {shown}{more}; "
+                    "use split_at_gaps to process the segments")
+
+    # 5. stuck and saturated channels
+    for name, arr in (("gyro", log.omega_ib_b), ("accelerometer", log.f_ib_b)):
+        const = [bool(np.all(arr[:, i] == arr[0, i])) for i in range(3)]
+        for i in range(3):
+            x = arr[:, i]
+            if const[i] and not all(const) and log.duration_s > STUCK_S:
+                raise NorthfinderError(
+                    f"{name} {_AXES[i]} is constant ({x[0]:.6g}) over the whole log while the "
+                    "other axes vary: dead or disconnected axis")
+            same = np.concatenate([[False], np.diff(x) == 0])
+            if same.any() and not all(const):
+                s, e = _runs(same)
+                dur = log.t[np.minimum(e, log.n - 1)] - log.t[s - 1]
+                longest = float(dur.max())
+                if longest > STUCK_S:
+                    warn.append(f"{name} {_AXES[i]} repeats the same value for {longest:.3g} s "
+                                f"({int(np.sum(dur > STUCK_S))} stretch(es) > {STUCK_S:g} s): "
+                                "stuck channel?")
+            sat = _saturation(x)
+            if sat:
+                frac = sat / log.n
+                msg = (f"{name} {_AXES[i]} is pinned at its extreme {np.max(np.abs(x)):.6g} in "
+                       f"{sat} sample(s) ({100 * frac:.2g} %): saturated")
+                if frac > MAX_BAD_FRACTION:
+                    raise NorthfinderError(msg + f"; more than {100 * MAX_BAD_FRACTION:g} % is refused")
+                warn.append(msg)
+
+    # 6. units
+    _check_units(log, warn)
+    res.log = log
+    res.warnings = warn
+    return res
+
+
+def _saturation(x: np.ndarray) -> int:
+    """Number of samples in runs of >= SAT_MIN_RUN exactly at max |x|, if that is an outlier."""
+    a = np.abs(x)
+    top = a.max()
+    if top == 0:
+        return 0
+    pinned = a == top
+    if pinned.sum() < SAT_MIN_RUN:
+        return 0
+    s, e = _runs(pinned)
+    long = (e - s) >= SAT_MIN_RUN
+    if not long.any():
+        return 0
+    med = np.median(x)
+    mad = 1.4826 * np.median(np.abs(x - med))
+    if mad == 0 or abs(top - abs(med)) < SAT_SIGMAS * mad:
+        return 0
+    return int(np.sum((e - s)[long]))
+
+
+def _stationary_mask(log: ImuLog) -> np.ndarray:
+    """IMU samples where the table is not turning (encoder rate, else raw |w|)."""
+    if log.has_encoder:
+        te, th = log.t_encoder, np.unwrap(log.theta_encoder)
+        rate = np.gradient(th, te) if len(te) > 2 else np.full(len(te), (th[1] - th[0]) /
+                                                              max(te[1] - te[0], 1e-12))
+        r = np.interp(log.t, te, np.abs(rate))
+        return r < STATIONARY_RATE
+    return np.linalg.norm(log.omega_ib_b, axis=1) < STATIONARY_RATE
+
+
+def _check_units(log: ImuLog, warn: list[str]) -> None:
+    fn = float(np.median(np.linalg.norm(log.f_ib_b, axis=1)))
+    try:
+        g = normal_gravity(log.latitude_rad, log.height_m) if "latitude_deg" in log.site else G0
+    except (ValueError, TypeError, KeyError):
+        g = G0
+    if G_UNITS_BAND[0] <= fn <= G_UNITS_BAND[1]:
+        raise NorthfinderError(f"accelerometer looks like it is in g, expected m/s^2 "
+                               f"(median |f| = {fn:.4g}); multiply by {G0} m/s^2")
+    if MG_UNITS_BAND[0] <= fn <= MG_UNITS_BAND[1]:
+        raise NorthfinderError(f"accelerometer looks like it is in milli-g, expected m/s^2 "
+                               f"(median |f| = {fn:.4g})")
+    if abs(fn - g) > ACCEL_NORM_TOL * g:
+        raise NorthfinderError(f"median accelerometer norm {fn:.4g} m/s^2 is not near gravity "
+                               f"({g:.4f} m/s^2): wrong units, scale or a moving base")
+
+    w = log.omega_ib_b
+    p99 = float(np.percentile(np.linalg.norm(w, axis=1), 99))
+    if p99 > MAX_PLAUSIBLE_RATE:
+        raise NorthfinderError(f"gyro looks like deg/s, expected rad/s (99th percentile |w| = "
+                               f"{p99:.4g}, implausible on a lab table in rad/s)")
+    # norm of the mean over each stationary stretch, against earth rate
+    stat = _stationary_mask(log)
+    s, e = _runs(stat)
+    T = float(np.median(np.diff(log.t)))
+    norms, weights = [], []
+    for a, b in zip(s, e):
+        if (b - a) * T >= MIN_STATIONARY_S:
+            norms.append(float(np.linalg.norm(w[a:b].mean(axis=0))))
+            weights.append(b - a)
+    if norms:
+        order = np.argsort(norms)
+        cw = np.cumsum(np.asarray(weights)[order])
+        m = norms[order[int(np.searchsorted(cw, cw[-1] / 2))]]
+        ratio = m / OMEGA_IE
+        if DEGPS_RATIO_BAND[0] <= ratio <= DEGPS_RATIO_BAND[1]:
+            raise NorthfinderError(f"gyro looks like deg/s, expected rad/s: the stationary mean "
+                                   f"|w| is {ratio:.3g} x earth rate (~57 x means deg/s)")
+        if ratio > DEGPS_RATIO_BAND[1]:
+            warn.append(f"stationary mean |w| is {ratio:.3g} x earth rate: a very large gyro bias "
+                        "or wrong units; north-finding will not work")
+    # gyro z against the encoder rate while turning
+    if log.has_encoder:
+        te, th = log.t_encoder, np.unwrap(log.theta_encoder)
+        if len(te) > 2:
+            rate = np.interp(log.t, te, np.gradient(th, te))
+            moving = np.abs(rate) > 10 * STATIONARY_RATE
+            if moving.sum() > 10:
+                x, y = rate[moving], w[moving, 2]
+                k = float(np.dot(x, y) / np.dot(x, x))
+                if 0.5 / DEG <= k <= 2.0 / DEG:
+                    raise NorthfinderError(f"gyro looks like deg/s: gyro z = {k:.3g} x the encoder "
+                                           "rate while turning")
+                if 0.5 * DEG <= k <= 2.0 * DEG:
+                    raise NorthfinderError(f"encoder looks like degrees, expected rad: gyro z = "
+                                           f"{k:.3g} x the encoder rate while turning")
+                if -1.2 <= k <= -0.8:
+                    warn.append("encoder angle turns opposite to gyro z (slope "
+                                f"{k:.3g}): theta must be right-handed about +z (conventions)")
+                elif not 0.8 <= k <= 1.2:
+                    warn.append(f"gyro z is {k:.3g} x the encoder rate while turning (expected 1)")
