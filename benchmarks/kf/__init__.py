@@ -7,7 +7,7 @@ Public API: :func:`run_kf`, :class:`KfResult`, :class:`KfConfig`, :class:`ArmSpe
 from .arms import ARM_NAMES, ArmSpec, parse_arms, parse_arms_mm
 from .coarse import coarse_align
 from .filter import KfConfig, run_kf
-from .result import JSON_KEYS, KfResult
+from .result import JSON_KEYS, OBSERVABLE_NAMES, KfResult
 
-__all__ = ["ARM_NAMES", "ArmSpec", "JSON_KEYS", "KfConfig", "KfResult", "coarse_align",
+__all__ = ["ARM_NAMES", "ArmSpec", "JSON_KEYS", "KfConfig", "KfResult", "OBSERVABLE_NAMES", "coarse_align",
            "parse_arms", "parse_arms_mm", "run_kf"]

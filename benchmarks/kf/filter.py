@@ -48,7 +48,7 @@ from .arms import ARM_NAMES, ArmSpec, angular_acceleration, arm_regressor, parse
 from .coarse import coarse_align
 from .mechanisation import (IntervalIntegrals, body_increments, interval_integrals,
                             interval_means)
-from .result import KfResult
+from .result import OBSERVABLE_NAMES, KfResult
 
 #: state slices
 PHI, DV, EPS, NAB, ARM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
@@ -402,8 +402,18 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
         obs[f"gyro_bias_{ax}"] = bool(sd[6 + i] < OBSERVABLE_RATIO * p0[6 + i])
     for i, name in enumerate(("r1", "r2", "outer_arm_x", "outer_arm_y")):
         obs[name] = bool(augment and p_sig[i] < OBSERVABLE_RATIO * arm_prior[i])
-    obs["outer_arm"] = obs["outer_arm_x"] and obs["outer_arm_y"]
+    obs["gyro_z_scale"] = False
+    obs = {k: obs[k] for k in OBSERVABLE_NAMES}
     method = "kf-aug" if augment else ("kf-none" if spec.is_zero else "kf-comp")
+    notes: list[str] = []
+    if method == "kf-none":
+        notes.append("accelerometer arms ignored: under varying table rate their r w^2 term "
+                     "biases the accelerometer-bias (and heading) estimates")
+    elif method == "kf-comp":
+        notes.append(f"accelerometers compensated with given arms ({spec.source}), "
+                     "not estimated")
+    if spec.gyro_z_scale != 0.0:
+        notes.append("z-gyro divided by (1 + gyro_z_scale) from the calibration")
     return KfResult(
         heading_deg=math.degrees(e[0]) % 360.0, heading_sigma_deg=math.degrees(se[0]),
         pitch_deg=math.degrees(e[1]), roll_deg=math.degrees(e[2]),
@@ -415,8 +425,9 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
         gyro_bias_radps=out.eps.copy(), gyro_bias_sigma_radps=sd[EPS].copy(),
         observable=obs, method=method, duration_s=duration, samples=int(ii.k_end[-1] + 1),
         runtime_s=time.perf_counter() - t_wall, series=series,
-        heading_frame="base" if use_enc else "imu_t0",
+        heading_of="base" if use_enc else "imu_t0",
         pitch_sigma_deg=math.degrees(se[1]), roll_sigma_deg=math.degrees(se[2]),
+        gyro_z_scale=float(spec.gyro_z_scale), gyro_z_scale_sigma=0.0, notes=tuple(notes),
     )
 
 
