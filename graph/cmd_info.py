@@ -1,0 +1,155 @@
+"""``northfinder info LOG``: what is in a log: topics, samples, duration, rate, gaps, site, truth.
+
+The means ``mean_gyro_radps`` and ``mean_accel_mps2`` are plain averages over all finite IMU
+samples (SI units); ``gaps`` are dropouts longer than the bridgeable 5 samples (see
+:mod:`graph.validate`), as ``[t_start, t_end]`` seconds from the first sample. The log is also run
+through :func:`graph.validate.inspect_log`; its findings are listed under ``warnings`` (a log
+the estimators would refuse is reported under ``problem``, and ``info`` still succeeds).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import NorthfinderError
+
+DEFAULT_IMU_TOPIC = "/imu/data_raw"
+DEFAULT_ENCODER_TOPIC = "/turntable/joint_states"
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``info`` sub-command."""
+    p = subparsers.add_parser(
+        "info", help="summarise a log: topics, samples, rate, gaps, site, truth",
+        description="Print what a ROS 2 MCAP IMU log holds; --json writes the same as JSON.")
+    p.add_argument("log", metavar="LOG", help="input .mcap file (not modified)")
+    p.add_argument("--json", metavar="OUT", help="also write the summary as JSON (atomically)")
+    p.add_argument("--imu-topic", default=DEFAULT_IMU_TOPIC, metavar="T",
+                   help=f"sensor_msgs/msg/Imu topic ({DEFAULT_IMU_TOPIC})")
+    p.add_argument("--encoder-topic", default=DEFAULT_ENCODER_TOPIC, metavar="T",
+                   help=f"sensor_msgs/msg/JointState topic ({DEFAULT_ENCODER_TOPIC})")
+    p.set_defaults(func=run)
+
+
+def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
+              encoder_topic: str = DEFAULT_ENCODER_TOPIC) -> dict[str, Any]:
+    """The ``info`` dictionary of a log (JSON-ready: lists, floats, strings).
+
+    Raises
+    ------
+    graph.logio.LogReadError
+        When the file is not a readable IMU log.
+    """
+    from .logio import LogWarning, log_from_scan, scan_log
+    from .validate import find_gaps, inspect_log
+
+    p = Path(path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LogWarning)
+        scan = scan_log(p)
+        log = log_from_scan(scan, imu_topic, encoder_topic)
+    read_warnings = [str(w.message) for w in caught if issubclass(w.category, LogWarning)]
+
+    finite = np.all(np.isfinite(log.omega_ib_b), axis=1) & np.all(np.isfinite(log.f_ib_b), axis=1)
+    mean_w = log.omega_ib_b[finite].mean(axis=0) if finite.any() else np.full(3, np.nan)
+    mean_f = log.f_ib_b[finite].mean(axis=0) if finite.any() else np.full(3, np.nan)
+    problem = None
+    check_warnings: list[str] = []
+    try:
+        chk = inspect_log(log)
+        gaps, rate, bridged = chk.gaps, chk.rate_hz, chk.bridged
+        check_warnings = chk.warnings
+    except NorthfinderError as e:
+        problem = str(e)
+        ordered = np.all(np.diff(log.t) > 0)
+        gaps = find_gaps(log) if ordered else []
+        rate, bridged = log.rate_hz, 0
+    out: dict[str, Any] = {
+        "file": str(p),
+        "size_bytes": p.stat().st_size,
+        "profile": scan.profile,
+        "topics": [{"topic": t.topic, "type": t.type, "count": t.count} for t in scan.topics],
+        "imu_topic": imu_topic,
+        "encoder_topic": encoder_topic if log.t_encoder is not None else None,
+        "samples": log.n,
+        "encoder_samples": 0 if log.t_encoder is None else int(len(log.t_encoder)),
+        "duration_s": log.duration_s,
+        "rate_hz": float(rate),
+        "interval_mean": log.interval_mean,
+        "t0_ns": int(log.t0_ns),
+        "gaps": [[float(a), float(b)] for a, b in gaps],
+        "bridged_dropouts": int(bridged),
+        "site": log.site,
+        "mean_gyro_radps": [float(x) for x in mean_w],
+        "mean_accel_mps2": [float(x) for x in mean_f],
+        "warnings": read_warnings + check_warnings,
+    }
+    if log.truth is not None:
+        out["truth"] = log.truth
+    if problem is not None:
+        out["problem"] = problem
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.10g}"
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, sort_keys=True, default=str)
+    return str(v)
+
+
+def render(info: dict[str, Any]) -> str:
+    """Human-readable text of a :func:`summarize` dictionary."""
+    lines = [f"file             {info['file']} ({info['size_bytes'] / 1e6:.3g} MB, "
+             f"profile {info['profile'] or '-'})"]
+    w = max((len(t["topic"]) for t in info["topics"]), default=0)
+    wt = max((len(t["type"]) for t in info["topics"]), default=0)
+    for i, t in enumerate(info["topics"]):
+        head = "topics" if i == 0 else ""
+        lines.append(f"{head:16s} {t['topic']:{w}s}  {t['type']:{wt}s}  {t['count']}")
+    lines += [
+        f"samples          {info['samples']} (encoder {info['encoder_samples']})",
+        f"duration_s       {info['duration_s']:.6g}",
+        f"rate_hz          {info['rate_hz']:.6g}",
+        f"interval_mean    {info['interval_mean']}",
+    ]
+    gaps = info["gaps"]
+    lines.append("gaps             " + ("none" if not gaps else
+                                        f"{len(gaps)}: " + ", ".join(
+                                            f"[{a:.3f}, {b:.3f}]" for a, b in gaps[:10])
+                                        + (" ..." if len(gaps) > 10 else "")))
+    if info["bridged_dropouts"]:
+        lines.append(f"bridged          {info['bridged_dropouts']} short dropout(s)")
+    site = info["site"] or {}
+    lines.append("site             " + (", ".join(f"{k}={_fmt(v)}" for k, v in site.items())
+                                       or "(none)"))
+    if "truth" in info:
+        lines.append("truth            " + ", ".join(f"{k}={_fmt(v)}"
+                                                      for k, v in info["truth"].items()))
+    lines.append("mean_gyro_radps  " + "  ".join(f"{x:+.6e}" for x in info["mean_gyro_radps"]))
+    lines.append("mean_accel_mps2  " + "  ".join(f"{x:+.6f}" for x in info["mean_accel_mps2"]))
+    for i, msg in enumerate(info["warnings"]):
+        lines.append(f"{'warnings' if i == 0 else '':16s} {msg}")
+    if "problem" in info:
+        lines.append(f"problem          {info['problem']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the summary (and write --json); returns the exit code."""
+    from .atomic import write_json
+
+    info = summarize(args.log, args.imu_topic, args.encoder_topic)
+    print(render(info))
+    if args.json:
+        out = Path(args.json)
+        if out.resolve() == Path(args.log).resolve():
+            raise NorthfinderError("--json would overwrite the input log")
+        write_json(out, info)
+    return 0
