@@ -19,7 +19,8 @@ over ``(t_{k-1}, t_k]``, SI units, finite values. :func:`check_log` enforces tha
    ``STUCK_S`` (1 s) warn; a channel constant over the whole log while another axis of the same
    triad varies refuses (dead axis). A channel pinned at its extreme value (at least 3
    consecutive samples exactly at ``max |x|``, that level more than 5 robust sigmas from the
-   median) is saturated: warn, refuse above 1 % of samples.
+   median) is saturated: warn, refuse above 1 % of samples. Logs whose site IMU model is
+   ``ideal`` (error-free simulation) are exempt from the repeated-value and dead-axis rules.
 6. **Units**: the median ``|f|`` must be near g: ``|f| in [0.8, 1.2]`` means g units,
    ``[800, 1200]`` milli-g, outside ``g (1 +- 0.1)`` refuses. The gyro mean over stationary
    parts (no table motion), as a norm per stationary segment, compared with earth rate:
@@ -325,17 +326,19 @@ def inspect_log(log: ImuLog, *, nominal_rate_hz: float | None = None) -> LogChec
                     f"{lost:.3g} s in total, at (t_start, t_end) s: {shown}{more}; "
                     "use split_at_gaps to process the segments")
 
-    # 5. stuck and saturated channels
+    # 5. stuck and saturated channels (an error-free simulation legitimately repeats values)
+    imu_meta = (log.site or {}).get("imu")
+    error_free = isinstance(imu_meta, dict) and str(imu_meta.get("model", "")).lower() == "ideal"
     for name, arr in (("gyro", log.omega_ib_b), ("accelerometer", log.f_ib_b)):
         const = [bool(np.all(arr[:, i] == arr[0, i])) for i in range(3)]
         for i in range(3):
             x = arr[:, i]
-            if const[i] and not all(const) and log.duration_s > STUCK_S:
+            if const[i] and not all(const) and log.duration_s > STUCK_S and not error_free:
                 raise NorthfinderError(
                     f"{name} {_AXES[i]} is constant ({x[0]:.6g}) over the whole log while the "
                     "other axes vary: dead or disconnected axis")
             same = np.concatenate([[False], np.diff(x) == 0])
-            if same.any() and not all(const):
+            if same.any() and not all(const) and not error_free:
                 s, e = _runs(same)
                 dur = log.t[np.minimum(e, log.n - 1)] - log.t[s - 1]
                 longest = float(dur.max())

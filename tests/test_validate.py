@@ -143,6 +143,18 @@ def test_stuck_channel_warns_and_dead_axis_refused():
         check_log(replace(log, f_ib_b=f))
 
 
+def test_error_free_simulation_not_flagged_stuck():
+    """A noise-free log (site IMU model 'ideal') turning at constant rate gets no stuck warning."""
+    log = make_log(10.0, rate_deg_s=30.0, arw_dpsh=0.0, vrw_ugpshz=0.0)
+    w = log.omega_ib_b.copy()
+    w[:100, 2] *= np.linspace(0.0, 1.0, 100)   # a ramp, then exactly constant rate, as an
+    w[100:, 2] = w[100, 2]                     # error-free simulator gives
+    noisy_site = replace(log, omega_ib_b=w)
+    assert any("stuck" in x for x in check_log(noisy_site)[1])
+    ideal = replace(noisy_site, site={"latitude_deg": LAT_DEG, "imu": {"model": "ideal"}})
+    assert not any("stuck" in x for x in check_log(ideal)[1])
+
+
 def test_saturated_gyro_warns_or_refuses():
     """A gyro pinned at its range limit warns for a few samples and refuses above 1 %."""
     log = make_log(10.0, rate_deg_s=20.0)
