@@ -151,7 +151,7 @@ class Scenario:
     # ----------------------------------------------------------------------------------------
     @classmethod
     def with_arms(cls, latitude_rad: float, height_m: float, heading_rad: float,
-                  pitch_rad: float, roll_rad: float, profile: Profile, imu: ImuErrors, *,
+                  pitch_rad: float, roll_rad: float, profile: Profile, imu: ImuErrors,
                   r1_m: float, r2_m: float, outer_arm_m: tuple[float, float] = (0.0, 0.0),
                   z_offsets_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
                   **kw: Any) -> "Scenario":
