@@ -1,0 +1,60 @@
+"""KF baseline covariance consistency: seeded Monte Carlo of normalised errors (slow)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from benchmarks.kf import run_kf
+from factors.imu_noise import NAVGRADE
+from factors.units import DEG
+from sim.imu_model import ImuErrors
+from sim.profiles import reciprocate
+from sim.scenario import Scenario
+from sim.simulator import simulate
+
+RUNS = 24
+DURATION_S = 120.0
+
+
+def _normalised_errors(augment: bool) -> np.ndarray:
+    """(RUNS, 8) errors / sigma: heading, accel bias xyz, gyro bias xyz, r1 (aug) or 0."""
+    rng = np.random.default_rng(20261214)
+    rows = []
+    for i in range(RUNS):
+        heading = float(rng.uniform(0.0, 360.0))
+        sc = Scenario.with_arms(45.0 * DEG, 80.0, heading * DEG, 0.2 * DEG, -0.1 * DEG,
+                                reciprocate(2 * math.pi / 13.0, 1.0, DURATION_S),
+                                ImuErrors.preset("navgrade", 500 + i), r1_m=0.03, r2_m=0.02,
+                                outer_arm_m=(0.01, -0.008), seed=500 + i)
+        log = simulate(sc)
+        tr = log.truth
+        arms = "none" if augment else (0.03, 0.02, 0.01, -0.008)
+        res = run_kf(log, NAVGRADE, arms, augment=augment)
+        herr = (res.heading_deg - tr["heading_deg"] + 180.0) % 360.0 - 180.0
+        z = [herr / res.heading_sigma_deg]
+        z += list((res.accel_bias_mps2 - tr["accel_bias_mps2"]) / res.accel_bias_sigma_mps2)
+        z += list((res.gyro_bias_radps - tr["gyro_bias_radps"]) / res.gyro_bias_sigma_radps)
+        z.append((res.r1_m - tr["r1_m"]) / res.r1_sigma_m if augment else 0.0)
+        rows.append(z)
+    return np.array(rows)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("augment", [False, True], ids=["comp", "aug"])
+def test_normalised_errors_have_zero_mean_and_unit_spread(augment):
+    """Over 24 seeded runs (random heading, 3 cm arms + outer arm) the normalised heading, bias
+    and (augmented) r1 errors have |mean| < 3.3/sqrt(n) and an RMS inside the 99.9 % chi-square
+    band: the filter's covariance is consistent with its errors."""
+    Z = _normalised_errors(augment)
+    names = ["heading", "ba_x", "ba_y", "ba_z", "bg_x", "bg_y", "bg_z", "r1"]
+    lo = math.sqrt(chi2.ppf(0.0005, RUNS) / RUNS)
+    hi = math.sqrt(chi2.ppf(0.9995, RUNS) / RUNS)
+    cols = range(8) if augment else range(7)
+    for c in cols:
+        z = Z[:, c]
+        rms = float(np.sqrt(np.mean(z**2)))
+        assert abs(z.mean()) < 3.3 / math.sqrt(RUNS), (names[c], z.mean())
+        assert lo < rms < hi, (names[c], rms, lo, hi)
