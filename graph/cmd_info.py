@@ -51,8 +51,8 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
     p = Path(path)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogWarning)
-        scan = scan_log(p)
-        log = log_from_scan(scan, imu_topic, encoder_topic)
+        scan = scan_log(p, imu_topic, encoder_topic)
+        log = log_from_scan(scan)
     read_warnings = [str(w.message) for w in caught if issubclass(w.category, LogWarning)]
 
     finite = np.all(np.isfinite(log.omega_ib_b), axis=1) & np.all(np.isfinite(log.f_ib_b), axis=1)

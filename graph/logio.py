@@ -768,14 +768,19 @@ class _Piece:
 
 @dataclass
 class LogScan:
-    """Everything readable in an MCAP file, messages still undecoded."""
+    """What an MCAP file holds: schemas, channels, metadata, message counts, damage, and the
+    decoded messages of the wanted topics (decoded chunk by chunk, so memory stays bounded)."""
 
     path: str
+    #: topic -> (kind "imu" | "joint", accepted schema names, joint name) to decode
+    wanted: dict[str, tuple[str, set[str], str | None]] = field(default_factory=dict)
     profile: str = ""
     schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)
     channels: dict[int, tuple[str, int, str, dict[str, str]]] = field(default_factory=dict)
     metadata: dict[str, dict[str, Any]] = field(default_factory=dict)
-    pieces: dict[int, list[_Piece]] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    decoders: dict[int, Any] = field(default_factory=dict)
+    orphans: dict[int, list[_Piece]] = field(default_factory=dict)
     lost_chunks: int = 0
     lost_ns: int = 0
     truncated: bool = False
@@ -784,7 +789,38 @@ class LogScan:
 
     def count(self, channel_id: int) -> int:
         """Readable message records on a channel."""
-        return int(sum(len(p.rec_off) for p in self.pieces.get(channel_id, [])))
+        return int(self.counts.get(channel_id, 0))
+
+    def add_piece(self, cid: int, piece: _Piece) -> None:
+        """Count a channel's records in one buffer and decode them now if the topic is wanted."""
+        self.counts[cid] = self.counts.get(cid, 0) + len(piece.rec_off)
+        if cid not in self.channels:            # channel record not seen (yet): keep the bytes
+            self.orphans.setdefault(cid, []).append(piece)
+            return
+        dec = self._decoder(cid)
+        if dec is not None:
+            dec.feed(piece)
+
+    def _decoder(self, cid: int) -> Any:
+        if cid in self.decoders:
+            return self.decoders[cid]
+        topic, sid = self.channels[cid][:2]
+        dec = None
+        if topic in self.wanted:
+            kind, types, joint = self.wanted[topic]
+            if self.schemas.get(sid, ("",))[0] in types:
+                dec = _Decoder(self, cid, kind, joint)
+        self.decoders[cid] = dec
+        return dec
+
+    def finish(self) -> None:
+        """Decode pieces whose channel record came late."""
+        for cid, pieces in self.orphans.items():
+            if cid in self.channels:
+                dec = self._decoder(cid)
+                for piece in pieces if dec is not None else []:
+                    dec.feed(piece)
+        self.orphans = {}
 
     @property
     def topics(self) -> list[TopicInfo]:
@@ -834,41 +870,76 @@ def _walk(buf: bytes, scan: LogScan, on_other: Any = None) -> dict[int, list[tup
 
 
 def _index_pieces(buf: bytes, index: dict[int, np.ndarray]) -> dict[int, tuple[np.ndarray, np.ndarray]] | None:
-    """Validate a chunk's message indexes; None unless they cover every byte of the chunk."""
+    """Validate a chunk's message indexes; None unless their records tile the whole chunk."""
     u8 = np.frombuffer(buf, np.uint8)
     n = len(buf)
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    covered = 0
     for cid, ent in index.items():
-        off = ent[:, 1]
-        if len(off) == 0:
+        if len(ent) == 0:
             continue
+        off = ent[:, 1]
         if off.max() > n - _MSG_PREFIX:
             return None
         off = off.astype(np.int64)
         if np.any(u8[off] != OP_MESSAGE):
             return None
-        ln = np.zeros(len(off), np.uint64)
-        lv = ln.view(np.uint8).reshape(-1, 8)
-        lv[:] = u8[off[:, None] + np.arange(1, 9)]
+        ln = _rows(buf, off + 1, np.dtype("<u8"))
         if np.any(ln < 22) or np.any(ln > n):
             return None
         ln = ln.astype(np.int64)
-        if np.any(off + 9 + ln > n):
+        if np.any(_rows(buf, off + 9, np.dtype("<u2")) != cid):
             return None
-        ch = u8[off + 9].astype(np.int64) | (u8[off + 10].astype(np.int64) << 8)
-        if np.any(ch != cid):
-            return None
-        covered += int(np.sum(ln + 9))
         out[cid] = (off, ln)
-    if covered != n:
+    if not out:
+        return None
+    # the message records must follow each other exactly from byte 0 to the end of the chunk
+    allo = np.concatenate([o for o, _ in out.values()])
+    alle = np.concatenate([o + 9 + ln for o, ln in out.values()])
+    order = np.argsort(allo, kind="stable")
+    allo, alle = allo[order], alle[order]
+    if allo[0] != 0 or alle[-1] != n or np.any(allo[1:] != alle[:-1]):
         return None   # other records (schemas, channels) or a bad index: walk the chunk
     return out
 
 
-def scan_log(path: str | os.PathLike[str], *, decode_chunks: bool = True,
-             progress: bool = False) -> LogScan:
-    """Read every record of an MCAP file that can be read.
+def _rows(buf: bytes, starts: np.ndarray, dt: np.dtype) -> np.ndarray:
+    """Elements of dtype ``dt`` at byte offsets ``starts`` of ``buf``, shape (K,).
+
+    A zero-copy strided view when the offsets are evenly spaced (as the records of one
+    channel in a northfinder chunk are), else a gathered copy. The caller guarantees that
+    every ``starts[k] + dt.itemsize <= len(buf)``.
+    """
+    k = len(starts)
+    size = dt.itemsize
+    if k == 0:
+        return np.zeros(0, dt)
+    if k == 1:
+        return np.ndarray((1,), dt, buffer=buf, offset=int(starts[0]))
+    d = np.diff(starts)
+    step = int(d[0])
+    if step >= size and np.all(d == step):
+        return np.ndarray((k,), dt, buffer=buf, offset=int(starts[0]), strides=(step,))
+    u8 = np.frombuffer(buf, np.uint8)
+    return u8[starts[:, None] + np.arange(size)].view(dt).reshape(k)
+
+
+def scan_log(path: str | os.PathLike[str], imu_topic: str | None = None,
+             encoder_topic: str | None = None, *, joint_name: str | None = None,
+             decode_chunks: bool = True, progress: bool = False) -> LogScan:
+    """Read every record of an MCAP file that can be read, decoding the given topics.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (never modified).
+    imu_topic, encoder_topic : str, optional
+        Topics to decode (Imu and JointState); other topics are only counted.
+    joint_name : str, optional
+        JointState joint to take (default ``"table"``, else the first).
+    decode_chunks : bool
+        False skips chunk contents entirely (metadata only; counts stay 0).
+    progress : bool
+        Show a progress bar.
 
     Damage is tolerated: a bad chunk (CRC, size, decompression) is skipped and counted; a file
     cut short keeps what precedes the cut (the complete messages of a truncated chunk
@@ -894,8 +965,13 @@ def scan_log(path: str | os.PathLike[str], *, decode_chunks: bool = True,
     if not data.startswith(MAGIC):
         raise LogReadError(f"{p} is not an MCAP file (bad magic bytes)")
     scan = LogScan(path=str(p))
+    if imu_topic is not None:
+        scan.wanted[imu_topic] = ("imu", _IMU_TYPES, None)
+    if encoder_topic is not None and encoder_topic != imu_topic:
+        scan.wanted[encoder_topic] = ("joint", _JOINT_STATE_TYPES, joint_name)
     try:
         _scan_records(data, scan, decode_chunks, progress)
+        scan.finish()
     except RecursionError:  # pragma: no cover - defensive
         raise LogReadError(f"{p}: corrupt MCAP file") from None
     if scan.lost_chunks or scan.truncated:
@@ -935,7 +1011,7 @@ def _scan_records(data: bytes, scan: LogScan, decode_chunks: bool, progress: boo
                                                                            np.int64))
                    for cid, v in walked.items()}
         for cid, (off, ln) in got.items():
-            scan.pieces.setdefault(cid, []).append(_Piece(buf, off, ln))
+            scan.add_piece(cid, _Piece(buf, off, ln))
         if ch["partial"] and ch["t_hi"] is not None:
             last = 0
             for off, _ in got.values():
@@ -1011,7 +1087,7 @@ def _scan_records(data: bytes, scan: LogScan, decode_chunks: bool, progress: boo
         arr = np.array(top_msgs, np.int64)
         for cid in np.unique(arr[:, 0]):
             m = arr[:, 0] == cid
-            scan.pieces.setdefault(int(cid), []).append(_Piece(data, arr[m, 1], arr[m, 2]))
+            scan.add_piece(int(cid), _Piece(data, arr[m, 1], arr[m, 2]))
 
 
 def _read_chunk(data: bytes, body: int, end: int, scan: LogScan,
@@ -1075,19 +1151,6 @@ def _parse_small(op: int, b: _Buf, scan: LogScan) -> None:
 
 # ---- decoding --------------------------------------------------------------------------------
 
-def _gather(buf: bytes, starts: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Bytes ``buf[starts[k] + cols]`` as a (K, len(cols)) uint8 matrix (strided when regular)."""
-    u8 = np.frombuffer(buf, np.uint8)
-    k = len(starts)
-    if k > 1:
-        d = np.diff(starts)
-        if d[0] > 0 and np.all(d == d[0]) and starts[0] + (k - 1) * d[0] + cols.max() < len(u8):
-            view = np.lib.stride_tricks.as_strided(u8[starts[0]:], shape=(k, int(cols.max()) + 1),
-                                                   strides=(int(d[0]), 1), writeable=False)
-            return view[:, cols]
-    return u8[starts[:, None] + cols[None, :]]
-
-
 class _Decoder:
     """Decode one channel's messages: fixed-layout numpy path, standard decoder for the rest."""
 
@@ -1095,6 +1158,8 @@ class _Decoder:
         self.scan, self.cid, self.kind = scan, cid, kind
         self.joint_name = joint_name
         self.skipped = 0
+        self.width = 6 if kind == "imu" else 1
+        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._std: Any = None
 
     def _standard(self) -> Any:
@@ -1119,16 +1184,15 @@ class _Decoder:
             self._std = dec
         return self._std
 
+    def feed(self, piece: _Piece) -> None:
+        """Decode one buffer's records of this channel and keep the compact result."""
+        self._parts.append(self._decode_piece(piece, self.width))
+
     def decode(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Returns (log_ns, stamp_ns, values) ordered as in the file; values (K, 6) or (K,)."""
-        logs, stamps, vals = [], [], []
-        width = 6 if self.kind == "imu" else 1
-        for piece in self.scan.pieces.get(self.cid, []):
-            lt, st, v = self._decode_piece(piece, width)
-            logs.append(lt), stamps.append(st), vals.append(v)
-        if not logs:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, width))
-        return np.concatenate(logs), np.concatenate(stamps), np.concatenate(vals)
+        """Returns (log_ns, stamp_ns, values) ordered as in the file; values (K, 6) or (K, 1)."""
+        if not self._parts:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, self.width))
+        return tuple(np.concatenate([p[i] for p in self._parts]) for i in range(3))  # type: ignore
 
     def _layout(self, payload: bytes) -> tuple[np.dtype, list[str]] | None:
         """Fixed layout of a (little-endian CDR) payload, or None."""
@@ -1182,12 +1246,51 @@ class _Decoder:
             i = 0
         return i if i < n_pos else None
 
+    def _fast(self, buf: bytes, payload0: bytes, lay: tuple[np.dtype, list[str]],
+              data_start: np.ndarray, data_len: np.ndarray, stamp: np.ndarray,
+              vals: np.ndarray, done: np.ndarray) -> None:
+        """Decode, in bulk, every message with the first message's fixed layout."""
+        dt, checks = lay
+        ref = np.frombuffer(payload0, dt, 1)[0]
+        cand = np.nonzero(data_len == dt.itemsize)[0]
+        if not len(cand):
+            return
+        fields = ["sec", "nanosec"] + checks
+        ji = 0
+        if self.kind == "imu":
+            fields += ["angular_velocity", "linear_acceleration"]
+        else:
+            names = [ref[f"name{i}"].tobytes().rstrip(b"\0").decode("utf-8", "replace")
+                     for i in range(int(ref["n_name"]))]
+            ji = self._joint_index(names, int(ref["n_position"]))
+            if ji is None:
+                return
+            fields.append("position")
+        sub = np.dtype({"names": ["encap_id"] + fields,
+                        "formats": [">u2"] + [dt.fields[f][0] for f in fields],
+                        "offsets": [0] + [dt.fields[f][1] for f in fields],
+                        "itemsize": dt.itemsize})
+        rec = _rows(buf, data_start[cand], sub)
+        good = rec["encap_id"] == 1                  # CDR little-endian
+        for f in checks:
+            good &= rec[f] == ref[f]
+        if not good.all():
+            rows, rec = cand[good], rec[good]
+        else:
+            rows = cand
+        stamp[rows] = rec["sec"].astype(np.int64) * NS_PER_S + rec["nanosec"]
+        if self.kind == "imu":
+            vals[rows, :3] = rec["angular_velocity"]
+            vals[rows, 3:] = rec["linear_acceleration"]
+        else:
+            vals[rows, 0] = rec["position"][:, ji]
+        done[rows] = True
+
     def _decode_piece(self, piece: _Piece, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         buf, off, ln = piece.buf, piece.rec_off, piece.rec_len
         k = len(off)
         u8 = np.frombuffer(buf, np.uint8)
-        head = _gather(buf, off, np.arange(15, 23))
-        log_ns = head.copy().view("<u8").ravel().astype(np.int64)
+        log_ns = _rows(buf, off + 15, np.dtype("<u8")).astype(np.int64)
         data_start = off + _MSG_PREFIX
         data_len = ln - 22
         stamp = np.zeros(k, np.int64)
@@ -1200,46 +1303,7 @@ class _Decoder:
             payload0 = bytes(u8[s0:s0 + int(data_len[first])])
             lay = self._layout(payload0)
             if lay is not None:
-                dt, checks = lay
-                ref = np.frombuffer(payload0, dt, 1)[0]
-                cand = np.nonzero(data_len == dt.itemsize)[0]
-                if len(cand):
-                    fields = ["encap", "sec", "nanosec"] + checks
-                    if self.kind == "imu":
-                        fields += ["angular_velocity", "linear_acceleration"]
-                        ji = 0
-                    else:
-                        names = [ref[f"name{i}"].tobytes().rstrip(b"\0").decode("utf-8", "replace")
-                                 for i in range(int(ref["n_name"]))]
-                        ji = self._joint_index(names, int(ref["n_position"]))
-                        if ji is not None:
-                            fields.append("position")
-                    if self.kind == "imu" or ji is not None:
-                        cols = np.concatenate([np.arange(dt.fields[f][1],
-                                                         dt.fields[f][1] + dt.fields[f][0].itemsize)
-                                               for f in fields])
-                        # pack the needed columns, then read them through a compact dtype
-                        g = np.ascontiguousarray(_gather(buf, data_start[cand], cols))
-                        pos, offs = 0, []
-                        for f in fields:
-                            offs.append(pos)
-                            pos += dt.fields[f][0].itemsize
-                        compact = np.dtype({"names": fields, "formats": [dt.fields[f][0] for f in fields],
-                                            "offsets": offs, "itemsize": pos})
-                        rec = g.view(compact).ravel()
-                        e = g[:, :4]
-                        good = (e[:, 0] == 0) & (e[:, 1] == 1)
-                        for f in checks:
-                            good &= rec[f] == ref[f]
-                        rows = cand[good]
-                        rg = rec[good]
-                        stamp[rows] = rg["sec"].astype(np.int64) * NS_PER_S + rg["nanosec"]
-                        if self.kind == "imu":
-                            vals[rows, :3] = rg["angular_velocity"]
-                            vals[rows, 3:] = rg["linear_acceleration"]
-                        else:
-                            vals[rows, 0] = rg["position"][:, ji]
-                        done[rows] = True
+                self._fast(buf, payload0, lay, data_start, data_len, stamp, vals, done)
         # standard decoder for everything else
         rest = np.nonzero(~done)[0]
         if len(rest):
@@ -1289,14 +1353,18 @@ def _find_channel(scan: LogScan, topic: str, types: set[str], what: str,
     return cids[0]
 
 
-def log_from_scan(scan: LogScan, imu_topic: str = "/imu/data_raw",
-                  encoder_topic: str = "/turntable/joint_states",
-                  instantaneous: bool | None = None, use_encoder: bool = True,
-                  joint_name: str | None = None) -> ImuLog:
-    """Decode an :class:`LogScan` into an :class:`ImuLog` (see :func:`read_log`)."""
+def log_from_scan(scan: LogScan, instantaneous: bool | None = None,
+                  use_encoder: bool = True) -> ImuLog:
+    """The :class:`ImuLog` of a :func:`scan_log` result (topics as given there; see
+    :func:`read_log`)."""
+    kinds = {kind: topic for topic, (kind, _t, _j) in scan.wanted.items()}
+    if "imu" not in kinds:
+        raise ValueError("scan_log was called without an imu_topic")
+    imu_topic = kinds["imu"]
+    encoder_topic = kinds.get("joint")
     cid = _find_channel(scan, imu_topic, _IMU_TYPES, "imu", required=True)
     assert cid is not None
-    dec = _Decoder(scan, cid, "imu")
+    dec = scan.decoders.get(cid) or _Decoder(scan, cid, "imu")
     log_ns, stamp, vals = dec.decode()
     skipped = dec.skipped
     if len(log_ns) == 0:
@@ -1311,10 +1379,10 @@ def log_from_scan(scan: LogScan, imu_topic: str = "/imu/data_raw",
     t0 = int(stamp[0])
     t = (stamp - t0).astype(np.float64) / NS_PER_S
     te = th = None
-    if use_encoder:
+    if use_encoder and encoder_topic is not None:
         ecid = _find_channel(scan, encoder_topic, _JOINT_STATE_TYPES, "encoder", required=False)
         if ecid is not None:
-            edec = _Decoder(scan, ecid, "joint", joint_name)
+            edec = scan.decoders.get(ecid) or _Decoder(scan, ecid, "joint")
             elog, estamp, evals = edec.decode()
             skipped += edec.skipped
             if len(elog):
@@ -1382,10 +1450,10 @@ def read_log(path: str | os.PathLike[str], imu_topic: str = "/imu/data_raw",
     LogWarning
         Lost chunks / truncation (once), skipped undecodable messages (once).
     """
-    scan = scan_log(path, progress=progress)
     try:
-        return log_from_scan(scan, imu_topic, encoder_topic, instantaneous, use_encoder,
-                             joint_name)
+        scan = scan_log(path, imu_topic, encoder_topic if use_encoder else None,
+                        joint_name=joint_name, progress=progress)
+        return log_from_scan(scan, instantaneous, use_encoder)
     except LogReadError:
         raise
     except (ValueError, struct.error, IndexError, KeyError, UnicodeDecodeError) as e:

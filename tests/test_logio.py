@@ -202,12 +202,12 @@ def test_mcap_reader_reads_our_file(small_log):
 
 
 def _write_standard(path: Path, n: int, imu_topic: str, js_topic: str, frame_id: str,
-                    two_joints: bool = False, chunked: bool = True):
+                    two_joints: bool = False, chunk_size: int = 4096):
     """A log written message by message with mcap_ros2's standard writer."""
     from mcap_ros2.writer import Writer
     t, w, f, th = stationary(n)
     with open(path, "wb") as fh:
-        wr = Writer(fh, chunk_size=4096)
+        wr = Writer(fh, chunk_size=chunk_size)
         s_imu = wr.register_msgdef(IMU_TYPE, IMU_MSGDEF)
         s_js = wr.register_msgdef(JOINT_STATE_TYPE, JOINT_STATE_MSGDEF)
         for k in range(n):
