@@ -44,12 +44,31 @@ def corrected_rates(omega_ib_b: np.ndarray, b_g: np.ndarray, s_z: float) -> np.n
 
 
 def angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True) -> np.ndarray:
-    """Angular acceleration [rad/s^2], shape (N, 3), at each sample's mid-time (interval means) or
-    stamp (instantaneous): central differences of the rates, one-sided at the ends."""
-    tm = t - 0.5 * sample_dt(t) if interval_mean else t
-    if len(t) < 3:
+    """Angular acceleration [rad/s^2], shape (N, 3): the interval mean over each sample's interval
+    (interval-mean samples) or the value at the stamp (instantaneous samples).
+
+    On uniform stamps the five-point stencil ``(w_{k-2} - 8 w_{k-1} + 8 w_{k+1} - w_{k+2}) / (12 dt)``
+    is fourth-order for both (for cell means it is the difference of the fourth-order boundary
+    reconstructions); second-order differences where the spacing is uneven and at the ends.
+    """
+    n = len(t)
+    if n < 3:
         return np.zeros_like(omega)
-    return np.gradient(omega, tm, axis=0)
+    tm = t - 0.5 * sample_dt(t) if interval_mean else t
+    out = np.gradient(omega, tm, axis=0, edge_order=2)
+    if n >= 5:
+        dt = np.diff(t)
+        h = dt[1:-1]  # spacing around each interior k = 2..n-3, checked on both sides
+        uni = (np.abs(dt[:-3] - dt[1:-2]) < 1e-9 * dt[1:-2]) & (np.abs(dt[2:-1] - dt[1:-2])
+                                                                < 1e-9 * dt[1:-2])
+        uni &= np.abs(dt[3:] - dt[1:-2]) < 1e-9 * dt[1:-2]
+        if interval_mean:
+            uni &= np.abs(dt[:-3] - dt[1:-2]) < 1e-9 * dt[1:-2]
+        five = (omega[:-4] - 8.0 * omega[1:-3] + 8.0 * omega[3:-1] - omega[4:]) / (
+            12.0 * h[:-1, None] if len(h) > 1 else 12.0 * dt[0])
+        idx = np.nonzero(uni)[0] + 2
+        out[idx] = five[idx - 2]
+    return out
 
 
 def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
@@ -236,9 +255,16 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
                                  b_g.copy(), float(s_z))
     if not with_samples:
         return rot, None
-    # attitude at each sample's mid-time: P_{j-1} Exp(theta_j / 2)
+    if alpha is None:
+        alpha = angular_acceleration(t, omega_ib_b, interval_mean)
+    a = alpha[idx].copy()
+    a[..., 2] /= 1.0 + s_z
+    # "mid" attitude: the rotation whose first-order effect equals the interval mean of the
+    # rotating frame, P_{j-1} Exp(theta_j / 2 - alpha_j dt^2 / 12) (the second-order part is
+    # the accelerometer model's M = I + dt^2/24 [omega]x^2)
     P_prev = np.concatenate([np.broadcast_to([1.0, 0, 0, 0], P[:, :1].shape), P[:, :-1]], axis=1)
-    Qq = so3.quat_mul(P_prev, so3.quat_exp(0.5 * theta)) if interval_mean else P
+    half = 0.5 * theta - a * (dt[..., None] ** 2 / 12.0)
+    Qq = so3.quat_mul(P_prev, so3.quat_exp(half)) if interval_mean else P
     Q = so3.quat_to_matrix(Qq)
     Qt = np.swapaxes(Q, -1, -2)
     Pprev_m = so3.quat_to_matrix(P_prev)
@@ -253,10 +279,6 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     Js = -np.einsum("kmij,kmj->kmi", Qt, half_s)
     tm = t[idx] - (0.5 * dt if interval_mean else 0.0)
     tau = np.where(mask, tm - tk[:, None], 0.0)
-    if alpha is None:
-        alpha = angular_acceleration(t, omega_ib_b, interval_mean)
-    a = alpha[idx].copy()
-    a[..., 2] /= 1.0 + s_z
     return rot, SampleAttitudes(tau, dt, Q, Jg, Js, w, a)
 
 

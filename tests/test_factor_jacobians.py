@@ -79,3 +79,14 @@ def test_shape_checker_catches_wrong_shape():
 
     with pytest.raises(AssertionError, match="shape"):
         check_callback(bad, [KG], v, 3)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_axis_factor_jacobians(seed):
+    """Single-axis factor: Jacobians for the base and IMU attitudes match numerical derivatives."""
+    from factors.axis_factor import axis_callback
+
+    rng = np.random.default_rng(seed)
+    v = _random_values(rng)
+    _, H, num = check_callback(axis_callback((KT, KR0)), [KT, KR0], v, 2)
+    _assert_close(H, num, 1e-6)

@@ -1,0 +1,49 @@
+"""Single-axis (stationary base) factor: the IMU turns about its z axis only, so its z axis stays
+the table axis fixed in the base::
+
+    e = [e_x, e_y]^T C_nt^T C_nb e_z      (2-dim, ~ the tilt of b relative to t),
+
+noise ``sigma_tilt`` (axis wobble / mounting tolerance). It carries the information that the body
+has no horizontal angular rate relative to the earth, which is what separates heading from the
+horizontal gyro biases under rotation.
+"""
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from .attitude import skew
+
+_EZ = np.array([0.0, 0.0, 1.0])
+
+
+def axis_error(T: np.ndarray, R: np.ndarray, jacobians: bool = False):
+    """Residual [rad], shape (2,), of base ``T = C_nt`` and IMU ``R = C_nb`` attitudes, with
+    optional Jacobians ``(D_err_T (2, 3), D_err_R (2, 3))``."""
+    v = T.T @ R @ _EZ
+    e = v[:2].copy()
+    if not jacobians:
+        return e
+    D_T = skew(v)[:2]
+    D_R = -(T.T @ R @ skew(_EZ))[:2]
+    return e, D_T, D_R
+
+
+def axis_callback(keys: tuple[int, int]):
+    """The ``CustomFactor`` callback ``f(this, values, H)``."""
+    kT, kR = keys
+
+    def f(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
+        T, R = v.atRot3(kT).matrix(), v.atRot3(kR).matrix()
+        if H is None:
+            return axis_error(T, R)
+        e, H[0], H[1] = axis_error(T, R, jacobians=True)
+        return e
+
+    return f
+
+
+def make_axis_factor(keys: tuple[int, int], sigma_tilt: float) -> gtsam.CustomFactor:
+    """GTSAM factor on (C_nt: Rot3, C_nb: Rot3)."""
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, float(sigma_tilt)),
+                              list(keys), axis_callback(keys))

@@ -1,0 +1,280 @@
+"""Batch smoothing of a whole log: coarse inertial-frame alignment, then Levenberg-Marquardt over
+the full factor graph (graph.model), re-linearising the preintegration until it is stable, then
+marginal covariances and an observability verdict::
+
+    x* = argmin_x sum |e_i(x)|^2,   P = (J^T J)^-1 at x*  (gtsam.Marginals)
+
+A parameter is *observable* when the data alone (priors inflated 100x) pin it to better than half
+its prior sigma; otherwise it is reported at its prior (value and sigma), with the reason in words.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import gtsam
+import numpy as np
+
+from factors import so3
+from factors.attitude import Rz
+from factors.imu_log import ImuLog
+from factors.imu_noise import ImuNoise
+from factors.preintegration import BlockIndex, keyframe_indices, preintegrate
+from factors.units import DEG, DPH
+
+from . import keys as K
+from .coarse import inertial_alignment
+from .errors import NorthfinderError
+from .lm import levenberg_marquardt
+from .model import (BuiltGraph, Linearization, ModelOptions, add_priors, build_graph, encoder_at,
+                    prior_sigmas)
+from .results import Estimate, attitude_with_sigma
+
+INFLATE = 100.0  #: prior inflation of the observability test
+
+
+def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.ndarray,
+                        s_z: float, lat_rad: float) -> np.ndarray:
+    """Keyframe attitudes ``C_nb(t_k)``, shape (K+1, 3, 3), by gyro propagation from ``C0``."""
+    from factors.earth import omega_ie_n
+
+    blocks = BlockIndex.from_keyframes(kf)
+    rot, _ = preintegrate(log.t, log.omega_ib_b, blocks, b_g, s_z, 1.0, with_samples=False,
+                          interval_mean=log.interval_mean)
+    E = so3.exp(-rot.dt[:, None] * omega_ie_n(lat_rad))
+    out = np.empty((len(kf), 3, 3))
+    out[0] = C0
+    for k in range(len(kf) - 1):
+        out[k + 1] = E[k] @ out[k] @ rot.dR[k]
+    return out
+
+
+def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: bool,
+                   lat_rad: float) -> tuple[gtsam.Values, np.ndarray]:
+    """Values at a coarse start: attitudes from ``C0`` (IMU at t0), zero biases and arms."""
+    v = gtsam.Values()
+    if use_encoder:
+        th = encoder_at(log, log.t[kf])
+        T0 = C0 @ Rz(th[0]).T
+        # project to the nearest rotation (numerical hygiene)
+        U, _, Vt = np.linalg.svd(T0)
+        T0 = U @ Vt
+        v.insert(K.T, gtsam.Rot3(T0))
+        R_kf = np.array([T0 @ Rz(a) for a in th])
+    else:
+        R_kf = propagate_attitudes(log, kf, C0, np.zeros(3), 0.0, lat_rad)
+        v.insert(K.T, gtsam.Rot3(C0))
+    for k, Rk in enumerate(R_kf):
+        v.insert(K.R(k), gtsam.Rot3(Rk))
+    v.insert(K.G, np.zeros(3))
+    v.insert(K.S, np.zeros(1))
+    v.insert(K.A, np.zeros(3))
+    v.insert(K.P, np.zeros(4))
+    return v, R_kf
+
+
+def _kf_attitudes(values: gtsam.Values, n: int) -> np.ndarray:
+    return np.array([values.atRot3(K.R(k)).matrix() for k in range(n)])
+
+
+@dataclass
+class Solution:
+    """Solved graph with everything needed for covariances and diagnostics."""
+
+    built: BuiltGraph
+    graph: gtsam.NonlinearFactorGraph   #: data factors + priors
+    values: gtsam.Values
+    error: float
+    iterations: int
+    outer: int
+
+
+def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
+          C0: np.ndarray | None = None, max_outer: int = 4, max_iterations: int = 50) -> Solution:
+    """Coarse-align (unless ``C0`` is given), then LM with re-linearisation."""
+    kf = keyframe_indices(log.t, opts.keyframe_s)
+    use_enc = opts.use_encoder and log.has_encoder
+    if C0 is None:
+        C0 = inertial_alignment(log, lat_rad=lat_rad)
+    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad)
+    lin = Linearization(np.zeros(3), 0.0, R_kf)
+    its = 0
+    for outer in range(1, max_outer + 1):
+        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=False)
+        graph = gtsam.NonlinearFactorGraph()
+        graph.push_back(built.graph)
+        add_priors(graph, noise, opts)
+        res = levenberg_marquardt(graph, values, max_iterations=max_iterations)
+        values, its = res.values, its + res.iterations
+        b_g, s_z = values.atVector(K.G), float(values.atVector(K.S)[0])
+        R_new = _kf_attitudes(values, len(kf))
+        dR = np.max(np.linalg.norm(so3.log(np.swapaxes(lin.R_kf, -1, -2) @ R_new), axis=-1))
+        moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > 1e-10
+                 or abs(s_z - lin.s_z) > 1e-8 or dR > 1e-4)
+        lin = Linearization(b_g.copy(), s_z, R_new)
+        if not moved:
+            break
+    return Solution(built, graph, values, res.error, its, outer)
+
+
+def _motion_notes(log: ImuLog) -> tuple[bool, bool]:
+    """(table turns at all, rate varies) from the z gyro."""
+    wz = log.omega_ib_b[:, 2]
+    dt = np.diff(log.t, prepend=log.t[0])
+    angle_range = float(np.ptp(np.cumsum(wz * dt))) if len(wz) else 0.0
+    turns = angle_range > 10 * DEG
+    varies = float(np.std(wz ** 2)) > 0.02 * max(float(np.mean(wz ** 2)), 1e-12) and turns
+    return turns, varies
+
+
+def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
+                 lat_rad: float | None = None, C0: np.ndarray | None = None,
+                 method: str = "fg-batch") -> Estimate:
+    """Estimate heading, biases, arms and scale factor of a whole log with sigmas.
+
+    Parameters
+    ----------
+    log : ImuLog
+        A stationary-base turntable log (never its truth).
+    noise : ImuNoise
+        Noise densities and bias priors.
+    opts : ModelOptions
+        Model options.
+    lat_rad : float, optional
+        Latitude [rad]; from the log's site metadata when omitted.
+    C0 : ndarray, shape (3, 3), optional
+        Start attitude of the IMU at the first sample (skips the coarse alignment).
+    """
+    t_start = time.perf_counter()
+    if lat_rad is None:
+        if "latitude_deg" not in log.site:
+            raise NorthfinderError("the log has no site latitude: pass --lat DEG")
+        lat_rad = log.latitude_rad
+    if log.duration_s < 2.0 * opts.keyframe_s:
+        raise NorthfinderError(f"log of {log.duration_s:.2f} s is shorter than two keyframe "
+                               f"intervals ({opts.keyframe_s} s): nothing to estimate")
+    sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
+    return estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
+
+
+def _marginals(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
+    try:
+        return gtsam.Marginals(graph, values)
+    except RuntimeError as e:  # indeterminant system
+        raise NorthfinderError(f"covariance failed ({str(e).splitlines()[0]}): the log does not "
+                               "constrain the attitude") from None
+
+
+def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol: Solution,
+                           lat_rad: float, t_start: float, method: str) -> Estimate:
+    """Marginal covariances, observability verdict and the :class:`Estimate`."""
+    v = sol.values
+    use_enc = sol.built.has_encoder
+    att_key = K.T if use_enc else K.R(0)
+    marg = _marginals(sol.graph, v)
+    g_infl = gtsam.NonlinearFactorGraph()
+    g_infl.push_back(sol.built.graph)
+    add_priors(g_infl, noise, opts, inflate=INFLATE)
+    marg_i = _marginals(g_infl, v)
+
+    C = v.atRot3(att_key).matrix()
+    hpr, hpr_s = attitude_with_sigma(C, marg.marginalCovariance(att_key))
+    _, hpr_si = attitude_with_sigma(C, marg_i.marginalCovariance(att_key))
+    kv = gtsam.KeyVector([K.P, K.S])
+    cov_ps = marg.jointMarginalCovariance(kv).fullMatrix()
+    cov_ps_i = marg_i.jointMarginalCovariance(kv).fullMatrix()
+    sg = np.sqrt(np.diag(marg.marginalCovariance(K.G)))
+    sg_i = np.sqrt(np.diag(marg_i.marginalCovariance(K.G)))
+    sa = np.sqrt(np.diag(marg.marginalCovariance(K.A)))
+    sa_i = np.sqrt(np.diag(marg_i.marginalCovariance(K.A)))
+    sps, sps_i = np.sqrt(np.diag(cov_ps)), np.sqrt(np.diag(cov_ps_i))
+
+    ps = prior_sigmas(noise, opts)
+    if opts.calib is not None:
+        prior_mean_ps = opts.calib.vector
+        prior_sig_ps = opts.calib.sigmas
+    else:
+        prior_mean_ps = np.zeros(5)
+        prior_sig_ps = np.array([ps["arm"]] * 4 + [ps["gyro_z_scale"]])
+    g = v.atVector(K.G).copy()
+    a = v.atVector(K.A).copy()
+    pvec = np.concatenate([v.atVector(K.P), v.atVector(K.S)])
+    obs: dict[str, bool] = {}
+    for i, ax in enumerate("xyz"):
+        obs[f"gyro_bias_{ax}"] = _data_pins(sg_i[i], ps["gyro_bias"])
+        obs[f"accel_bias_{ax}"] = _data_pins(sa_i[i], ps["accel_bias"])
+    names_ps = ("r1", "r2", "outer_arm_x", "outer_arm_y", "gyro_z_scale")
+    for i, nm in enumerate(names_ps):
+        obs[nm] = _data_pins(sps_i[i], prior_sig_ps[i])
+    for i, nm in enumerate(("heading", "pitch", "roll")):
+        obs[nm] = bool(hpr_si[i] < 3.0 * hpr_s[i])
+    # keep unobservable parameters at their prior, value and sigma
+    for i, ax in enumerate("xyz"):
+        if not obs[f"gyro_bias_{ax}"]:
+            g[i], sg[i] = 0.0, ps["gyro_bias"]
+        if not obs[f"accel_bias_{ax}"]:
+            a[i], sa[i] = 0.0, ps["accel_bias"]
+    sps = sps.copy()
+    for i, nm in enumerate(names_ps):
+        if not obs[nm]:
+            pvec[i], sps[i] = prior_mean_ps[i], prior_sig_ps[i]
+    notes = explain(log, obs, noise)
+    return Estimate(
+        heading=float(hpr[0]), heading_sigma=float(hpr_s[0]), pitch=float(hpr[1]),
+        pitch_sigma=float(hpr_s[1]), roll=float(hpr[2]), roll_sigma=float(hpr_s[2]),
+        gyro_bias=g, gyro_bias_sigma=sg, accel_bias=a, accel_bias_sigma=sa,
+        arms=pvec[:4], arms_sigma=sps[:4], gyro_z_scale=float(pvec[4]),
+        gyro_z_scale_sigma=float(sps[4]), observable=obs, method=method,
+        duration_s=log.duration_s, samples=log.n, runtime_s=time.perf_counter() - t_start,
+        heading_of="base" if use_enc else "imu_t0", arms_cov=cov_ps, notes=tuple(notes),
+        extra={"iterations": sol.iterations, "relinearisations": sol.outer,
+               "chi2_per_dof": chi2_per_dof(sol),
+               "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG})
+
+
+def _data_pins(sigma_data: float, sigma_prior: float) -> bool:
+    """True when the data alone (priors inflated) determine a parameter at least as well as its
+    prior does: information from the data >= information from the prior."""
+    return bool(sigma_data < max(sigma_prior, 1e-300))
+
+
+def chi2_per_dof(sol: Solution) -> float:
+    """Whitened residual sum of squares per degree of freedom at the solution (about 1 if the
+    noise model is right), including what the block compression set aside."""
+    chi2 = 2.0 * sol.error + sol.built.rest_chi2
+    n_par = sol.values.dim()
+    n_con = 3 * sol.built.n_enc if sol.built.has_encoder else 2 * sol.built.n_enc + 1
+    dof = 3 * sol.built.n_rot + n_con + sol.built.rest_dof + 20 * sol.built.n_acc
+    dof -= n_par
+    return float(chi2 / max(dof, 1))
+
+
+def explain(log: ImuLog, obs: dict[str, bool], noise: ImuNoise) -> list[str]:
+    """Plain-word reasons for every parameter the motion leaves unobservable."""
+    turns, varies = _motion_notes(log)
+    notes = []
+    arms_bad = [n for n in ("r1", "r2", "outer_arm_x", "outer_arm_y") if not obs[n]]
+    if not turns:
+        notes.append("the table does not turn: horizontal gyro biases cannot be separated from "
+                     "heading, whose sigma then rests on the gyro-bias prior "
+                     f"({noise.gyroscope_bias_sigma / DPH:.3g} deg/h); the arms are not seen")
+    elif not varies and arms_bad:
+        notes.append("the table turns at a constant rate: the arms (r w^2 terms) merge with the "
+                     "accelerometer bias; calibrate the arms on a run with varying rate "
+                     "(reciprocating, indexed, oscillating) and pass --calib")
+    if arms_bad and (turns and varies):
+        notes.append(f"{', '.join(arms_bad)} not observable from this motion: held at the prior")
+    if not obs["gyro_z_scale"]:
+        notes.append("the z-gyro scale factor is not observable here (no encoder, or the rate "
+                     "does not reverse): held at its prior")
+    bad_b = [n for n in obs if n.startswith(("gyro_bias", "accel_bias")) and not obs[n]]
+    if bad_b:
+        notes.append(f"{', '.join(bad_b)} held at the prior (not separable with this motion)")
+    if not obs["heading"]:
+        notes.append("heading is determined mainly by the priors, not by the data")
+    return notes
+
+
+__all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",
+           "estimate_from_solution", "replace", "math"]

@@ -1,0 +1,16 @@
+"""GTSAM keys of the north-finder graph."""
+from __future__ import annotations
+
+import gtsam
+
+
+def R(k: int) -> int:
+    """IMU attitude ``C_nb`` at keyframe ``k`` (Rot3)."""
+    return gtsam.symbol("r", k)
+
+
+T = gtsam.symbol("t", 0)   #: base attitude C_nt (Rot3), when an encoder exists
+G = gtsam.symbol("g", 0)   #: gyro bias [rad/s] (3)
+S = gtsam.symbol("s", 0)   #: z-gyro scale factor (1)
+A = gtsam.symbol("a", 0)   #: accelerometer bias [m/s^2] (3)
+P = gtsam.symbol("p", 0)   #: arms [r1, r2, d_x, d_y] [m] (4)

@@ -1,0 +1,225 @@
+"""The north-finder factor graph of a whole log (or a window of it)::
+
+    min  sum_k |e_rot,k|^2 + |e_acc,k|^2 + |e_enc,k|^2 + priors
+
+over keyframe attitudes ``C_nb(t_k)``, the base attitude ``C_nt`` (with an encoder), gyro bias,
+z-gyro scale factor, accelerometer bias and the arms ``[r1, r2, d_x, d_y]``. Builds the factors
+from preintegrated blocks (in chunks, so memory stays bounded) at a linearisation point of the
+gyro bias, scale factor and attitudes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from factors import so3
+from factors.accel_factor import ArmGeometry, compress_blocks, make_accel_factor
+from factors.axis_factor import make_axis_factor
+from factors.earth import g_n, omega_ie_n
+from factors.encoder_factor import encoder_sigmas, make_encoder_factor
+from factors.imu_log import ImuLog
+from factors.imu_noise import ImuNoise
+from factors.preintegration import BlockIndex, angular_acceleration, preintegrate
+from factors.rotation_factor import make_rotation_factor
+from factors.units import ARCSEC
+
+from . import keys as K
+from .calibfile import ArmCalibration
+
+CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """What the graph estimates and how.
+
+    Parameters
+    ----------
+    keyframe_s : float
+        Keyframe spacing [s] (0.2-10).
+    use_encoder : bool
+        Use the encoder channel when the log has one.
+    encoder_noise_rad, encoder_resolution_rad : float
+        Encoder model [rad].
+    tilt_sigma_rad : float
+        How far the IMU z axis may leave the table axis per keyframe (axis wobble, mounting
+        flex) [rad]; small on a rigid table. It is what makes a stationary single-axis base
+        separate heading from the horizontal gyro biases.
+    arm_prior_sigma_m : float
+        Prior 1-sigma of each arm parameter about 0 [m] (weak).
+    geometry : ArmGeometry
+        Proof-mass coordinates held fixed.
+    calib : ArmCalibration or None
+        Calibrated arms and scale factor used as a prior (``--calib``).
+    robust_k : float or None
+        Huber threshold (in sigmas) on the accelerometer and encoder factors; None: Gaussian.
+    """
+
+    keyframe_s: float = 1.0
+    use_encoder: bool = True
+    encoder_noise_rad: float = 1.0 * ARCSEC
+    encoder_resolution_rad: float = 1.0 * ARCSEC
+    tilt_sigma_rad: float = 0.01 * ARCSEC
+    arm_prior_sigma_m: float = 0.1
+    geometry: ArmGeometry = field(default_factory=ArmGeometry)
+    calib: ArmCalibration | None = None
+    robust_k: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (0.05 <= self.keyframe_s <= 60.0):
+            raise ValueError(f"keyframe spacing {self.keyframe_s} s is outside 0.05-60 s")
+        for name in ("encoder_noise_rad", "encoder_resolution_rad", "tilt_sigma_rad",
+                     "arm_prior_sigma_m"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be finite and >= 0")
+        if self.arm_prior_sigma_m <= 0:
+            raise ValueError("arm_prior_sigma_m must be > 0")
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Where the preintegration and block compression are evaluated."""
+
+    b_g: np.ndarray
+    s_z: float
+    R_kf: np.ndarray  #: (K+1, 3, 3) keyframe attitude estimates
+
+
+def encoder_at(log: ImuLog, t_query: np.ndarray) -> np.ndarray:
+    """Table angle [rad] at ``t_query`` by linear interpolation of the unwrapped encoder."""
+    th = np.unwrap(log.theta_encoder)
+    return np.interp(t_query, log.t_encoder, th)
+
+
+def prior_sigmas(noise: ImuNoise, opts: ModelOptions) -> dict[str, float]:
+    """Prior 1-sigma of every parameter that has one (SI)."""
+    return {"gyro_bias": noise.gyroscope_bias_sigma, "accel_bias": noise.accelerometer_bias_sigma,
+            "gyro_z_scale": noise.gyro_z_scale_sigma, "arm": opts.arm_prior_sigma_m}
+
+
+def add_priors(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: ModelOptions,
+               inflate: float = 1.0) -> None:
+    """Priors on the constant parameters (``inflate`` scales every sigma)."""
+    ps = prior_sigmas(noise, opts)
+    iso = gtsam.noiseModel.Isotropic.Sigma
+    graph.add(gtsam.PriorFactorVector(K.G, np.zeros(3), iso(3, ps["gyro_bias"] * inflate)))
+    graph.add(gtsam.PriorFactorVector(K.A, np.zeros(3), iso(3, ps["accel_bias"] * inflate)))
+    if opts.calib is None:
+        graph.add(gtsam.PriorFactorVector(K.S, np.zeros(1), iso(1, ps["gyro_z_scale"] * inflate)))
+        graph.add(gtsam.PriorFactorVector(K.P, np.zeros(4), iso(4, ps["arm"] * inflate)))
+    else:
+        graph.add(calibration_prior(opts.calib, inflate))
+
+
+def calibration_prior(cal: ArmCalibration, inflate: float = 1.0) -> gtsam.CustomFactor:
+    """Joint Gaussian prior on (arms, scale) from a calibration file's estimate and covariance."""
+    mean = cal.vector
+    cov = cal.covariance * inflate**2 + np.diag([1e-16] * 4 + [1e-18])
+    noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+
+    def f(this, v: gtsam.Values, H):
+        e = np.concatenate([v.atVector(K.P), v.atVector(K.S)]) - mean
+        if H is not None:
+            H[0] = np.eye(5, 4)
+            H[1] = np.eye(5, 1, -4)
+        return e
+
+    return gtsam.CustomFactor(noise, [K.P, K.S], f)
+
+
+@dataclass
+class BuiltGraph:
+    """Factors of one linearisation, with bookkeeping for diagnostics."""
+
+    graph: gtsam.NonlinearFactorGraph
+    kf: np.ndarray
+    lin: Linearization
+    has_encoder: bool
+    rest_chi2: float
+    rest_dof: int
+    n_rot: int
+    n_acc: int
+    n_enc: int
+
+
+def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
+                lin: Linearization, *, lat_rad: float, with_priors: bool = True,
+                block_range: tuple[int, int] | None = None) -> BuiltGraph:
+    """All data factors (and priors) of the keyframe intervals in ``block_range``.
+
+    Parameters
+    ----------
+    log : ImuLog
+        The log.
+    noise : ImuNoise
+        Sensor noise densities and prior sigmas.
+    opts : ModelOptions
+        Model options.
+    kf : ndarray, shape (K+1,)
+        Keyframe sample indices.
+    lin : Linearization
+        Linearisation point.
+    lat_rad : float
+        Site latitude [rad].
+    block_range : (int, int), optional
+        Half-open range of keyframe intervals; all when omitted.
+    """
+    w_ie = omega_ie_n(lat_rad)
+    gn = g_n(lat_rad, log.height_m)
+    alpha = angular_acceleration(log.t, log.omega_ib_b, log.interval_mean)
+    graph = gtsam.NonlinearFactorGraph()
+    k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
+    use_enc = opts.use_encoder and log.has_encoder
+    rest, dof = 0.0, 0
+    robust = None
+    if opts.robust_k is not None:
+        robust = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k),
+            gtsam.noiseModel.Unit.Create(20))
+    for c0 in range(k0, k1, CHUNK_BLOCKS):
+        c1 = min(c0 + CHUNK_BLOCKS, k1)
+        blocks = BlockIndex.from_keyframes(kf[c0:c1 + 1])
+        rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, lin.b_g, lin.s_z,
+                               noise.gyroscope_noise_density, alpha=alpha,
+                               interval_mean=log.interval_mean)
+        f = log.f_ib_b[blocks.idx]
+        acc = compress_blocks(sa, f, blocks.mask, lin.R_kf[c0:c1], w_ie, gn,
+                              noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z)
+        rest += float(acc.rest_chi2.sum())
+        dof += int(acc.rest_dof.sum())
+        E = so3.exp(-rot.dt[:, None] * w_ie)
+        for i in range(c1 - c0):
+            k = c0 + i
+            graph.add(make_rotation_factor((K.R(k), K.R(k + 1), K.G, K.S), rot.dR[i], rot.J_g[i],
+                                           rot.J_s[i], E[i], rot.sigma[i], lin.b_g, lin.s_z))
+            graph.add(make_accel_factor((K.R(k), K.G, K.S, K.A, K.P), acc.R_u[i], acc.c[i],
+                                        lin.b_g, lin.s_z, robust))
+    n_enc = 0
+    kf_range = range(k0, k1 + 1)
+    if use_enc:
+        sig = encoder_sigmas(opts.encoder_noise_rad, opts.encoder_resolution_rad,
+                             opts.tilt_sigma_rad)
+        theta = encoder_at(log, log.t[kf[k0:k1 + 1]])
+        enc_robust = None
+        if opts.robust_k is not None:
+            enc_robust = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k),
+                gtsam.noiseModel.Diagonal.Sigmas(sig))
+        for k, th in zip(kf_range, theta):
+            graph.add(make_encoder_factor((K.T, K.R(k)), th, sig, enc_robust))
+            n_enc += 1
+    else:
+        # single-axis table without encoder: the IMU z axis is the base's; the base yaw is a gauge
+        # fixed by "b == t at the first sample"
+        for k in kf_range:
+            graph.add(make_axis_factor((K.T, K.R(k)), opts.tilt_sigma_rad))
+            n_enc += 1
+        if k0 == 0:
+            graph.add(make_encoder_factor((K.T, K.R(0)), 0.0, np.array([1.0, 1.0, 1e-3])))
+    if with_priors:
+        add_priors(graph, noise, opts)
+    return BuiltGraph(graph, kf, lin, use_enc, rest, dof, k1 - k0, k1 - k0, n_enc)
