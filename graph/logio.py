@@ -951,11 +951,16 @@ def scan_log(path: str | os.PathLike[str], imu_topic: str | None = None,
         Empty file, not an MCAP file.
     """
     p = Path(path)
+    if p.is_dir():                              # a rosbag2 folder holding one .mcap file
+        inside = sorted(p.glob("*.mcap"))
+        if len(inside) != 1:
+            raise LogReadError(f"{p} is a directory with {len(inside)} .mcap files; pass one "
+                               "MCAP file")
+        p = inside[0]
     try:
         data = p.read_bytes()
     except IsADirectoryError:
-        raise LogReadError(f"{p} is a directory, not an MCAP file (for a rosbag2 folder pass "
-                           "the .mcap file inside it)") from None
+        raise LogReadError(f"{p} is a directory, not an MCAP file") from None
     except FileNotFoundError:
         raise LogReadError(f"{p}: no such file") from None
     except OSError as e:

@@ -268,6 +268,7 @@ def test_rosbags_writer_file_reads(tmp_path):
     log = read_log(mcaps[0], imu_topic="/imu")
     assert np.allclose(log.t, t, atol=1e-9) and np.array_equal(log.omega_ib_b, w)
     assert log.t_encoder is None and log.site == {}
+    assert np.array_equal(read_log(bag, imu_topic="/imu").f_ib_b, f)   # the bag folder works too
 
 
 def test_unchunked_file_reads(tmp_path):
@@ -356,6 +357,12 @@ def test_log_read_error_is_northfinder_error():
     """LogReadError is a NorthfinderError, so the CLI prints it as one line."""
     assert issubclass(LogReadError, NorthfinderError)
     assert issubclass(LogWarning, UserWarning)
+
+
+def test_progress_bar(small_log, capsys):
+    """progress=True reads the same log (the bar goes to stderr)."""
+    p, (t, *_rest) = small_log
+    assert read_log(p, progress=True).n == len(t)
 
 
 def test_no_warning_on_clean_file(small_log):

@@ -76,7 +76,7 @@ def test_missing_file_and_directory(tmp_path):
     """A missing path or a directory gives a LogReadError, not an OSError traceback."""
     with pytest.raises(LogReadError, match="no such file"):
         read_log(tmp_path / "nope.mcap")
-    with pytest.raises(LogReadError, match="directory"):
+    with pytest.raises(LogReadError, match="directory with 0 .mcap files"):
         read_log(tmp_path)
 
 
