@@ -426,6 +426,7 @@ class LogWriter:
         self._chunk_index: list[bytes] = []
         self._meta_index: list[bytes] = []
         self._chunk_count = 0
+        self._last_safe: int | None = None
         self._t_start: int | None = None
         self._t_end: int | None = None
         self._fh: Any = None
@@ -541,17 +542,20 @@ class LogWriter:
     def _flush(self, final: bool) -> None:
         imu, enc = self._imu, self._enc
         per_chunk = max(1, self._chunk_bytes // self._imu_rec_size)
+        safe: int | None = None     # every sample up to this stamp has arrived on both streams
         if not final:
             if imu.count_pending < per_chunk + 1:
                 return
-            if enc.total == 0 and imu.count_pending < _MAX_PENDING_ONE_STREAM:
+            alone = imu.count_pending >= _MAX_PENDING_ONE_STREAM
+            if enc.total == 0 and not alone:
                 return
+            if enc.total > 0 and not alone:
+                safe = min(int(imu.last_ns), int(enc.last_ns))
+                if safe == self._last_safe:
+                    return              # the encoder has not moved on: nothing new to cut
+                self._last_safe = safe
         ins, ivals = imu.take_all((3, 3))
         ens, evals = enc.take_all((0,))
-        if enc.total > 0 and not final:
-            safe = min(int(ins[-1]), int(enc.last_ns))   # all samples up to here have arrived
-        else:
-            safe = None
         n_ready = len(ins) if safe is None else int(np.searchsorted(ins, safe, side="right"))
         # chunk j holds IMU rows [j*C, (j+1)*C) and the encoder rows up to the next chunk's start
         n_chunks = n_ready // per_chunk if not final else -(-len(ins) // per_chunk)
@@ -979,13 +983,15 @@ def scan_log(path: str | os.PathLike[str], imu_topic: str | None = None,
         scan.finish()
     except RecursionError:  # pragma: no cover - defensive
         raise LogReadError(f"{p}: corrupt MCAP file") from None
-    if scan.lost_chunks or scan.truncated:
+    if scan.lost_chunks or scan.truncated or scan.bad_records:
         secs = scan.lost_ns / NS_PER_S
         what = []
         if scan.truncated:
             what.append("the file is truncated")
         if scan.lost_chunks:
             what.append(f"{scan.lost_chunks} chunk(s) could not be read")
+        if scan.bad_records:
+            what.append(f"{scan.bad_records} malformed record(s) were skipped")
         warnings.warn(f"{p.name}: {' and '.join(what)}; about {secs:.3g} s of messages lost"
                       + (" (and whatever followed the cut)" if scan.truncated else ""),
                       LogWarning, stacklevel=3)

@@ -371,3 +371,16 @@ def test_no_warning_on_clean_file(small_log):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         read_log(p)
+
+
+def test_streaming_small_calls_and_stalled_encoder(tmp_path):
+    """Sample-by-sample writes and an encoder that stops early still give the exact log."""
+    t, w, f, th = stationary(1500)
+    with LogWriter(tmp_path / "s.mcap", SITE, chunk_bytes=4096) as wr:
+        for k in range(len(t)):
+            wr.write_imu(t[k:k + 1], w[k:k + 1], f[k:k + 1])
+            if k < 100:
+                wr.write_encoder(t[k:k + 1], th[k:k + 1])
+    log = read_log(tmp_path / "s.mcap")
+    assert np.array_equal(log.t, t) and np.array_equal(log.omega_ib_b, w)
+    assert np.array_equal(log.theta_encoder, th[:100])
