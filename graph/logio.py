@@ -573,14 +573,16 @@ class LogWriter:
                 e_cut = np.searchsorted(ens, t_end, "left")
             e_start = np.concatenate([[0], e_cut[:-1]])
             e_used = int(e_cut[-1])
-            irec = _message_records(encode_imu_cdr(ins[:i_used], ivals[0][:i_used],
-                                                   ivals[1][:i_used], self._frame_id),
-                                    imu.channel_id, imu.seq, ins[:i_used])
-            erec = _message_records(encode_joint_state_cdr(ens[:e_used], evals[0][:e_used],
-                                                           joint_name=self._joint_name),
-                                    enc.channel_id, enc.seq, ens[:e_used])
-            for j in range(n_chunks):
-                self._write_chunk(irec[bounds_i[j]:bounds_i[j + 1]], erec[e_start[j]:e_cut[j]])
+            for j in range(n_chunks):       # encode chunk by chunk: cache-sized arrays
+                a, b = int(bounds_i[j]), int(bounds_i[j + 1])
+                c, d = int(e_start[j]), int(e_cut[j])
+                irec = _message_records(encode_imu_cdr(ins[a:b], ivals[0][a:b], ivals[1][a:b],
+                                                       self._frame_id),
+                                        imu.channel_id, imu.seq + a, ins[a:b])
+                erec = _message_records(encode_joint_state_cdr(ens[c:d], evals[0][c:d],
+                                                               joint_name=self._joint_name),
+                                        enc.channel_id, enc.seq + c, ens[c:d])
+                self._write_chunk(irec, erec)
             imu.seq += i_used
             enc.seq += e_used
         else:
