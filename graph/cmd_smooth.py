@@ -1,0 +1,58 @@
+"""``northfinder smooth LOG``: factor-graph estimate of heading, biases and arms with sigmas.
+
+Batch over the whole log by default; ``--window S`` runs the fixed-lag sliding-window smoother.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from .atomic import write_json
+from .estimator_cli import (add_log_arguments, add_model_arguments, lat_from_args, load_log,
+                            model_options_from_args, noise_from_args, show_progress)
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``smooth`` sub-command."""
+    p = subparsers.add_parser("smooth", help="factor-graph heading, biases and arms with sigmas",
+                              description=__doc__)
+    add_log_arguments(p)
+    add_model_arguments(p)
+    p.add_argument("--window", type=float, metavar="S",
+                   help="sliding-window smoother with this lag [s] (default: batch)")
+    p.add_argument("--report", metavar="DIR", help="also write plots and an index page to DIR")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the smoother; print a summary; write JSON."""
+    log = load_log(args)
+    noise = noise_from_args(args, log)
+    lat = lat_from_args(args, log)
+    opts = model_options_from_args(args, log)
+    series = None
+    if args.window is not None:
+        from .window import smooth_window
+
+        res = smooth_window(log, noise, opts, window_s=args.window, lat_rad=lat,
+                            progress=show_progress(args))
+        est, series = res.estimate, res.series
+    else:
+        from .batch import smooth_batch
+
+        est = smooth_batch(log, noise, opts, lat_rad=lat)
+    out = est.to_json_dict()
+    out["imu_model"] = noise.name
+    out["log"] = str(args.log)
+    if series is not None:
+        out["series"] = {k: v.tolist() for k, v in series.items()}
+    if args.json:
+        write_json(args.json, out)
+    if args.report:
+        from .report import write_report
+
+        write_report(log, est, series, args.report, log.truth)
+    if not args.quiet:
+        sys.stdout.write(est.summary(log.truth) + "\n")
+    return 0
