@@ -406,6 +406,8 @@ class LogWriter:
             raise ValueError("imu_topic and encoder_topic must be distinct, non-empty names")
         if chunk_bytes < 1024:
             raise ValueError(f"chunk_bytes must be >= 1024, got {chunk_bytes}")
+        if int(t0_ns) < 0:
+            raise ValueError(f"t0_ns must be >= 0 (ns since the UNIX epoch), got {t0_ns}")
         self.path = Path(path)
         self._t0_ns = int(t0_ns)
         self._frame_id = frame_id
@@ -487,6 +489,8 @@ class LogWriter:
         if np.any(np.abs(t) > 1e8):
             raise ValueError(f"{what} stamps must be seconds from the first sample (|t| <= 1e8 s)")
         ns = self._to_ns(t)
+        if len(ns) and ns.min() < 0:
+            raise ValueError(f"{what} stamps fall before the UNIX epoch (t0_ns + t < 0)")
         if len(ns) and (np.any(np.diff(ns) < 0) or (stream.last_ns is not None
                                                      and ns[0] < stream.last_ns)):
             raise ValueError(f"{what} stamps go backwards; chunks must arrive in time order")
@@ -814,7 +818,7 @@ class LogScan:
         dec = None
         if topic in self.wanted:
             kind, types, joint = self.wanted[topic]
-            if self.schemas.get(sid, ("",))[0] in types:
+            if self.schemas.get(sid, ("",))[0] in types and self.channels[cid][2] == "cdr":
                 dec = _Decoder(self, cid, kind, joint)
         self.decoders[cid] = dec
         return dec
@@ -1174,6 +1178,7 @@ class _Decoder:
         self.width = 6 if kind == "imu" else 1
         self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._std: Any = None
+        self.reason = ""            #: why the standard decoder is unavailable, if it is
 
     def _standard(self) -> Any:
         if self._std is None:
@@ -1188,14 +1193,15 @@ class _Decoder:
                     dec = DecoderFactory().decoder_for(enc, Schema(id=sid, name=name, encoding=senc,
                                                                      data=sdata))
             except Exception as e:  # noqa: BLE001 - a schema the ROS 2 parser refuses
-                raise LogReadError(f"cannot parse the schema of {topic} ({name}): "
-                                   f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
-                                   ) from None
-            if dec is None:
-                raise LogReadError(f"{topic}: cannot decode message encoding {enc!r} with schema "
-                                   f"encoding {senc!r} (expected cdr / ros2msg)")
-            self._std = dec
-        return self._std
+                dec = None
+                self.reason = (f"the schema of {topic} ({name}) does not parse: "
+                               f"{str(e).splitlines()[0] if str(e) else type(e).__name__}")
+            else:
+                if dec is None:
+                    self.reason = (f"{topic}: no decoder for message encoding {enc!r} with "
+                                   f"schema encoding {senc!r} (expected cdr / ros2msg)")
+            self._std = dec if dec is not None else False
+        return self._std or None
 
     def feed(self, piece: _Piece) -> None:
         """Decode one buffer's records of this channel and keep the compact result."""
@@ -1319,8 +1325,8 @@ class _Decoder:
                 self._fast(buf, payload0, lay, data_start, data_len, stamp, vals, done)
         # standard decoder for everything else
         rest = np.nonzero(~done)[0]
-        if len(rest):
-            dec = self._standard()
+        dec = self._standard() if len(rest) else None
+        if dec is not None:
             for r in rest:
                 s, L = int(data_start[r]), int(data_len[r])
                 if L <= 0:
@@ -1360,6 +1366,9 @@ def _find_channel(scan: LogScan, topic: str, types: set[str], what: str,
         if typ not in types:
             raise LogReadError(f"topic {topic!r} has type {typ!r}, expected "
                                f"{sorted(types)[-1]!r}")
+        if scan.channels[cid][2] != "cdr":
+            raise LogReadError(f"topic {topic!r} has message encoding "
+                               f"{scan.channels[cid][2]!r}, expected 'cdr' (ROS 2)")
     if len(cids) > 1:
         # several channels with one topic (e.g. split recordings): take the busiest
         cids.sort(key=scan.count, reverse=True)
@@ -1382,7 +1391,8 @@ def log_from_scan(scan: LogScan, instantaneous: bool | None = None,
     skipped = dec.skipped
     if len(log_ns) == 0:
         raise LogReadError(f"no readable messages on {imu_topic!r} in {Path(scan.path).name}"
-                           + (f" ({skipped} undecodable)" if skipped else ""))
+                           + (f" ({skipped} undecodable)" if skipped else "")
+                           + (f"; {dec.reason}" if dec.reason else ""))
     # messages in log-time order (the order a player would publish them)
     if np.any(np.diff(log_ns) < 0):
         order = np.argsort(log_ns, kind="stable")
@@ -1392,12 +1402,14 @@ def log_from_scan(scan: LogScan, instantaneous: bool | None = None,
     t0 = int(stamp[0])
     t = (stamp - t0).astype(np.float64) / NS_PER_S
     te = th = None
+    reasons = [dec.reason]
     if use_encoder and encoder_topic is not None:
         ecid = _find_channel(scan, encoder_topic, _JOINT_STATE_TYPES, "encoder", required=False)
         if ecid is not None:
             edec = scan.decoders.get(ecid) or _Decoder(scan, ecid, "joint")
             elog, estamp, evals = edec.decode()
             skipped += edec.skipped
+            reasons.append(edec.reason)
             if len(elog):
                 if np.any(np.diff(elog) < 0):
                     order = np.argsort(elog, kind="stable")
@@ -1407,8 +1419,9 @@ def log_from_scan(scan: LogScan, instantaneous: bool | None = None,
                 te = (estamp - t0).astype(np.float64) / NS_PER_S
                 th = evals[:, 0].copy()
     if skipped:
+        why = "; ".join(r for r in reasons if r)
         warnings.warn(f"{Path(scan.path).name}: skipped {skipped} zero-length or undecodable "
-                      "message(s)", LogWarning, stacklevel=3)
+                      "message(s)" + (f" ({why})" if why else ""), LogWarning, stacklevel=3)
     meta = scan.metadata
     log_meta = meta.get(META_LOG, {})
     if instantaneous is None:

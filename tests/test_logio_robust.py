@@ -242,8 +242,24 @@ def test_bad_schema_text_is_clear(tmp_path):
         wr.finish()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        with pytest.raises(LogReadError):
+        with pytest.raises(LogReadError, match="does not parse") as e:
             read_log(p)
+    assert "\n" not in str(e.value)
+
+
+def test_non_cdr_message_encoding_refused(tmp_path):
+    """An Imu topic with a non-CDR message encoding (e.g. JSON) is refused by name."""
+    from mcap.writer import Writer
+    p = tmp_path / "j.mcap"
+    with open(p, "wb") as fh:
+        wr = Writer(fh)
+        wr.start(profile="")
+        sid = wr.register_schema(IMU_TYPE, "jsonschema", b"{}")
+        cid = wr.register_channel("/imu/data_raw", "json", sid)
+        wr.add_message(cid, 1, b'{"angular_velocity": {}}', 1)
+        wr.finish()
+    with pytest.raises(LogReadError, match="message encoding 'json'"):
+        read_log(p)
 
 
 def test_input_never_modified_even_when_damaged(good, tmp_path):
