@@ -45,6 +45,17 @@ def register(subparsers: Any) -> None:
         description="Simulate a strapdown IMU on a single-axis turntable and write a ROS 2 MCAP "
                     "log (interval-mean samples, truth in metadata northfinder.truth).")
     p.add_argument("-o", "--output", required=True, metavar="LOG", help="output .mcap file")
+    add_scenario_arguments(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=run)
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser, *, multi_profile: bool = False) -> None:
+    """Add the scenario options (site, IMU, table motion; ``--scenario FILE``) to ``p``.
+
+    Shared by ``simulate`` and ``plan``; with ``multi_profile`` the ``--profile`` option may be
+    repeated (``args.profile`` is then a list or None).
+    """
     p.add_argument("--scenario", metavar="FILE",
                    help="TOML or YAML file with the same keys as the flags (underscores); "
                         "flags override it")
@@ -69,8 +80,12 @@ def register(subparsers: Any) -> None:
     g.add_argument("--encoder-hz", type=float, metavar="HZ",
                    help="encoder rate [Hz] (default: at every IMU stamp)")
     g = p.add_argument_group("table motion")
-    g.add_argument("--profile", metavar="{" + ",".join(PROFILES) + "}",
-                   help="table motion (reciprocate)")
+    if multi_profile:
+        g.add_argument("--profile", metavar="{" + ",".join(PROFILES) + "}", action="append",
+                       help="table motion (reciprocate); repeat to compare several")
+    else:
+        g.add_argument("--profile", metavar="{" + ",".join(PROFILES) + "}",
+                       help="table motion (reciprocate)")
     g.add_argument("--duration", type=float, metavar="S", help="log length [s] (600)")
     g.add_argument("--table-rate-dps", type=float, metavar="DPS",
                    help="table rate for continuous/reciprocate [deg/s] (30)")
@@ -92,8 +107,6 @@ def register(subparsers: Any) -> None:
     g.add_argument("--vibration-hz", type=float, metavar="HZ",
                    help="vibration frequency [Hz] (50 if --vibration-deg)")
     g.add_argument("--table", metavar="FILE", help="custom profile: CSV time_s,angle_deg")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-    p.set_defaults(func=run)
 
 
 # --------------------------------------------------------------------------------------------
@@ -277,19 +290,26 @@ def build_scenario(s: dict[str, Any]) -> Any:
         raise NorthfinderError(str(e)) from None
 
 
+def scenario_from_args(args: argparse.Namespace, **overrides: Any) -> Any:
+    """The :class:`sim.scenario.Scenario` of parsed scenario options (see
+    :func:`add_scenario_arguments`); ``overrides`` replace settings by key (e.g. ``profile=``)."""
+    s = _settings(args)
+    s["_duration_given"] = args.duration is not None or (
+        args.scenario is not None and "duration" in _load_scenario_file(args.scenario))
+    s.update(overrides)
+    try:
+        return build_scenario(s)
+    except ValueError as e:  # a profile builder's message
+        raise NorthfinderError(str(e)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the log; returns the exit code."""
     from sim.simulator import simulate_chunks
 
     from .logio import LogWriter
 
-    s = _settings(args)
-    s["_duration_given"] = args.duration is not None or (
-        args.scenario is not None and "duration" in _load_scenario_file(args.scenario))
-    try:
-        sc = build_scenario(s)
-    except ValueError as e:  # a profile builder's message
-        raise NorthfinderError(str(e)) from None
+    sc = scenario_from_args(args)
     out = Path(args.output)
     if out.exists() and out.is_dir():
         raise NorthfinderError(f"output {out} is a directory")
