@@ -25,7 +25,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import math
 import os
 import struct
 import tempfile
@@ -33,7 +32,7 @@ import warnings
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 

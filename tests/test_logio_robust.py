@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import hashlib
-import struct
 import warnings
 from pathlib import Path
 
@@ -12,8 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from factors.imu_log import ImuLog
-from graph.logio import (IMU_MSGDEF, IMU_TYPE, JOINT_STATE_MSGDEF, JOINT_STATE_TYPE, LogReadError,
-                         LogWarning, LogWriter, encode_imu_cdr, read_log)
+from graph.logio import (IMU_MSGDEF, IMU_TYPE, LogReadError, LogWarning, LogWriter, encode_imu_cdr,
+                         read_log)
 
 from factors.earth import normal_gravity, omega_ie_n
 
