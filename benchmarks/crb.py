@@ -1,0 +1,281 @@
+"""Cramer-Rao bound of the north-finder parameters from the SIMULATOR's own model::
+
+    I(x) = sum_k J_k^T W_k J_k + P0^-1,   J_k = d y_k / d x,   CRB = I^-1
+
+with ``y_k`` the noise-free simulated gyro and accelerometer samples (interval means, or block
+means of ``block`` samples), ``J`` by central finite differences of whole simulated logs
+(:func:`sim.simulate` with the scenario perturbed), ``W_k = diag(1/sigma_g^2, 1/sigma_a^2)`` from
+the white-noise densities only (``sigma = density / sqrt(block dt)``; bias random walks and
+encoder noise ignored: the table angle is taken as known, which the 1-arcsec encoder nearly
+gives). Parameters ``x`` = heading, pitch, roll, gyro bias (3), accelerometer bias (3),
+r1, r2, d_x, d_y, z-gyro scale error. ``P0`` holds the same weak priors the estimators use
+(``graph.model.prior_sigmas``: gyro and accelerometer bias and scale priors of the noise model,
+arm prior 0.1 m; none on the angles). No estimator factor is used.
+
+The closed-form gyrocompass bound for comparison: ``sigma_heading >= N / (OMEGA_IE cos(lat)
+sqrt(T))`` with ``N`` the gyro white-noise density [rad/sqrt(s)].
+
+Run: ``python -m benchmarks.crb [--quick] [--minutes 10] [--out DIR]``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from factors.earth import OMEGA_IE
+from factors.imu_noise import ImuNoise
+from factors.units import ARCSEC, DPH, MM, PPM, UG
+
+#: parameter names, in the order of the information matrix
+CRB_PARAMS: tuple[str, ...] = ("heading", "pitch", "roll", "gyro_bias_x", "gyro_bias_y",
+                               "gyro_bias_z", "accel_bias_x", "accel_bias_y", "accel_bias_z",
+                               "r1", "r2", "outer_arm_x", "outer_arm_y", "gyro_z_scale")
+#: finite-difference steps per parameter (SI): angles [rad], gyro bias [rad/s],
+#: accelerometer bias [m/s^2], arms [m], scale [ratio]
+FD_STEPS: tuple[float, ...] = (1e-5, 1e-5, 1e-5, 1e-8, 1e-8, 1e-8, 1e-5, 1e-5, 1e-5,
+                               1e-4, 1e-4, 1e-4, 1e-4, 1e-5)
+
+
+def gyrocompass_bound(gyro_noise_density: float, latitude_rad: float, duration_s: float) -> float:
+    """Closed-form heading bound ``N / (OMEGA_IE cos(lat) sqrt(T))`` [rad].
+
+    Parameters
+    ----------
+    gyro_noise_density : float
+        Gyro white-noise density N [rad/s/sqrt(Hz)] = [rad/sqrt(s)].
+    latitude_rad : float
+        Latitude [rad] (|lat| < 90 deg).
+    duration_s : float
+        Averaging time T [s] (> 0).
+    """
+    if duration_s <= 0:
+        raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
+    c = math.cos(latitude_rad)
+    if c <= 1e-9:
+        raise ValueError("the gyrocompass bound is infinite at the poles")
+    return gyro_noise_density / (OMEGA_IE * c * math.sqrt(duration_s))
+
+
+def param_vector(sc) -> np.ndarray:
+    """True parameter vector, shape (14,), of a scenario (order :data:`CRB_PARAMS`)."""
+    imu = sc.imu
+    return np.array([sc.heading_rad, sc.pitch_rad, sc.roll_rad, *imu.gyro_bias_radps,
+                     *imu.accel_bias_mps2, sc.r1_m, sc.r2_m, *sc.outer_arm_m, imu.gyro_z_scale])
+
+
+def scenario_at(sc, x: np.ndarray):
+    """Noise-free, encoder-free copy of scenario ``sc`` at parameters ``x`` (14,)."""
+    from sim import ImuErrors, Scenario
+
+    errs = ImuErrors(None, tuple(x[3:6]), tuple(x[6:9]), float(x[13]), name=sc.imu.name)
+    z = (sc.rho_x_b[2], sc.rho_y_b[2], sc.rho_z_b[2])
+    return Scenario.with_arms(sc.latitude_rad, sc.height_m, float(x[0]), float(x[1]),
+                              float(x[2]), sc.profile, errs, float(x[9]), float(x[10]),
+                              (float(x[11]), float(x[12])), z, rate_hz=sc.rate_hz,
+                              wobble_rad=sc.wobble_rad, wobble_phase_rad=sc.wobble_phase_rad,
+                              encoder=None, gravity_gradient=sc.gravity_gradient,
+                              quad_nodes=sc.quad_nodes)
+
+
+def _outputs(sc, x: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free outputs at ``x`` as block means, shape (B, 6), and block end times (B,)."""
+    from sim import simulate
+
+    log = simulate(scenario_at(sc, x))
+    y = np.concatenate([log.omega_ib_b, log.f_ib_b], axis=1)[1:]  # sample 0 has no interval
+    t = log.t[1:]
+    B = len(y) // block
+    y = y[:B * block].reshape(B, block, 6).mean(axis=1)
+    return y, t[block - 1:B * block:block]
+
+
+@dataclass(frozen=True)
+class CrbResult:
+    """Cramer-Rao bound of one scenario.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names (:data:`CRB_PARAMS`).
+    sigma : ndarray, shape (14,)
+        CRB 1-sigma per parameter (SI: rad, rad/s, m/s^2, m, ratio).
+    covariance : ndarray, shape (14, 14)
+        Inverse Fisher information (with priors).
+    t_s : ndarray, shape (M,)
+        Times of the cumulative bound [s].
+    heading_sigma_t : ndarray, shape (M,)
+        CRB of heading using data up to ``t_s`` [rad].
+    gyrocompass : float
+        Closed-form bound for the whole log [rad].
+    runtime_s : float
+    """
+
+    names: tuple[str, ...]
+    sigma: np.ndarray
+    covariance: np.ndarray
+    t_s: np.ndarray
+    heading_sigma_t: np.ndarray
+    gyrocompass: float
+    runtime_s: float
+
+    def get(self, name: str) -> float:
+        """CRB 1-sigma of parameter ``name``."""
+        return float(self.sigma[self.names.index(name)])
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Sigmas in table units and SI."""
+        return {"sigma_si": {n: float(s) for n, s in zip(self.names, self.sigma)},
+                "heading_sigma_arcsec": float(self.sigma[0] / ARCSEC),
+                "r1_sigma_mm": float(self.get("r1") / MM),
+                "r2_sigma_mm": float(self.get("r2") / MM),
+                "accel_bias_sigma_ug": [float(self.get(f"accel_bias_{a}") / UG) for a in "xyz"],
+                "gyrocompass_arcsec": float(self.gyrocompass / ARCSEC),
+                "t_s": self.t_s.tolist(),
+                "heading_sigma_t_arcsec": (self.heading_sigma_t / ARCSEC).tolist(),
+                "runtime_s": self.runtime_s}
+
+
+def prior_sigmas(noise: ImuNoise, arm_prior_sigma_m: float = 0.1) -> np.ndarray:
+    """The estimators' weak prior 1-sigmas, shape (14,), ``inf`` where there is none."""
+    inf = math.inf
+    return np.array([inf, inf, inf] + [noise.gyroscope_bias_sigma] * 3
+                    + [noise.accelerometer_bias_sigma] * 3 + [arm_prior_sigma_m] * 4
+                    + [noise.gyro_z_scale_sigma])
+
+
+def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_sigma_m: float = 0.1,
+        n_times: int = 40, free: Sequence[str] | None = None) -> CrbResult:
+    """Cramer-Rao bound of scenario ``sc`` with white-noise densities of ``noise``.
+
+    Parameters
+    ----------
+    sc : sim.Scenario
+        The truth (its noise settings are ignored; noise-free logs are differentiated).
+    noise : ImuNoise
+        Densities (weights) and prior sigmas.
+    block : int
+        Samples averaged per block before differencing (1: every sample).
+    priors : bool
+        Add the estimators' weak priors (:func:`prior_sigmas`).
+    n_times : int
+        Points of the cumulative heading bound.
+    free : sequence of str, optional
+        Estimate only these parameters (the others known exactly); default all.
+    """
+    if not isinstance(block, int) or block < 1:
+        raise ValueError(f"block must be a positive integer, got {block!r}")
+    t_wall = time.perf_counter()
+    x0 = param_vector(sc)
+    idx = list(range(len(CRB_PARAMS))) if free is None else [CRB_PARAMS.index(n) for n in free]
+    cols = []
+    t_b = None
+    for i in idx:
+        h = FD_STEPS[i]
+        xp, xm = x0.copy(), x0.copy()
+        xp[i] += h
+        xm[i] -= h
+        yp, t_b = _outputs(sc, xp, block)
+        ym, _ = _outputs(sc, xm, block)
+        cols.append((yp - ym) / (2.0 * h))
+    J = np.stack(cols, axis=-1)                        # (B, 6, P)
+    dt = block / sc.rate_hz
+    w = np.array([1.0 / noise.gyroscope_noise_density**2] * 3
+                 + [1.0 / noise.accelerometer_noise_density**2] * 3) * dt
+    Jw = J * np.sqrt(w)[None, :, None]
+    # cumulative information at n_times points
+    B = J.shape[0]
+    edges = np.unique(np.linspace(0, B, n_times + 1).astype(int))
+    P = len(idx)
+    prior_inf = np.zeros((P, P))
+    if priors:
+        ps = prior_sigmas(noise, arm_prior_sigma_m)[idx]
+        prior_inf = np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
+    info = prior_inf.copy()
+    h_t, t_out = [], []
+    hi = idx.index(0) if 0 in idx else None
+    for a, b in zip(edges[:-1], edges[1:]):
+        Jb = Jw[a:b].reshape(-1, P)
+        info = info + Jb.T @ Jb
+        if hi is not None:
+            try:
+                cov_t = np.linalg.inv(info)
+                h_t.append(math.sqrt(max(cov_t[hi, hi], 0.0)))
+            except np.linalg.LinAlgError:
+                h_t.append(math.inf)
+            t_out.append(float(t_b[b - 1]))
+    cov = np.linalg.inv(info)
+    names = tuple(CRB_PARAMS[i] for i in idx)
+    return CrbResult(names, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, np.array(t_out),
+                     np.array(h_t), gyrocompass_bound(noise.gyroscope_noise_density,
+                                                      sc.latitude_rad, sc.duration_s),
+                     time.perf_counter() - t_wall)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Bound per profile: table, JSON and a PNG of the cumulative heading bound."""
+    from benchmarks import common as C
+
+    p = C.base_parser("crb", "Cramer-Rao bound of the simulator's model per table profile.")
+    p.add_argument("--minutes", type=float, default=None, help="log length [min] (10; quick 2)")
+    p.add_argument("--imu", default="navgrade", choices=("navgrade", "tactical"))
+    p.add_argument("--block", type=int, default=1, help="samples per block mean (1)")
+    p.add_argument("--profiles", default=None, help="comma-separated profile names (all)")
+    args = p.parse_args(argv)
+    minutes = args.minutes if args.minutes is not None else (2.0 if args.quick else 10.0)
+    if not minutes > 0:
+        raise ValueError("--minutes must be > 0")
+    profiles = (args.profiles.split(",") if args.profiles
+                else (["reciprocating", "constant"] if args.quick else list(C.PROFILE_NAMES)))
+    noise = C.noise_model(args.imu)
+    out = C.Output("crb", args.out)
+    settings = {"minutes": minutes, "imu": args.imu, "block": args.block,
+                "profiles": ",".join(profiles), "seed": 0, "rate_hz": C.RATE_HZ,
+                "arms_mm": f"r1={C.R1_M / MM:g}, r2={C.R2_M / MM:g}, "
+                           f"outer=({C.OUTER_ARM_M[0] / MM:g}, {C.OUTER_ARM_M[1] / MM:g})"}
+    print(C.header("crb", settings, out.machine), flush=True)
+    rows, data = [], {}
+    C.use_agg()
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for prof in profiles:
+        sc = C.make_scenario(prof, 0, minutes * 60.0, args.imu)
+        r = crb(sc, noise, block=args.block)
+        data[prof] = r.to_json_dict()
+        rows.append([prof, r.sigma[0] / ARCSEC, r.gyrocompass / ARCSEC,
+                     r.sigma[0] / r.gyrocompass, r.get("r1") / MM, r.get("r2") / MM,
+                     r.get("outer_arm_x") / MM, r.get("accel_bias_x") / UG,
+                     r.get("gyro_bias_x") / DPH, r.get("gyro_z_scale") / PPM, r.runtime_s])
+        ax.loglog(r.t_s / 60.0, r.heading_sigma_t / ARCSEC, label=prof)
+        print(f"{prof}: heading CRB {r.sigma[0] / ARCSEC:.2f} arcsec "
+              f"(gyrocompass {r.gyrocompass / ARCSEC:.2f}), r1 {r.get('r1') / MM:.4f} mm, "
+              f"{r.runtime_s:.1f} s", flush=True)
+    T = np.geomspace(0.5, minutes, 50)
+    ax.loglog(T, [gyrocompass_bound(noise.gyroscope_noise_density, C.LATITUDE_RAD, t * 60) / ARCSEC
+                  for t in T], "k--", label="N / (Ω cos φ √T)")
+    ax.set_xlabel("log length [min]")
+    ax.set_ylabel("heading CRB 1σ [arcsec]")
+    ax.set_title(f"Cramér-Rao bound of heading, {args.imu}, 45° N")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    out.png(fig, "crb_heading")
+    md = C.md_table(["profile", "heading CRB [arcsec]", "gyrocompass [arcsec]", "ratio",
+                     "r1 [mm]", "r2 [mm]", "d_x [mm]", "accel bias x [ug]", "gyro bias x [deg/h]",
+                     "z scale [ppm]", "time [s]"], rows)
+    md += ("\n\nCRB of the simulator's model (finite differences of noise-free logs, white noise "
+           "only, the estimators' weak priors; table angle known).\n")
+    out.write(settings, md, {"profiles": data})
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    from benchmarks.common import cli_main
+
+    sys.exit(cli_main(main))
