@@ -68,6 +68,19 @@ def angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool =
             12.0 * h[:-1, None] if len(h) > 1 else 12.0 * dt[0])
         idx = np.nonzero(uni)[0] + 2
         out[idx] = five[idx - 2]
+        # one-sided five-point stencils at the two first / last samples
+        for sl, sign in ((slice(0, 5), 1.0), (slice(n - 5, n), -1.0)):
+            d = np.diff(t[sl])
+            if np.all(np.abs(d - d[0]) < 1e-9 * d[0]) and (not interval_mean or sl.start == 0
+                                                           or abs(t[sl.start] - t[sl.start - 1]
+                                                                  - d[0]) < 1e-9 * d[0]):
+                w5 = omega[sl] if sign > 0 else omega[sl][::-1]
+                e0 = (-25 * w5[0] + 48 * w5[1] - 36 * w5[2] + 16 * w5[3] - 3 * w5[4]) / (12 * d[0])
+                e1 = (-3 * w5[0] - 10 * w5[1] + 18 * w5[2] - 6 * w5[3] + w5[4]) / (12 * d[0])
+                if sign > 0:
+                    out[0], out[1] = e0, e1
+                else:
+                    out[n - 1], out[n - 2] = -e0, -e1
     return out
 
 

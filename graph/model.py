@@ -30,6 +30,7 @@ from . import keys as K
 from .calibfile import ArmCalibration
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
+EDGE_SAMPLES = 3    #: accelerometer samples left out at each end of the log
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,9 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                                noise.gyroscope_noise_density, alpha=alpha,
                                interval_mean=log.interval_mean)
         f = log.f_ib_b[blocks.idx]
-        acc = compress_blocks(sa, f, blocks.mask, lin.R_kf[c0:c1], w_ie, gn,
+        # the two first / last samples only have one-sided angular-acceleration stencils
+        amask = blocks.mask & (blocks.idx >= EDGE_SAMPLES) & (blocks.idx < log.n - EDGE_SAMPLES)
+        acc = compress_blocks(sa, f, amask, lin.R_kf[c0:c1], w_ie, gn,
                               noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z)
         rest += float(acc.rest_chi2.sum())
         dof += int(acc.rest_dof.sum())

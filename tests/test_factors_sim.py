@@ -1,0 +1,91 @@
+"""Factors against the independent simulator: zero residual at the truth on noise-free logs, and
+whitened residuals N(0, 1) at the truth on noisy logs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from factors.imu_noise import NAVGRADE, TACTICAL
+from factors.preintegration import keyframe_indices
+from graph.model import ModelOptions, build_graph
+from sim import ImuErrors
+from tests.sim_cases import simulate_case
+from tests.truth_tools import truth_values, whitened_errors
+
+
+def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0):
+    kf = keyframe_indices(log.t, keyframe_s)
+    v, lin = truth_values(sc, kf, log.t)
+    b = build_graph(log, noise, ModelOptions(use_encoder=encoder, keyframe_s=keyframe_s), kf, lin,
+                    lat_rad=sc.latitude_rad, with_priors=False)
+    n = b.n_rot
+    graph = b.graph
+    rot = [graph.at(i) for i in range(0, 2 * n, 2)]
+    acc = [graph.at(i) for i in range(1, 2 * n, 2)]
+    con = [graph.at(i) for i in range(2 * n, graph.size())]
+    return v, rot, acc, con
+
+
+def _whitened(factors, v):
+    return np.concatenate([f.whitenedError(v) for f in factors])
+
+
+@pytest.mark.parametrize("profile", ["reciprocate", "indexed", "oscillate"])
+@pytest.mark.parametrize("encoder", [True, False])
+def test_zero_residual_at_truth(profile, encoder):
+    """Noise-free 200 Hz log, 60 deg/s, 3 cm arms, skew axes, all biases: every factor's whitened
+    residual at the true values is below 1e-3 sigma (navgrade sigmas)."""
+    sc, log = simulate_case(profile, 120.0, encoder=encoder)
+    if encoder:  # noise-free encoder too
+        from dataclasses import replace
+
+        from sim import simulate
+        from sim.scenario import EncoderModel
+
+        sc = replace(sc, encoder=EncoderModel(resolution_rad=0.0, noise_rad=0.0))
+        log = simulate(sc)
+    v, rot, acc, con = _factor_errors(sc, log, NAVGRADE, encoder)
+    for name, fs in (("rotation", rot), ("accelerometer", acc), ("encoder/axis", con)):
+        e = np.abs(_whitened(fs, v)).max()
+        assert e < 1e-3, f"{name} factor residual {e:.3g} sigma at the truth"
+
+
+@pytest.mark.parametrize("noise_name", ["navgrade", "tactical"])
+def test_whitened_residuals_are_standard_normal(noise_name):
+    """Noisy log: at the truth the whitened residuals of the rotation and accelerometer factors and
+    the encoder angle pass a two-sided chi-square test and have unit variance per component."""
+    noise = {"navgrade": NAVGRADE, "tactical": TACTICAL}[noise_name]
+    imu = ImuErrors.preset(noise_name, seed=11)
+    sc, log = simulate_case("reciprocate", 300.0, imu, seed=11)
+    v, rot, acc, con = _factor_errors(sc, log, noise, True)
+    enc_sig = con[0].noiseModel().sigmas()
+    checks = {
+        "rotation": _whitened(rot, v),
+        "accelerometer": _whitened(acc, v),
+        # the encoder's tilt rows are a constraint (zero in a wobble-free simulation); its angle
+        # row carries the encoder noise
+        "encoder angle": np.array([f.unwhitenedError(v)[2] for f in con]) / enc_sig[2],
+    }
+    for name, e in checks.items():
+        dof = e.size
+        chi2 = float(e @ e)
+        p_lo, p_hi = stats.chi2.cdf(chi2, dof), stats.chi2.sf(chi2, dof)
+        assert min(p_lo, p_hi) > 1e-3, f"{name}: chi2/dof = {chi2 / dof:.4f} over {dof} dof"
+        assert abs(np.mean(e)) < 5 / np.sqrt(dof), f"{name}: mean {np.mean(e):.3g}"
+
+
+def test_zero_residual_test_can_fail():
+    """The truth-residual check detects a wrong arm: r1 off by 1 mm raises the block residual
+    far above 1e-3 sigma."""
+    import gtsam
+
+    from graph import keys as K
+
+    sc, log = simulate_case("reciprocate", 60.0, encoder=False)
+    v, rot, acc, con = _factor_errors(sc, log, NAVGRADE, False)
+    bad = gtsam.Values(v)
+    p = v.atVector(K.P).copy()
+    p[0] += 1e-3
+    bad.update(K.P, p)
+    assert np.abs(_whitened(acc, bad)).max() > 0.1
