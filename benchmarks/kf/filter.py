@@ -2,10 +2,13 @@
 
 State (closed loop; the estimates are fed back after every update)::
 
-    x = [phi_E phi_N phi_U, dv_E dv_N dv_U, eps_x eps_y eps_z, nabla_x nabla_y nabla_z (, dp)]
+    x = [phi_E phi_N phi_U, dv_E dv_N dv_U, eps_x eps_y eps_z, nabla_x nabla_y nabla_z,
+         xi_E xi_N xi_U (, dp)]
 
-with ``C_nb(computed) = (I - [phi]x) C_nb(true)``, residual gyro/accelerometer biases in body axes
-and, in the augmented filter, the arm residual ``dp = p_true - p_hat``, ``p = [r1, r2, d_x, d_y]``.
+with ``C_nb(computed) = (I - [phi]x) C_nb(true)``, residual gyro/accelerometer biases in body axes,
+the error ``xi`` of the initial attitude (``C_nb(t0) = Exp(xi) C_nb0(initial)``, a constant state,
+never fed back) and, in the augmented filter, the arm residual ``dp = p_true - p_hat``,
+``p = [r1, r2, d_x, d_y]``.
 Continuous error model on a stationary base::
 
     phi'  = -omega_ie_n x phi - C_nb eps
@@ -21,12 +24,11 @@ order while the table turns)::
 Process noise ``N_g^2 T`` (angle), ``N_a^2 T`` (velocity), ``K^2 T`` (bias random walks);
 measurement ``z = v_computed = dv + n`` (the table-axis point does not move).
 
-The attitude at ``t0`` is carried back from the final one through the gyro-integrated rotation::
-
-    C_nb(t0) = Exp([omega_ie_n]x t) C_nb(t) C_b0b(t)^T,   phi_0 = Exp([omega_ie_n]x t) phi + C_nb(t0) M_0t eps
-
-(``M_0t = int_0^t C_b0b dt``), so its covariance follows from the final ``P``. With an encoder the
-base attitude is ``C_nt = C_nb(t) Rz(theta(t))^T`` instead.
+The attitude at ``t0``: ``xi = phi(0)`` starts fully correlated with ``phi`` and, being the
+carry-back error ``Exp([omega_ie_n]x t) phi(t) + C_nb(t0) int_0^t C_b0b (eps + n_g) dt`` (constant
+under the error dynamics, gyro noise included), is refined by every update through that
+correlation; ``C_nb(t0) = Exp(xi_hat) C_nb0`` with covariance ``P[xi, xi]``. With an encoder the
+base attitude is ``C_nt = C_nb(t) Rz(theta(t))^T`` at the last epoch instead.
 """
 from __future__ import annotations
 
@@ -51,7 +53,8 @@ from .mechanisation import (IntervalIntegrals, body_increments, interval_integra
 from .result import OBSERVABLE_NAMES, KfResult
 
 #: state slices
-PHI, DV, EPS, NAB, ARM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
+PHI, DV, EPS, NAB, XI, ARM = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
+                              slice(12, 15), slice(15, 19))
 #: a parameter is "observable" when the data shrank its prior sigma below this fraction
 OBSERVABLE_RATIO: float = 0.3
 
@@ -107,13 +110,26 @@ class KfConfig:
             raise ValueError(f"passes must be 1 or 2, got {self.passes!r}")
 
 
+def _skew3(v: np.ndarray) -> np.ndarray:
+    """``[v]x`` (3, 3) of one vector (3,) (faster than the batched ``skew`` in the KF loop)."""
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
 def _rot(phi: np.ndarray) -> np.ndarray:
     """``Exp(phi)`` (3, 3) of one rotation vector (3,) [rad] (Rodrigues)."""
-    th = math.sqrt(float(phi @ phi))
-    K = skew(phi)
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * (K @ K)
-    return np.eye(3) + (math.sin(th) / th) * K + ((1.0 - math.cos(th)) / (th * th)) * (K @ K)
+    x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-16:
+        a, b = 1.0, 0.5
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    return np.array([
+        [1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y],
+        [b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x],
+        [b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y)],
+    ])
 
 
 def _euler_cov(C: np.ndarray, P_phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,13 +147,25 @@ def _euler_cov(C: np.ndarray, P_phi: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return e0, J @ P_phi @ J.T
 
 
+def _log_rot(C: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) [rad] of a rotation matrix (3, 3) with angle below pi."""
+    c = max(-1.0, min(1.0, 0.5 * (float(np.trace(C)) - 1.0)))
+    th = math.acos(c)
+    v = 0.5 * np.array([C[2, 1] - C[1, 2], C[0, 2] - C[2, 0], C[1, 0] - C[0, 1]])
+    return v if th < 1e-8 else v * (th / math.sin(th))
+
+
 @dataclass
 class _PassOut:
+    """Estimates at the end of a pass and at the recorded epochs (``rec_x``:
+    ``[eps (3), nabla (3), dp (4), xi (3)]``, attitude ``rec_C``)."""
+
     C_end: np.ndarray
     P_end: np.ndarray
     eps: np.ndarray
     nab: np.ndarray
     dp: np.ndarray
+    xi: np.ndarray
     rec_j: list[int]
     rec_C: list[np.ndarray]
     rec_P: list[np.ndarray]
@@ -145,21 +173,29 @@ class _PassOut:
 
 
 def _filter_pass(ii: IntervalIntegrals, C_nb0: np.ndarray, P0: np.ndarray, Qc: np.ndarray,
-                 R: np.ndarray, w_ie: np.ndarray, g: np.ndarray, rec_every: int,
-                 dp0: np.ndarray | None = None) -> _PassOut:
-    """One closed-loop pass over all KF intervals (the only per-interval Python loop).
+                 R: np.ndarray, w_ie: np.ndarray, g: np.ndarray, rec_every: int, *,
+                 closed_loop: bool = True, nominal: tuple[np.ndarray, ...] | None = None,
+                 x0: np.ndarray | None = None) -> _PassOut:
+    """One pass over all KF intervals (the only per-interval Python loop).
 
-    ``dp0`` (4,) [m] is the arm estimate to start from, relative to the compensated arms.
+    Closed loop (default): the estimates are fed back into the mechanisation after every update.
+    Open loop: the mechanisation runs with the fixed ``nominal = (eps, nabla, dp)`` from
+    ``C_nb0`` and the filter estimates the deviation of the truth from that nominal trajectory
+    (a linearised KF about it: second-order terms stay at the size of the nominal's errors),
+    starting from the prior mean ``x0`` expressed relative to the nominal.
     """
     n = P0.shape[0]
-    aug = n > 12
+    aug = n > 15
     I_n = np.eye(n)
     Om = skew(w_ie)
     C = np.array(C_nb0, dtype=float)
     v = np.zeros(3)
-    eps = np.zeros(3)
-    nab = np.zeros(3)
-    dp = np.zeros(4) if dp0 is None else np.array(dp0, dtype=float)
+    if nominal is None:
+        eps, nab, dp = np.zeros(3), np.zeros(3), np.zeros(4)
+    else:
+        eps, nab, dp = (np.array(a, dtype=float) for a in nominal)
+    xi = np.zeros(3)
+    xh = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
     P = P0.copy()
     J = len(ii.T)
     T_prev = -1.0
@@ -169,6 +205,7 @@ def _filter_pass(ii: IntervalIntegrals, C_nb0: np.ndarray, P0: np.ndarray, Qc: n
     rec_P: list[np.ndarray] = []
     rec_x: list[np.ndarray] = []
     Phi = I_n.copy()
+    dp_x = np.zeros(4)
     for j in range(J):
         T = float(ii.T[j])
         if T != T_prev:
@@ -187,45 +224,42 @@ def _filter_pass(ii: IntervalIntegrals, C_nb0: np.ndarray, P0: np.ndarray, Qc: n
         CM = Cj @ M
         Phi[PHI, PHI] = A_pp
         Phi[PHI, EPS] = -CM
-        Phi[DV, PHI] = skew(Cj @ u)
+        Phi[DV, PHI] = _skew3(Cj @ u)
         Phi[DV, DV] = A_vv
         Phi[DV, EPS] = -(Cj @ ii.Q[j])
         Phi[DV, NAB] = CM
         if aug:
             Phi[DV, ARM] = Cj @ ii.N[j]
+        if not closed_loop:
+            xh = Phi @ xh
         P = Phi @ P @ Phi.T + QT
-        # zero-velocity update, z = v, H = [0 I 0 ...]
-        S = P[DV, DV] + R
-        K = np.linalg.solve(S, P[DV, :]).T
-        x = K @ v
+        # zero-velocity update: z = v_computed = dv + n, H = [0 I 0 ...]
+        K = P[:, DV] @ np.linalg.inv(P[DV, DV] + R)
+        xh = xh + K @ (v - xh[DV])
         IKH = I_n.copy()
         IKH[:, DV] -= K
         P = IKH @ P @ IKH.T + K @ R @ K.T
         P = 0.5 * (P + P.T)
-        C = _rot(x[PHI]) @ C
-        v = v - x[DV]
-        eps = eps + x[EPS]
-        nab = nab + x[NAB]
-        if aug:
-            dp = dp + x[ARM]
+        if closed_loop:
+            C = _rot(xh[PHI]) @ C
+            v = v - xh[DV]
+            eps = eps + xh[EPS]
+            nab = nab + xh[NAB]
+            xi = xi + xh[XI]
+            if aug:
+                dp = dp + xh[ARM]
+            xh[:] = 0.0
         if (j + 1) % rec_every == 0 or j == J - 1:
+            if aug:
+                dp_x = xh[ARM]
             rec_j.append(j)
-            rec_C.append(C.copy())
+            rec_C.append(_rot(xh[PHI]) @ C)
             rec_P.append(P.copy())
-            rec_x.append(np.concatenate([eps, nab, dp]))
-    return _PassOut(C, P, eps, nab, dp, rec_j, rec_C, rec_P, rec_x)
-
-
-def _carry_back(C_t: np.ndarray, eps: np.ndarray, P: np.ndarray, t: float, R_t: np.ndarray,
-                Mc_t: np.ndarray, w_ie: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``C_nb(t0)`` (3, 3) and the covariance (3, 3) of its left perturbation, from the attitude
-    ``C_t`` at time ``t`` [s], gyro bias ``eps`` [rad/s] and the filter covariance ``P``."""
-    E = _rot(w_ie * t)
-    C_b0b = _rot(-(Mc_t @ eps)) @ R_t
-    C0 = E @ C_t @ C_b0b.T
-    Jm = np.hstack([E, C0 @ Mc_t])
-    Pb = P[0:9, 0:9][np.ix_([0, 1, 2, 6, 7, 8], [0, 1, 2, 6, 7, 8])]
-    return C0, Jm @ Pb @ Jm.T
+            rec_x.append(np.concatenate([eps + xh[EPS], nab + xh[NAB], dp + dp_x,
+                                         xi + xh[XI]]))
+    x = rec_x[-1]
+    return _PassOut(rec_C[-1], P, x[0:3], x[3:6], x[6:10], x[10:13], rec_j, rec_C, rec_P,
+                    rec_x)
 
 
 def _encoder_track(log: ImuLog) -> tuple[np.ndarray, np.ndarray]:
@@ -309,7 +343,7 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
     inc = body_increments(t, omega, f)
     ii = interval_integrals(inc, step, A if augment else None)
 
-    n = 16 if augment else 12
+    n = 19 if augment else 15
     p0 = np.zeros(n)
     p0[PHI] = [cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, cfg.heading_sigma_rad]
     T_kf = float(np.median(ii.T))
@@ -321,6 +355,9 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
     if augment:
         p0[ARM] = arm_prior
     P0 = np.diag(p0**2)
+    P0[XI, XI] = P0[PHI, PHI]
+    P0[XI, PHI] = P0[PHI, PHI]
+    P0[PHI, XI] = P0[PHI, PHI]
     Qc = np.zeros((n, n))
     Qc[PHI, PHI] = np.eye(3) * noise.gyroscope_noise_density**2
     Qc[DV, DV] = np.eye(3) * noise.accelerometer_noise_density**2
@@ -333,30 +370,37 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
     series_dt = cfg.series_dt_s or max(1.0, duration / 1000.0)
     rec_every = max(1, int(round(series_dt / T_kf)))
 
-    C0 = coarse_align(inc, w_ie, g, cfg.coarse_s)
-    dp0 = None
-    if cfg.passes == 2:
-        # relinearise: the second pass starts from the first pass's t0 attitude and arms (same
-        # prior sigmas), so the second-order terms [phi]x C_nb A dp stay negligible
-        first = _filter_pass(ii, C0, P0, Qc, Rm, w_ie, g, J + 1)
-        k = ii.k_end[-1]
-        C0, _ = _carry_back(first.C_end, first.eps, first.P_end, float(t[k]), inc.R[k],
-                            ii.Mc[-1], w_ie)
-        dp0 = first.dp
-    out = _filter_pass(ii, C0, P0, Qc, Rm, w_ie, g, rec_every, dp0)
+    C_coarse = coarse_align(inc, w_ie, g, cfg.coarse_s)
+    if cfg.passes == 1:
+        C0 = C_coarse
+        out = _filter_pass(ii, C0, P0, Qc, Rm, w_ie, g, rec_every)
+    else:
+        # pass 1 (closed loop) gives a nominal trajectory close to the truth; pass 2 is the KF
+        # linearised about it (open loop), with pass 1's priors: its early null-direction
+        # wander (tilt vs bias before the table has turned) is never fed back, so the
+        # second-order terms stay at the size of the nominal's errors
+        first = _filter_pass(ii, C_coarse, P0, Qc, Rm, w_ie, g, J + 1)
+        C0 = _rot(first.xi) @ C_coarse
+        x0 = np.zeros(n)
+        x0[PHI] = x0[XI] = _log_rot(C_coarse @ C0.T)
+        x0[EPS] = -first.eps
+        x0[NAB] = -first.nab
+        if augment:
+            x0[ARM] = -first.dp
+        out = _filter_pass(ii, C0, P0, Qc, Rm, w_ie, g, rec_every, closed_loop=False,
+                           nominal=(first.eps, first.nab, first.dp), x0=x0)
 
     use_enc = log.has_encoder
     if use_enc:
         te, th = _encoder_track(log)
 
-    def attitude(jr: int, C_t: np.ndarray, eps: np.ndarray, P: np.ndarray
+    def attitude(jr: int, C_t: np.ndarray, xi: np.ndarray, P: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-        k = ii.k_end[jr]
         if use_enc:
-            C_ref = C_t @ Rz(_encoder_theta(te, th, float(t[k]))).T
+            C_ref = C_t @ Rz(_encoder_theta(te, th, float(t[ii.k_end[jr]]))).T
             P_ref = P[PHI, PHI]
         else:
-            C_ref, P_ref = _carry_back(C_t, eps, P, float(t[k]), inc.R[k], ii.Mc[jr], w_ie)
+            C_ref, P_ref = _rot(xi) @ C0, P[XI, XI]
         return _euler_cov(C_ref, P_ref)
 
     series: dict[str, list[Any]] = {k: [] for k in (
@@ -367,7 +411,7 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
                   "outer_arm_sigma_m"):
             series[k] = []
     for jr, C_t, P_t, xr in zip(out.rec_j, out.rec_C, out.rec_P, out.rec_x):
-        e, Pe = attitude(jr, C_t, xr[0:3], P_t)
+        e, Pe = attitude(jr, C_t, xr[10:13], P_t)
         sd = np.sqrt(np.diag(P_t))
         series["t_s"].append(float(t[ii.k_end[jr]]))
         series["heading_deg"].append(math.degrees(e[0]))
@@ -381,13 +425,13 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
         if augment:
             pa = spec.p_m + xr[6:10]
             series["r1_m"].append(float(pa[0]))
-            series["r1_sigma_m"].append(float(sd[12]))
+            series["r1_sigma_m"].append(float(sd[ARM][0]))
             series["r2_m"].append(float(pa[1]))
-            series["r2_sigma_m"].append(float(sd[13]))
+            series["r2_sigma_m"].append(float(sd[ARM][1]))
             series["outer_arm_m"].append(pa[2:4].tolist())
-            series["outer_arm_sigma_m"].append(sd[14:16].tolist())
+            series["outer_arm_sigma_m"].append(sd[ARM][2:4].tolist())
 
-    e, Pe = attitude(J - 1, out.C_end, out.eps, out.P_end)
+    e, Pe = attitude(J - 1, out.C_end, out.xi, out.P_end)
     se = np.sqrt(np.clip(np.diag(Pe), 0.0, None))
     sd = np.sqrt(np.clip(np.diag(out.P_end), 0.0, None))
     p_hat = spec.p_m + (out.dp if augment else 0.0)

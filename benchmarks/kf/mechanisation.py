@@ -198,8 +198,6 @@ class IntervalIntegrals:
         Raw body rotation over the interval ``C_bj b(j+1)``.
     N : ndarray, shape (J, 3, P) or None
         Arm regressor ``sum G_k A_k`` in ``b_j`` [s * 1/s^2 = 1/s].
-    Mc : ndarray, shape (J, 3, 3)
-        ``int_0^{t_{j+1}} C_b0b dt`` in b0 [s] (carrying the attitude back to t0).
     """
 
     k_start: np.ndarray
@@ -211,7 +209,6 @@ class IntervalIntegrals:
     Q: np.ndarray
     C_end: np.ndarray
     N: np.ndarray | None
-    Mc: np.ndarray
 
 
 def interval_integrals(inc: BodyIncrements, step: int,
@@ -259,4 +256,4 @@ def interval_integrals(inc: BodyIncrements, step: int,
     N = None
     if A is not None:
         N = Rt @ np.add.reduceat(G[sl] @ A[sl], starts, axis=0)
-    return IntervalIntegrals(ks, ke, inc.t[ke] - inc.t[ks], U, W, M, Q, C_end, N, Gc[ke])
+    return IntervalIntegrals(ks, ke, inc.t[ke] - inc.t[ks], U, W, M, Q, C_end, N)
