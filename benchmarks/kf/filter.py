@@ -404,7 +404,8 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
         return _euler_cov(C_ref, P_ref)
 
     series: dict[str, list[Any]] = {k: [] for k in (
-        "t_s", "heading_deg", "heading_sigma_deg", "pitch_deg", "roll_deg",
+        "t_s", "heading_deg", "heading_sigma_deg", "pitch_deg", "pitch_sigma_deg", "roll_deg",
+        "roll_sigma_deg",
         "accel_bias_mps2", "accel_bias_sigma_mps2", "gyro_bias_radps", "gyro_bias_sigma_radps")}
     if augment:
         for k in ("r1_m", "r1_sigma_m", "r2_m", "r2_sigma_m", "outer_arm_m",
@@ -415,9 +416,11 @@ def run_kf(log: ImuLog, noise: ImuNoise, arms: Any = "none", augment: bool = Fal
         sd = np.sqrt(np.diag(P_t))
         series["t_s"].append(float(t[ii.k_end[jr]]))
         series["heading_deg"].append(math.degrees(e[0]))
-        series["heading_sigma_deg"].append(math.degrees(math.sqrt(Pe[0, 0])))
+        series["heading_sigma_deg"].append(math.degrees(math.sqrt(max(Pe[0, 0], 0.0))))
         series["pitch_deg"].append(math.degrees(e[1]))
         series["roll_deg"].append(math.degrees(e[2]))
+        series["pitch_sigma_deg"].append(math.degrees(math.sqrt(max(Pe[1, 1], 0.0))))
+        series["roll_sigma_deg"].append(math.degrees(math.sqrt(max(Pe[2, 2], 0.0))))
         series["accel_bias_mps2"].append(xr[3:6].tolist())
         series["accel_bias_sigma_mps2"].append(sd[NAB].tolist())
         series["gyro_bias_radps"].append(xr[0:3].tolist())
