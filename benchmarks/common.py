@@ -226,10 +226,11 @@ def machine_info() -> dict[str, Any]:
     import numpy
     import scipy
 
+    from importlib import metadata
+
     try:
-        import gtsam
-        gv = getattr(gtsam, "__version__", "unknown")
-    except ImportError:
+        gv = metadata.version("gtsam")
+    except metadata.PackageNotFoundError:
         gv = "not installed"
     return {
         "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
@@ -315,9 +316,16 @@ class Output:
         return p
 
 
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser that raises ``ValueError`` (one line to the user) instead of exiting."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise ValueError(f"bench {self.prog.rsplit('.', 1)[-1]}: {message}")
+
+
 def base_parser(name: str, description: str) -> argparse.ArgumentParser:
     """Parser with the options every benchmark has: ``--out``, ``--quick``."""
-    p = argparse.ArgumentParser(prog=f"python -m benchmarks.{name}", description=description)
+    p = _Parser(prog=f"python -m benchmarks.{name}", description=description)
     add_common_args(p, name)
     return p
 
