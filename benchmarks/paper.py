@@ -29,6 +29,8 @@ from factors.units import DEG, MG, MM
 
 #: mean Earth radius used by the Schuler feedback [m]
 EARTH_RADIUS_M: float = 6.371e6
+#: one cycle of the Fig. 5 reciprocating profile (two legs of 2 s ramp + one turn at 10 deg/s) [s]
+TABLE_CYCLE_S: float = 2.0 * (2.0 + 36.0)
 #: the paper's example (eq. 18)
 PAPER_A_RAD: float = 0.1 * DEG
 PAPER_F_HZ: float = 50.0
@@ -151,21 +153,23 @@ def free_inertial(log, arms_m: np.ndarray | None, step: int = 20) -> dict[str, n
     return {"t": t, "v": V, "p": P}
 
 
-def _osc_amplitude(x: np.ndarray) -> float:
-    """Half the peak-to-peak of a series after removing its linear trend."""
-    t = np.arange(len(x), dtype=float)
-    c = np.polyfit(t, x, 1)
-    r = x - np.polyval(c, t)
-    return float(0.5 * np.ptp(r))
+def split_oscillation(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Split a series into its running mean over ``window`` points (slow part: Schuler, drift)
+    and the remainder (the oscillation at the table's frequency), both shape like ``x``."""
+    window = max(1, min(int(window), len(x)))
+    k = np.ones(window) / window
+    pad = np.pad(x, (window // 2, window - 1 - window // 2), mode="edge")
+    slow = np.convolve(pad, k, mode="valid")
+    return slow, x - slow
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Tables (paper / closed form / simulation), JSON and PNGs."""
     p = C.base_parser("paper", "The paper's eq. 18, eq. 9/13 and Fig. 5 claims, reproduced.")
     p.add_argument("--minutes", type=float, default=None,
-                   help="free-inertial run length [min] (10; quick 2)")
+                   help="free-inertial run length [min] (90, about one Schuler period; quick 2)")
     args = p.parse_args(argv)
-    minutes = args.minutes if args.minutes is not None else (2.0 if args.quick else 10.0)
+    minutes = args.minutes if args.minutes is not None else (2.0 if args.quick else 90.0)
     if not 0.5 <= minutes <= 120:
         raise ValueError(f"--minutes must be within 0.5-120, got {minutes:g}")
     out = C.Output("paper", args.out)
@@ -238,29 +242,33 @@ def main(argv: Sequence[str] | None = None) -> int:
              "compensated, arms 5 mm off": free_inertial(log, true_p + C.ARM_OFFSET_M),
              "compensated, true arms": free_inertial(log, true_p)}
     rows5, d5 = [], {}
+    cycle_steps = int(round(TABLE_CYCLE_S / float(np.median(np.diff(cases["arms ignored"]["t"])))))
     for name, r in cases.items():
         vn = np.linalg.norm(r["v"], axis=1)
         pn = np.linalg.norm(r["p"], axis=1)
-        half = len(pn) // 2
-        # growth of the position error (meaningless, so NaN, when it stays below 1 mm)
-        growth = (float(np.max(pn[half:]) / np.max(pn[:half])) if np.max(pn) > 1.0 * MM
-                  else math.nan)
-        amp = max(_osc_amplitude(r["v"][:, 0]), _osc_amplitude(r["v"][:, 1]))
-        rows5.append([name, float(np.max(vn)) * 1e3, amp * 1e3, float(np.max(pn)) * 1e3,
-                      float(pn[-1]) * 1e3, growth])
-        d5[name] = {"max_v_mps": float(np.max(vn)), "v_osc_amp_mps": amp,
-                    "max_p_m": float(np.max(pn)), "final_p_m": float(pn[-1]),
-                    "p_growth_2nd_vs_1st_half": growth}
+        parts = [split_oscillation(r["v"][:, i], cycle_steps) for i in range(2)]
+        osc = max(float(np.max(np.abs(fast))) for _, fast in parts)
+        slow = max(float(np.max(np.abs(sl))) for sl, _ in parts)
+        i_end = len(pn) - 1
+        late = pn[int(0.75 * i_end):]
+        rows5.append([name, float(np.max(vn)) * 1e3, osc * 1e3, slow * 1e3,
+                      float(np.max(pn)), float(late.max())])
+        d5[name] = {"max_v_mps": float(np.max(vn)), "v_table_osc_amp_mps": osc,
+                    "v_slow_max_mps": slow, "max_p_m": float(np.max(pn)),
+                    "max_p_last_quarter_m": float(late.max())}
     data["fig5"] = d5
     md.append(f"\n## Fig. 5 claim: free-inertial navigation, {minutes:g} min, error-free IMU, "
               "reciprocating table (1 turn at 10 deg/s)\n")
-    md.append(C.md_table(["case", "max |v err| [mm/s]", "velocity oscillation amp. [mm/s]",
-                          "max |p err| [mm]", "final |p err| [mm]",
-                          "max |p| 2nd half / 1st half"], rows5))
-    md.append("\nWith the arms ignored the velocity error oscillates with the table motion "
-              "(amplitude about r·w), the position error stays bounded (no divergence), and "
-              "compensation with the true arms removes the oscillation; 5 mm-off arms leave a "
-              "proportional residue.\n")
+    md.append(C.md_table(["case", "max ‖v err‖ [mm/s]",
+                          "velocity oscillation at the table cycle [mm/s]",
+                          "slow (Schuler) velocity error [mm/s]", "max ‖p err‖ [m]",
+                          "max ‖p err‖ in the last quarter [m]"], rows5))
+    md.append("\nArms ignored: the velocity error oscillates with the table cycle (amplitude "
+              "about r·w) and the rectified part of the arm term (ramps, reciprocation) acts as "
+              "a small modulated bias that drives the undamped Schuler loop (84.4 min), so the "
+              "position error swings and returns instead of growing without bound when the run "
+              "covers a Schuler period. Compensation with the true arms removes both; arms 5 mm "
+              "off leave a proportional residue.\n")
 
     C.use_agg()
     import matplotlib.pyplot as plt
@@ -285,10 +293,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, r in cases.items():
         col, lw = styles[name]
         axs[0].plot(r["t"] / 60.0, r["v"][:, 1] * 1e3, color=col, lw=lw, label=name)
-        axs[1].plot(r["t"] / 60.0, np.linalg.norm(r["p"], axis=1) * 1e3, color=col, lw=lw,
+        axs[1].plot(r["t"] / 60.0, np.linalg.norm(r["p"], axis=1), color=col, lw=lw,
                     label=name)
     axs[0].set_ylabel("north velocity error [mm/s]")
-    axs[1].set_ylabel("|horizontal position error| [mm]")
+    axs[1].set_ylabel("‖horizontal position error‖ [m]")
     axs[1].set_xlabel("time [min]")
     axs[0].legend(fontsize=8, loc="upper right")
     for ax in axs:
