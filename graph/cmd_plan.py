@@ -1,0 +1,87 @@
+"""``northfinder plan``: predicted sigmas of a planned experiment before anyone runs it.
+
+Fisher information of a noise-free simulation of the planned motion, weighted with the IMU's noise
+densities (:mod:`graph.plan`); takes the ``simulate`` options. ``--compare P [P ...]`` (or a
+repeated ``--profile``) prints several rotation schemes side by side so a lab can choose one.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from .errors import NorthfinderError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``plan`` sub-command."""
+    from .cmd_simulate import PROFILES, add_scenario_arguments
+
+    p = subparsers.add_parser(
+        "plan", help="predict the sigmas of a planned experiment (no log needed)",
+        description="Predict the 1-sigma uncertainty of heading, level, biases, arms and z-gyro "
+                    "scale that 'smooth' would reach on a planned run (Fisher information of a "
+                    "noise-free simulation), and which parameters the motion leaves "
+                    "unobservable. Takes the 'simulate' options.")
+    add_scenario_arguments(p, multi_profile=True)
+    p.add_argument("--compare", nargs="+", metavar="PROFILE", choices=PROFILES,
+                   help="compare these profiles (" + ", ".join(PROFILES) + ") side by side, "
+                        "all other options equal")
+    p.add_argument("--keyframe-s", type=float, default=1.0, metavar="S",
+                   help="estimator keyframe spacing [s] (1)")
+    p.add_argument("--json", metavar="OUT",
+                   help="write the plan as JSON (smooth's key names; a list for several)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Plan one or several experiments; returns the exit code."""
+    from .atomic import write_json
+    from .cmd_simulate import scenario_from_args
+    from .model import ModelOptions
+    from .plan import format_comparison, format_plan, plan_experiment
+
+    profiles: list[str | None] = list(args.profile or []) + list(args.compare or [])
+    profiles = list(dict.fromkeys(profiles)) or [None]
+    try:
+        opts = ModelOptions(keyframe_s=args.keyframe_s)
+    except ValueError as e:
+        raise NorthfinderError(f"--keyframe-s: {e}") from None
+    scenarios = []
+    for prof in profiles:
+        over = {} if prof is None else {"profile": prof}
+        scenarios.append(scenario_from_args(args, **over))
+    if args.json and Path(args.json).is_dir():
+        raise NorthfinderError(f"--json {args.json} is a directory")
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=3 * len(scenarios), desc="plan", unit="step", file=sys.stderr,
+                   leave=False)
+
+    def step(name: str) -> None:
+        if bar is not None:
+            bar.set_postfix_str(name)
+            bar.update(1)
+
+    plans = []
+    try:
+        for sc in scenarios:
+            try:
+                plans.append(plan_experiment(sc, opts=opts, progress=step))
+            except ValueError as e:
+                raise NorthfinderError(str(e).splitlines()[0]) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.json:
+        out = [p.to_json_dict() for p in plans]
+        write_json(args.json, out[0] if len(out) == 1 else out)
+    if not args.quiet:
+        print(format_plan(plans[0]) if len(plans) == 1 else format_comparison(plans))
+        if args.json:
+            print(f"wrote {args.json}")
+    return 0

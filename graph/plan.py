@@ -1,0 +1,276 @@
+"""Experiment planning: the Cramer-Rao sigmas of a planned turntable run before anyone runs it::
+
+    P = (J^T W J)^-1  at the truth x0,   J = d e(x) / dx  of the north-finder graph,
+
+evaluated on a NOISE-FREE simulation of the planned motion (the IMU's white noise and bias random
+walks switched off, its constant errors kept) while the factors are weighted with the IMU's noise
+densities, so the marginal covariances (``gtsam.Marginals``) are the Fisher-information bound of
+the estimator ``smooth`` runs on a real log of that motion. Sigmas, the observability verdict
+and its reason in plain words come from the very code ``smooth`` uses
+(:func:`graph.batch.estimate_from_solution`), so a plan and a run can never disagree on the rule.
+
+Reference: the gyrocompass bound ``sigma_heading >= N / (OMEGA_IE cos(lat) sqrt(T))`` with a
+modulation loss ``1 / sqrt(1 - |mean(exp(i theta(t)))|^2)`` when the horizontal gyro biases are
+estimated alongside (see :func:`gyrocompass_bound`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from factors.accel_factor import rho_to_arms
+from factors.attitude import Rx, Ry, Rz
+from factors.earth import OMEGA_IE
+from factors.imu_log import ImuLog
+from factors.imu_noise import ImuNoise
+from factors.preintegration import keyframe_indices
+from factors.units import ARCSEC, DEG, DPH, MM, PPM, UG
+
+from . import keys as K
+from .batch import Solution, estimate_from_solution
+from .model import Linearization, ModelOptions, add_priors, build_graph
+from .results import Estimate
+
+#: parameters of a plan in print order: (observability key, label, unit label, scale to unit)
+ROWS: tuple[tuple[str, str, str, float], ...] = (
+    ("heading", "heading", "arcsec", ARCSEC),
+    ("pitch", "pitch", "arcsec", ARCSEC),
+    ("roll", "roll", "arcsec", ARCSEC),
+    ("gyro_bias_x", "gyro bias x", "deg/h", DPH),
+    ("gyro_bias_y", "gyro bias y", "deg/h", DPH),
+    ("gyro_bias_z", "gyro bias z", "deg/h", DPH),
+    ("accel_bias_x", "accel bias x", "ug", UG),
+    ("accel_bias_y", "accel bias y", "ug", UG),
+    ("accel_bias_z", "accel bias z", "ug", UG),
+    ("r1", "r1", "mm", MM),
+    ("r2", "r2", "mm", MM),
+    ("outer_arm_x", "outer arm dx", "mm", MM),
+    ("outer_arm_y", "outer arm dy", "mm", MM),
+    ("gyro_z_scale", "z-gyro scale", "ppm", PPM),
+)
+
+
+def sigmas_of(est: Estimate) -> dict[str, float]:
+    """1-sigma [SI, rad] of every parameter of ``est`` keyed as in :data:`ROWS`."""
+    d = {"heading": est.heading_sigma, "pitch": est.pitch_sigma, "roll": est.roll_sigma,
+         "gyro_z_scale": est.gyro_z_scale_sigma}
+    for i, ax in enumerate("xyz"):
+        d[f"gyro_bias_{ax}"] = float(est.gyro_bias_sigma[i])
+        d[f"accel_bias_{ax}"] = float(est.accel_bias_sigma[i])
+    for i, nm in enumerate(("r1", "r2", "outer_arm_x", "outer_arm_y")):
+        d[nm] = float(est.arms_sigma[i])
+    return d
+
+
+def gyrocompass_bound(noise_density: float, lat_rad: float, duration_s: float,
+                      theta_rad: np.ndarray | None = None) -> float:
+    """Heading sigma bound [rad] from white gyro noise alone.
+
+    ``N / (OMEGA_IE cos(lat) sqrt(T))``, times ``1 / sqrt(1 - |mean exp(i theta)|^2)`` when the
+    table angles ``theta_rad`` (shape (n,), uniformly sampled in time) are given and the two
+    horizontal gyro biases are estimated too (infinite for a table at rest).
+
+    Parameters
+    ----------
+    noise_density : float
+        Gyro white noise [rad/s/sqrt(Hz)].
+    lat_rad : float
+        Latitude [rad].
+    duration_s : float
+        Observation time [s].
+    theta_rad : ndarray, shape (n,), optional
+        Table angle over the run [rad].
+    """
+    cos_lat = math.cos(lat_rad)
+    if cos_lat <= 1e-12 or duration_s <= 0:
+        return math.inf
+    base = noise_density / (OMEGA_IE * cos_lat * math.sqrt(duration_s))
+    if theta_rad is None:
+        return base
+    m = abs(complex(np.mean(np.cos(theta_rad)), np.mean(np.sin(theta_rad))))
+    loss = 1.0 - m * m
+    return base / math.sqrt(loss) if loss > 1e-12 else math.inf
+
+
+def truth_values(sc: Any, t_kf: np.ndarray) -> tuple[gtsam.Values, Linearization]:
+    """Graph values and linearisation point at the truth of scenario ``sc``.
+
+    Parameters
+    ----------
+    sc : sim.scenario.Scenario
+        The planned scenario.
+    t_kf : ndarray, shape (K+1,)
+        Keyframe times [s].
+    """
+    theta = np.asarray(sc.profile.evaluate(t_kf)[0], float)
+    C_nt = sc.C_nt
+    eps, phi = sc.wobble_rad, sc.wobble_phase_rad
+    R_kf = np.array([C_nt @ Rx(eps * math.cos(a + phi)) @ Ry(eps * math.sin(a + phi)) @ Rz(a)
+                     for a in theta])
+    v = gtsam.Values()
+    for k, R in enumerate(R_kf):
+        v.insert(K.R(k), gtsam.Rot3(R))
+    v.insert(K.T, gtsam.Rot3(C_nt))
+    b_g = np.asarray(sc.imu.gyro_bias_radps, float)
+    s = float(sc.imu.gyro_z_scale)
+    v.insert(K.G, b_g)
+    v.insert(K.S, np.array([s]))
+    v.insert(K.A, np.asarray(sc.imu.accel_bias_mps2, float))
+    v.insert(K.P, rho_to_arms(np.array(sc.rho_x_b), np.array(sc.rho_y_b)))
+    return v, Linearization(b_g.copy(), s, R_kf)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Predicted 1-sigma uncertainties of a planned experiment.
+
+    Attributes
+    ----------
+    profile : str
+        Table motion (the profile's description).
+    estimate : Estimate
+        Sigmas and observability (values are the planned truth).
+    bound_rad : float
+        Gyrocompass bound with modulation loss [rad] (:func:`gyrocompass_bound`).
+    imu : str
+        IMU noise model name (the estimator's weighting).
+    latitude_deg, duration_s, rate_hz : float
+        The planned site and run.
+    runtime_s : float
+        Planning time [s].
+    """
+
+    profile: str
+    estimate: Estimate
+    bound_rad: float
+    imu: str
+    latitude_deg: float
+    duration_s: float
+    rate_hz: float
+    runtime_s: float
+
+    @property
+    def sigmas(self) -> dict[str, float]:
+        """Sigma of every parameter (SI, rad), keys as in :data:`ROWS`."""
+        return sigmas_of(self.estimate)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """``smooth``'s key names for the sigmas, plus the plan's description."""
+        e = self.estimate.to_json_dict()
+        keep = ("heading_sigma_deg", "pitch_sigma_deg", "roll_sigma_deg", "r1_sigma_m",
+                "r2_sigma_m", "outer_arm_sigma_m", "accel_bias_sigma_mps2",
+                "gyro_bias_sigma_radps", "gyro_z_scale_sigma", "observable", "notes",
+                "heading_of")
+        d: dict[str, Any] = {"profile": self.profile, "imu": self.imu,
+                             "latitude_deg": self.latitude_deg, "duration_s": self.duration_s,
+                             "rate_hz": self.rate_hz}
+        d.update({k: e[k] for k in keep})
+        d["heading_sigma_arcsec"] = self.estimate.heading_sigma / ARCSEC
+        d["gyrocompass_bound_deg"] = (self.bound_rad / DEG if math.isfinite(self.bound_rad)
+                                      else None)
+        d["method"] = "plan (Fisher information of a noise-free simulation)"
+        d["runtime_s"] = self.runtime_s
+        return d
+
+
+def plan_experiment(sc: Any, noise: ImuNoise | None = None,
+                    opts: ModelOptions = ModelOptions(), *, progress: Any = None) -> Plan:
+    """Predict the estimator's sigmas for scenario ``sc``.
+
+    Parameters
+    ----------
+    sc : sim.scenario.Scenario
+        The planned experiment (its IMU noise is switched off for the simulation).
+    noise : ImuNoise, optional
+        Estimator weighting; default the scenario IMU's noise model.
+    opts : ModelOptions
+        Estimator model options (keyframe spacing, encoder use, arm prior).
+    progress : callable, optional
+        Called with a short stage name before each step (for a progress bar).
+    """
+    from sim.simulator import simulate
+
+    t_start = time.perf_counter()
+    step = progress or (lambda _name: None)
+    if noise is None:
+        noise = sc.imu.site_noise
+    free_imu = replace(sc.imu, noise=None)
+    enc = sc.encoder
+    if enc is not None:
+        enc = replace(enc, noise_rad=0.0, resolution_rad=0.0)
+    sc0 = replace(sc, imu=free_imu, encoder=enc)
+    step("simulate")
+    log: ImuLog = simulate(sc0)
+    if log.duration_s < 2.0 * opts.keyframe_s:
+        raise ValueError(f"a {log.duration_s:g} s run is shorter than two keyframe intervals "
+                         f"({opts.keyframe_s:g} s)")
+    kf = keyframe_indices(log.t, opts.keyframe_s)
+    values, lin = truth_values(sc0, log.t[kf])
+    if not (opts.use_encoder and log.has_encoder):
+        # without an encoder the graph's base frame is the IMU at the first sample
+        values.update(K.T, gtsam.Rot3(lin.R_kf[0]))
+    step("build graph")
+    built = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.push_back(built.graph)
+    add_priors(graph, noise, opts)
+    sol = Solution(built, graph, values, float(graph.error(values)), 0, 0)
+    step("marginals")
+    est = estimate_from_solution(log, noise, opts, sol, sc.latitude_rad, t_start, "plan")
+    theta = sc.profile.evaluate(log.t)[0]
+    bound = gyrocompass_bound(noise.gyroscope_noise_density, sc.latitude_rad, log.duration_s,
+                              theta)
+    return Plan(sc.profile.description, est, bound, noise.name, sc.latitude_rad / DEG,
+                log.duration_s, sc.rate_hz, time.perf_counter() - t_start)
+
+
+def _cell(p: Plan, key: str, scale: float) -> str:
+    s = p.sigmas[key] / scale
+    txt = f"{s:.3g}"
+    return txt if p.estimate.observable.get(key, True) else f"({txt})*"
+
+
+def format_plan(p: Plan) -> str:
+    """One plan as a table: parameter, predicted sigma, unit, observable."""
+    lines = [f"plan: {p.profile}; {p.duration_s:g} s at {p.rate_hz:g} Hz, latitude "
+             f"{p.latitude_deg:g} deg, IMU {p.imu}; heading of the "
+             + ("base (encoder)" if p.estimate.heading_of == "base"
+                else "IMU at the first sample"),
+             f"{'parameter':<15}{'sigma':>12}  {'unit':<7}observable"]
+    for key, label, unit, scale in ROWS:
+        obs = p.estimate.observable.get(key, True)
+        lines.append(f"{label:<15}{p.sigmas[key] / scale:>12.3g}  {unit:<7}"
+                     + ("yes" if obs else "NO: at prior"))
+    if math.isfinite(p.bound_rad):
+        lines.append(f"gyrocompass bound (white gyro noise, biases free): "
+                     f"{p.bound_rad / ARCSEC:.3g} arcsec")
+    lines.extend(f"note: {n}" for n in p.estimate.notes)
+    return "\n".join(lines)
+
+
+def format_comparison(plans: list[Plan]) -> str:
+    """Several plans side by side: one row per parameter, one column per plan.
+
+    ``(x)*`` marks a parameter the motion leaves unobservable (sigma at its prior).
+    """
+    w = max(14, *(min(len(p.profile), 26) + 2 for p in plans))
+    head = f"{'parameter':<15}{'unit':<8}" + "".join(f"{p.profile[:w - 2]:>{w}}" for p in plans)
+    lines = [f"plan comparison: latitude {plans[0].latitude_deg:g} deg, IMU {plans[0].imu}", head]
+    lines.append(f"{'duration':<15}{'s':<8}" + "".join(f"{p.duration_s:>{w}.4g}" for p in plans))
+    for key, label, unit, scale in ROWS:
+        lines.append(f"{label:<15}{unit:<8}" + "".join(f"{_cell(p, key, scale):>{w}}"
+                                                       for p in plans))
+    lines.append("(x)* = not observable with this motion: the value stays at its prior sigma")
+    for i, p in enumerate(plans):
+        for n in p.estimate.notes:
+            lines.append(f"note [{p.profile}]: {n}")
+    return "\n".join(lines)
+
+
+__all__ = ["Plan", "plan_experiment", "gyrocompass_bound", "truth_values", "format_plan",
+           "format_comparison", "sigmas_of", "ROWS"]
