@@ -1,0 +1,111 @@
+"""``northfinder allan LOG``: overlapping Allan deviation per axis and a Kalibr-style imu.yaml.
+
+White noise densities at ``tau = 1 s`` on the -1/2 slope fit, bias instability at the flat minimum,
+bias random walk from the +1/2 slope (:mod:`graph.allan`); the YAML is what ``smooth --imu FILE``
+reads.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from .errors import NorthfinderError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``allan`` sub-command."""
+    p = subparsers.add_parser(
+        "allan", help="Allan deviation of a (static) log -> Kalibr-style imu.yaml",
+        description="Overlapping Allan deviation of every gyro and accelerometer axis of a log "
+                    "(best a static one): white noise density at tau = 1 s, bias instability, "
+                    "bias random walk; writes a Kalibr-style imu.yaml for 'smooth --imu'.")
+    p.add_argument("log", metavar="LOG", help="ROS 2 MCAP log (never modified)")
+    p.add_argument("-o", "--output", metavar="YAML", help="write the noise model (imu.yaml)")
+    p.add_argument("--json", metavar="OUT", help="write curves and fits as JSON")
+    p.add_argument("--plot", metavar="PNG", help="write a log-log plot")
+    p.add_argument("--imu-topic", default="/imu/data_raw", metavar="T",
+                   help="sensor_msgs/Imu topic (/imu/data_raw)")
+    p.add_argument("--per-decade", type=int, default=10, metavar="N",
+                   help="averaging times per decade (10)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def _table(res: Any) -> str:
+    from factors.imu_noise import DPHPSH, UGPSH
+    from factors.units import DPH, DPSH, UG, UGPSHZ
+
+    lines = [f"Allan deviation of {res.duration_s:.0f} s at {res.rate_hz:g} Hz "
+             f"({len(res.tau)} taus, {res.tau[0]:.3g}-{res.tau[-1]:.3g} s)",
+             f"{'axis':<9}{'N (white noise)':<22}{'B (bias instability)':<22}"
+             "K (bias random walk)"]
+    for name, fits, nu, ns, bu, bs, ku, ks in (
+            ("gyro", res.gyro_fits, "deg/rt(h)", DPSH, "deg/h", DPH, "deg/h/rt(h)", DPHPSH),
+            ("accel", res.accel_fits, "ug/rt(Hz)", UGPSHZ, "ug", UG, "ug/rt(h)", UGPSH)):
+        for i, f in enumerate(fits):
+            b = ("<=" if not f.flat_found else "") + f"{f.bias_instability / bs:.3g}"
+            k = ("<=" if not f.rw_found else "") + f"{f.random_walk / ks:.3g}"
+            lines.append(f"{name + ' ' + 'xyz'[i]:<9}{f.white / ns:>10.4g} {nu:<11}"
+                         f"{b:>10} {bu:<11}{k:>10} {ku}")
+    k = res.kalibr()
+    lines.append("Kalibr (SI, axis means): " + ", ".join(
+        f"{n} = {k[n]:.4g}" for n in ("gyroscope_noise_density", "accelerometer_noise_density",
+                                      "gyroscope_random_walk", "accelerometer_random_walk")))
+    lines.extend(f"note: {n}" for n in res.notes)
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compute the Allan deviation of one log; returns the exit code."""
+    from .allan import allan_of_log, kalibr_yaml_text, plot_allan
+    from .atomic import atomic_open, write_json
+    from .logio import read_log
+
+    src = Path(args.log)
+    if not src.exists():
+        raise NorthfinderError(f"cannot read log {args.log}: no such file")
+    if args.per_decade < 1 or args.per_decade > 100:
+        raise NorthfinderError(f"--per-decade must be 1-100, got {args.per_decade}")
+    for flag, out in (("-o", args.output), ("--json", args.json), ("--plot", args.plot)):
+        if out is not None:
+            if Path(out).resolve() == src.resolve():
+                raise NorthfinderError(f"{flag} would overwrite the input log; choose another path")
+            if Path(out).is_dir():
+                raise NorthfinderError(f"{flag} {out} is a directory")
+    log = read_log(args.log, imu_topic=args.imu_topic, use_encoder=True,
+                   progress=not args.quiet)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="allan", unit="tau", file=sys.stderr, leave=False)
+    try:
+        res = allan_of_log(log, args.per_decade,
+                           progress=None if bar is None else (lambda i: bar.update(1)))
+    except ValueError as e:
+        raise NorthfinderError(str(e).splitlines()[0]) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.output:
+        text = kalibr_yaml_text(res, name=f"allan {src.stem}", imu_topic=args.imu_topic,
+                                source=src.name)
+        with atomic_open(args.output, "w") as fh:
+            fh.write(text)
+    if args.json:
+        d = res.to_json_dict()
+        d["log"] = str(src)
+        write_json(args.json, d)
+    if args.plot:
+        plot_allan(res, args.plot, title=f"overlapping Allan deviation of {src.name} "
+                                         f"({res.duration_s:.0f} s at {res.rate_hz:g} Hz)"
+                                         + ("" if res.static else " - the table turns"))
+    if not args.quiet:
+        print(_table(res))
+        for what, out in (("noise model", args.output), ("JSON", args.json),
+                          ("plot", args.plot)):
+            if out:
+                print(f"wrote {what} {out}")
+    return 0
