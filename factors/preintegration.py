@@ -84,6 +84,29 @@ def angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool =
     return out
 
 
+def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True,
+                                  cutoff_hz: float | None = 10.0) -> np.ndarray:
+    """:func:`angular_acceleration` through a zero-phase 4th-order Butterworth low-pass.
+
+    Differencing white gyro noise of density ``N`` gives an angular-acceleration noise that grows
+    as ``f^2``; unfiltered at 200 Hz it is ~1e-3 rad/s^2 for a navgrade gyro, enough to make the
+    arm terms ``alpha x rho`` look excited when the table turns at a constant rate (errors in the
+    regressor). Below ``cutoff_hz`` the filter's gain is flat to ~1e-12 at table-motion
+    frequencies; raise the cutoff above any real angular vibration (e.g. 80 Hz for a 50 Hz dither).
+    ``None`` or a cutoff above 0.4 x the sample rate: no filtering.
+    """
+    a = angular_acceleration(t, omega, interval_mean)
+    if cutoff_hz is None or len(t) < 30:
+        return a
+    rate = 1.0 / float(np.median(np.diff(t)))
+    if cutoff_hz >= 0.4 * rate:
+        return a
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(4, cutoff_hz / (0.5 * rate), output="sos")
+    return sosfiltfilt(sos, a, axis=0, padtype="odd", padlen=min(len(t) - 1, int(3 * rate / cutoff_hz)))
+
+
 def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
     """Sample indices of keyframes, shape (K+1,), nearest to multiples of ``spacing_s`` from ``t[0]``.
 

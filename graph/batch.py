@@ -4,8 +4,10 @@ marginal covariances and an observability verdict::
 
     x* = argmin_x sum |e_i(x)|^2,   P = (J^T J)^-1 at x*  (gtsam.Marginals)
 
-A parameter is *observable* when the data alone (priors inflated 100x) pin it to better than half
-its prior sigma; otherwise it is reported at its prior (value and sigma), with the reason in words.
+A parameter is *observable* when the data alone (Schur complement of the data factors, priors
+left out) pin it at least as well as its prior does -- for the deliberately weak arm and scale
+priors, 4x better; otherwise it is reported at its prior (value and sigma), with the reason in
+words.
 """
 from __future__ import annotations
 
@@ -31,7 +33,6 @@ from .model import (BuiltGraph, Linearization, ModelOptions, add_priors, build_g
                     prior_sigmas)
 from .results import Estimate, attitude_with_sigma
 
-INFLATE = 100.0  #: prior inflation of the observability test
 
 
 def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.ndarray,
@@ -173,22 +174,24 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     use_enc = sol.built.has_encoder
     att_key = K.T if use_enc else K.R(0)
     marg = _marginals(sol.graph, v)
-    g_infl = gtsam.NonlinearFactorGraph()
-    g_infl.push_back(sol.built.graph)
-    add_priors(g_infl, noise, opts, inflate=INFLATE)
-    marg_i = _marginals(g_infl, v)
+    # joint marginal of the attitude and all constant parameters, in this order
+    blocks = [(att_key, 3), (K.G, 3), (K.S, 1), (K.A, 3), (K.P, 4)]
+    jm = marg.jointMarginalCovariance(gtsam.KeyVector([k for k, _ in blocks]))
+    Pj = np.block([[np.atleast_2d(jm.at(ki, kj)) for kj, _ in blocks] for ki, _ in blocks])
+    Pj = 0.5 * (Pj + Pj.T)
+    data_cov = data_only_covariance(data_information(sol, att_key),
+                                    prior_information(noise, opts))
 
     C = v.atRot3(att_key).matrix()
-    hpr, hpr_s = attitude_with_sigma(C, marg.marginalCovariance(att_key))
-    _, hpr_si = attitude_with_sigma(C, marg_i.marginalCovariance(att_key))
-    kv = gtsam.KeyVector([K.P, K.S])
-    cov_ps = marg.jointMarginalCovariance(kv).fullMatrix()
-    cov_ps_i = marg_i.jointMarginalCovariance(kv).fullMatrix()
-    sg = np.sqrt(np.diag(marg.marginalCovariance(K.G)))
-    sg_i = np.sqrt(np.diag(marg_i.marginalCovariance(K.G)))
-    sa = np.sqrt(np.diag(marg.marginalCovariance(K.A)))
-    sa_i = np.sqrt(np.diag(marg_i.marginalCovariance(K.A)))
-    sps, sps_i = np.sqrt(np.diag(cov_ps)), np.sqrt(np.diag(cov_ps_i))
+    hpr, hpr_s = attitude_with_sigma(C, Pj[:3, :3])
+    _, hpr_si = attitude_with_sigma(C, data_cov[:3, :3])
+    sg, sa = np.sqrt(np.diag(Pj[3:6, 3:6])), np.sqrt(np.diag(Pj[7:10, 7:10]))
+    sg_i, sa_i = np.sqrt(np.diag(data_cov[3:6, 3:6])), np.sqrt(np.diag(data_cov[7:10, 7:10]))
+    # [r1, r2, dx, dy, s_z]
+    idx_ps = [10, 11, 12, 13, 6]
+    cov_ps = Pj[np.ix_(idx_ps, idx_ps)]
+    sps = np.sqrt(np.diag(cov_ps))
+    sps_i = np.sqrt(np.diag(data_cov[np.ix_(idx_ps, idx_ps)]))
 
     ps = prior_sigmas(noise, opts)
     if opts.calib is not None:
@@ -206,7 +209,8 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
         obs[f"accel_bias_{ax}"] = _data_pins(sa_i[i], ps["accel_bias"])
     names_ps = ("r1", "r2", "outer_arm_x", "outer_arm_y", "gyro_z_scale")
     for i, nm in enumerate(names_ps):
-        obs[nm] = _data_pins(sps_i[i], prior_sig_ps[i])
+        # arm and scale priors are deliberately weak placeholders: the data must beat them 4x
+        obs[nm] = _data_pins(sps_i[i], WEAK_PRIOR_RATIO * prior_sig_ps[i])
     for i, nm in enumerate(("heading", "pitch", "roll")):
         obs[nm] = bool(hpr_si[i] < 3.0 * hpr_s[i])
     # keep unobservable parameters at their prior, value and sigma
@@ -231,6 +235,59 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
         extra={"iterations": sol.iterations, "relinearisations": sol.outer,
                "chi2_per_dof": chi2_per_dof(sol),
                "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG})
+
+
+#: the data-only sigma of an arm or the scale factor must be below this fraction of its prior
+WEAK_PRIOR_RATIO = 0.25
+
+
+def prior_information(noise: ImuNoise, opts: ModelOptions) -> np.ndarray:
+    """Information (14, 14) the priors add to ``[attitude (3), b_g (3), s (1), b_a (3), p (4)]``."""
+    ps = prior_sigmas(noise, opts)
+    L = np.zeros((14, 14))
+    L[3:6, 3:6] = np.eye(3) / ps["gyro_bias"] ** 2
+    L[7:10, 7:10] = np.eye(3) / ps["accel_bias"] ** 2
+    idx = [10, 11, 12, 13, 6]
+    if opts.calib is None:
+        L[6, 6] = 1.0 / ps["gyro_z_scale"] ** 2
+        L[10:14, 10:14] = np.eye(4) / ps["arm"] ** 2
+    else:
+        L[np.ix_(idx, idx)] = np.linalg.inv(opts.calib.covariance
+                                            + np.diag([1e-16] * 4 + [1e-18]))
+    return L
+
+
+def data_information(sol: "Solution", att_key: int) -> np.ndarray:
+    """Information (14, 14) the DATA alone give on ``[attitude, b_g, s, b_a, p]`` (priors left
+    out): the keyframe attitudes are eliminated from the linearised data factors (Schur
+    complement); what remains is read as a dense Hessian."""
+    lin = sol.built.graph.linearize(sol.values)
+    order = gtsam.Ordering()
+    for k in range(len(sol.built.kf)):
+        if K.R(k) != att_key:
+            order.push_back(K.R(k))
+    if att_key != K.T:
+        order.push_back(K.T)
+    _, rem = lin.eliminatePartialMultifrontal(order)
+    H, _ = rem.hessian()
+    dims = {att_key: 3, K.G: 3, K.S: 1, K.A: 3, K.P: 4}
+    offs, o = {}, 0
+    for k in sorted(dims):          # GTSAM's dense Hessian orders the keys by value
+        offs[k] = o
+        o += dims[k]
+    mine = [(att_key, 3), (K.G, 3), (K.S, 1), (K.A, 3), (K.P, 4)]
+    idx = np.concatenate([np.arange(offs[k], offs[k] + d) for k, d in mine])
+    return H[np.ix_(idx, idx)]
+
+
+def data_only_covariance(info_data: np.ndarray, prior_info: np.ndarray,
+                         inflate: float = 100.0) -> np.ndarray:
+    """Covariance with the priors inflated ``inflate`` times: what the data alone determine
+    (a direction the data do not see comes out ~ ``inflate`` x its prior sigma)."""
+    A = info_data + prior_info / inflate**2
+    A = 0.5 * (A + A.T)
+    d = np.sqrt(np.clip(np.diag(A), 1e-300, None))
+    return np.linalg.pinv(A / np.outer(d, d), rcond=1e-15, hermitian=True) / np.outer(d, d)
 
 
 def _data_pins(sigma_data: float, sigma_prior: float) -> bool:

@@ -45,7 +45,11 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                 d = dims[k]
                 damped.add(gtsam.JacobianFactor(k, sq * np.eye(d), np.zeros(d),
                                                 gtsam.noiseModel.Unit.Create(d)))
-            delta = damped.optimize()
+            try:
+                delta = damped.optimize()
+            except RuntimeError:  # numerically indeterminate at this damping: damp more
+                lam *= 10.0
+                continue
             cand = values.retract(delta)
             new_err = graph.error(cand)
             if np.isfinite(new_err) and new_err <= err:

@@ -22,7 +22,7 @@ from factors.earth import g_n, omega_ie_n
 from factors.encoder_factor import encoder_sigmas, make_encoder_factor
 from factors.imu_log import ImuLog
 from factors.imu_noise import ImuNoise
-from factors.preintegration import BlockIndex, angular_acceleration, preintegrate
+from factors.preintegration import BlockIndex, preintegrate, smoothed_angular_acceleration
 from factors.rotation_factor import make_rotation_factor
 from factors.units import ARCSEC
 
@@ -57,6 +57,9 @@ class ModelOptions:
         Calibrated arms and scale factor used as a prior (``--calib``).
     robust_k : float or None
         Huber threshold (in sigmas) on the accelerometer and encoder factors; None: Gaussian.
+    alpha_cutoff_hz : float or None
+        Low-pass cutoff of the gyro-derived angular acceleration [Hz]; above any real angular
+        vibration of the table. None: unfiltered.
     """
 
     keyframe_s: float = 1.0
@@ -68,6 +71,7 @@ class ModelOptions:
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
     calib: ArmCalibration | None = None
     robust_k: float | None = None
+    alpha_cutoff_hz: float | None = 10.0
 
     def __post_init__(self) -> None:
         if not (0.05 <= self.keyframe_s <= 60.0):
@@ -171,7 +175,8 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     """
     w_ie = omega_ie_n(lat_rad)
     gn = g_n(lat_rad, log.height_m)
-    alpha = angular_acceleration(log.t, log.omega_ib_b, log.interval_mean)
+    alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
+                                          opts.alpha_cutoff_hz)
     graph = gtsam.NonlinearFactorGraph()
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder

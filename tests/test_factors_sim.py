@@ -14,11 +14,13 @@ from tests.sim_cases import simulate_case
 from tests.truth_tools import truth_values, whitened_errors
 
 
-def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0):
+def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0,
+                   alpha_cutoff_hz: float | None = 10.0):
     kf = keyframe_indices(log.t, keyframe_s)
     v, lin = truth_values(sc, kf, log.t)
-    b = build_graph(log, noise, ModelOptions(use_encoder=encoder, keyframe_s=keyframe_s), kf, lin,
-                    lat_rad=sc.latitude_rad, with_priors=False)
+    opts = ModelOptions(use_encoder=encoder, keyframe_s=keyframe_s,
+                        alpha_cutoff_hz=alpha_cutoff_hz)
+    b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
     n = b.n_rot
     graph = b.graph
     rot = [graph.at(i) for i in range(0, 2 * n, 2)]
@@ -35,7 +37,9 @@ def _whitened(factors, v):
 @pytest.mark.parametrize("encoder", [True, False])
 def test_zero_residual_at_truth(profile, encoder):
     """Noise-free 200 Hz log, 60 deg/s, 3 cm arms, skew axes, all biases: every factor's whitened
-    residual at the true values is below 1e-3 sigma (navgrade sigmas)."""
+    residual at the true values is below 1e-3 sigma (navgrade sigmas). The model is checked
+    without the default 10 Hz denoising of the angular acceleration (which trades up to 0.04 sigma
+    at jerk discontinuities for robustness to gyro noise; see the next test)."""
     sc, log = simulate_case(profile, 120.0, encoder=encoder)
     if encoder:  # noise-free encoder too
         from dataclasses import replace
@@ -45,10 +49,19 @@ def test_zero_residual_at_truth(profile, encoder):
 
         sc = replace(sc, encoder=EncoderModel(resolution_rad=0.0, noise_rad=0.0))
         log = simulate(sc)
-    v, rot, acc, con = _factor_errors(sc, log, NAVGRADE, encoder)
+    v, rot, acc, con = _factor_errors(sc, log, NAVGRADE, encoder, alpha_cutoff_hz=None)
     for name, fs in (("rotation", rot), ("accelerometer", acc), ("encoder/axis", con)):
         e = np.abs(_whitened(fs, v)).max()
         assert e < 1e-3, f"{name} factor residual {e:.3g} sigma at the truth"
+
+
+def test_default_alpha_filter_costs_little_at_truth():
+    """With the default 10 Hz angular-acceleration low-pass, the median block residual at the
+    truth stays below 1e-4 sigma and the worst (a jerk step of an indexed move) below 0.1 sigma."""
+    sc, log = simulate_case("indexed", 120.0, encoder=False)
+    v, rot, acc, con = _factor_errors(sc, log, NAVGRADE, False)
+    e = np.array([np.abs(f.whitenedError(v)).max() for f in acc])
+    assert np.median(e) < 1e-4 and e.max() < 0.1
 
 
 @pytest.mark.parametrize("noise_name", ["navgrade", "tactical"])
