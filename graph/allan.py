@@ -3,10 +3,11 @@
     x_k = dt sum_{j<k} y_j,   sigma^2(m dt) = sum_k (x_{k+2m} - 2 x_{k+m} + x_k)^2
                                               / (2 (m dt)^2 (N + 1 - 2m))
 
-(IEEE Std 952 / 1554, same estimator as ``allantools.oadev`` with frequency data). On a log-log
-plot white rate noise of density ``N`` falls as ``N / sqrt(tau)`` (read ``N`` at ``tau = 1 s`` on the
--1/2 slope fit), bias instability ``B`` is the flat minimum ``sigma_min = B sqrt(2 ln 2 / pi)``, and a
-bias random walk of density ``K`` rises as ``K sqrt(tau / 3)`` (+1/2 slope). Interval-mean samples
+(IEEE Std 952 / 1554, same estimator as ``allantools.oadev`` with frequency data). On a
+log-log plot white rate noise of density ``N`` falls as ``N / sqrt(tau)`` (read ``N`` at
+``tau = 1 s`` on the -1/2 slope fit), bias instability ``B`` is the flat minimum
+``sigma_min = B sqrt(2 ln 2 / pi)``, and a bias random walk of density ``K`` rises as
+``K sqrt(tau / 3)`` (+1/2 slope). Interval-mean samples
 (conventions) give the continuous-time ADEV exactly at ``tau = m dt``.
 """
 from __future__ import annotations
@@ -205,7 +206,9 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, n_terms: np.ndarray | None = No
     if r1 - r0 >= 3:
         sel = slice(r0, r1)
         k2 = 3.0 * (a[sel] ** 2 - white ** 2 / tau[sel]) / tau[sel]
-        wts = (tau[0] / tau[sel]) if n_terms is None else np.asarray(n_terms)[sel] * tau[0] / tau[sel]
+        wts = tau[0] / tau[sel]
+        if n_terms is not None:
+            wts = wts * np.asarray(n_terms)[sel]
         if np.sum(wts * k2) > 0:  # variance-domain mean weighted by independent intervals
             rw = float(math.sqrt(np.sum(wts * k2) / np.sum(wts)))
             return NoiseFit(white, bias_inst, float(tau[i_min]), rw, flat, True,
@@ -357,7 +360,12 @@ def plot_allan(res: AllanResult, path: Any, title: str = "") -> None:
     """Log-log plot of the six ADEV curves with the fitted slopes, written atomically as PNG."""
     import io
 
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        from .errors import NorthfinderError
+
+        raise NorthfinderError("--plot needs matplotlib: pip install 'northfinder[plots]'") from None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

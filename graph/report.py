@@ -21,6 +21,7 @@ from factors.imu_log import ImuLog
 from factors.units import ARCSEC, DEG, DPH, MM, UG
 
 from .atomic import atomic_open, write_json
+from .errors import NorthfinderError
 from .results import Estimate
 
 #: most points drawn per curve (longer series are decimated for plotting only)
@@ -96,7 +97,10 @@ def whitened_residuals(sol: Any, log: ImuLog) -> dict[str, dict[str, np.ndarray]
 # plotting helpers
 # --------------------------------------------------------------------------------------------
 def _plt() -> Any:
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        raise NorthfinderError("plots need matplotlib: pip install 'northfinder[plots]'") from None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -251,7 +255,7 @@ def plot_arms(est: Estimate, series: dict[str, np.ndarray] | None,
 
 def plot_biases(est: Estimate, series: dict[str, np.ndarray] | None,
                 truth: dict[str, Any] | None, path: Path) -> None:
-    """Accelerometer biases [ug] over time (series) and the final gyro / accel biases [deg/h, ug]."""
+    """Accelerometer biases [ug] over time (series); final gyro and accel biases [deg/h, ug]."""
     plt = _plt()
     has_series = series is not None and "accel_bias_mps2" in series and len(series["t_s"])
     fig, axes = plt.subplots(1, 3 if has_series else 2, figsize=(15 if has_series else 11, 4.5),
@@ -340,7 +344,7 @@ def plot_residuals(res: dict[str, dict[str, np.ndarray]], path_t: Path, path_h: 
 
 
 def error_table(est: Estimate, truth: dict[str, Any]) -> list[tuple[str, float, float, bool]]:
-    """(name, error in sigmas, error in display units, observable) for every parameter with truth."""
+    """(name, error in sigmas, error in display units, observable) per parameter with truth."""
     rows = []
     if "heading_deg" in truth and est.heading_of == "base":
         e = float(_heading_wrap(est.heading / DEG - truth["heading_deg"])) * DEG

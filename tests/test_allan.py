@@ -1,4 +1,4 @@
-"""``northfinder allan``: ADEV against allantools, noise densities from a simulated static log, CLI."""
+"""``northfinder allan``: ADEV vs allantools, densities from a simulated static log, CLI."""
 from __future__ import annotations
 
 import json
@@ -66,7 +66,7 @@ def test_random_walk_and_flat_region_are_found():
 
 
 def test_static_navgrade_log_densities_within_10_percent(static_log_path):
-    """Densities read off a simulated 10-min static navgrade log are within 10 % of the simulator's."""
+    """Densities from a simulated 10-min static navgrade log are within 10 % of the simulator's."""
     from graph.logio import read_log
 
     res = allan_of_log(read_log(static_log_path))
@@ -82,7 +82,7 @@ def test_static_navgrade_log_densities_within_10_percent(static_log_path):
 
 
 def test_cli_writes_yaml_smooth_accepts_json_and_plot(static_log_path, tmp_path, capsys):
-    """allan -o/--json/--plot: a YAML ImuNoise.from_yaml reads, JSON curves, a PNG; log untouched."""
+    """allan -o/--json/--plot: YAML that ImuNoise.from_yaml reads, JSON curves, PNG; log intact."""
     before = static_log_path.read_bytes()
     y, j, png = tmp_path / "imu.yaml", tmp_path / "a.json", tmp_path / "a.png"
     assert main(["allan", str(static_log_path), "-o", str(y), "--json", str(j), "--plot",

@@ -1,4 +1,4 @@
-"""``northfinder plan``: Fisher-information sigmas against closed forms, observability verdicts, CLI."""
+"""``northfinder plan``: Fisher-information sigmas vs closed forms, observability verdicts, CLI."""
 from __future__ import annotations
 
 import json
@@ -28,7 +28,7 @@ def recip_plan():
 
 
 def test_reciprocating_heading_sigma_matches_gyrocompass_bound(recip_plan):
-    """Navgrade, 10 min reciprocating: heading sigma within 10 % of N/(W cos(lat) sqrt(T)) x loss."""
+    """Navgrade, 10 min reciprocating: heading sigma within 10 % of N/(W cos(lat) sqrt(T)) x loss"""
     sc, _ = recip_plan
     p = plan_experiment(sc)
     T = sc.duration_s
@@ -50,7 +50,7 @@ def test_reciprocating_heading_sigma_matches_gyrocompass_bound(recip_plan):
 
 
 def test_constant_rate_plan_leaves_arms_unobservable():
-    """A run logged at a constant table rate (no spin-up in the log) cannot separate r1, r2 from bias."""
+    """Logged at a constant table rate (no spin-up in the log), r1, r2 merge with the bias."""
     from sim.profiles import custom_table
 
     T, w = 300.0, 30.0 * DEG
@@ -67,7 +67,7 @@ def test_constant_rate_plan_leaves_arms_unobservable():
 
 
 def test_spin_up_ramp_alone_reveals_arms_but_poorly():
-    """The 2-s spin-up of a 'continuous' run makes the arms observable, >5x worse than reciprocating."""
+    """The 2-s spin-up of a 'continuous' run reveals the arms, >5x worse than reciprocating."""
     pc = plan_experiment(_scenario(profile="continuous", duration=300.0))
     pr = plan_experiment(_scenario(profile="reciprocate", duration=300.0))
     assert pc.estimate.observable["r1"]

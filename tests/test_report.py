@@ -1,4 +1,4 @@
-"""``northfinder report``: the files a person looks at exist, are PNGs, and the index ties them up."""
+"""``northfinder report``: the files a person looks at exist, are PNGs, the index ties them up."""
 from __future__ import annotations
 
 import json
@@ -38,7 +38,7 @@ def _pngs_in_index(text: str) -> set[str]:
 
 
 def test_report_with_truth_writes_all_plots_and_index(sim_log, tmp_path, capsys):
-    """A simulated log gives every plot (incl. errors vs truth), non-empty PNGs, both index pages."""
+    """A simulated log gives every plot (incl. errors vs truth) as PNG and both index pages."""
     out = tmp_path / "rep"
     before = sim_log.read_bytes()
     js = tmp_path / "est.json"
