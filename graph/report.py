@@ -246,7 +246,7 @@ def plot_arms(est: Estimate, series: dict[str, np.ndarray] | None,
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xticks(x, [f"{n}\n{v[j]:.3f} mm" for j, n in enumerate(names)])
     ax.set_ylabel("arm - estimate [mm]")
-    ax.set_title("final arms: estimate (below each name), +-3 sigma")
+    ax.set_title("final arms (value under each name), +-3 sigma", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.suptitle("accelerometer lever arms (inner r1, r2 and outer arm d)")
@@ -450,6 +450,10 @@ CAPTIONS = {
 }
 
 
+NO_RESIDUALS = ("Residual plots: not available for this result (the sliding-window smoother "
+                "keeps no final graph); run the report without --window for them.")
+
+
 def _summary_rows(est: Estimate, truth: dict[str, Any] | None) -> list[list[str]]:
     errs = {r[0]: r for r in error_table(est, truth)} if truth else {}
     tarm = _truth_arms(truth)
@@ -510,6 +514,8 @@ def _index_texts(log: ImuLog, est: Estimate, truth: dict[str, Any] | None,
     md += [f"- note: {n}" for n in est.notes]
     if est.notes:
         md.append("")
+    if "residuals.png" not in figs:
+        md += [NO_RESIDUALS, ""]
     for f in figs:
         md += [f"## {f[:-4].replace('_', ' ')}", "", CAPTIONS.get(f, ""), "", f"![{f}]({f})", ""]
     md += ["Full result: [estimate.json](estimate.json)", ""]
@@ -523,6 +529,8 @@ def _index_texts(log: ImuLog, est: Estimate, truth: dict[str, Any] | None,
     h += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows]
     h.append("</table>")
     h += [f"<p>note: {e(n)}</p>" for n in est.notes]
+    if "residuals.png" not in figs:
+        h.append(f"<p>{e(NO_RESIDUALS)}</p>")
     for f in figs:
         h += [f"<h2>{e(f[:-4].replace('_', ' '))}</h2>", f"<p>{e(CAPTIONS.get(f, ''))}</p>",
               f"<img src='{e(f)}' alt='{e(f)}'>"]

@@ -94,6 +94,7 @@ def test_write_report_draws_the_time_series(sim_log, tmp_path):
     rep0 = write_report(log, est, None, plain, log.truth)
     rep = write_report(log, est, series, tmp_path / "ts", log.truth)
     assert "residuals.png" not in rep.files  # no solution given: no residual plots
+    assert "not available" in (tmp_path / "ts" / "index.md").read_text()
     for name in ("heading.png", "arms.png", "biases.png", "errors.png"):
         assert (tmp_path / "ts" / name).stat().st_size > 5000
     # the series adds panels: the arms and bias figures differ from the batch-only ones
@@ -135,3 +136,13 @@ def test_report_bad_input_is_one_line(sim_log, tmp_path, capsys, what):
     assert len(err) == 1 and err[0].startswith("northfinder: error:")
     if what == "file_as_dir":
         assert (tmp_path / "x").read_text() == "keep"
+
+
+def test_report_window_mode_runs(sim_log, tmp_path):
+    """--window S uses the sliding-window smoother and its series (no residual plots)."""
+    out = tmp_path / "w"
+    assert main(["report", str(sim_log), "-o", str(out), "--window", "30", "--keyframe-s", "2",
+                 "--quiet"]) == 0
+    d = json.loads((out / "estimate.json").read_text())
+    assert len(d["series"]["t_s"]) >= 2
+    assert (out / "errors.png").exists() and not (out / "residuals.png").exists()
