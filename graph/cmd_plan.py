@@ -2,7 +2,8 @@
 
 Fisher information of a noise-free simulation of the planned motion, weighted with the IMU's noise
 densities (:mod:`graph.plan`); takes the ``simulate`` options. ``--compare P [P ...]`` (or a
-repeated ``--profile``) prints several rotation schemes side by side so a lab can choose one.
+repeated ``--profile``) and ``--durations S [S ...]`` print several rotation schemes and run
+lengths side by side so a lab can choose one.
 """
 from __future__ import annotations
 
@@ -28,6 +29,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--compare", nargs="+", metavar="PROFILE", choices=PROFILES,
                    help="compare these profiles (" + ", ".join(PROFILES) + ") side by side, "
                         "all other options equal")
+    p.add_argument("--durations", nargs="+", type=float, metavar="S",
+                   help="compare these run lengths [s] (with every profile compared)")
     p.add_argument("--keyframe-s", type=float, default=1.0, metavar="S",
                    help="estimator keyframe spacing [s] (1)")
     p.add_argument("--json", metavar="OUT",
@@ -49,10 +52,14 @@ def run(args: argparse.Namespace) -> int:
         opts = ModelOptions(keyframe_s=args.keyframe_s)
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
+    durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
     scenarios = []
     for prof in profiles:
-        over = {} if prof is None else {"profile": prof}
-        scenarios.append(scenario_from_args(args, **over))
+        for dur in durations:
+            over: dict[str, Any] = {} if prof is None else {"profile": prof}
+            if dur is not None:
+                over.update(duration=dur, _duration_given=True)
+            scenarios.append(scenario_from_args(args, **over))
     if args.json and Path(args.json).is_dir():
         raise NorthfinderError(f"--json {args.json} is a directory")
     bar = None

@@ -110,6 +110,17 @@ def test_cli_compare_writes_a_list_of_plans(tmp_path, capsys):
     assert d[0]["profile"].startswith("reciprocate") and d[1]["profile"].startswith("indexed")
 
 
+def test_cli_durations_compare_run_lengths(tmp_path, capsys):
+    """--durations plans each length; the heading sigma shrinks about as 1/sqrt(T)."""
+    out = tmp_path / "d.json"
+    assert main(["plan", "--profile", "indexed", "--durations", "40", "160", "--quiet",
+                 "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert [r["duration_s"] for r in d] == [40.0, 160.0]
+    ratio = d[0]["heading_sigma_deg"] / d[1]["heading_sigma_deg"]
+    assert 1.6 < ratio < 2.6  # sqrt(4) = 2, priors and modulation shift it a little
+
+
 def test_cli_single_plan_json_is_a_dict(tmp_path, capsys):
     """One profile: a human table on stdout and a single JSON object."""
     out = tmp_path / "p.json"
@@ -126,6 +137,7 @@ def test_cli_single_plan_json_is_a_dict(tmp_path, capsys):
     (["--keyframe-s", "0"], "--keyframe-s"),
     (["--lat", "95"], "outside"),
     (["--compare", "bogus"], "invalid choice"),
+    (["--durations", "0"], "--duration must be > 0"),
 ])
 def test_cli_bad_input_is_one_line(tmp_path, capsys, argv, msg):
     """Bad planning options exit 2 with a single 'northfinder: error:' line."""
