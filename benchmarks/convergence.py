@@ -93,11 +93,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         from graph.model import ModelOptions
         from graph.window import smooth_window
 
-        wr = smooth_window(log, noise, ModelOptions(), window_s=args.window_s)
-        try:
-            curves["fg-window"] = series_arrays(wr.series)
-        except (KeyError, TypeError) as e:
-            note = f"fg-window series not in the expected form ({type(e).__name__}: {e})"
+        wr, err = C.safe_call(lambda: smooth_window(log, noise, ModelOptions(),
+                                                    window_s=args.window_s))
+        if wr is None:
+            note = f"fg-window FAILED on this log: {err}"
+        else:
+            try:
+                curves["fg-window"] = series_arrays(wr.series)
+            except (KeyError, TypeError) as e:
+                note = f"fg-window series not in the expected form ({type(e).__name__}: {e})"
     else:
         note = "fg-window not plotted: graph.window is not available in this checkout."
     times = np.linspace(D / n_pref, D, n_pref)
