@@ -179,7 +179,7 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     jm = marg.jointMarginalCovariance(gtsam.KeyVector([k for k, _ in blocks]))
     Pj = np.block([[np.atleast_2d(jm.at(ki, kj)) for kj, _ in blocks] for ki, _ in blocks])
     Pj = 0.5 * (Pj + Pj.T)
-    data_cov = data_only_covariance(data_information(sol, att_key),
+    data_cov = data_only_covariance(data_information(sol, att_key) + calibration_information(opts),
                                     prior_information(noise, opts))
 
     C = v.atRot3(att_key).matrix()
@@ -242,16 +242,24 @@ WEAK_PRIOR_RATIO = 0.25
 
 
 def prior_information(noise: ImuNoise, opts: ModelOptions) -> np.ndarray:
-    """Information (14, 14) the priors add to ``[attitude (3), b_g (3), s (1), b_a (3), p (4)]``."""
+    """Information (14, 14) the weak priors add to ``[attitude (3), b_g (3), s (1), b_a (3),
+    p (4)]`` (a calibration file is not among them: see :func:`calibration_information`)."""
     ps = prior_sigmas(noise, opts)
     L = np.zeros((14, 14))
     L[3:6, 3:6] = np.eye(3) / ps["gyro_bias"] ** 2
     L[7:10, 7:10] = np.eye(3) / ps["accel_bias"] ** 2
-    idx = [10, 11, 12, 13, 6]
     if opts.calib is None:
         L[6, 6] = 1.0 / ps["gyro_z_scale"] ** 2
         L[10:14, 10:14] = np.eye(4) / ps["arm"] ** 2
-    else:
+    return L
+
+
+def calibration_information(opts: ModelOptions) -> np.ndarray:
+    """Information (14, 14) of a calibration file on ``[r1, r2, d_x, d_y]`` and ``s``: a
+    measurement from an earlier run, so the verdict counts it with the data."""
+    L = np.zeros((14, 14))
+    if opts.calib is not None:
+        idx = [10, 11, 12, 13, 6]
         L[np.ix_(idx, idx)] = np.linalg.inv(opts.calib.covariance
                                             + np.diag([1e-16] * 4 + [1e-18]))
     return L

@@ -1,0 +1,58 @@
+"""``northfinder calibrate LOG -o arms.yaml``: arm self-calibration for later runs.
+
+Estimates r1, r2, the outer arm and the z-gyro scale factor with their covariance and an
+observability verdict; writes a YAML file (Kalibr noise keys on top, a ``northfinder:`` section)
+and optionally its JSON twin. ``smooth --calib arms.yaml`` then uses it as a prior.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from factors.units import MM, PPM
+
+from .calibfile import save_calibration
+from .errors import NorthfinderError
+from .estimator_cli import (add_log_arguments, add_model_arguments, lat_from_args, load_log,
+                            model_options_from_args, noise_from_args)
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``calibrate`` sub-command."""
+    p = subparsers.add_parser("calibrate", help="arm self-calibration -> arms.yaml",
+                              description=__doc__)
+    add_log_arguments(p)
+    add_model_arguments(p)
+    p.add_argument("-o", "--output", required=True, metavar="YAML",
+                   help="calibration file to write (atomically)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Calibrate and write the files."""
+    from .calibrate import calibrate
+
+    if Path(args.output).resolve() == Path(args.log).resolve():
+        raise NorthfinderError("the output would overwrite the input log")
+    log = load_log(args)
+    noise = noise_from_args(args, log)
+    lat = lat_from_args(args, log)
+    opts = model_options_from_args(args, log)
+    cal, est = calibrate(log, noise, opts, lat_rad=lat, source=str(args.log))
+    save_calibration(cal, args.output, args.json)
+    if not args.quiet:
+        s = cal.sigmas
+        lines = [f"wrote {args.output}" + (f" and {args.json}" if args.json else ""),
+                 f"r1 = {cal.r1_m / MM:.4f} +- {s[0] / MM:.4f} mm",
+                 f"r2 = {cal.r2_m / MM:.4f} +- {s[1] / MM:.4f} mm",
+                 f"outer arm = ({cal.outer_arm_m[0] / MM:.4f}, {cal.outer_arm_m[1] / MM:.4f}) "
+                 f"+- ({s[2] / MM:.4f}, {s[3] / MM:.4f}) mm",
+                 f"z-gyro scale = {cal.gyro_z_scale / PPM:.3f} +- {s[4] / PPM:.3f} ppm"]
+        for k, v in cal.observable.items():
+            if not v:
+                lines.append(f"{k}: not observable from this log, kept at its prior")
+        lines.extend(f"note: {n}" for n in est.notes)
+        sys.stdout.write("\n".join(lines) + "\n")
+    return 0

@@ -1,0 +1,81 @@
+"""Sliding-window smoother and arm self-calibration."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from factors.imu_noise import NAVGRADE
+from factors.units import DEG, MM
+from graph.batch import smooth_batch
+from graph.calibfile import load_calibration, save_calibration
+from graph.calibrate import calibrate
+from graph.model import ModelOptions
+from graph.window import smooth_window
+from sim import ImuErrors, Scenario, simulate
+from sim.profiles import constant_rate, reciprocate
+from tests.sim_cases import simulate_case
+
+
+@pytest.mark.parametrize("encoder", [True, False])
+def test_window_ends_within_a_tenth_sigma_of_batch(encoder):
+    """The fixed-lag smoother (60 s lag) ends within 0.1 sigma of the batch on the same log, and
+    its time series of sigmas shrinks."""
+    sc, log = simulate_case("reciprocate", 240.0, ImuErrors.preset("navgrade", seed=7),
+                            encoder=encoder, seed=7)
+    b = smooth_batch(log, NAVGRADE)
+    w = smooth_window(log, NAVGRADE, window_s=60.0)
+    e = w.estimate
+    assert abs(e.heading - b.heading) < 0.1 * b.heading_sigma
+    assert np.all(np.abs(e.arms[:2] - b.arms[:2]) < 0.1 * b.arms_sigma[:2])
+    assert np.all(np.abs(e.accel_bias - b.accel_bias) < 0.1 * b.accel_bias_sigma)
+    assert e.heading_sigma == pytest.approx(b.heading_sigma, rel=0.05)
+    s = w.series["heading_sigma_deg"]
+    assert len(s) >= 20 and s[-1] < 0.5 * s[0]
+    assert set(w.series) >= {"t_s", "heading_deg", "r1_m", "r1_sigma_m", "accel_bias_mps2"}
+
+
+def _instrument(seed: int, profile, imu: ImuErrors) -> Scenario:
+    return Scenario.with_arms(40 * DEG, 100.0, 123 * DEG, 0.2 * DEG, 0.4 * DEG, profile, imu,
+                              r1_m=25 * MM, r2_m=35 * MM, outer_arm_m=(12 * MM, -6 * MM),
+                              seed=seed)
+
+
+def test_calibration_then_constant_rate_run(tmp_path):
+    """Calibrate the arms on a reciprocating run, write/read the YAML, then a constant-rate run of
+    the same instrument holds them as a prior: its accelerometer bias becomes observable and
+    lands within 3 sigma, where without the file it is not observable."""
+    imu = ImuErrors.preset("navgrade", seed=21)           # one instrument, two runs
+    log1 = simulate(_instrument(1, reciprocate(30 * DEG, 1, 300.0), imu))
+    cal, est1 = calibrate(log1, NAVGRADE, source="run1")
+    assert cal.observable["r1"] and cal.observable["r2"]
+    assert abs(cal.r1_m - 25 * MM) < 3 * cal.sigmas[0] and cal.sigmas[0] < 1 * MM
+    save_calibration(cal, tmp_path / "arms.yaml", tmp_path / "arms.json")
+    back = load_calibration(tmp_path / "arms.yaml")
+    assert np.allclose(back.vector, cal.vector) and np.allclose(back.covariance, cal.covariance)
+    assert json.loads((tmp_path / "arms.json").read_text())["northfinder"]["r1_m"] == cal.r1_m
+
+    from graph.validate import check_log
+
+    log2, _ = check_log(simulate(_instrument(2, constant_rate(30 * DEG, 305.0, ramp_s=2.0), imu))
+                        .slice_time(5.0, 305.0))
+    plain = smooth_batch(log2, NAVGRADE)
+    assert not plain.observable["accel_bias_x"]
+    held = smooth_batch(log2, NAVGRADE, ModelOptions(calib=back))
+    assert held.observable["accel_bias_x"] and held.observable["accel_bias_y"]
+    err = held.accel_bias - np.array(log2.truth["accel_bias_mps2"])
+    assert np.all(np.abs(err) < 3 * held.accel_bias_sigma)
+
+
+def test_calibrate_refuses_a_log_that_cannot_see_the_arms():
+    """A constant-rate log cannot calibrate the arms: a clear error instead of a file that only
+    repeats the prior."""
+    from graph.errors import NorthfinderError
+    from graph.validate import check_log
+
+    imu = ImuErrors.preset("navgrade", seed=22)
+    log, _ = check_log(simulate(_instrument(3, constant_rate(30 * DEG, 125.0, ramp_s=2.0), imu))
+                       .slice_time(5.0, 125.0))
+    with pytest.raises(NorthfinderError, match="not observable"):
+        calibrate(log, NAVGRADE)
