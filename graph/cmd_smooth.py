@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     noise = noise_from_args(args, log)
     lat = lat_from_args(args, log)
     opts = model_options_from_args(args, log)
-    series = None
+    series = sol = None
     if args.window is not None:
         from .window import smooth_window
 
@@ -39,9 +39,13 @@ def run(args: argparse.Namespace) -> int:
                             progress=show_progress(args))
         est, series = res.estimate, res.series
     else:
-        from .batch import smooth_batch
+        import time
 
-        est = smooth_batch(log, noise, opts, lat_rad=lat)
+        from .batch import estimate_from_solution, solve
+
+        t0 = time.perf_counter()
+        sol = solve(log, noise, opts, lat_rad=lat)
+        est = estimate_from_solution(log, noise, opts, sol, lat, t0, "fg-batch")
     out = est.to_json_dict()
     out["imu_model"] = noise.name
     out["log"] = str(args.log)
@@ -50,9 +54,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         write_json(args.json, out)
     if args.report:
-        from .report import write_report
+        from .report import whitened_residuals, write_report
 
-        write_report(log, est, series, args.report, log.truth)
+        res = whitened_residuals(sol, log) if args.window is None else None
+        write_report(log, est, series, args.report, log.truth, residuals=res)
     if not args.quiet:
         sys.stdout.write(est.summary(log.truth) + "\n")
     return 0
