@@ -290,16 +290,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--imu", default="navgrade", choices=("navgrade", "tactical"))
     p.add_argument("--keyframe-s", type=float, default=1.0, help="factor-graph keyframe [s] (1)")
     p.add_argument("--first-seed", type=int, default=0, help="first seed (0)")
+    p.add_argument("--crb-from", metavar="JSON", default=None,
+                   help="reuse the per-profile CRB of an earlier mc.json (same minutes/imu)")
     p.add_argument("--summarise", nargs="+", metavar="JSON", default=None,
                    help="do not run: merge the records of earlier mc.json / partial files and "
                         "write the tables (e.g. a run cut short, plus a later fg-window run)")
     args = p.parse_args(argv)
     if args.summarise:
-        return summarise_files(args.summarise, args.out)
+        return summarise_files(args.summarise, args.out, args.crb_from)
     return run(args)
 
 
-def summarise_files(paths: Sequence[str], out_dir: str) -> int:
+def load_crbs(path: str, profiles: Sequence[str]) -> dict[str, dict[str, float]]:
+    """The ``crb`` section of an earlier mc.json; every profile in ``profiles`` must be there."""
+    import json
+    from pathlib import Path
+
+    try:
+        d = json.loads(Path(path).read_text())["crb"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"cannot read the CRB from {path}: {e}".splitlines()[0]) from None
+    missing = [p for p in profiles if p not in d]
+    if missing:
+        raise ValueError(f"{path} has no CRB for {', '.join(missing)}")
+    return {p: d[p] for p in profiles}
+
+
+def summarise_files(paths: Sequence[str], out_dir: str, crb_from: str | None = None) -> int:
     """Merge records of earlier runs (later files win per profile/seed/method) and report."""
     import json
     from pathlib import Path
@@ -328,7 +345,8 @@ def summarise_files(paths: Sequence[str], out_dir: str) -> int:
                 "methods": ",".join(dict.fromkeys(r["method"] for r in records))}
     out = C.Output("mc", out_dir)
     print(C.header("mc", settings, out.machine), flush=True)
-    crbs = profile_crbs(profiles, minutes * 60.0, imu)
+    crbs = (load_crbs(crb_from, profiles) if crb_from
+            else profile_crbs(profiles, minutes * 60.0, imu))
     rows = summarise(records, crbs)
     checks = goal_checks(rows, crbs)
     md = markdown(rows, checks, "")
@@ -372,7 +390,8 @@ def run(args) -> int:
                 "kf-comp-5mm": f"+{C.ARM_OFFSET_M / MM:g} mm on r1, r2, d_x, d_y"}
     print(C.header("mc", settings, out.machine), flush=True)
     t0 = time.perf_counter()
-    crbs = profile_crbs(profiles, duration, args.imu)
+    crbs = (load_crbs(args.crb_from, profiles) if args.crb_from
+            else profile_crbs(profiles, duration, args.imu))
     print(f"CRB per profile ({time.perf_counter() - t0:.1f} s): "
           + ", ".join(f"{p} {v['heading'] / ARCSEC:.1f}\"" for p, v in crbs.items()), flush=True)
     tasks = [(pr, s, duration, tuple(methods), args.imu, args.keyframe_s)

@@ -160,10 +160,11 @@ def test_mc_quick_cli_writes_table_json_and_plots(tmp_path):
     text = (out / "mc.md").read_text()
     assert "RMSE/CRB" in text and "date:" in text and "machine:" in text
     assert (out / "mc_heading_rmse.png").stat().st_size > 1000
-    # and the summarise path reproduces the table from the JSON
-    assert cli(["bench", "mc", "--summarise", str(out / "mc.json"), "--out",
-                str(tmp_path / "again")]) == 0
-    assert (tmp_path / "again" / "mc.md").exists()
+    # and the summarise path reproduces the table from the JSON (CRB reused, not recomputed)
+    assert cli(["bench", "mc", "--summarise", str(out / "mc.json"), "--crb-from",
+                str(out / "mc.json"), "--out", str(tmp_path / "again")]) == 0
+    d2 = json.loads((tmp_path / "again" / "mc.json").read_text())
+    assert d2["summary"] == d["summary"]
 
 
 def test_mc_on_dask_local_cluster():
@@ -183,6 +184,7 @@ def test_mc_on_dask_local_cluster():
     (["bench", "mc", "--profiles", "wobbly"], "unknown profile"),
     (["bench", "speed", "--sizes", "ten"], "--sizes"),
     (["bench", "mc", "--seeds", "x"], "invalid int"),
+    (["bench", "mc", "--summarise", "/nonexistent/mc.json"], "cannot read"),
 ])
 def test_bench_bad_input_is_one_line_error(argv, msg, capsys, tmp_path):
     """Bad benchmark options end as one line `northfinder: error: ...` and exit 2."""
