@@ -29,8 +29,8 @@ from . import keys as K
 from .coarse import inertial_alignment
 from .errors import NorthfinderError
 from .lm import levenberg_marquardt
-from .model import (BuiltGraph, Linearization, ModelOptions, add_priors, build_graph, encoder_at,
-                    prior_sigmas)
+from .model import (BuiltGraph, Linearization, ModelOptions, add_priors, bias_segments,
+                    build_graph, encoder_at, prior_sigmas)
 from .results import Estimate, attitude_with_sigma
 
 
@@ -52,7 +52,7 @@ def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.nda
 
 
 def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: bool,
-                   lat_rad: float) -> tuple[gtsam.Values, np.ndarray]:
+                   lat_rad: float, n_segments: int = 1) -> tuple[gtsam.Values, np.ndarray]:
     """Values at a coarse start: attitudes from ``C0`` (IMU at t0), zero biases and arms."""
     v = gtsam.Values()
     if use_encoder:
@@ -68,9 +68,10 @@ def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: boo
         v.insert(K.T, gtsam.Rot3(C0))
     for k, Rk in enumerate(R_kf):
         v.insert(K.R(k), gtsam.Rot3(Rk))
-    v.insert(K.G, np.zeros(3))
+    for j in range(n_segments):
+        v.insert(K.G_(j), np.zeros(3))
+        v.insert(K.A_(j), np.zeros(3))
     v.insert(K.S, np.zeros(1))
-    v.insert(K.A, np.zeros(3))
     v.insert(K.P, np.zeros(4))
     return v, R_kf
 
@@ -98,7 +99,8 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
     use_enc = opts.use_encoder and log.has_encoder
     if C0 is None:
         C0 = inertial_alignment(log, lat_rad=lat_rad)
-    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad)
+    n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
+    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg)
     lin = Linearization(np.zeros(3), 0.0, R_kf)
     its = 0
     for outer in range(1, max_outer + 1):
@@ -232,7 +234,7 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
         gyro_z_scale_sigma=float(sps[4]), observable=obs, method=method,
         duration_s=log.duration_s, samples=log.n, runtime_s=time.perf_counter() - t_start,
         heading_of="base" if use_enc else "imu_t0", arms_cov=cov_ps, notes=tuple(notes),
-        extra={"iterations": sol.iterations, "relinearisations": sol.outer,
+        extra={"iterations": sol.iterations, "bias_segments": _segment_biases(v), "relinearisations": sol.outer,
                "chi2_per_dof": chi2_per_dof(sol),
                "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG})
 
@@ -276,6 +278,11 @@ def data_information(sol: "Solution", att_key: int) -> np.ndarray:
             order.push_back(K.R(k))
     if att_key != K.T:
         order.push_back(K.T)
+    j = 1
+    while sol.values.exists(K.G_(j)):
+        order.push_back(K.G_(j))
+        order.push_back(K.A_(j))
+        j += 1
     _, rem = lin.eliminatePartialMultifrontal(order)
     H, _ = rem.hessian()
     dims = {att_key: 3, K.G: 3, K.S: 1, K.A: 3, K.P: 4}
@@ -302,6 +309,19 @@ def _data_pins(sigma_data: float, sigma_prior: float) -> bool:
     """True when the data alone (priors inflated) determine a parameter at least as well as its
     prior does: information from the data >= information from the prior."""
     return bool(sigma_data < max(sigma_prior, 1e-300))
+
+
+def _segment_biases(v: gtsam.Values) -> dict[str, list] | None:
+    """Per-segment bias estimates when biases are a random walk (segment 0 is reported)."""
+    if not v.exists(K.G_(1)):
+        return None
+    out: dict[str, list] = {"gyro_bias_radps": [], "accel_bias_mps2": []}
+    j = 0
+    while v.exists(K.G_(j)):
+        out["gyro_bias_radps"].append(v.atVector(K.G_(j)).tolist())
+        out["accel_bias_mps2"].append(v.atVector(K.A_(j)).tolist())
+        j += 1
+    return out
 
 
 def chi2_per_dof(sol: Solution) -> float:

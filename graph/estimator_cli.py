@@ -51,6 +51,9 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help="prior 1-sigma of each arm about 0 without --calib [mm] (100)")
     p.add_argument("--tilt-arcsec", type=float, default=0.01, metavar="AS",
                    help="IMU axis wobble tolerance per keyframe [arcsec] (0.01: rigid table)")
+    p.add_argument("--bias-segment-s", type=float, default=None, metavar="S",
+                   help="biases as a random walk, one value per segment of S seconds "
+                        "(default: constant biases)")
     p.add_argument("--robust", type=float, default=None, metavar="K",
                    help="Huber threshold [sigma] on accelerometer blocks and encoder readings "
                         "(default: Gaussian)")
@@ -124,6 +127,7 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
         return ModelOptions(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
                             arm_prior_sigma_m=args.arm_prior_mm * 1e-3,
                             tilt_sigma_rad=args.tilt_arcsec * ARCSEC, calib=calib,
-                            robust_k=args.robust)
+                            robust_k=args.robust,
+                            bias_segment_s=getattr(args, "bias_segment_s", None))
     except ValueError as e:
         raise NorthfinderError(str(e)) from None

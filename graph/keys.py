@@ -10,6 +10,16 @@ def R(k: int) -> int:
 
 
 T = gtsam.symbol("t", 0)   #: base attitude C_nt (Rot3), when an encoder exists
+def G_(j: int) -> int:
+    """Gyro bias of bias segment ``j`` [rad/s] (3); segment 0 is :data:`G`."""
+    return gtsam.symbol("g", j)
+
+
+def A_(j: int) -> int:
+    """Accelerometer bias of bias segment ``j`` [m/s^2] (3); segment 0 is :data:`A`."""
+    return gtsam.symbol("a", j)
+
+
 G = gtsam.symbol("g", 0)   #: gyro bias [rad/s] (3)
 S = gtsam.symbol("s", 0)   #: z-gyro scale factor (1)
 A = gtsam.symbol("a", 0)   #: accelerometer bias [m/s^2] (3)

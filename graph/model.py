@@ -60,6 +60,10 @@ class ModelOptions:
     alpha_cutoff_hz : float or None
         Low-pass cutoff of the gyro-derived angular acceleration [Hz]; above any real angular
         vibration of the table. None: unfiltered.
+    bias_segment_s : float or None
+        None: constant biases. Else one gyro and one accelerometer bias per segment of this
+        length [s], tied by random-walk factors ``b_j+1 - b_j ~ N(0, K^2 T)`` with the IMU's
+        bias random-walk densities (built-in ``BetweenFactorVector``).
     """
 
     keyframe_s: float = 1.0
@@ -72,8 +76,12 @@ class ModelOptions:
     calib: ArmCalibration | None = None
     robust_k: float | None = None
     alpha_cutoff_hz: float | None = 10.0
+    bias_segment_s: float | None = None
 
     def __post_init__(self) -> None:
+        if self.bias_segment_s is not None and not (
+                math.isfinite(self.bias_segment_s) and self.bias_segment_s >= self.keyframe_s):
+            raise ValueError("bias segments must be at least one keyframe interval long")
         if not (0.05 <= self.keyframe_s <= 60.0):
             raise ValueError(f"keyframe spacing {self.keyframe_s} s is outside 0.05-60 s")
         for name in ("encoder_noise_rad", "encoder_resolution_rad", "tilt_sigma_rad",
@@ -98,6 +106,27 @@ def encoder_at(log: ImuLog, t_query: np.ndarray) -> np.ndarray:
     """Table angle [rad] at ``t_query`` by linear interpolation of the unwrapped encoder."""
     th = np.unwrap(log.theta_encoder)
     return np.interp(t_query, log.t_encoder, th)
+
+
+#: floor of a random-walk sigma per segment when the IMU file gives no random walk
+RW_FLOOR = 1e-12
+
+
+def bias_segments(t: np.ndarray, kf: np.ndarray, opts: ModelOptions) -> np.ndarray:
+    """Bias segment of each keyframe interval, shape (K,) (all 0 for constant biases)."""
+    if opts.bias_segment_s is None:
+        return np.zeros(len(kf) - 1, dtype=np.int64)
+    return np.floor((t[kf[:-1]] - t[kf[0]]) / opts.bias_segment_s + 1e-9).astype(np.int64)
+
+
+def add_bias_walk(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: ModelOptions,
+                  j: int) -> None:
+    """Random-walk factors between bias segments ``j-1`` and ``j``."""
+    T = float(opts.bias_segment_s)
+    for key, dens in ((K.G_, noise.gyroscope_random_walk), (K.A_, noise.accelerometer_random_walk)):
+        sig = max(dens * math.sqrt(T), RW_FLOOR)
+        graph.add(gtsam.BetweenFactorVector(key(j - 1), key(j), np.zeros(3),
+                                            gtsam.noiseModel.Isotropic.Sigma(3, sig)))
 
 
 def prior_sigmas(noise: ImuNoise, opts: ModelOptions) -> dict[str, float]:
@@ -181,6 +210,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder
     rest, dof = 0.0, 0
+    seg = bias_segments(log.t, kf, opts)
     robust = None
     if opts.robust_k is not None:
         robust = gtsam.noiseModel.Robust.Create(
@@ -202,9 +232,13 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
         E = so3.exp(-rot.dt[:, None] * w_ie)
         for i in range(c1 - c0):
             k = c0 + i
-            graph.add(make_rotation_factor((K.R(k), K.R(k + 1), K.G, K.S), rot.dR[i], rot.J_g[i],
+            j = int(seg[k])
+            kg, ka = K.G_(j), K.A_(j)
+            if k > 0 and seg[k] != seg[k - 1]:
+                add_bias_walk(graph, noise, opts, j)
+            graph.add(make_rotation_factor((K.R(k), K.R(k + 1), kg, K.S), rot.dR[i], rot.J_g[i],
                                            rot.J_s[i], E[i], rot.sigma[i], lin.b_g, lin.s_z))
-            graph.add(make_accel_factor((K.R(k), K.G, K.S, K.A, K.P), acc.R_u[i], acc.c[i],
+            graph.add(make_accel_factor((K.R(k), kg, K.S, ka, K.P), acc.R_u[i], acc.c[i],
                                         lin.b_g, lin.s_z, robust))
     n_enc = 0
     kf_range = range(k0, k1 + 1)

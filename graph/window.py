@@ -80,6 +80,8 @@ def smooth_window(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOption
         raise NorthfinderError(f"--window {window_s} s must be at least two keyframe intervals")
     if log.duration_s < 2.0 * opts.keyframe_s:
         raise NorthfinderError(f"log of {log.duration_s:.2f} s is too short")
+    if opts.bias_segment_s is not None:
+        raise NorthfinderError("random-walk biases (--bias-segment-s) are batch-only for now")
     kf = keyframe_indices(log.t, opts.keyframe_s)
     n_kf = len(kf)
     use_enc = opts.use_encoder and log.has_encoder

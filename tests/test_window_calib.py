@@ -79,3 +79,28 @@ def test_calibrate_refuses_a_log_that_cannot_see_the_arms():
                        .slice_time(5.0, 125.0))
     with pytest.raises(NorthfinderError, match="not observable"):
         calibrate(log, NAVGRADE)
+
+
+def test_random_walk_biases_batch():
+    """Biases as a random walk (one per 60 s segment, built-in between factors): on a log whose
+    accelerometer biases wander 10x the navgrade rate, the first segment's bias (compared with
+    the initial truth: the walk moves it ~0.8 ug within the segment) and the heading are within
+    3 sigma, and each bias segment is a separate estimate."""
+    from dataclasses import replace as dc_replace
+
+    from factors.imu_noise import ImuNoise
+    from factors.units import UG
+
+    noisy = dc_replace(NAVGRADE, accelerometer_random_walk=NAVGRADE.accelerometer_random_walk * 10)
+    imu = dc_replace(ImuErrors.preset("navgrade", seed=31), noise=noisy)
+    sc = _instrument(31, reciprocate(30 * DEG, 1, 300.0), imu)
+    log = simulate(sc)
+    est = smooth_batch(log, noisy, ModelOptions(bias_segment_s=60.0))
+    segs = est.extra["bias_segments"]
+    assert segs is not None and len(segs["accel_bias_mps2"]) == 5
+    err = est.accel_bias - np.array(log.truth["accel_bias_mps2"])
+    assert np.all(np.abs(err) < 3 * est.accel_bias_sigma), err / UG
+    from factors.attitude import wrap_pi
+
+    assert abs(wrap_pi(est.heading - log.truth["heading_deg"] * DEG)) < 3 * est.heading_sigma
+    assert isinstance(noisy, ImuNoise)
