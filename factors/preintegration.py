@@ -110,7 +110,8 @@ def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mea
 def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
     """Sample indices of keyframes, shape (K+1,), nearest to multiples of ``spacing_s`` from ``t[0]``.
 
-    The last sample is always a keyframe; a final interval shorter than half the spacing is merged.
+    The last sample is always a keyframe (the final interval may be short); the rule needs only
+    the samples seen so far, so a streaming smoother picks the same keyframes.
     """
     if not np.isfinite(spacing_s) or spacing_s <= 0:
         raise ValueError(f"keyframe spacing must be > 0 s, got {spacing_s}")
@@ -120,10 +121,7 @@ def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
     targets = np.arange(t[0], t[-1] + 1e-9, spacing_s)
     idx = np.unique(np.clip(np.searchsorted(t, targets), 0, n - 1))
     if idx[-1] != n - 1:
-        if t[-1] - t[idx[-1]] < 0.5 * spacing_s and len(idx) > 1:
-            idx[-1] = n - 1
-        else:
-            idx = np.append(idx, n - 1)
+        idx = np.append(idx, n - 1)
     if len(idx) < 2:
         idx = np.array([0, n - 1])
     return idx
