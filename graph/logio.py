@@ -1495,3 +1495,551 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LogWarning)
         return scan_log(path, decode_chunks=False).metadata
+
+
+# ----------------------------------------------------------------------------------------------
+# streaming reader (bounded memory)
+# ----------------------------------------------------------------------------------------------
+#
+# iter_log yields consecutive time pieces of a log while holding only a few MCAP chunks in
+# memory. Plan: (1) a cheap pass that locates every chunk without decompressing it -- from the
+# summary's chunk indexes when the file has a valid summary, else by hopping from record header
+# to record header (the chunk header gives its log-time span); (2) chunks are decoded in order
+# of their start time; after chunk k every buffered message with log time < start time of chunk
+# k+1 is final (no later chunk can hold an earlier one), so messages out of order across
+# overlapping chunks are merged exactly, ties broken by file position as read_log does.
+
+__all__ += ["iter_log"]
+
+from collections.abc import Iterator  # noqa: E402 - used by the streaming reader only
+
+
+@dataclass
+class _ChunkRef:
+    """Where one chunk (or a block of top-level message records) lies in the file."""
+
+    t_lo: int             #: message_start_time [ns] (sort key of the merge)
+    t_hi: int             #: message_end_time [ns]
+    offset: int           #: file offset of the record's opcode (or of the block's first record)
+    length: int           #: bytes from ``offset`` (whole record, or up to EOF when cut short)
+    idx_offset: int = 0   #: message index records after the chunk: file offset ...
+    idx_length: int = 0   #: ... and total length (0: none)
+    partial: bool = False  #: the chunk record is cut short by the end of the file
+    top: bool = False     #: a block of top-level message records, not a chunk
+    key: int = 0          #: file-order key for ties (top-level records after every chunk)
+
+
+def _resolve_log_path(path: str | os.PathLike[str]) -> Path:
+    """The MCAP file behind ``path`` (a rosbag2 folder with one .mcap is accepted)."""
+    p = Path(path)
+    if p.is_dir():
+        inside = sorted(p.glob("*.mcap"))
+        if len(inside) != 1:
+            raise LogReadError(f"{p} is a directory with {len(inside)} .mcap files; pass one "
+                               "MCAP file")
+        p = inside[0]
+    return p
+
+
+def _plan_summary(fh: Any, size: int, scan: LogScan) -> tuple[list[_ChunkRef], dict[int, int]] | None:
+    """Chunk list, schemas, channels, metadata and channel counts from the summary; None when
+    the file has no (valid) summary or the summary lists no chunk."""
+    foot = 1 + 8 + 20
+    if size < 2 * len(MAGIC) + foot:
+        return None
+    fh.seek(size - len(MAGIC) - foot)
+    tail = fh.read(foot + len(MAGIC))
+    if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
+        return None
+    _op, ln, s_start, _so_start, crc = struct.unpack_from("<BQQQI", tail, 0)
+    foot_pos = size - len(MAGIC) - foot
+    if ln != 20 or s_start < len(MAGIC) or s_start >= foot_pos:
+        return None
+    fh.seek(s_start)
+    summ = fh.read(foot_pos - s_start)
+    if crc and zlib.crc32(tail[:25], zlib.crc32(summ)) != crc:
+        return None
+    refs: list[_ChunkRef] = []
+    meta_idx: list[tuple[int, int]] = []
+    counts: dict[int, int] = {}
+    p, n = 0, len(summ)
+    try:
+        while p < n:
+            if p + 9 > n:
+                return None
+            op, rl = struct.unpack_from("<BQ", summ, p)
+            if rl > n - p - 9:
+                return None
+            b = _Buf(summ, p + 9, p + 9 + rl)
+            if op == OP_CHUNK_INDEX:
+                t_lo, t_hi, c_off, c_len = (b.u("<Q") for _ in range(4))
+                b.take(b.u("<I"))                       # message_index_offsets
+                i_len = b.u("<Q")
+                if c_off < len(MAGIC) or c_off + c_len + i_len > s_start or c_len < 9:
+                    return None
+                refs.append(_ChunkRef(t_lo, t_hi, c_off, c_len, c_off + c_len, i_len, key=c_off))
+            elif op == OP_METADATA_INDEX:
+                m_off, m_len = b.u("<Q"), b.u("<Q")
+                meta_idx.append((m_off, m_len))
+            elif op == OP_STATISTICS:
+                b.u("<Q"); b.u("<H"); b.u("<I"); b.u("<I"); b.u("<I"); b.u("<I")
+                b.u("<Q"); b.u("<Q")
+                sub = _Buf(summ, b.p + 4, b.p + 4 + b.u("<I"))
+                while sub.p < sub.end:
+                    cid = sub.u("<H")
+                    counts[cid] = sub.u("<Q")
+            elif op in (OP_SCHEMA, OP_CHANNEL):
+                _parse_small(op, b, scan)
+            p += 9 + rl
+    except _Corrupt:
+        return None
+    if not refs:
+        return None
+    for m_off, m_len in meta_idx:
+        if m_off + m_len > size or m_len < 9:
+            scan.bad_records += 1
+            continue
+        fh.seek(m_off)
+        rec = fh.read(m_len)
+        try:
+            if rec[0] != OP_METADATA:
+                raise _Corrupt("metadata index points elsewhere")
+            _parse_small(OP_METADATA, _Buf(rec, 9, len(rec)), scan)
+        except _Corrupt:
+            scan.bad_records += 1
+    fh.seek(0)
+    head = fh.read(min(size, 1 << 16))
+    q = len(MAGIC)
+    if q + 9 <= len(head):                               # the header record's profile
+        _op, hl = struct.unpack_from("<BQ", head, q)
+        if _op == OP_HEADER and q + 9 + hl <= len(head):
+            with contextlib.suppress(_Corrupt):
+                _parse_small(OP_HEADER, _Buf(head, q + 9, q + 9 + hl), scan)
+    scan.chunk_count = len(refs)
+    return refs, counts
+
+
+def _plan_sequential(fh: Any, size: int, scan: LogScan) -> list[_ChunkRef]:
+    """Chunk list by hopping over record headers (chunks are not decompressed); schemas,
+    channels and metadata outside chunks are parsed; top-level messages are grouped into
+    blocks of at most ``CHUNK_BYTES``."""
+    refs: list[_ChunkRef] = []
+    block: _ChunkRef | None = None
+    last_chunk: _ChunkRef | None = None
+    p = len(MAGIC)
+    while p < size:
+        if p + 9 > size:
+            scan.truncated = True
+            break
+        fh.seek(p)
+        op, ln = struct.unpack("<BQ", fh.read(9))
+        body = p + 9
+        cut = ln > size - body
+        if op != OP_MESSAGE and block is not None:
+            refs.append(block)
+            block = None
+        if op == OP_MESSAGE_INDEX and not cut and last_chunk is not None \
+                and last_chunk.idx_offset + last_chunk.idx_length == p:
+            last_chunk.idx_length += 9 + ln
+        elif op != OP_MESSAGE_INDEX:
+            last_chunk = None
+        if op == OP_CHUNK:
+            hb = fh.read(min(ln, 4096, size - body))
+            try:
+                b = _Buf(hb)
+                t_lo, t_hi = b.u("<Q"), b.u("<Q")
+            except _Corrupt:
+                t_lo = t_hi = refs[-1].t_hi if refs else 0
+            scan.chunk_count += 1
+            ref = _ChunkRef(t_lo, t_hi, p, (size - p) if cut else 9 + ln, body + ln, 0,
+                            partial=cut, key=p)
+            refs.append(ref)
+            last_chunk = ref
+            if cut:
+                scan.truncated = True
+                break
+        elif cut:
+            scan.truncated = True
+            break
+        elif op == OP_MESSAGE:
+            if ln >= 22:
+                (lt,) = struct.unpack_from("<Q", fh.read(22), 14)
+                if block is None or p + 9 + ln - block.offset > CHUNK_BYTES:
+                    if block is not None:
+                        refs.append(block)
+                    block = _ChunkRef(lt, lt, p, 0, top=True, key=size + p)
+                block.t_lo, block.t_hi = min(block.t_lo, lt), max(block.t_hi, lt)
+                block.length = p + 9 + ln - block.offset
+            else:
+                scan.bad_records += 1
+        elif op == OP_FOOTER:
+            break
+        elif op in (OP_HEADER, OP_SCHEMA, OP_CHANNEL, OP_METADATA):
+            try:
+                _parse_small(op, _Buf(fh.read(ln)), scan)
+            except _Corrupt:
+                scan.bad_records += 1
+        p = body + ln
+    if block is not None:
+        refs.append(block)
+    return refs
+
+
+def _load_ref(fh: Any, ref: _ChunkRef, scan: LogScan) -> None:
+    """Decompress one chunk (or read one block) and feed its messages to the scan's decoders,
+    exactly as :func:`scan_log` does for that chunk."""
+    fh.seek(ref.offset)
+    rec = fh.read(ref.length)
+
+    def on_other(op: int, b: bytes, start: int, ln: int) -> None:
+        try:
+            _parse_small(op, _Buf(b, start, start + ln), scan)
+        except _Corrupt:
+            scan.bad_records += 1
+
+    if ref.top:
+        walked = _walk(rec, scan, on_other)
+        for cid, v in walked.items():
+            scan.add_piece(cid, _Piece(rec, np.array([o for o, _ in v], np.int64),
+                                       np.array([ln for _, ln in v], np.int64)))
+        return
+    ch = _read_chunk(rec, 9, len(rec), scan, partial=ref.partial)
+    if ch is None:
+        scan.lost_chunks += 1
+        return
+    if ref.idx_length and not ref.partial:
+        fh.seek(ref.idx_offset)
+        ib = fh.read(ref.idx_length)
+        p = 0
+        try:
+            while p + 9 <= len(ib):
+                op, ln = struct.unpack_from("<BQ", ib, p)
+                if op != OP_MESSAGE_INDEX or p + 9 + ln > len(ib):
+                    raise _Corrupt("bad message index")
+                b = _Buf(ib, p + 9, p + 9 + ln)
+                cid = b.u("<H")
+                nb = b.u("<I")
+                if nb % 16 or b.p + nb > b.end:
+                    raise _Corrupt("bad message index")
+                ch["index"][cid] = np.frombuffer(ib, "<u8", nb // 8, b.p).reshape(-1, 2)
+                p += 9 + ln
+        except _Corrupt:
+            ch["index"] = {}
+            scan.bad_records += 1
+    buf = ch["buf"]
+    got = _index_pieces(buf, ch["index"]) if ch["index"] and not ch["partial"] else None
+    if got is None:
+        walked = _walk(buf, scan, on_other)
+        got = {cid: (np.array([o for o, _ in v], np.int64), np.array([ln for _, ln in v], np.int64))
+               for cid, v in walked.items()}
+    last = 0
+    for cid, (off, ln) in got.items():
+        scan.add_piece(cid, _Piece(buf, off, ln))
+        if ch["partial"] and len(off):
+            last = max(last, int(_rows(buf, off + 15, np.dtype("<u8")).max()))
+    if ch["partial"] and ch["t_hi"] is not None:
+        scan.lost_ns += max(0, ch["t_hi"] - (last if last else ch["t_lo"]))
+
+
+class _MergeQueue:
+    """Messages of one channel: decoded but not yet final (``pending``) and final (``ready``).
+
+    A message is final once no unread chunk can hold an earlier one; final messages are in
+    read_log's order: log time, ties by file position.
+    """
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self.pending: list[tuple[np.ndarray, ...]] = []
+        self.ready_stamp = np.zeros(0, np.int64)
+        self.ready_vals = np.zeros((0, width))
+
+    def add(self, log_ns: np.ndarray, stamp: np.ndarray, vals: np.ndarray, key: int) -> None:
+        if len(log_ns):
+            keys = np.full(len(log_ns), key, np.int64)
+            self.pending.append((log_ns, keys, np.arange(len(log_ns)), stamp, vals))
+
+    def release(self, horizon: float, zero: list[bool | None]) -> None:
+        """Move every pending message with log time < horizon [ns] to ``ready``, in order.
+        ``zero[0]``: stamps are all zero, use log times (decided on the first final batch)."""
+        if not self.pending:
+            return
+        log_ns, keys, pos, stamp, vals = (np.concatenate([p[i] for p in self.pending])
+                                          for i in range(5))
+        fin = log_ns < horizon if np.isfinite(horizon) else np.ones(len(log_ns), bool)
+        if not fin.any():
+            self.pending = [(log_ns, keys, pos, stamp, vals)]
+            return
+        rest = ~fin
+        self.pending = [(log_ns[rest], keys[rest], pos[rest], stamp[rest], vals[rest])] \
+            if rest.any() else []
+        order = np.lexsort((pos[fin], keys[fin], log_ns[fin]))
+        lg, st, va = log_ns[fin][order], stamp[fin][order], vals[fin][order]
+        if zero[0] is None:
+            zero[0] = bool(np.all(st == 0))
+        if zero[0]:
+            st = lg
+        self.ready_stamp = np.concatenate([self.ready_stamp, st])
+        self.ready_vals = np.concatenate([self.ready_vals, va])
+
+    def take(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        st, va = self.ready_stamp[:n], self.ready_vals[:n]
+        self.ready_stamp, self.ready_vals = self.ready_stamp[n:], self.ready_vals[n:]
+        return st, va
+
+
+def iter_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
+             imu_topic: str = "/imu/data_raw", encoder_topic: str = "/turntable/joint_states",
+             instantaneous: bool | None = None, use_encoder: bool = True,
+             joint_name: str | None = None) -> "Iterator[ImuLog]":
+    """Read a long MCAP log piece by piece with bounded memory.
+
+    Piece ``i`` holds the IMU samples with ``i*chunk_s <= t < (i+1)*chunk_s`` and the encoder
+    samples of that span, where ``t`` [s] is measured from the first IMU sample of the whole
+    file exactly as :func:`read_log` does (``t0_ns`` is the same absolute first stamp on every
+    piece, so pieces can be concatenated or processed alone). Concatenating all pieces gives
+    ``read_log(path, ...)`` exactly (same arrays, bit for bit).
+
+    Memory: a few MCAP chunks (~1 MiB each for northfinder's writer) plus one piece, whatever the
+    file length. Chunks are located through the summary's chunk indexes, or by hopping over
+    record headers when the file has no summary (unfinished or truncated recordings), and read
+    with ``seek``/``read`` (no mmap, no whole-file read).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (never modified), or a rosbag2 folder holding one.
+    chunk_s : float
+        Piece length [s], > 0.
+    imu_topic, encoder_topic, instantaneous, use_encoder, joint_name
+        As in :func:`read_log`.
+
+    Yields
+    ------
+    ImuLog
+        One piece; ``site``, ``truth``, ``interval_mean`` and ``t0_ns`` as :func:`read_log`.
+        Spans without IMU samples yield nothing (their encoder samples, if any, go to the next
+        piece).
+
+    Raises
+    ------
+    LogReadError
+        As :func:`read_log`: not an MCAP file, empty, missing, no IMU topic, wrong schema, no
+        messages. File-level errors are raised by the call itself, the rest on first use.
+    ValueError
+        ``chunk_s`` not a positive finite number.
+
+    Warns
+    -----
+    LogWarning
+        Truncation / lost chunks / malformed records (once), skipped messages (once).
+
+    Notes
+    -----
+    Messages may be out of log-time order across chunks: they are merged using each chunk's
+    start time, exactly. Two corner cases follow the streaming order rather than the whole
+    file: pieces are cut at the first sample (in log-time order) whose stamp reaches the
+    piece's end, so a stamp that goes backwards in log-time order stays in the current piece;
+    and the "all stamps are zero, use log times" fallback of :func:`read_log` is decided on
+    the first batch of messages. An encoder that stops while the IMU goes on does not hold
+    pieces back: after one more ``chunk_s`` of log time the piece is emitted and encoder
+    samples that turn up later go to the next piece (concatenation stays exact).
+    """
+    chunk_s = float(chunk_s)
+    if not np.isfinite(chunk_s) or chunk_s <= 0:
+        raise ValueError(f"chunk_s must be a positive number of seconds, got {chunk_s}")
+    p = _resolve_log_path(path)
+    try:
+        fh = open(p, "rb")
+    except IsADirectoryError:
+        raise LogReadError(f"{p} is a directory, not an MCAP file") from None
+    except FileNotFoundError:
+        raise LogReadError(f"{p}: no such file") from None
+    except OSError as e:
+        raise LogReadError(f"cannot read {p}: {e.strerror or e}") from None
+    try:
+        size = os.fstat(fh.fileno()).st_size
+        if size == 0:
+            raise LogReadError(f"{p} is empty (0 bytes), not an MCAP log")
+        if fh.read(len(MAGIC)) != MAGIC:
+            raise LogReadError(f"{p} is not an MCAP file (bad magic bytes)")
+        scan = LogScan(path=str(p))
+        scan.wanted[imu_topic] = ("imu", _IMU_TYPES, None)
+        enc_topic = encoder_topic if use_encoder and encoder_topic != imu_topic else None
+        if enc_topic is not None:
+            scan.wanted[enc_topic] = ("joint", _JOINT_STATE_TYPES, joint_name)
+        try:
+            planned = _plan_summary(fh, size, scan)
+            if planned is None:
+                scan.schemas.clear(); scan.channels.clear(); scan.metadata.clear()
+                scan.bad_records = 0
+                refs, stats = _plan_sequential(fh, size, scan), {}
+            else:
+                refs, stats = planned
+        except (ValueError, struct.error, IndexError, KeyError, UnicodeDecodeError) as e:
+            raise LogReadError(f"{p.name}: corrupt log ({type(e).__name__}: "
+                               f"{str(e).splitlines()[0] if str(e) else ''})") from None
+        if planned is not None:                 # the summary lists every channel: check now
+            _find_channel(scan, imu_topic, _IMU_TYPES, "imu", required=True)
+            if enc_topic is not None:
+                _find_channel(scan, enc_topic, _JOINT_STATE_TYPES, "encoder", required=False)
+    except BaseException:
+        fh.close()
+        raise
+    refs.sort(key=lambda r: (r.t_lo, r.key))
+    return _iter_pieces(fh, p, scan, refs, stats, chunk_s, imu_topic, enc_topic, instantaneous)
+
+
+def _pick_channel(scan: LogScan, topic: str, types: set[str], what: str,
+                  stats: dict[int, int]) -> int | None:
+    """The channel read_log would take for ``topic`` (busiest by the summary's counts)."""
+    cid = _find_channel(scan, topic, _IMU_TYPES if what == "imu" else types, what, required=False)
+    cids = [c for c, ch in scan.channels.items() if ch[0] == topic]
+    if len(cids) > 1 and stats:
+        cids.sort(key=lambda c: stats.get(c, 0), reverse=True)
+        return cids[0]
+    return cid
+
+
+def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: dict[int, int],
+                 chunk_s: float, imu_topic: str, enc_topic: str | None,
+                 instantaneous: bool | None) -> "Iterator[ImuLog]":
+    """The generator behind :func:`iter_log`."""
+    warned = False
+
+    def damage_warning() -> None:
+        nonlocal warned
+        if warned or not (scan.lost_chunks or scan.truncated or scan.bad_records):
+            return
+        warned = True
+        what = []
+        if scan.truncated:
+            what.append("the file is truncated")
+        if scan.lost_chunks:
+            what.append(f"{scan.lost_chunks} chunk(s) could not be read")
+        if scan.bad_records:
+            what.append(f"{scan.bad_records} malformed record(s) were skipped")
+        warnings.warn(f"{p.name}: {' and '.join(what)}; about {scan.lost_ns / NS_PER_S:.3g} s "
+                      "of messages lost" + (" (and whatever followed the cut)"
+                                            if scan.truncated else ""), LogWarning, stacklevel=3)
+
+    imu_q, enc_q = _MergeQueue(6), _MergeQueue(1)
+    zero_imu: list[bool | None] = [None]
+    zero_enc: list[bool | None] = [None]
+    imu_cid: int | None = None
+    enc_cid: int | None = None
+    t0: int | None = None
+    piece = 0
+    n_out = 0
+    # metadata: every record outside chunks is known from the plan
+    log_meta = scan.metadata.get(META_LOG, {})
+    interval_mean = (bool(log_meta.get("interval_mean", True)) if instantaneous is None
+                     else not instantaneous)
+    s_meta = scan.metadata.get(META_SITE, {})
+    site = dict(s_meta) if isinstance(s_meta, dict) else {}
+    tr_meta = scan.metadata.get(META_TRUTH)
+    truth = dict(tr_meta) if isinstance(tr_meta, dict) else None
+    # an encoder that has not passed a piece's end this long [ns] after it is taken as stalled
+    stall_ns = int(round(chunk_s * NS_PER_S))
+
+    def make(st: np.ndarray, va: np.ndarray, est: np.ndarray, eva: np.ndarray) -> ImuLog:
+        te = th = None
+        if enc_seen[0]:
+            te = (est - t0).astype(np.float64) / NS_PER_S
+            th = eva[:, 0].copy()
+        return ImuLog(t=(st - t0).astype(np.float64) / NS_PER_S,
+                      omega_ib_b=np.ascontiguousarray(va[:, :3]),
+                      f_ib_b=np.ascontiguousarray(va[:, 3:]), t_encoder=te, theta_encoder=th,
+                      interval_mean=interval_mean, site=dict(site), truth=None if truth is None
+                      else dict(truth), t0_ns=t0)
+
+    enc_seen = [False]          # any encoder message at all (read_log: None when there is none)
+
+    def pieces(horizon: float, final: bool) -> "Iterator[ImuLog]":
+        nonlocal t0, piece, n_out
+        while len(imu_q.ready_stamp):
+            if t0 is None:
+                t0 = int(imu_q.ready_stamp[0])
+            end = (piece + 1) * chunk_s
+            t = (imu_q.ready_stamp - t0).astype(np.float64) / NS_PER_S
+            over = np.nonzero(t >= end)[0]
+            if not len(over):
+                if not final:
+                    return
+                cut, ecut = len(t), len(enc_q.ready_stamp)
+            else:
+                cut = int(over[0])
+                if cut == 0:                     # a gap in the IMU: skip empty pieces
+                    piece = max(piece + 1, int(t[0] // chunk_s))
+                    continue
+                te = (enc_q.ready_stamp - t0).astype(np.float64) / NS_PER_S
+                eover = np.nonzero(te >= end)[0]
+                if len(eover):
+                    ecut = int(eover[0])
+                elif final or enc_cid is None or \
+                        horizon >= float(imu_q.ready_stamp[cut]) + stall_ns:
+                    ecut = len(te)
+                else:
+                    return                       # wait for the encoder to pass the piece end
+            st, va = imu_q.take(cut)
+            est, eva = enc_q.take(ecut)
+            n_out += len(st)
+            piece += 1
+            yield make(st, va, est, eva)
+
+    try:
+        for k, ref in enumerate(refs):
+            _load_ref(fh, ref, scan)
+            if imu_cid is None and any(ch[0] == imu_topic for ch in scan.channels.values()):
+                imu_cid = _pick_channel(scan, imu_topic, _IMU_TYPES, "imu", stats)
+            if enc_topic is not None and enc_cid is None and \
+                    any(ch[0] == enc_topic for ch in scan.channels.values()):
+                enc_cid = _pick_channel(scan, enc_topic, _JOINT_STATE_TYPES, "encoder", stats)
+            for cid, dec in scan.decoders.items():
+                if dec is None or not dec._parts:
+                    continue
+                lg, st, va = dec.decode()
+                dec._parts = []
+                if cid == imu_cid:
+                    imu_q.add(lg, st, va, ref.key)
+                elif cid == enc_cid:
+                    enc_q.add(lg, st, va, ref.key)
+                    enc_seen[0] = True
+            horizon = float(refs[k + 1].t_lo) if k + 1 < len(refs) else float("inf")
+            imu_q.release(horizon, zero_imu)
+            enc_q.release(horizon, zero_enc)
+            yield from pieces(horizon, final=False)
+        scan.finish()
+        for cid, dec in scan.decoders.items():   # pieces whose channel record came late
+            if dec is not None and dec._parts and cid in (imu_cid, enc_cid):
+                lg, st, va = dec.decode()
+                dec._parts = []
+                (imu_q if cid == imu_cid else enc_q).add(lg, st, va, 2 * (1 << 62))
+                enc_seen[0] |= cid == enc_cid
+        imu_q.release(float("inf"), zero_imu)
+        enc_q.release(float("inf"), zero_enc)
+        damage_warning()
+        if n_out == 0 and not len(imu_q.ready_stamp):
+            cid = _find_channel(scan, imu_topic, _IMU_TYPES, "imu", required=True)
+            dec = scan.decoders.get(cid)
+            skipped = dec.skipped if dec is not None else 0
+            reason = dec.reason if dec is not None else ""
+            raise LogReadError(f"no readable messages on {imu_topic!r} in {p.name}"
+                               + (f" ({skipped} undecodable)" if skipped else "")
+                               + (f"; {reason}" if reason else ""))
+        yield from pieces(float("inf"), final=True)
+        skipped, reasons = 0, []
+        for cid in (imu_cid, enc_cid):
+            dec = scan.decoders.get(cid) if cid is not None else None
+            if dec is not None:
+                skipped += dec.skipped
+                reasons.append(dec.reason)
+        if skipped:
+            why = "; ".join(r for r in reasons if r)
+            warnings.warn(f"{p.name}: skipped {skipped} zero-length or undecodable "
+                          "message(s)" + (f" ({why})" if why else ""), LogWarning, stacklevel=3)
+    except (ValueError, struct.error, IndexError, KeyError, UnicodeDecodeError) as e:
+        raise LogReadError(f"{p.name}: corrupt log ({type(e).__name__}: "
+                           f"{str(e).splitlines()[0] if str(e) else ''})") from None
+    finally:
+        fh.close()
