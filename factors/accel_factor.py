@@ -158,14 +158,31 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     H, y = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
     wgt = np.where(mask, np.sqrt(np.maximum(sa.dt, 1e-300)) / accel_noise_density, 0.0)
     Kb, Mb = mask.shape
-    Hw = (H * wgt[..., None, None]).reshape(Kb, Mb * 3, N_Z)
-    yw = (y * wgt[..., None]).reshape(Kb, Mb * 3)
-    Qh, R_u = np.linalg.qr(Hw, mode="reduced")
-    c = np.einsum("kri,kr->ki", Qh, yw)
-    rest = np.einsum("kr,kr->k", yw, yw) - np.einsum("ki,ki->k", c, c)
+    aug = np.empty((Kb, Mb * 3, N_Z + 1))
+    aug[..., :N_Z] = (H * wgt[..., None, None]).reshape(Kb, Mb * 3, N_Z)
+    aug[..., N_Z] = (y * wgt[..., None]).reshape(Kb, Mb * 3)
+    # QR of [W H | W y]: R_aug = [[R_u, Q^T W y], [0, rho]], rho^2 the left-out residual; the
+    # triangle alone is computed (no Q), one LAPACK call per block on one thread (many small
+    # problems: BLAS threads only contend)
+    with _one_blas_thread():
+        R_aug = np.linalg.qr(aug, mode="r")
+    R_u = np.ascontiguousarray(R_aug[:, :N_Z, :N_Z])
+    c = np.ascontiguousarray(R_aug[:, :N_Z, N_Z])
+    rest = R_aug[:, N_Z, N_Z] ** 2 if R_aug.shape[1] > N_Z else np.zeros(Kb)
     rank = np.sum(np.abs(np.diagonal(R_u, axis1=-2, axis2=-1)) > 1e-9 * np.abs(R_u).max(), axis=-1)
     dof = 3 * mask.sum(axis=1) - rank
     return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin))
+
+
+def _one_blas_thread():
+    """Context limiting BLAS to one thread (threadpoolctl), or a no-op without it."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _vec_R_jacobian(R: np.ndarray) -> np.ndarray:

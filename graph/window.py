@@ -32,6 +32,11 @@ from .errors import NorthfinderError
 from .model import Linearization, ModelOptions, add_priors, build_graph, encoder_at, prior_sigmas
 from .results import Estimate, attitude_with_sigma
 
+#: ISAM2 re-linearises a variable whose update exceeds this (rad for attitudes); every
+#: CustomFactor re-linearisation copies the window's Values into Python, so re-linearising
+#: everything at every update (threshold ~0) is what makes a fixed-lag smoother slow
+RELINEARIZE_THRESHOLD = 1e-7
+
 SERIES_KEYS = ("t_s", "heading_deg", "heading_sigma_deg", "r1_m", "r1_sigma_m", "r2_m",
                "r2_sigma_m", "accel_bias_mps2", "accel_bias_sigma_mps2", "gyro_bias_radps",
                "gyro_bias_sigma_radps")
@@ -125,7 +130,7 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     sp = opts.keyframe_s
     params = gtsam.ISAM2Params()
     params.findUnusedFactorSlots = True
-    params.setRelinearizeThreshold(1e-9)
+    params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
     params.setFactorization("QR")  # the rigid-axis constraints make Cholesky ill-conditioned
     sm = gtsam.IncrementalFixedLagSmoother(float(window_s), params)
     rows: dict[str, list] = {k: [] for k in SERIES_KEYS}
@@ -273,7 +278,7 @@ def _update(sm: gtsam.IncrementalFixedLagSmoother, sub: ImuLog, noise: ImuNoise,
     for key in const_keys:   # constants stay in the window
         stamps.insert((key, t_now))
     sm.update(built.graph, new_v, stamps)
-    sm.update()  # one more ISAM2 step: relinearise what moved
+    sm.update()  # a second ISAM2 step: the new intervals move the old estimates too
 
 
 def _record(rows: dict[str, list], sm: gtsam.IncrementalFixedLagSmoother, est: gtsam.Values,
