@@ -1880,9 +1880,11 @@ def iter_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
             raise LogReadError(f"{p.name}: corrupt log ({type(e).__name__}: "
                                f"{str(e).splitlines()[0] if str(e) else ''})") from None
         if planned is not None:                 # the summary lists every channel: check now
+            scan.counts = dict(stats)           # message counts for the error text
             _find_channel(scan, imu_topic, _IMU_TYPES, "imu", required=True)
             if enc_topic is not None:
                 _find_channel(scan, enc_topic, _JOINT_STATE_TYPES, "encoder", required=False)
+            scan.counts = {}
     except BaseException:
         fh.close()
         raise
@@ -1970,7 +1972,10 @@ def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: 
             else:
                 cut = int(over[0])
                 if cut == 0:                     # a gap in the IMU: skip empty pieces
-                    piece = max(piece + 1, int(t[0] // chunk_s))
+                    nxt = max(piece + 1, int(t[0] // chunk_s))
+                    while nxt > piece + 1 and nxt * chunk_s > t[0]:
+                        nxt -= 1                 # floor division and products may differ
+                    piece = nxt
                     continue
                 te = (enc_q.ready_stamp - t0).astype(np.float64) / NS_PER_S
                 eover = np.nonzero(te >= end)[0]
