@@ -1541,7 +1541,8 @@ def _resolve_log_path(path: str | os.PathLike[str]) -> Path:
     return p
 
 
-def _plan_summary(fh: Any, size: int, scan: LogScan) -> tuple[list[_ChunkRef], dict[int, int]] | None:
+def _plan_summary(fh: Any, size: int,
+                  scan: LogScan) -> tuple[list[_ChunkRef], dict[int, int]] | None:
     """Chunk list, schemas, channels, metadata and channel counts from the summary; None when
     the file has no (valid) summary or the summary lists no chunk."""
     foot = 1 + 8 + 20
@@ -1584,7 +1585,10 @@ def _plan_summary(fh: Any, size: int, scan: LogScan) -> tuple[list[_ChunkRef], d
             elif op == OP_STATISTICS:
                 b.u("<Q"); b.u("<H"); b.u("<I"); b.u("<I"); b.u("<I"); b.u("<I")
                 b.u("<Q"); b.u("<Q")
-                sub = _Buf(summ, b.p + 4, b.p + 4 + b.u("<I"))
+                m_len = b.u("<I")
+                sub = _Buf(summ, b.p, b.p + m_len)
+                if sub.end > b.end:
+                    raise _Corrupt("statistics map runs past its record")
                 while sub.p < sub.end:
                     cid = sub.u("<H")
                     counts[cid] = sub.u("<Q")
@@ -1752,6 +1756,7 @@ class _MergeQueue:
         self.width = width
         self.pending: list[tuple[np.ndarray, ...]] = []
         self.ready_stamp = np.zeros(0, np.int64)
+        self.ready_log = np.zeros(0, np.int64)
         self.ready_vals = np.zeros((0, width))
 
     def add(self, log_ns: np.ndarray, stamp: np.ndarray, vals: np.ndarray, key: int) -> None:
@@ -1780,11 +1785,13 @@ class _MergeQueue:
         if zero[0]:
             st = lg
         self.ready_stamp = np.concatenate([self.ready_stamp, st])
+        self.ready_log = np.concatenate([self.ready_log, lg])
         self.ready_vals = np.concatenate([self.ready_vals, va])
 
     def take(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         st, va = self.ready_stamp[:n], self.ready_vals[:n]
         self.ready_stamp, self.ready_vals = self.ready_stamp[n:], self.ready_vals[n:]
+        self.ready_log = self.ready_log[n:]
         return st, va
 
 
@@ -1941,7 +1948,8 @@ def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: 
     site = dict(s_meta) if isinstance(s_meta, dict) else {}
     tr_meta = scan.metadata.get(META_TRUTH)
     truth = dict(tr_meta) if isinstance(tr_meta, dict) else None
-    # an encoder that has not passed a piece's end this long [ns] after it is taken as stalled
+    # an encoder that has not passed a piece's end chunk_s of log time [ns] after the IMU did
+    # is taken as stalled
     stall_ns = int(round(chunk_s * NS_PER_S))
 
     def make(st: np.ndarray, va: np.ndarray, est: np.ndarray, eva: np.ndarray) -> ImuLog:
@@ -1982,7 +1990,7 @@ def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: 
                 if len(eover):
                     ecut = int(eover[0])
                 elif final or enc_cid is None or \
-                        horizon >= float(imu_q.ready_stamp[cut]) + stall_ns:
+                        horizon >= float(imu_q.ready_log[cut]) + stall_ns:
                     ecut = len(te)
                 else:
                     return                       # wait for the encoder to pass the piece end

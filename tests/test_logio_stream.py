@@ -238,6 +238,56 @@ def test_stalled_encoder_and_flags(tmp_path):
     assert all(x.t_encoder is None and not x.interval_mean for x in pieces)
 
 
+def test_stalled_encoder_does_not_hold_pieces_back(tmp_path, monkeypatch):
+    """With the encoder stopped early, the first piece comes out before the file is read."""
+    import graph.logio as logio
+    t, w, f, th = stationary(8000)
+    p = tmp_path / "stall2.mcap"
+    with LogWriter(p, SITE, chunk_bytes=8 * 1024) as wr:
+        wr.write_encoder(t[:100], th[:100])          # stops at 0.5 s
+        for i in range(0, 8000, 400):
+            wr.write_imu(t[i:i + 400], w[i:i + 400], f[i:i + 400])
+    calls = []
+    real = logio._load_ref
+    monkeypatch.setattr(logio, "_load_ref", lambda fh, ref, scan: (calls.append(1),
+                                                                    real(fh, ref, scan)))
+    gen = iter_log(p, chunk_s=1.0)
+    first = next(gen)
+    n_first = len(calls)
+    rest = list(gen)
+    assert n_first < len(calls) / 4
+    assert_same([first] + rest, read_log(p))
+
+
+def test_stamps_far_from_log_time(tmp_path):
+    """Header stamps in another epoch than log time (sim time): t from stamps, exact."""
+    from mcap.writer import Writer
+    from graph.logio import encode_joint_state_cdr
+    t, w, f, th = stationary(2400)
+    log_ns = 10**18 + np.round(t * 1e9).astype(np.int64)
+    stamp = 5 * 10**9 + np.round(t * 1e9).astype(np.int64)
+    imu, js = encode_imu_cdr(stamp, w, f), encode_joint_state_cdr(stamp, th)
+    p = tmp_path / "sim.mcap"
+    with open(p, "wb") as fh:
+        wr = Writer(fh, chunk_size=16 * 1024)
+        wr.start(profile="ros2")
+        s1 = wr.register_schema(IMU_TYPE, "ros2msg", IMU_MSGDEF.encode())
+        s2 = wr.register_schema(JOINT_STATE_TYPE, "ros2msg", JOINT_STATE_MSGDEF.encode())
+        c1 = wr.register_channel("/imu/data_raw", "cdr", s1)
+        c2 = wr.register_channel("/turntable/joint_states", "cdr", s2)
+        for k in range(len(t)):
+            wr.add_message(c1, int(log_ns[k]), imu[k].tobytes(), int(log_ns[k]))
+            wr.add_message(c2, int(log_ns[k]) + 5, js[k].tobytes(), int(log_ns[k]) + 5)
+        wr.finish()
+    ref = read_log(p)
+    assert ref.t0_ns == 5 * 10**9
+    pieces = list(iter_log(p, chunk_s=1.5))
+    assert_same(pieces, ref)
+    check_spans(pieces, 1.5)
+    for i, x in enumerate(pieces):
+        assert np.all((x.t_encoder >= 1.5 * i) & (x.t_encoder < 1.5 * (i + 1)))
+
+
 def test_imu_only_log(tmp_path):
     """A log with no encoder messages gives pieces with t_encoder None, like read_log."""
     t, w, f, _ = stationary(1000)
