@@ -146,13 +146,34 @@ def summarise(records: list[dict[str, Any]], crbs: dict[str, dict[str, float]]
                 r2_rmse_mm=_rms(r["r2_err_m"] for r in ok) / MM,
                 ba_x_rmse_ug=_rms(ba[:, 0]) / UG, ba_y_rmse_ug=_rms(ba[:, 1]) / UG,
                 ba_z_rmse_ug=_rms(ba[:, 2]) / UG,
-                runtime_s=float(rt.mean()), realtime_factor=float(np.mean(dur / rt)))
+                runtime_s=float(rt.mean()), realtime_factor=float(np.mean(dur / rt)),
+                err_by_seed={str(r["seed"]): r["heading_err_rad"] / ARCSEC for r in ok})
         rows.append(row)
     return rows
 
 
+def rmse_ratio_band(n: int, level: float = 0.95) -> tuple[float, float]:
+    """Band of RMSE/CRB over ``n`` runs of an efficient unbiased estimator: sqrt(chi2(n)/n)."""
+    lo, hi = C.nees_band(n, level)
+    return math.sqrt(lo), math.sqrt(hi)
+
+
+def paired_t(a: dict[str, float], b: dict[str, float]) -> tuple[float, int]:
+    """Paired t statistic of ``a_i^2 - b_i^2`` over the seeds both have (positive: a worse)."""
+    common = sorted(set(a) & set(b))
+    d = np.array([a[k] ** 2 - b[k] ** 2 for k in common])
+    if len(d) < 2 or np.std(d, ddof=1) == 0:
+        return math.nan, len(d)
+    return float(d.mean() / (d.std(ddof=1) / math.sqrt(len(d)))), len(d)
+
+
 def goal_checks(rows: list[dict[str, Any]], crbs: dict[str, dict[str, float]]) -> list[str]:
-    """The project's accuracy goals, each stated as met or MISSED with the numbers."""
+    """The project's accuracy goals, each stated as met or MISSED with the numbers.
+
+    A miss is also judged against sampling noise: RMSE/CRB of an efficient estimator over n runs
+    falls in ``sqrt(chi2(n)/n)`` 95 % of the time; method comparisons use the paired t statistic
+    of the squared errors on the same logs (|t| > 2: significant).
+    """
     out = []
     by = {(r["profile"], r["method"]): r for r in rows}
     profiles = list(dict.fromkeys(r["profile"] for r in rows))
@@ -163,9 +184,13 @@ def goal_checks(rows: list[dict[str, Any]], crbs: dict[str, dict[str, float]]) -
             out.append(f"{p}: fg-batch has no successful run")
             continue
         ratio = fg["rmse_over_crb"]
+        blo, bhi = rmse_ratio_band(fg["ok"])
         if obs:
-            out.append(f"{p}: fg-batch RMSE/CRB = {ratio:.2f} "
-                       + ("(goal <= 1.1 met)" if ratio <= 1.1 else "(goal <= 1.1 MISSED)"))
+            verdict = "(goal <= 1.1 met)" if ratio <= 1.1 else (
+                "(goal <= 1.1 MISSED" + (f", but inside the n = {fg['ok']} sampling band "
+                                         f"[{blo:.2f}, {bhi:.2f}] of an efficient estimator)"
+                                         if ratio <= bhi else ", beyond sampling noise)"))
+            out.append(f"{p}: fg-batch RMSE/CRB = {ratio:.2f} {verdict}")
         else:
             out.append(f"{p}: heading not observable beyond the gyro-bias prior (CRB "
                        f"{fg['crb_arcsec']:.0f} arcsec > 2x gyrocompass); RMSE/CRB = {ratio:.2f}")
@@ -173,9 +198,14 @@ def goal_checks(rows: list[dict[str, Any]], crbs: dict[str, dict[str, float]]) -
             f = by.get((p, fgm))
             if f is None or not f.get("ok"):
                 continue
-            worse = [m for m in ("kf-none", "kf-comp", "kf-comp-5mm", "kf-aug")
-                     if (p, m) in by and by[(p, m)].get("ok")
-                     and by[(p, m)]["rmse_arcsec"] < f["rmse_arcsec"]]
+            worse = []
+            for m in ("kf-none", "kf-comp", "kf-comp-5mm", "kf-aug"):
+                k = by.get((p, m))
+                if k and k.get("ok") and k["rmse_arcsec"] < f["rmse_arcsec"]:
+                    t, n = paired_t(f.get("err_by_seed", {}), k.get("err_by_seed", {}))
+                    worse.append(f"{m} ({k['rmse_arcsec']:.1f}, paired t = {t:+.1f} over {n} "
+                                 + ("logs: significant)" if abs(t) > 2 else
+                                    "logs: not significant)"))
             out.append(f"{p}: {fgm} RMSE {f['rmse_arcsec']:.1f} arcsec "
                        + ("<= every KF variant (goal met)" if not worse else
                           f"is larger than {', '.join(worse)} (goal MISSED)"))
