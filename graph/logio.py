@@ -1758,15 +1758,19 @@ class _MergeQueue:
         self.ready_stamp = np.zeros(0, np.int64)
         self.ready_log = np.zeros(0, np.int64)
         self.ready_vals = np.zeros((0, width))
+        self.released = -np.inf    #: every message below this log time [ns] has been released
+        self.late = 0              #: messages that arrived below it (chunk index times wrong)
 
     def add(self, log_ns: np.ndarray, stamp: np.ndarray, vals: np.ndarray, key: int) -> None:
         if len(log_ns):
+            self.late += int(np.count_nonzero(log_ns < self.released))
             keys = np.full(len(log_ns), key, np.int64)
             self.pending.append((log_ns, keys, np.arange(len(log_ns)), stamp, vals))
 
     def release(self, horizon: float, zero: list[bool | None]) -> None:
         """Move every pending message with log time < horizon [ns] to ``ready``, in order.
         ``zero[0]``: stamps are all zero, use log times (decided on the first final batch)."""
+        self.released = max(self.released, horizon)
         if not self.pending:
             return
         log_ns, keys, pos, stamp, vals = (np.concatenate([p[i] for p in self.pending])
@@ -1918,7 +1922,8 @@ def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: 
 
     def damage_warning() -> None:
         nonlocal warned
-        if warned or not (scan.lost_chunks or scan.truncated or scan.bad_records):
+        late = imu_q.late + enc_q.late
+        if warned or not (scan.lost_chunks or scan.truncated or scan.bad_records or late):
             return
         warned = True
         what = []
@@ -1928,6 +1933,9 @@ def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: 
             what.append(f"{scan.lost_chunks} chunk(s) could not be read")
         if scan.bad_records:
             what.append(f"{scan.bad_records} malformed record(s) were skipped")
+        if late:
+            what.append(f"{late} message(s) lay outside their chunk's indexed time span (kept, "
+                        "later than their log time)")
         warnings.warn(f"{p.name}: {' and '.join(what)}; about {scan.lost_ns / NS_PER_S:.3g} s "
                       "of messages lost" + (" (and whatever followed the cut)"
                                             if scan.truncated else ""), LogWarning, stacklevel=3)

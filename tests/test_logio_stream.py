@@ -359,6 +359,37 @@ def test_bad_chunk_crc_one_warning(tmp_path):
     assert ref.n < 6000
 
 
+def test_wrong_chunk_index_time_warns(tmp_path):
+    """A summary whose chunk start time is too late: all messages kept, one LogWarning."""
+    import struct
+    p = tmp_path / "idx.mcap"
+    write_nf(p, n=4000, chunk_bytes=16 * 1024)
+    b = bytearray(p.read_bytes())
+    foot = len(b) - 8 - 29
+    s_start = struct.unpack_from("<Q", b, foot + 9)[0]
+    pos, seen = s_start, 0
+    while seen < 3:                            # the 3rd chunk index record
+        op, ln = struct.unpack_from("<BQ", b, pos)
+        if op == 0x08:
+            seen += 1
+            if seen == 3:
+                t_lo = struct.unpack_from("<Q", b, pos + 9)[0]
+                struct.pack_into("<Q", b, pos + 9, t_lo + 3 * 10**9)
+                break
+        pos += 9 + ln
+    struct.pack_into("<I", b, foot + 25, 0)     # summary CRC 0: "not checked"
+    q = tmp_path / "idx_bad.mcap"
+    q.write_bytes(bytes(b))
+    ref = read_log(p)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        c = concat(list(iter_log(q, chunk_s=1.0)))
+    lw = [r for r in rec if issubclass(r.category, LogWarning)]
+    assert len(lw) == 1 and "outside their chunk's indexed time span" in str(lw[0].message)
+    assert np.array_equal(np.sort(c["t"]), ref.t)
+    assert np.array_equal(np.sort(c["t_encoder"]), ref.t_encoder)
+
+
 def _first_line(fn) -> str:
     with pytest.raises(LogReadError) as e:
         fn()
