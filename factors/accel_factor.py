@@ -185,14 +185,13 @@ def _one_blas_thread():
     return threadpool_limits(limits=1, user_api="blas")
 
 
+_SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+                    [[0, -1, 0], [1, 0, 0], [0, 0, 0]]])
+
+
 def _vec_R_jacobian(R: np.ndarray) -> np.ndarray:
-    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (9, 3)."""
-    J = np.empty((9, 3))
-    for i in range(3):
-        e = np.zeros(3)
-        e[i] = 1.0
-        J[:, i] = (R @ skew(e)).reshape(9)
-    return J
+    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (9, 3): columns ``vec(R [e_i]x)``."""
+    return (R @ _SKEW_E).reshape(3, 9).T
 
 
 def accel_block_error(R_u: np.ndarray, c: np.ndarray, R: np.ndarray, b_g: np.ndarray, s_z: float,

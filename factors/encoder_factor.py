@@ -21,10 +21,10 @@ def encoder_error(T: np.ndarray, R: np.ndarray, theta: float, jacobians: bool = 
     encoder angle ``theta`` [rad]; optional Jacobians ``(D_err_T, D_err_R)``, each (3, 3)."""
     Z = Rz(theta)
     A = Z.T @ T.T @ R
-    e = so3.log(A)
+    e = so3.log1(A)
     if not jacobians:
         return e
-    Jinv = so3.right_jacobian_inv(e)
+    Jinv = so3.right_jacobian_inv1(e)
     return e, -Jinv @ A.T @ Z.T, Jinv
 
 

@@ -274,8 +274,9 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     P = so3.quat_prefix_product(q)                              # inclusive prefix (K, M, 4)
     Pm = so3.quat_to_matrix(P)                                 # (K, M, 3, 3)
     dR = Pm[:, -1]
-    Jr = so3.right_jacobian(phi)
-    Wg = Pm @ Jr * dt[..., None, None]                          # (K, M, 3, 3)
+    # J_r(phi) = I - [phi]x / 2 + O(phi^2): per-sample angles are < 0.01 rad, and this only
+    # enters the first-order bias / scale Jacobians
+    Wg = (Pm - 0.5 * (Pm @ skew(phi))) * dt[..., None, None]     # P_k J_r(phi_k) dt_k (K, M, 3, 3)
     D = np.diag([1.0, 1.0, 1.0 / (1.0 + s_z)])
     S = np.cumsum(Wg, axis=1)
     dRt = np.swapaxes(dR, -1, -2)
@@ -301,7 +302,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     Qq = so3.quat_mul(P_prev, so3.quat_exp(half)) if interval_mean else P
     Q = so3.quat_to_matrix(Qq)
     Qt = np.swapaxes(Q, -1, -2)
-    Pprev_m = so3.quat_to_matrix(P_prev)
+    Pprev_m = np.concatenate([np.broadcast_to(np.eye(3), Pm[:, :1].shape), Pm[:, :-1]], axis=1)
     S_prev = S - Wg
     T_prev = T - Wz
     if interval_mean:

@@ -40,15 +40,15 @@ def rotation_error(R_i: np.ndarray, R_j: np.ndarray, b_g: np.ndarray, s_z: float
     e or (e, D_err_R_i (3, 3), D_err_R_j (3, 3), D_err_b_g (3, 3), D_err_s (3, 1))
     """
     delta = J_g @ (np.asarray(b_g) - b_g_lin) + J_s * (s_z - s_lin)
-    dRc = dR @ so3.exp(delta)
+    dRc = dR @ so3.exp1(delta)
     A = dRc.T @ R_i.T @ E_ie.T @ R_j
-    e = so3.log(A)
+    e = so3.log1(A)
     if not jacobians:
         return e
-    Jinv = so3.right_jacobian_inv(e)
+    Jinv = so3.right_jacobian_inv1(e)
     D_Rj = Jinv
     D_Ri = -Jinv @ (R_j.T @ E_ie @ R_i)
-    D_delta = -Jinv @ A.T @ so3.right_jacobian(delta)
+    D_delta = -Jinv @ A.T @ so3.right_jacobian1(delta)
     return e, D_Ri, D_Rj, D_delta @ J_g, (D_delta @ J_s).reshape(3, 1)
 
 

@@ -134,3 +134,39 @@ def quat_prefix_product(q: np.ndarray) -> np.ndarray:
         out[..., s:, :] = quat_mul(out[..., :-s, :], out[..., s:, :])
         s *= 2
     return out
+
+
+# --- single rotations, for factor callbacks (GTSAM's C++ maps: ~20x less overhead) -------------
+
+def exp1(phi: np.ndarray) -> np.ndarray:
+    """``Exp`` of one rotation vector (3,) -> (3, 3)."""
+    import gtsam
+
+    return gtsam.Rot3.Expmap(np.asarray(phi, dtype=float)).matrix()
+
+
+def log1(R: np.ndarray) -> np.ndarray:
+    """``Log`` of one rotation matrix (3, 3) -> (3,)."""
+    import gtsam
+
+    return gtsam.Rot3.Logmap(gtsam.Rot3(np.asarray(R, dtype=float)))
+
+
+def right_jacobian1(phi: np.ndarray) -> np.ndarray:
+    """``J_r`` of one rotation vector, (3, 3)."""
+    import gtsam
+
+    return gtsam.Rot3.ExpmapDerivative(np.asarray(phi, dtype=float))
+
+
+def right_jacobian_inv1(phi: np.ndarray) -> np.ndarray:
+    """``J_r^-1`` of one rotation vector, (3, 3)."""
+    import gtsam
+
+    return gtsam.Rot3.LogmapDerivative(np.asarray(phi, dtype=float))
+
+
+def skew1(v: np.ndarray) -> np.ndarray:
+    """``[v]x`` of one vector (3,) -> (3, 3)."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

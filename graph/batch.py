@@ -22,7 +22,8 @@ from factors import so3
 from factors.attitude import Rz
 from factors.imu_log import ImuLog
 from factors.imu_noise import ImuNoise
-from factors.preintegration import BlockIndex, keyframe_indices, preintegrate
+from factors.preintegration import (BlockIndex, keyframe_indices, preintegrate,
+                                    smoothed_angular_acceleration)
 from factors.units import DEG, DPH
 
 from . import keys as K
@@ -97,14 +98,17 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
     """Coarse-align (unless ``C0`` is given), then LM with re-linearisation."""
     kf = keyframe_indices(log.t, opts.keyframe_s)
     use_enc = opts.use_encoder and log.has_encoder
-    if C0 is None:
-        C0 = inertial_alignment(log, lat_rad=lat_rad)
+    if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
+        C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg)
     lin = Linearization(np.zeros(3), 0.0, R_kf)
+    alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
+                                          opts.alpha_cutoff_hz)
     its = 0
     for outer in range(1, max_outer + 1):
-        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=False)
+        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=False,
+                            alpha=alpha)
         graph = gtsam.NonlinearFactorGraph()
         graph.push_back(built.graph)
         add_priors(graph, noise, opts)
@@ -112,9 +116,15 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
         values, its = res.values, its + res.iterations
         b_g, s_z = values.atVector(K.G), float(values.atVector(K.S)[0])
         R_new = _kf_attitudes(values, len(kf))
-        dR = np.max(np.linalg.norm(so3.log(np.swapaxes(lin.R_kf, -1, -2) @ R_new), axis=-1))
-        moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > 1e-10
-                 or abs(s_z - lin.s_z) > 1e-8 or dR > 1e-4)
+        # re-linearise when the first-order bias / scale corrections stop being exact to
+        # ~1e-8 rad, or the tilt moved (heading does not enter the block's gyro columns)
+        z_old = lin.R_kf[:, 2, :]            # the n-frame up axis seen in b, per keyframe
+        z_new = R_new[:, 2, :]
+        dtilt = float(np.max(np.linalg.norm(z_new - z_old, axis=-1)))
+        turn = float(np.max(np.abs(np.diff(np.unwrap(
+            np.arctan2(R_new[:, 0, 1], R_new[:, 1, 1])))))) if len(R_new) > 1 else 0.0
+        moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > 1e-8
+                 or abs(s_z - lin.s_z) * max(turn, 1e-3) > 1e-8 or dtilt > 1e-3)
         lin = Linearization(b_g.copy(), s_z, R_new)
         if not moved:
             break
@@ -238,6 +248,9 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
                "chi2_per_dof": chi2_per_dof(sol),
                "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG})
 
+
+#: seconds of the log used by the coarse alignment
+COARSE_S = 600.0
 
 #: the data-only sigma of an arm or the scale factor must be below this fraction of its prior
 WEAK_PRIOR_RATIO = 0.25

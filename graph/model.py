@@ -182,7 +182,8 @@ class BuiltGraph:
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
                 lin: Linearization, *, lat_rad: float, with_priors: bool = True,
-                block_range: tuple[int, int] | None = None) -> BuiltGraph:
+                block_range: tuple[int, int] | None = None,
+                alpha: np.ndarray | None = None) -> BuiltGraph:
     """All data factors (and priors) of the keyframe intervals in ``block_range``.
 
     Parameters
@@ -201,11 +202,14 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
         Site latitude [rad].
     block_range : (int, int), optional
         Half-open range of keyframe intervals; all when omitted.
+    alpha : ndarray, shape (N, 3), optional
+        The log's (smoothed) angular acceleration, when already computed.
     """
     w_ie = omega_ie_n(lat_rad)
     gn = g_n(lat_rad, log.height_m)
-    alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
-                                          opts.alpha_cutoff_hz)
+    if alpha is None:
+        alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
+                                              opts.alpha_cutoff_hz)
     graph = gtsam.NonlinearFactorGraph()
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder
