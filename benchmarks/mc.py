@@ -182,48 +182,62 @@ def goal_checks(rows: list[dict[str, Any]], crbs: dict[str, dict[str, float]]) -
         obs = crbs.get(p, {}).get("heading_observable", True)
         if fg is None or not fg.get("ok"):
             out.append(f"{p}: fg-batch has no successful run")
-            continue
-        ratio = fg["rmse_over_crb"]
-        blo, bhi = rmse_ratio_band(fg["ok"])
-        if obs:
-            verdict = "(goal <= 1.1 met)" if ratio <= 1.1 else (
-                "(goal <= 1.1 MISSED" + (f", but inside the n = {fg['ok']} sampling band "
-                                         f"[{blo:.2f}, {bhi:.2f}] of an efficient estimator)"
-                                         if ratio <= bhi else ", beyond sampling noise)"))
-            out.append(f"{p}: fg-batch RMSE/CRB = {ratio:.2f} {verdict}")
         else:
-            out.append(f"{p}: heading not observable beyond the gyro-bias prior (CRB "
-                       f"{fg['crb_arcsec']:.0f} arcsec > 2x gyrocompass); RMSE/CRB = {ratio:.2f}")
-        for fgm in ("fg-batch", "fg-window"):
-            f = by.get((p, fgm))
-            if f is None or not f.get("ok"):
-                continue
-            worse = []
-            for m in ("kf-none", "kf-comp", "kf-comp-5mm", "kf-aug"):
-                k = by.get((p, m))
-                if k and k.get("ok") and k["rmse_arcsec"] < f["rmse_arcsec"]:
-                    t, n = paired_t(f.get("err_by_seed", {}), k.get("err_by_seed", {}))
-                    worse.append(f"{m} ({k['rmse_arcsec']:.1f}, paired t = {t:+.1f} over {n} "
-                                 + ("logs: significant)" if abs(t) > 2 else
-                                    "logs: not significant)"))
-            out.append(f"{p}: {fgm} RMSE {f['rmse_arcsec']:.1f} arcsec "
-                       + ("<= every KF variant (goal met)" if not worse else
-                          f"is larger than {', '.join(worse)} (goal MISSED)"))
-            out.append(f"{p}: {fgm} NEES {f['nees']:.2f} "
-                       + (f"inside [{f['nees_lo']:.2f}, {f['nees_hi']:.2f}] (goal met)"
-                          if f["nees_ok"] else
-                          f"outside [{f['nees_lo']:.2f}, {f['nees_hi']:.2f}] (goal MISSED)"))
-        kn, kc = by.get((p, "kf-none")), by.get((p, "kf-comp"))
-        if kn and kc and kn.get("ok") and kc.get("ok") and kn["ok"] > 1:
-            biased = abs(kn["mean_t"]) > 2.0
-            out.append(f"{p}: kf-none mean error {kn['mean_arcsec']:+.1f} arcsec "
-                       f"(t = {kn['mean_t']:+.1f}), kf-comp {kc['mean_arcsec']:+.1f} arcsec: "
-                       + ("uncompensated KF visibly biased" if biased
-                          else "no significant bias of the uncompensated KF"))
+            out.extend(_crb_goal(p, fg, obs))
+        out.extend(_comparison_goals(p, by))
     for r in rows:
         if r["failed"]:
             out.append(f"{r['profile']}/{r['method']}: {r['failed']} of {r['runs']} runs FAILED "
                        f"({'; '.join(r['fail_reasons'])[:200]})")
+    return out
+
+
+def _crb_goal(p: str, fg: dict[str, Any], obs: bool) -> list[str]:
+    """fg-batch RMSE <= 1.1 CRB where heading is observable."""
+    out = []
+    ratio = fg["rmse_over_crb"]
+    blo, bhi = rmse_ratio_band(fg["ok"])
+    if obs:
+        verdict = "(goal <= 1.1 met)" if ratio <= 1.1 else (
+            "(goal <= 1.1 MISSED" + (f", but inside the n = {fg['ok']} sampling band "
+                                     f"[{blo:.2f}, {bhi:.2f}] of an efficient estimator)"
+                                     if ratio <= bhi else ", beyond sampling noise)"))
+        out.append(f"{p}: fg-batch RMSE/CRB = {ratio:.2f} {verdict}")
+    else:
+        out.append(f"{p}: heading not observable beyond the gyro-bias prior (CRB "
+                   f"{fg['crb_arcsec']:.0f} arcsec > 2x gyrocompass); RMSE/CRB = {ratio:.2f}")
+    return out
+
+
+def _comparison_goals(p: str, by: dict[tuple[str, str], dict[str, Any]]) -> list[str]:
+    """fg at least as good as every KF variant, NEES in band, kf-none visibly biased."""
+    out = []
+    for fgm in ("fg-batch", "fg-window"):
+        f = by.get((p, fgm))
+        if f is None or not f.get("ok"):
+            continue
+        worse = []
+        for m in ("kf-none", "kf-comp", "kf-comp-5mm", "kf-aug"):
+            k = by.get((p, m))
+            if k and k.get("ok") and k["rmse_arcsec"] < f["rmse_arcsec"]:
+                t, n = paired_t(f.get("err_by_seed", {}), k.get("err_by_seed", {}))
+                worse.append(f"{m} ({k['rmse_arcsec']:.1f}, paired t = {t:+.1f} over {n} "
+                             + ("logs: significant)" if abs(t) > 2 else
+                                "logs: not significant)"))
+        out.append(f"{p}: {fgm} RMSE {f['rmse_arcsec']:.1f} arcsec "
+                   + ("<= every KF variant (goal met)" if not worse else
+                      f"is larger than {', '.join(worse)} (goal MISSED)"))
+        out.append(f"{p}: {fgm} NEES {f['nees']:.2f} "
+                   + (f"inside [{f['nees_lo']:.2f}, {f['nees_hi']:.2f}] (goal met)"
+                      if f["nees_ok"] else
+                      f"outside [{f['nees_lo']:.2f}, {f['nees_hi']:.2f}] (goal MISSED)"))
+    kn, kc = by.get((p, "kf-none")), by.get((p, "kf-comp"))
+    if kn and kc and kn.get("ok") and kc.get("ok") and kn["ok"] > 1:
+        biased = abs(kn["mean_t"]) > 2.0
+        out.append(f"{p}: kf-none mean error {kn['mean_arcsec']:+.1f} arcsec "
+                   f"(t = {kn['mean_t']:+.1f}), kf-comp {kc['mean_arcsec']:+.1f} arcsec: "
+                   + ("uncompensated KF visibly biased" if biased
+                      else "no significant bias of the uncompensated KF"))
     return out
 
 
