@@ -27,6 +27,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the smoother; print a summary; write JSON."""
+    if args.window is not None and not args.report:
+        return _run_window_streaming(args)
     log = load_log(args)
     noise = noise_from_args(args, log)
     lat = lat_from_args(args, log)
@@ -60,4 +62,44 @@ def run(args: argparse.Namespace) -> int:
         write_report(log, est, series, args.report, log.truth, residuals=res)
     if not args.quiet:
         sys.stdout.write(est.summary(log.truth) + "\n")
+    return 0
+
+
+def _run_window_streaming(args: argparse.Namespace) -> int:
+    """``--window``: stream the file slice by slice (memory bounded by the lag, not the log)."""
+    from .logio import iter_log
+    from .validate import check_log
+    from .window import smooth_window
+
+    pieces = iter_log(args.log, chunk_s=60.0, imu_topic=args.imu_topic,
+                      encoder_topic=args.encoder_topic,
+                      instantaneous=True if args.instantaneous else None,
+                      use_encoder=not args.no_encoder)
+    first = next(pieces, None)
+    if first is None:
+        from .errors import NorthfinderError
+
+        raise NorthfinderError(f"{args.log}: no IMU samples")
+    _, msgs = check_log(first)          # units, rate, stuck axes: refuse early with a hint
+    if not args.quiet:
+        for m in msgs:
+            sys.stderr.write(f"northfinder: warning: {m}\n")
+    noise = noise_from_args(args, first)
+    lat = lat_from_args(args, first)
+    opts = model_options_from_args(args, first)
+
+    def stream():
+        yield first
+        yield from pieces
+
+    res = smooth_window(stream(), noise, opts, window_s=args.window, lat_rad=lat,
+                        progress=show_progress(args))
+    est = res.estimate
+    out = est.to_json_dict()
+    out.update({"imu_model": noise.name, "log": str(args.log),
+                "series": {k: v.tolist() for k, v in res.series.items()}})
+    if args.json:
+        write_json(args.json, out)
+    if not args.quiet:
+        sys.stdout.write(est.summary(first.truth) + "\n")
     return 0

@@ -104,3 +104,18 @@ def test_random_walk_biases_batch():
 
     assert abs(wrap_pi(est.heading - log.truth["heading_deg"] * DEG)) < 3 * est.heading_sigma
     assert isinstance(noisy, ImuNoise)
+
+
+def test_window_streams_from_file_like_in_memory(tmp_path):
+    """smooth_window over graph.logio.iter_log pieces of a file gives the same answer as over the
+    in-memory log (the streaming path that bounds memory on long logs)."""
+    from graph.cli import main
+    from graph.logio import iter_log, read_log
+
+    p = tmp_path / "run.mcap"
+    assert main(["simulate", "-o", str(p), "--duration", "150", "--quiet", "--seed", "9"]) == 0
+    a = smooth_window(read_log(p), NAVGRADE, window_s=40.0).estimate
+    b = smooth_window(iter_log(p, chunk_s=25.0), NAVGRADE, window_s=40.0).estimate
+    assert abs(a.heading - b.heading) < 1e-6 * a.heading_sigma
+    assert np.allclose(a.arms, b.arms, rtol=0, atol=1e-6 * a.arms_sigma.max())
+    assert a.samples == b.samples
