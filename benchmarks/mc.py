@@ -311,8 +311,9 @@ def plot(rows: list[dict[str, Any]], out: C.Output) -> None:
         ax.errorbar(x + (j - (len(methods) - 1) / 2) * w, vals, yerr=2 * np.asarray(errs),
                     fmt="o", capsize=3, label=m)
     ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_yscale("symlog", linthresh=100.0)   # linear within +-100 arcsec, log beyond
     ax.set_xticks(x, profiles, rotation=15)
-    ax.set_ylabel("mean heading error ± 2 s.e. [arcsec]")
+    ax.set_ylabel("mean heading error ± 2 s.e. [arcsec] (symlog)")
     ax.set_title("Heading bias per method (arms ignored: kf-none)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=3)
