@@ -63,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"northfinder: error: {e}\n")
         return e.exit_code
     except KeyboardInterrupt:
-        sys.stderr.write("northfinder: interrupted; results so far were saved\n")
+        sys.stderr.write("northfinder: interrupted: no output written (outputs are atomic)\n")
         return 130
     except (ValueError, OSError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__

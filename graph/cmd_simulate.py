@@ -47,6 +47,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", required=True, metavar="LOG", help="output .mcap file")
     add_scenario_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--json", metavar="OUT",
+                   help="also write what was simulated (site, truth, samples) as JSON")
     p.set_defaults(func=run)
 
 
@@ -337,4 +339,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {out}: {sc.n_samples} samples at {sc.rate_hz:g} Hz ({sc.duration_s:g} s), "
               f"{tr['profile']}, IMU {tr['imu']}, heading {tr['heading_deg']:.4f} deg, "
               f"r1 {tr['r1_m'] / MM:g} mm, r2 {tr['r2_m'] / MM:g} mm")
+    if getattr(args, "json", None):
+        from .atomic import write_json
+
+        write_json(args.json, {"log": str(out), "samples": sc.n_samples, "rate_hz": sc.rate_hz,
+                               "duration_s": sc.duration_s, "site": sc.site_dict(),
+                               "truth": sc.truth_dict()})
     return 0

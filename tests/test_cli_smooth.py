@@ -82,3 +82,12 @@ def test_demo_runs(capsys):
     assert main(["demo", "--duration", "60", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "fg-batch" in out and "err/sigma" in out
+
+
+def test_simulate_json(tmp_path):
+    """simulate --json records the site, the truth and the sample count it wrote."""
+    out = tmp_path / "s.json"
+    assert main(["simulate", "-o", str(tmp_path / "s.mcap"), "--duration", "5", "--quiet",
+                 "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["samples"] == 1001 and d["truth"]["heading_deg"] == 30.0
