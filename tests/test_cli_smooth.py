@@ -90,4 +90,4 @@ def test_simulate_json(tmp_path):
     assert main(["simulate", "-o", str(tmp_path / "s.mcap"), "--duration", "5", "--quiet",
                  "--json", str(out)]) == 0
     d = json.loads(out.read_text())
-    assert d["samples"] == 1001 and d["truth"]["heading_deg"] == 30.0
+    assert d["samples"] == 1001 and abs(d["truth"]["heading_deg"] - 30.0) < 1e-9
