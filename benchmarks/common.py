@@ -339,7 +339,7 @@ def add_common_args(p: argparse.ArgumentParser, name: str) -> None:
 
 def cli_main(main: Callable[[Sequence[str] | None], int],
              argv: Sequence[str] | None = None) -> int:
-    """Run a benchmark's ``main``; bad input ends as one line ``northfinder: error: ...``, exit 2."""
+    """Run a benchmark's ``main``; bad input ends as one line ``northfinder: error: ...`` (2)."""
     from graph.errors import NorthfinderError
 
     try:
@@ -369,6 +369,7 @@ def fmt_ug(x_mps2: float) -> float:
 
 
 __all__ = ["ARM_OFFSET_M", "LATITUDE_RAD", "METHOD_NAMES", "OUTER_ARM_M", "Output",
-           "PROFILE_NAMES", "R1_M", "R2_M", "RunErrors", "add_common_args", "base_parser", "cli_main",
+           "PROFILE_NAMES", "R1_M", "R2_M", "RunErrors", "add_common_args", "base_parser",
+           "cli_main",
            "errors_of", "header", "machine_info", "make_profile", "make_scenario", "md_table",
            "nees_band", "noise_model", "run_method", "safe_call", "window_available"]

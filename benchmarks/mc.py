@@ -241,7 +241,8 @@ def _comparison_goals(p: str, by: dict[tuple[str, str], dict[str, Any]]) -> list
     return out
 
 
-def profile_crbs(profiles: Sequence[str], duration_s: float, imu: str) -> dict[str, dict[str, float]]:
+def profile_crbs(profiles: Sequence[str], duration_s: float, imu: str
+                 ) -> dict[str, dict[str, float]]:
     """Heading/arm CRB per profile (seed-0 truth) and whether heading beats the bias prior."""
     from benchmarks.crb import crb
 

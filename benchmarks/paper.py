@@ -174,7 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise ValueError(f"--minutes must be within 0.5-120, got {minutes:g}")
     out = C.Output("paper", args.out)
     settings = {"quick": args.quick, "free_inertial_minutes": minutes,
-                "fig5_profile": "reciprocating 1 turn at 10 deg/s", "fig5_imu": "ideal (error-free)",
+                "fig5_profile": "reciprocating 1 turn at 10 deg/s",
+                "fig5_imu": "ideal (error-free)",
                 "arms_mm": f"r1={C.R1_M / MM:g}, r2={C.R2_M / MM:g}, "
                            f"outer=({C.OUTER_ARM_M[0] / MM:g}, {C.OUTER_ARM_M[1] / MM:g})"}
     print(C.header("paper", settings, out.machine), flush=True)

@@ -195,7 +195,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         sizes = [float(s) for s in sizes_txt.split(",")]
     except ValueError:
-        raise ValueError(f"--sizes must be minutes separated by commas, got {sizes_txt!r}") from None
+        raise ValueError(f"--sizes must be minutes separated by commas, got {sizes_txt!r}"
+                         ) from None
     if any(not 0.2 <= s <= 1440 for s in sizes):
         raise ValueError("each size must be within 0.2-1440 min")
     stages = args.stages.split(",")
@@ -212,7 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for m in sizes:
             rs = bench_size(m, Path(d), stages)
             for r in rs:
-                print(f"  {m:g} min {r['stage']:<24} {r['wall_s']:8.2f} s  x{r['realtime_factor']:.0f}"
+                print(f"  {m:g} min {r['stage']:<24} {r['wall_s']:8.2f} s  "
+                      f"x{r['realtime_factor']:.0f}"
                       f" real time  err {r['heading_err_arcsec']:.1f}\"" +
                       (f"  FAILED {r['error']}" if r["error"] else ""), flush=True)
             rows += rs

@@ -25,7 +25,7 @@ def test_crb_matches_gyrocompass_bound_on_continuous_rotation():
 
 
 def test_crb_of_a_linear_parameter_is_exact():
-    """With only the x-accelerometer bias free, the CRB is N_a / sqrt(T) (finite differences exact)."""
+    """With only the x-accelerometer bias free, the CRB is N_a / sqrt(T) (differences exact)."""
     sc = C.make_scenario("reciprocating", 0, 30.0)
     r = CRB.crb(sc, NAVGRADE, priors=False, free=["accel_bias_x"])
     T = (sc.n_samples - 1) / sc.rate_hz
@@ -72,10 +72,8 @@ def test_f1_small_argument():
 
 
 def test_free_inertial_arms_bounded_and_compensation_shrinks_oscillation():
-    """Fig. 5 claim: arms ignored -> bounded position, big velocity oscillation; compensated -> tiny."""
-    from sim import Scenario, reciprocate, simulate
-
-    from sim import ImuErrors
+    """Fig. 5: arms ignored -> bounded position, big velocity oscillation; compensated -> tiny."""
+    from sim import ImuErrors, Scenario, reciprocate, simulate
 
     sc = Scenario.with_arms(C.LATITUDE_RAD, 80.0, 0.5, 0.0, 0.0,
                             reciprocate(10 * DEG, 1.0, 90.0), ImuErrors.preset("ideal"),
