@@ -54,9 +54,9 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bias-segment-s", type=float, default=None, metavar="S",
                    help="biases as a random walk, one value per segment of S seconds "
                         "(default: constant biases)")
-    p.add_argument("--robust", type=float, default=None, metavar="K",
-                   help="Huber threshold [sigma] on accelerometer blocks and encoder readings "
-                        "(default: Gaussian)")
+    p.add_argument("--robust", type=float, default=1.5, metavar="K",
+                   help="Huber loss on accelerometer blocks and encoder readings, threshold K "
+                        "x the residual norm of a fitting block (1.5; 0: plain Gaussian)")
 
 
 def load_log(args: argparse.Namespace) -> ImuLog:
@@ -127,7 +127,7 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
         return ModelOptions(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
                             arm_prior_sigma_m=args.arm_prior_mm * 1e-3,
                             tilt_sigma_rad=args.tilt_arcsec * ARCSEC, calib=calib,
-                            robust_k=args.robust,
+                            robust_k=args.robust if args.robust and args.robust > 0 else None,
                             bias_segment_s=getattr(args, "bias_segment_s", None))
     except ValueError as e:
         raise NorthfinderError(str(e)) from None

@@ -56,7 +56,9 @@ class ModelOptions:
     calib : ArmCalibration or None
         Calibrated arms and scale factor used as a prior (``--calib``).
     robust_k : float or None
-        Huber threshold (in sigmas) on the accelerometer and encoder factors; None: Gaussian.
+        Huber loss on the accelerometer blocks and encoder readings, with its threshold at
+        ``robust_k * sqrt(dim)`` on the whitened residual norm (a block's norm is about
+        ``sqrt(dim)`` when the data fit): shocks on the base lose their weight. None: Gaussian.
     alpha_cutoff_hz : float or None
         Low-pass cutoff of the gyro-derived angular acceleration [Hz]; above any real angular
         vibration of the table. None: unfiltered.
@@ -218,7 +220,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     robust = None
     if opts.robust_k is not None:
         robust = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k),
+            gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k * math.sqrt(20)),
             gtsam.noiseModel.Unit.Create(20))
     for c0 in range(k0, k1, CHUNK_BLOCKS):
         c1 = min(c0 + CHUNK_BLOCKS, k1)
@@ -253,7 +255,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
         enc_robust = None
         if opts.robust_k is not None:
             enc_robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k),
+                gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k * math.sqrt(3)),
                 gtsam.noiseModel.Diagonal.Sigmas(sig))
         for k, th in zip(kf_range, theta):
             graph.add(make_encoder_factor((K.T, K.R(k)), th, sig, enc_robust))
