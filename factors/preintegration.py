@@ -84,21 +84,47 @@ def angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool =
     return out
 
 
+def motion_bandwidth_hz(t: np.ndarray, omega: np.ndarray, gyro_noise_density: float,
+                        snr: float = 100.0) -> float:
+    """Highest frequency [Hz] at which the table's angular acceleration carries signal: the top
+    of the band where the Hann-windowed periodogram of the differenced rate exceeds ``snr`` x
+    what white gyro noise of density ``N`` gives through the same five-point stencil."""
+    n = len(t)
+    if n < 64:
+        return 0.0
+    h = float(np.median(np.diff(t)))
+    a = (omega[:-4] - 8.0 * omega[1:-3] + 8.0 * omega[3:-1] - omega[4:]) / (12.0 * h)
+    m = len(a)
+    win = np.hanning(m)
+    P = np.sum(np.abs(np.fft.rfft((a - a.mean(axis=0)) * win[:, None], axis=0)) ** 2, axis=1)
+    P *= h / np.sum(win**2)
+    f = np.fft.rfftfreq(m, h)
+    x = 2.0 * np.pi * f * h
+    stencil = (8.0 * np.sin(x) - np.sin(2.0 * x)) / (6.0 * h)      # |D(f)| of the stencil
+    noise = 3.0 * 2.0 * gyro_noise_density**2 * stencil**2          # three axes, one-sided
+    above = np.nonzero(P[1:] > snr * np.maximum(noise[1:], 1e-300))[0]
+    return float(f[1:][above[-1]]) if len(above) else 0.0
+
+
 def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True,
-                                  cutoff_hz: float | None = 10.0) -> np.ndarray:
+                                  cutoff_hz: float | None = 10.0,
+                                  gyro_noise_density: float | None = None) -> np.ndarray:
     """:func:`angular_acceleration` through a zero-phase 4th-order Butterworth low-pass.
 
     Differencing white gyro noise of density ``N`` gives an angular-acceleration noise that grows
     as ``f^2``; unfiltered at 200 Hz it is ~1e-3 rad/s^2 for a navgrade gyro, enough to make the
     arm terms ``alpha x rho`` look excited when the table turns at a constant rate (errors in the
-    regressor). Below ``cutoff_hz`` the filter's gain is flat to ~1e-12 at table-motion
-    frequencies; raise the cutoff above any real angular vibration (e.g. 80 Hz for a 50 Hz dither).
-    ``None`` or a cutoff above 0.4 x the sample rate: no filtering.
+    regressor). ``cutoff_hz`` is the lowest cutoff; with ``gyro_noise_density`` the cutoff is
+    raised to 4x the table's motion bandwidth (:func:`motion_bandwidth_hz`), where the filter's
+    gain is flat to 3e-5, so a dither or vibration keeps its true angular acceleration. ``None``
+    or a cutoff above 0.4 x the sample rate: no filtering.
     """
     a = angular_acceleration(t, omega, interval_mean)
     if cutoff_hz is None or len(t) < 30:
         return a
     rate = 1.0 / float(np.median(np.diff(t)))
+    if gyro_noise_density is not None and gyro_noise_density > 0:
+        cutoff_hz = max(cutoff_hz, 4.0 * motion_bandwidth_hz(t, omega, gyro_noise_density))
     if cutoff_hz >= 0.4 * rate:
         return a
     from scipy.signal import butter, sosfiltfilt

@@ -2,7 +2,7 @@
 the full factor graph (graph.model), re-linearising the preintegration until it is stable, then
 marginal covariances and an observability verdict::
 
-    x* = argmin_x sum |e_i(x)|^2,   P = (J^T J)^-1 at x*  (gtsam.Marginals)
+    x* = argmin_x sum |e_i(x)|^2,   P = (J^T J)^-1 at x*  (QR Schur complement)
 
 A parameter is *observable* when the data alone (Schur complement of the data factors, priors
 left out) pin it at least as well as its prior does -- for the deliberately weak arm and scale
@@ -104,7 +104,7 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg)
     lin = Linearization(np.zeros(3), 0.0, R_kf)
     alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
-                                          opts.alpha_cutoff_hz)
+                                          opts.alpha_cutoff_hz, noise.gyroscope_noise_density)
     its = 0
     for outer in range(1, max_outer + 1):
         built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=False,
@@ -171,26 +171,15 @@ def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions
     return estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
 
 
-def _marginals(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
-    try:
-        return gtsam.Marginals(graph, values)
-    except RuntimeError as e:  # indeterminant system
-        raise NorthfinderError(f"covariance failed ({str(e).splitlines()[0]}): the log does not "
-                               "constrain the attitude") from None
-
-
 def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol: Solution,
                            lat_rad: float, t_start: float, method: str) -> Estimate:
     """Marginal covariances, observability verdict and the :class:`Estimate`."""
     v = sol.values
     use_enc = sol.built.has_encoder
     att_key = K.T if use_enc else K.R(0)
-    marg = _marginals(sol.graph, v)
-    # joint marginal of the attitude and all constant parameters, in this order
-    blocks = [(att_key, 3), (K.G, 3), (K.S, 1), (K.A, 3), (K.P, 4)]
-    jm = marg.jointMarginalCovariance(gtsam.KeyVector([k for k, _ in blocks]))
-    Pj = np.block([[np.atleast_2d(jm.at(ki, kj)) for kj, _ in blocks] for ki, _ in blocks])
-    Pj = 0.5 * (Pj + Pj.T)
+    # joint marginal of the attitude and all constant parameters, from a QR partial elimination
+    # of the keyframe attitudes (robust where Cholesky-based gtsam.Marginals gives up)
+    Pj = _inverse(schur_information(sol.graph, v, att_key))
     data_cov = data_only_covariance(data_information(sol, att_key) + calibration_information(opts),
                                     prior_information(noise, opts))
 
@@ -280,32 +269,53 @@ def calibration_information(opts: ModelOptions) -> np.ndarray:
     return L
 
 
-def data_information(sol: "Solution", att_key: int) -> np.ndarray:
-    """Information (14, 14) the DATA alone give on ``[attitude, b_g, s, b_a, p]`` (priors left
-    out): the keyframe attitudes are eliminated from the linearised data factors (Schur
-    complement); what remains is read as a dense Hessian."""
-    lin = sol.built.graph.linearize(sol.values)
+def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                      att_key: int) -> np.ndarray:
+    """Information (14, 14) of ``graph`` on ``[attitude, b_g, s, b_a, p]`` with every other
+    variable (keyframe attitudes, base or first attitude, later bias segments) eliminated by QR
+    (Schur complement), read as a dense Hessian."""
+    lin = graph.linearize(values)
     order = gtsam.Ordering()
-    for k in range(len(sol.built.kf)):
+    k = 0
+    while values.exists(K.R(k)):
         if K.R(k) != att_key:
             order.push_back(K.R(k))
+        k += 1
     if att_key != K.T:
         order.push_back(K.T)
     j = 1
-    while sol.values.exists(K.G_(j)):
+    while values.exists(K.G_(j)):
         order.push_back(K.G_(j))
         order.push_back(K.A_(j))
         j += 1
-    _, rem = lin.eliminatePartialMultifrontal(order)
+    _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
     H, _ = rem.hessian()
     dims = {att_key: 3, K.G: 3, K.S: 1, K.A: 3, K.P: 4}
     offs, o = {}, 0
-    for k in sorted(dims):          # GTSAM's dense Hessian orders the keys by value
-        offs[k] = o
-        o += dims[k]
+    for key in sorted(dims):          # GTSAM's dense Hessian orders the keys by value
+        offs[key] = o
+        o += dims[key]
     mine = [(att_key, 3), (K.G, 3), (K.S, 1), (K.A, 3), (K.P, 4)]
-    idx = np.concatenate([np.arange(offs[k], offs[k] + d) for k, d in mine])
-    return H[np.ix_(idx, idx)]
+    idx = np.concatenate([np.arange(offs[key], offs[key] + d) for key, d in mine])
+    H = H[np.ix_(idx, idx)]
+    return 0.5 * (H + H.T)
+
+
+def data_information(sol: "Solution", att_key: int) -> np.ndarray:
+    """Information (14, 14) the DATA alone give (priors left out): :func:`schur_information` of
+    the data factors."""
+    return schur_information(sol.built.graph, sol.values, att_key)
+
+
+def _inverse(A: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive (semi-)definite matrix, Jacobi-scaled for conditioning;
+    NorthfinderError when it is singular (nothing pins some direction, not even a prior)."""
+    d = np.sqrt(np.clip(np.diag(A), 1e-300, None))
+    As = A / np.outer(d, d)
+    w, V = np.linalg.eigh(As)
+    if not np.all(np.isfinite(w)) or w.min() <= 1e-14 * max(w.max(), 1e-300):
+        raise NorthfinderError("covariance failed: the log does not constrain the attitude")
+    return (V / w) @ V.T / np.outer(d, d)
 
 
 def data_only_covariance(info_data: np.ndarray, prior_info: np.ndarray,

@@ -211,7 +211,8 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     gn = g_n(lat_rad, log.height_m)
     if alpha is None:
         alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
-                                              opts.alpha_cutoff_hz)
+                                              opts.alpha_cutoff_hz,
+                                              noise.gyroscope_noise_density)
     graph = gtsam.NonlinearFactorGraph()
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder

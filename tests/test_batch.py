@@ -131,3 +131,19 @@ def test_no_rotation_gyro_bias_vs_heading():
     bias_limit = NAVGRADE.gyroscope_bias_sigma / (OMEGA_IE * math.cos(sc.latitude_rad))
     assert est.heading_sigma > 0.5 * bias_limit
     assert np.isfinite(est.heading) and abs(wrap_pi(est.heading - 30 * DEG)) < 4 * est.heading_sigma
+
+
+def test_dither_solves_and_arms_are_consistent():
+    """A +-2 deg, 5 Hz dither: the batch solves (QR Schur complement, not Cholesky), the arm
+    estimates are within 3.5 sigma (the angular-acceleration filter follows the dither's band),
+    and the heading within 3 sigma."""
+    from sim.profiles import oscillate
+
+    sc = Scenario.with_arms(45 * DEG, 50.0, 20 * DEG, 0.5 * DEG, -0.3 * DEG,
+                            oscillate(2 * DEG, 5.0, 300.0), ImuErrors.preset("navgrade", seed=8),
+                            r1_m=30 * MM, r2_m=30 * MM, outer_arm_m=(10 * MM, -8 * MM), seed=8)
+    log = simulate(sc)
+    est = smooth_batch(log, NAVGRADE)
+    dh, darm, _ = _errors(est, log.truth)
+    assert abs(dh) < 3 * est.heading_sigma
+    assert np.all(np.abs(darm) < 3.5 * est.arms_sigma), darm / est.arms_sigma
