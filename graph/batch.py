@@ -116,15 +116,14 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
         values, its = res.values, its + res.iterations
         b_g, s_z = values.atVector(K.G), float(values.atVector(K.S)[0])
         R_new = _kf_attitudes(values, len(kf))
-        # re-linearise when the first-order bias / scale corrections stop being exact to
-        # ~1e-8 rad, or the tilt moved (heading does not enter the block's gyro columns)
+        # re-linearise when the first-order bias / scale corrections are large enough for their
+        # second-order remainder (~ |J d|^2 / 2) to matter (|J d| > 1e-6 rad), or the tilt moved
+        # (heading does not enter the blocks' gyro columns)
         z_old = lin.R_kf[:, 2, :]            # the n-frame up axis seen in b, per keyframe
         z_new = R_new[:, 2, :]
         dtilt = float(np.max(np.linalg.norm(z_new - z_old, axis=-1)))
-        turn = float(np.max(np.abs(np.diff(np.unwrap(
-            np.arctan2(R_new[:, 0, 1], R_new[:, 1, 1])))))) if len(R_new) > 1 else 0.0
-        moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > 1e-8
-                 or abs(s_z - lin.s_z) * max(turn, 1e-3) > 1e-8 or dtilt > 1e-3)
+        moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > RELIN_RAD
+                 or abs(s_z - lin.s_z) > RELIN_SCALE or dtilt > 1e-3)
         lin = Linearization(b_g.copy(), s_z, R_new)
         if not moved:
             break
@@ -237,6 +236,12 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
                "chi2_per_dof": chi2_per_dof(sol),
                "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG})
 
+
+#: first-order bias / scale correction [rad] above which the preintegration is re-linearised
+RELIN_RAD = 1e-6
+#: scale-factor change above which it is re-linearised: the lever terms use the linearisation
+#: point, and 30 ppm there shifts an arm by at most 2 x 30e-6 x rho (~2 um at 4 cm)
+RELIN_SCALE = 3e-5
 
 #: seconds of the log used by the coarse alignment
 COARSE_S = 600.0
