@@ -224,6 +224,12 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
         if not obs[nm]:
             pvec[i], sps[i] = prior_mean_ps[i], prior_sig_ps[i]
     notes = explain(log, obs, noise)
+    fit = chi2_per_dof(sol)
+    stationary = bool(fit < MAX_CHI2_PER_DOF)
+    if not stationary:
+        notes.append(f"the data do not fit a stationary base on a rigid single-axis table "
+                     f"(chi2/dof = {fit:.3g}): the base moved, or the IMU noise model is wrong; "
+                     "the sigmas are not to be trusted")
     return Estimate(
         heading=float(hpr[0]), heading_sigma=float(hpr_s[0]), pitch=float(hpr[1]),
         pitch_sigma=float(hpr_s[1]), roll=float(hpr[2]), roll_sigma=float(hpr_s[2]),
@@ -233,7 +239,7 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
         duration_s=log.duration_s, samples=log.n, runtime_s=time.perf_counter() - t_start,
         heading_of="base" if use_enc else "imu_t0", arms_cov=cov_ps, notes=tuple(notes),
         extra={"iterations": sol.iterations, "bias_segments": _segment_biases(v), "relinearisations": sol.outer,
-               "chi2_per_dof": chi2_per_dof(sol),
+               "chi2_per_dof": fit, "stationary": stationary,
                "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG})
 
 
@@ -242,6 +248,10 @@ RELIN_RAD = 1e-6
 #: scale-factor change above which it is re-linearised: the lever terms use the linearisation
 #: point, and 30 ppm there shifts an arm by at most 2 x 30e-6 x rho (~2 um at 4 cm)
 RELIN_SCALE = 3e-5
+
+#: whitened residual sum of squares per degree of freedom above which the base is declared
+#: not stationary (about 1 when the model holds; the Huber loss caps short shocks)
+MAX_CHI2_PER_DOF = 3.0
 
 #: seconds of the log used by the coarse alignment
 COARSE_S = 600.0

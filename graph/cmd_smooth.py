@@ -102,4 +102,7 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
         write_json(args.json, out)
     if not args.quiet:
         sys.stdout.write(est.summary(first.truth) + "\n")
+    if est.extra.get("interrupted"):
+        sys.stderr.write("northfinder: interrupted: wrote the estimate from the data so far\n")
+        return 130
     return 0

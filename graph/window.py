@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Iterator
 
 import gtsam
@@ -178,6 +178,7 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     k_done = 0                 # keyframe intervals already in the smoother
     first = True
     last_k = None
+    interrupted = False
     try:
         while True:
             # keyframes: the first sample at or after each multiple of the spacing
@@ -229,15 +230,24 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
                 buf = _concat(buf, next(chunks))
             except StopIteration:
                 ended = True
+    except KeyboardInterrupt:   # Ctrl-C: keep what the smoother has so far
+        if last_k is None:
+            raise
+        interrupted = True
     finally:
         if bar is not None:
             bar.close()
     if last_k is None:
         raise NorthfinderError("log is too short for the sliding window")
-    series = {k: np.array(v) for k, v in rows.items()}
-    duration = float(buf.t[-1] - t_origin)
+    n = min(len(v) for v in rows.values())
+    series = {k: np.array(v[:n]) for k, v in rows.items()}
+    duration = float(series["t_s"][-1] - t_origin) if interrupted else float(buf.t[-1] - t_origin)
     estimate = _final_estimate(first_log, noise, opts, sm, use_enc, t_start, method,
                                duration_s=duration, samples=off + buf.n)
+    if interrupted:
+        estimate = replace(estimate, notes=estimate.notes + (
+            f"interrupted: estimate from the first {duration:.1f} s of the log",),
+            extra={**estimate.extra, "interrupted": True})
     return WindowResult(estimate, series)
 
 

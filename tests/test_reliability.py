@@ -1,0 +1,96 @@
+"""Reliability: a base that moves is detected, Ctrl-C keeps the window's estimate so far,
+degenerate logs never give NaN or a confident wrong number, and no CLI argument list gives a
+traceback."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from factors.attitude import Rz
+from factors.imu_noise import NAVGRADE
+from graph.batch import smooth_batch
+from graph.cli import main
+from graph.errors import NorthfinderError
+from graph.window import iter_chunks, smooth_window
+from sim import ImuErrors
+from tests.sim_cases import simulate_case
+
+
+def test_moving_base_is_reported():
+    """A base swaying by ~1 m (0.01 m/s^2 at 1/60 Hz) is reported as not stationary; the same
+    log without sway is stationary."""
+    sc, log = simulate_case("reciprocate", 240.0, ImuErrors.preset("navgrade", seed=51), seed=51)
+    ok = smooth_batch(log, NAVGRADE)
+    assert ok.extra["stationary"]
+    theta = sc.profile.evaluate(log.t)[0]
+    a_n = 0.01 * np.stack([np.sin(2 * np.pi * log.t / 60), np.cos(2 * np.pi * log.t / 60),
+                           np.zeros_like(log.t)], 1)
+    C_bn = np.array([(sc.C_nt @ Rz(a)).T for a in theta])     # body attitude in the truth
+    f = log.f_ib_b + np.einsum("kij,kj->ki", C_bn, a_n)        # specific force of the sway
+    est = smooth_batch(replace(log, f_ib_b=f), NAVGRADE)
+    assert not est.extra["stationary"]
+    assert any("stationary" in n for n in est.notes)
+
+
+def test_interrupted_window_keeps_the_estimate_so_far():
+    """Ctrl-C while streaming: the window returns the estimate from the data it has, flagged."""
+    sc, log = simulate_case("reciprocate", 200.0, ImuErrors.preset("navgrade", seed=52), seed=52)
+
+    def pieces():
+        for i, p in enumerate(iter_chunks(log, 10.0)):
+            if i == 12:
+                raise KeyboardInterrupt
+            yield p
+
+    r = smooth_window(pieces(), NAVGRADE, window_s=30.0)
+    assert r.estimate.extra["interrupted"] and np.isfinite(r.estimate.heading)
+    assert r.estimate.duration_s < 120.0 and "interrupted" in r.estimate.notes[-1]
+
+
+@pytest.mark.parametrize("duration", [0.5, 4.0])
+def test_few_second_logs(duration):
+    """A log of a few seconds: a clear error, or finite numbers with the unobservable parameters
+    at their priors (never NaN, never a confident arm)."""
+    sc, log = simulate_case("reciprocate", duration, ImuErrors.preset("navgrade", seed=53))
+    try:
+        est = smooth_batch(log, NAVGRADE)
+    except NorthfinderError:
+        return
+    d = est.to_json_dict()
+    assert all(np.isfinite(v) for v in (d["heading_deg"], d["heading_sigma_deg"], d["r1_m"]))
+    assert (not est.observable["r1"]) or est.arms_sigma[0] < 1e-3
+
+
+OPTIONS = ["--duration", "--rate", "--lat", "--heading", "--r1-mm", "--imu", "--profile",
+           "--seed", "--keyframe-s", "--window", "--calib", "--json", "--imu-topic",
+           "--outer-arm-mm", "--table-rate-dps", "--no-encoder", "--bogus"]
+VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e9", "2", "navgrade", "x",
+                                    "", "reciprocate", "dwell", "/nonexistent"]),
+                   st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                   st.text(max_size=5))
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(cmd=st.sampled_from(["simulate", "info", "smooth", "calibrate", "kf", "frobnicate"]),
+       opts=st.lists(st.tuples(st.sampled_from(OPTIONS), VALUES), max_size=4))
+def test_cli_arguments_never_traceback(tmp_path, capsys, cmd, opts):
+    """Random argument lists: exit code 0 or 2 (argparse or one-line error), never an exception."""
+    argv = [cmd]
+    if cmd == "simulate":
+        argv += ["-o", str(tmp_path / "f.mcap"), "--duration", "0.2", "--quiet"]
+    elif cmd != "frobnicate":
+        argv += [str(tmp_path / "missing.mcap"), "--quiet"]
+    for k, v in opts:
+        argv += [k, v]
+    try:
+        code = main(argv)
+    except SystemExit as e:
+        code = e.code
+    assert code in (0, 2)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
