@@ -20,6 +20,8 @@ from .errors import NorthfinderError
 
 PROFILES = ("dwell", "continuous", "reciprocate", "indexed", "oscillate", "custom")
 MIN_RATE_HZ, MAX_RATE_HZ = 100.0, 2000.0
+#: longest log the simulator writes [s] (a week; found by fuzzing: 1e13 s exhausted memory)
+MAX_DURATION_S = 7 * 86400.0
 
 #: built-in defaults of the options that a scenario file may also set (key = option dest)
 DEFAULTS: dict[str, Any] = {
@@ -205,6 +207,8 @@ def build_profile(s: dict[str, Any]) -> Any:
     if name not in PROFILES:
         raise NorthfinderError(f"unknown profile {name!r}: use {', '.join(PROFILES)}")
     D = _num(s, "duration", positive=True)
+    if D > MAX_DURATION_S:
+        raise NorthfinderError(f"--duration {D:g} s is over {MAX_DURATION_S:g} s (one week)")
     ramp = _num(s, "ramp_s", positive=True, allow_none=True) or RAMP_S
     if name == "dwell":
         prof = P.dwell(D)
