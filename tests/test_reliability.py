@@ -87,10 +87,16 @@ def test_cli_arguments_never_traceback(tmp_path, capsys, cmd, opts):
         argv += [str(tmp_path / "missing.mcap"), "--quiet"]
     for k, v in opts:
         argv += [k, v]
+    import os
+
+    cwd = os.getcwd()
+    os.chdir(tmp_path)       # relative output names land in the temporary folder
     try:
         code = main(argv)
     except SystemExit as e:
         code = e.code
+    finally:
+        os.chdir(cwd)
     assert code in (0, 2)
     err = capsys.readouterr().err
     assert "Traceback" not in err
