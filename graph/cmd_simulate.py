@@ -325,19 +325,31 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=sc.n_samples, unit="sample", unit_scale=True, file=sys.stderr,
                    desc="simulate", leave=False)
+    interrupted = 0
     try:
         with LogWriter(out, site=sc.site_dict(), truth=sc.truth_dict(),
                        imu_topic="/imu/data_raw", encoder_topic="/turntable/joint_states",
                        t0_ns=sc.t0_ns, interval_mean=True) as w:
-            for ch in simulate_chunks(sc):
-                w.write_imu(ch.t, ch.omega_ib_b, ch.f_ib_b)
-                if ch.t_encoder is not None:
-                    w.write_encoder(ch.t_encoder, ch.theta_encoder)
-                if bar is not None:
-                    bar.update(len(ch.t))
+            written = 0
+            try:
+                for ch in simulate_chunks(sc):
+                    w.write_imu(ch.t, ch.omega_ib_b, ch.f_ib_b)
+                    if ch.t_encoder is not None:
+                        w.write_encoder(ch.t_encoder, ch.theta_encoder)
+                    written += len(ch.t)
+                    if bar is not None:
+                        bar.update(len(ch.t))
+            except KeyboardInterrupt:
+                if written == 0:
+                    raise
+                interrupted = written   # close the log normally: the minutes simulated so far
     finally:
         if bar is not None:
             bar.close()
+    if interrupted:
+        sys.stderr.write(f"northfinder: interrupted: wrote the first {interrupted} samples "
+                         f"({interrupted / sc.rate_hz:g} s) to {out}\n")
+        return 130
     if not args.quiet:
         tr = sc.truth_dict()
         print(f"wrote {out}: {sc.n_samples} samples at {sc.rate_hz:g} Hz ({sc.duration_s:g} s), "

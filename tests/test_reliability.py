@@ -100,3 +100,28 @@ def test_cli_arguments_never_traceback(tmp_path, capsys, cmd, opts):
     assert code in (0, 2)
     err = capsys.readouterr().err
     assert "Traceback" not in err
+
+
+def test_interrupted_simulate_leaves_a_valid_partial_log(tmp_path, monkeypatch, capsys):
+    """Ctrl-C during simulate: the minutes simulated so far are a complete, readable log (the
+    writer closes it normally), exit 130, and no temporary file is left."""
+    import sim.simulator as S
+    from graph import cmd_simulate
+    from graph.logio import read_log
+
+    real = S.simulate_chunks
+
+    def interrupted(sc, *a, **k):
+        for i, ch in enumerate(real(sc, *a, **k)):
+            if i == 2:
+                raise KeyboardInterrupt
+            yield ch
+
+    monkeypatch.setattr(S, "simulate_chunks", interrupted)
+    out = tmp_path / "part.mcap"
+    assert main(["simulate", "-o", str(out), "--duration", "600", "--quiet"]) == 130
+    log = read_log(out)
+    assert 0 < log.duration_s < 600 and log.n == 2 * 60 * 200
+    assert "interrupted" in capsys.readouterr().err
+    assert not list(tmp_path.glob(".*.part"))
+    assert cmd_simulate is not None
