@@ -125,3 +125,20 @@ def test_interrupted_simulate_leaves_a_valid_partial_log(tmp_path, monkeypatch, 
     assert "interrupted" in capsys.readouterr().err
     assert not list(tmp_path.glob(".*.part"))
     assert cmd_simulate is not None
+
+
+def test_window_memory_does_not_grow_with_the_log():
+    """Streaming a 0.2 h log through the window needs about the same peak memory as a 0.05 h log
+    (tracemalloc, numpy included): memory is bounded by the lag, not the log (the 24 h run of
+    benchmarks/long_run peaks at ~220 MB RSS)."""
+    import tracemalloc
+
+    from benchmarks.long_run import _sim_pieces
+
+    peaks = []
+    for hours in (0.05, 0.2):
+        tracemalloc.start()
+        smooth_window(_sim_pieces(hours, 200.0, 0), NAVGRADE, window_s=60.0)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[1] < 1.3 * peaks[0] + 5e6, [p / 1e6 for p in peaks]
