@@ -29,7 +29,7 @@ from . import keys as K
 from .batch import WEAK_PRIOR_RATIO, explain
 from .coarse import inertial_alignment
 from .errors import NorthfinderError
-from .model import Linearization, ModelOptions, add_priors, build_graph, encoder_at, prior_sigmas
+from .model import Linearization, ModelOptions, build_graph, encoder_at, prior_sigmas
 from .results import Estimate, attitude_with_sigma
 
 #: ISAM2 re-linearises a variable whose update exceeds this (rad for attitudes); every

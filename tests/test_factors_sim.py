@@ -11,7 +11,7 @@ from factors.preintegration import keyframe_indices
 from graph.model import ModelOptions, build_graph
 from sim import ImuErrors
 from tests.sim_cases import simulate_case
-from tests.truth_tools import truth_values, whitened_errors
+from tests.truth_tools import truth_values
 
 
 def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0,

@@ -39,43 +39,8 @@ _SMALL = 1e-8
 
 
 # ----------------------------------------------------------------------------- quaternions
-def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton products ``p q`` of quaternions ``[w, x, y, z]``, shapes (..., 4) -> (..., 4)."""
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack([
-        pw * qw - px * qx - py * qy - pz * qz,
-        pw * qx + px * qw + py * qz - pz * qy,
-        pw * qy - px * qz + py * qw + pz * qx,
-        pw * qz + px * qy - py * qx + pz * qw,
-    ], axis=-1)
-
-
-def quat_exp(phi: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) of rotation vectors ``phi`` (..., 3) [rad]."""
-    phi = np.asarray(phi, dtype=float)
-    th = np.linalg.norm(phi, axis=-1)
-    half = 0.5 * th
-    small = th < _SMALL
-    k = np.where(small, 0.5 - th * th / 48.0, np.sin(half) / np.where(small, 1.0, th))
-    return np.concatenate([np.cos(half)[..., None], k[..., None] * phi], axis=-1)
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) (active: ``v_a = C v_b``)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - w * z)
-    out[..., 0, 2] = 2 * (x * z + w * y)
-    out[..., 1, 0] = 2 * (x * y + w * z)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - w * x)
-    out[..., 2, 0] = 2 * (x * z - w * y)
-    out[..., 2, 1] = 2 * (y * z + w * x)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+# quaternion algebra shared with the factor graph (Hamilton, [w, x, y, z])
+from factors.so3 import quat_exp, quat_mul, quat_to_matrix  # noqa: E402
 
 
 def quat_prefix_product(q: np.ndarray) -> np.ndarray:
