@@ -73,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
                         from .logio import read_metadata
 
                         tr = read_metadata(path).get("northfinder.truth", {})
-                        kargs += ["--arms", f"{tr['r1_m'] * 1e3},{tr['r2_m'] * 1e3}"]
+                        dx, dy = tr["outer_arm_m"]
+                        kargs += ["--arms", f"{tr['r1_m'] * 1e3},{tr['r2_m'] * 1e3},"
+                                            f"{dx * 1e3},{dy * 1e3}"]
                     run_kf(parser.parse_args(kargs))
         if args.json:
             from .atomic import write_json

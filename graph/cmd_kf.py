@@ -20,10 +20,10 @@ def register(subparsers: Any) -> None:
         "kf", help="baseline: coarse + fine-alignment Kalman filter (paper's method)",
         description="North-finding with the classic SINS alignment: inertial-frame coarse "
                     "alignment, then a 12-state zero-velocity Kalman filter (PSINS alignvn). "
-                    "Accelerometer arms: ignored (none), compensated (FILE or R1_MM,R2_MM) or "
+                    "Accelerometer arms: ignored (none), compensated (FILE or R1_MM,R2_MM[,DX_MM,DY_MM]) or "
                     "estimated (--augment).")
     p.add_argument("log", metavar="LOG", help="ROS 2 MCAP log (never modified)")
-    p.add_argument("--arms", default="none", metavar="none|FILE|R1_MM,R2_MM",
+    p.add_argument("--arms", default="none", metavar="none|FILE|R1_MM,R2_MM[,DX_MM,DY_MM]",
                    help="arms to compensate: none (default), a calibration file from "
                         "'northfinder calibrate', or inner arms in mm (outer arm 0); with "
                         "--augment they are the prior")
@@ -65,7 +65,7 @@ def _noise(spec: str | None, site: dict[str, Any]) -> tuple[Any, str]:
 
 
 def _arms(text: str) -> Any:
-    """``none``, a calibration file or ``R1_MM,R2_MM``."""
+    """``none``, a calibration file or ``R1_MM,R2_MM[,DX_MM,DY_MM]``."""
     from benchmarks.kf import parse_arms_mm
 
     if text.strip().lower() == "none":
@@ -76,7 +76,7 @@ def _arms(text: str) -> Any:
         return load_calibration(text)
     if "," not in text:
         raise NorthfinderError(f"--arms {text!r}: no such calibration file "
-                               "(use none, FILE or R1_MM,R2_MM)")
+                               "(use none, FILE or R1_MM,R2_MM[,DX_MM,DY_MM])")
     try:
         return parse_arms_mm(text)
     except ValueError as e:

@@ -365,3 +365,13 @@ def test_cli_missing_log_and_overwrite_guard(tmp_path, capsys):
     assert p.stat().st_size == size
     err = capsys.readouterr().err
     assert "no such file" in err and "overwrite the input log" in err
+
+
+def test_arms_in_mm_with_outer_arm():
+    """--arms takes R1,R2 or R1,R2,DX,DY in mm; anything else is a clear error."""
+    from benchmarks.kf import parse_arms_mm
+
+    assert np.allclose(parse_arms_mm("30,31,10,-8").p_m, [0.030, 0.031, 0.010, -0.008])
+    assert np.allclose(parse_arms_mm("30,31").p_m, [0.030, 0.031, 0.0, 0.0])
+    with pytest.raises(ValueError):
+        parse_arms_mm("30,31,10")

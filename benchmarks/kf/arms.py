@@ -106,15 +106,20 @@ def parse_arms(arms: object) -> ArmSpec:
 
 
 def parse_arms_mm(text: str) -> ArmSpec:
-    """``"R1_MM,R2_MM"`` (millimetres, outer arm 0) -> :class:`ArmSpec`."""
+    """``"R1_MM,R2_MM"`` or ``"R1_MM,R2_MM,DX_MM,DY_MM"`` (millimetres; outer arm 0 when not
+    given) -> :class:`ArmSpec`."""
     parts = [s.strip() for s in text.split(",")]
-    if len(parts) != 2:
-        raise ValueError(f"--arms expects none, a calibration file or R1_MM,R2_MM; got {text!r}")
+    if len(parts) not in (2, 4):
+        raise ValueError("--arms expects none, a calibration file, R1_MM,R2_MM or "
+                         f"R1_MM,R2_MM,DX_MM,DY_MM; got {text!r}")
     try:
-        r1_mm, r2_mm = (float(s) for s in parts)
+        vals = [float(s) for s in parts]
     except ValueError:
-        raise ValueError(f"--arms R1_MM,R2_MM must be numbers, got {text!r}") from None
-    return ArmSpec(np.array([r1_mm * MM, r2_mm * MM, 0.0, 0.0]), np.zeros(4), 0.0, "mm")
+        raise ValueError(f"--arms values must be numbers in mm, got {text!r}") from None
+    if not all(np.isfinite(vals)) or max(abs(v) for v in vals) > 1000.0:
+        raise ValueError(f"--arms values must be finite and at most 1000 mm, got {text!r}")
+    vals += [0.0] * (4 - len(vals))
+    return ArmSpec(np.array(vals) * MM, np.zeros(4), 0.0, "mm")
 
 
 def angular_acceleration(t: np.ndarray, omega_ib_b: np.ndarray,
