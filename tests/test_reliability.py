@@ -74,7 +74,7 @@ VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e9", "2", "navgra
                    st.text(max_size=5))
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.function_scoped_fixture])
 @given(cmd=st.sampled_from(["simulate", "info", "smooth", "calibrate", "kf", "frobnicate"]),
        opts=st.lists(st.tuples(st.sampled_from(OPTIONS), VALUES), max_size=4))
