@@ -94,16 +94,20 @@ def motion_bandwidth_hz(t: np.ndarray, omega: np.ndarray, gyro_noise_density: fl
         return 0.0
     h = float(np.median(np.diff(t)))
     a = (omega[:-4] - 8.0 * omega[1:-3] + 8.0 * omega[3:-1] - omega[4:]) / (12.0 * h)
+    from scipy.fft import next_fast_len, rfft
+
     m = len(a)
     win = np.hanning(m)
-    P = np.sum(np.abs(np.fft.rfft((a - a.mean(axis=0)) * win[:, None], axis=0)) ** 2, axis=1)
+    nfft = next_fast_len(m, real=True)      # a prime-ish length makes the FFT 10x slower
+    P = np.sum(np.abs(rfft((a - a.mean(axis=0)) * win[:, None], n=nfft, axis=0)) ** 2, axis=1)
     P *= h / np.sum(win**2)
-    f = np.fft.rfftfreq(m, h)
+    f = np.fft.rfftfreq(nfft, h)
     x = 2.0 * np.pi * f * h
     stencil = (8.0 * np.sin(x) - np.sin(2.0 * x)) / (6.0 * h)      # |D(f)| of the stencil
     noise = 3.0 * 2.0 * gyro_noise_density**2 * stencil**2          # three axes, one-sided
-    above = np.nonzero(P[1:] > snr * np.maximum(noise[1:], 1e-300))[0]
-    return float(f[1:][above[-1]]) if len(above) else 0.0
+    band = (f > 0) & (f < 0.4 / h)          # the stencil's response vanishes at Nyquist
+    above = np.nonzero(band & (P > snr * np.maximum(noise, 1e-300)))[0]
+    return float(f[above[-1]]) if len(above) else 0.0
 
 
 def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True,
