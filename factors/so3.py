@@ -1,5 +1,5 @@
-"""Vectorised SO(3) algebra: ``Exp(phi) = I + sin|phi|/|phi| [phi]x + (1-cos|phi|)/|phi|^2 [phi]x^2``,
-its logarithm, the right Jacobian ``J_r`` and its inverse, and quaternion prefix products.
+"""Vectorised SO(3) algebra: ``Exp(phi) = I + sin|phi|/|phi| [phi]x + (1-cos|phi|)/|phi|^2 [phi]x^2``
+and quaternion prefix products; single-rotation ``Log``, ``J_r`` and ``J_r^-1`` for factor callbacks.
 
 Right perturbations as GTSAM: ``R Exp(delta)``. Arrays carry leading batch dimensions ``(...)``.
 """
@@ -23,62 +23,6 @@ def exp(phi: np.ndarray) -> np.ndarray:
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
     K = skew(phi)
     return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
-
-
-def log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors (..., 3) [rad] of rotation matrices (..., 3, 3); accurate near 0 and pi."""
-    R = np.asarray(R, dtype=float)
-    tr = np.trace(R, axis1=-2, axis2=-1)
-    c = np.clip(0.5 * (tr - 1.0), -1.0, 1.0)
-    th = np.arccos(c)
-    v = 0.5 * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                        R[..., 1, 0] - R[..., 0, 1]], axis=-1)
-    s = np.sqrt(np.einsum("...i,...i->...", v, v))  # = sin(th)
-    small = th < 1e-5
-    ratio = np.where(small, 1.0 + th * th / 6.0, th / np.where(small, 1.0, np.maximum(s, 1e-300)))
-    out = v * ratio[..., None]
-    near_pi = th > np.pi - 1e-3
-    if np.any(near_pi):
-        shape = out.shape
-        out = out.reshape(-1, 3)
-        Rf, cf, thf, vf = R.reshape(-1, 3, 3), c.reshape(-1), th.reshape(-1), v.reshape(-1, 3)
-        m = near_pi.reshape(-1)
-        # axis from the symmetric part: (R + R^T)/2 - cos I = (1 - cos) a a^T
-        B = 0.5 * (Rf[m] + np.swapaxes(Rf[m], -1, -2)) - cf[m][:, None, None] * np.eye(3)
-        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
-        col = B[np.arange(len(k)), :, k]
-        ax = col / np.linalg.norm(col, axis=-1, keepdims=True)
-        sign = np.sign(np.einsum("...i,...i->...", ax, vf[m]))
-        sign = np.where(sign == 0, 1.0, sign)
-        out[m] = ax * (sign * thf[m])[:, None]
-        out = out.reshape(shape)
-    return out
-
-
-def right_jacobian(phi: np.ndarray) -> np.ndarray:
-    """``J_r(phi)``, shape (..., 3, 3): ``Exp(phi + d) ~= Exp(phi) Exp(J_r(phi) d)``."""
-    phi = np.asarray(phi, dtype=float)
-    th2 = np.einsum("...i,...i->...", phi, phi)
-    th = np.sqrt(th2)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
-    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / (ths**3))
-    K = skew(phi)
-    return np.eye(3) - a[..., None, None] * K + b[..., None, None] * (K @ K)
-
-
-def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
-    """``J_r(phi)^-1``, shape (..., 3, 3): ``Log(Exp(phi) Exp(d)) ~= phi + J_r^-1(phi) d``."""
-    phi = np.asarray(phi, dtype=float)
-    th2 = np.einsum("...i,...i->...", phi, phi)
-    th = np.sqrt(th2)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    b = np.where(small, 1.0 / 12.0 + th2 / 720.0,
-                 1.0 / (ths * ths) - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)))
-    K = skew(phi)
-    return np.eye(3) + 0.5 * K + b[..., None, None] * (K @ K)
 
 
 # --- quaternions [w, x, y, z], Hamilton convention, q(R1 R2) = q1 * q2 ---------------------------

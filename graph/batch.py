@@ -11,9 +11,8 @@ words.
 """
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -400,4 +399,4 @@ def explain(log: ImuLog, obs: dict[str, bool], noise: ImuNoise) -> list[str]:
 
 
 __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",
-           "estimate_from_solution", "replace", "math"]
+           "estimate_from_solution"]

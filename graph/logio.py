@@ -932,6 +932,22 @@ def _rows(buf: bytes, starts: np.ndarray, dt: np.dtype) -> np.ndarray:
     return u8[starts[:, None] + np.arange(size)].view(dt).reshape(k)
 
 
+def _damage_message(p: Path, scan: "LogScan", late: int = 0) -> str:
+    """The one warning a damaged file gets: what was wrong and about how much was lost."""
+    what = []
+    if scan.truncated:
+        what.append("the file is truncated")
+    if scan.lost_chunks:
+        what.append(f"{scan.lost_chunks} chunk(s) could not be read")
+    if scan.bad_records:
+        what.append(f"{scan.bad_records} malformed record(s) were skipped")
+    if late:
+        what.append(f"{late} message(s) lay outside their chunk's indexed time span (kept, "
+                    "later than their log time)")
+    return (f"{p.name}: {' and '.join(what)}; about {scan.lost_ns / NS_PER_S:.3g} s of messages "
+            "lost" + (" (and whatever followed the cut)" if scan.truncated else ""))
+
+
 def scan_log(path: str | os.PathLike[str], imu_topic: str | None = None,
              encoder_topic: str | None = None, *, joint_name: str | None = None,
              decode_chunks: bool = True, progress: bool = False) -> LogScan:
@@ -989,17 +1005,7 @@ def scan_log(path: str | os.PathLike[str], imu_topic: str | None = None,
     except RecursionError:  # pragma: no cover - defensive
         raise LogReadError(f"{p}: corrupt MCAP file") from None
     if scan.lost_chunks or scan.truncated or scan.bad_records:
-        secs = scan.lost_ns / NS_PER_S
-        what = []
-        if scan.truncated:
-            what.append("the file is truncated")
-        if scan.lost_chunks:
-            what.append(f"{scan.lost_chunks} chunk(s) could not be read")
-        if scan.bad_records:
-            what.append(f"{scan.bad_records} malformed record(s) were skipped")
-        warnings.warn(f"{p.name}: {' and '.join(what)}; about {secs:.3g} s of messages lost"
-                      + (" (and whatever followed the cut)" if scan.truncated else ""),
-                      LogWarning, stacklevel=3)
+        warnings.warn(_damage_message(p, scan), LogWarning, stacklevel=3)
     return scan
 
 
@@ -1926,19 +1932,7 @@ def _iter_pieces(fh: Any, p: Path, scan: LogScan, refs: list[_ChunkRef], stats: 
         if warned or not (scan.lost_chunks or scan.truncated or scan.bad_records or late):
             return
         warned = True
-        what = []
-        if scan.truncated:
-            what.append("the file is truncated")
-        if scan.lost_chunks:
-            what.append(f"{scan.lost_chunks} chunk(s) could not be read")
-        if scan.bad_records:
-            what.append(f"{scan.bad_records} malformed record(s) were skipped")
-        if late:
-            what.append(f"{late} message(s) lay outside their chunk's indexed time span (kept, "
-                        "later than their log time)")
-        warnings.warn(f"{p.name}: {' and '.join(what)}; about {scan.lost_ns / NS_PER_S:.3g} s "
-                      "of messages lost" + (" (and whatever followed the cut)"
-                                            if scan.truncated else ""), LogWarning, stacklevel=3)
+        warnings.warn(_damage_message(p, scan, late), LogWarning, stacklevel=3)
 
     imu_q, enc_q = _MergeQueue(6), _MergeQueue(1)
     zero_imu: list[bool | None] = [None]

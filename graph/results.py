@@ -5,7 +5,6 @@ Heading of the base ``C_nt`` when an encoder exists, else of the IMU at the firs
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -123,9 +122,6 @@ class Estimate:
         rows.append(("z-gyro scale", self.gyro_z_scale / PPM, self.gyro_z_scale_sigma / PPM, "ppm",
                      None if truth is None or "gyro_z_scale" not in truth
                      else truth["gyro_z_scale"] / PPM))
-        names = ["heading", "pitch", "roll", "gyro_bias_x", "gyro_bias_y", "gyro_bias_z",
-                 "accel_bias_x", "accel_bias_y", "accel_bias_z", "r1", "r2", "outer_arm_x",
-                 "outer_arm_y", "gyro_z_scale"]
         head = f"{'parameter':<15}{'estimate':>14}{'sigma':>12}  {'unit':<6}"
         if truth is not None:
             head += f"{'truth':>14}{'err/sigma':>11}"
@@ -133,7 +129,7 @@ class Estimate:
                  f"solved in {self.runtime_s:.2f} s; heading of the "
                  + ("base (encoder)" if self.heading_of == "base" else "IMU at the first sample"),
                  head]
-        for (nm, v, s, u, tv), key in zip(rows, names):
+        for (nm, v, s, u, tv), key in zip(rows, PARAM_NAMES):
             obs = self.observable.get(key, True)
             line = f"{nm:<15}{v:>14.6g}{s:>12.3g}  {u:<6}"
             if truth is not None and tv is not None:
@@ -144,8 +140,6 @@ class Estimate:
             if not obs:
                 line += "   (not observable: at prior)"
             lines.append(line)
-        if self.heading_of == "base":
-            pass
         lines.append(f"heading sigma = {self.heading_sigma / ARCSEC:.2f} arcsec")
         lines.extend(f"note: {n}" for n in self.notes)
         return "\n".join(lines)
@@ -156,5 +150,4 @@ def heading_error(est_rad: float, true_rad: float) -> float:
     return float(wrap_pi(est_rad - true_rad))
 
 
-__all__ = ["Estimate", "attitude_with_sigma", "euler_jacobian", "heading_error", "PARAM_NAMES",
-           "math"]
+__all__ = ["Estimate", "attitude_with_sigma", "euler_jacobian", "heading_error", "PARAM_NAMES"]
