@@ -46,7 +46,7 @@ from northfinder.graph.model import (
     prior_vectors,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
-from northfinder.graph.verdict import Motion, hold_at_prior, judge
+from northfinder.graph.verdict import MOUNT_TILT_INCLUDES, Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
 
 
@@ -264,6 +264,8 @@ def instrument_dict(values: np.ndarray, cov: np.ndarray, verdict: Any) -> dict[s
                                 "observable": bool(verdict.observable[p.name])}
         if p.name in verdict.reasons:
             item["at_prior"] = verdict.reasons[p.name]
+        if p.group == "mount_tilt":
+            item["includes"] = MOUNT_TILT_INCLUDES
         out[p.name] = item
     return out
 

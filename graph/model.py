@@ -163,15 +163,35 @@ def encoder_at(log: ImuLog, t_query: np.ndarray) -> np.ndarray:
     return np.interp(t_query, log.t_encoder, th)
 
 
-def encoder_rate_at(log: ImuLog, t_query: np.ndarray) -> np.ndarray:
-    """Table rate [rad/s] at ``t_query``: the unwrapped encoder's central differences,
-    interpolated (what the encoder latency multiplies)."""
+#: span of the centred least-squares slope that gives the encoder rate [s]: long enough that the
+#: encoder noise in the rate (the latency's regressor) is ~100x below that of its sample
+#: differences, short against the table's changes of acceleration
+ENCODER_RATE_WINDOW_S = 0.5
+
+
+def encoder_rate_at(log: ImuLog, t_query: np.ndarray,
+                    window_s: float = ENCODER_RATE_WINDOW_S) -> np.ndarray:
+    """Table rate [rad/s] at ``t_query`` (K,) as the encoder sees it: the slope of a straight line
+    fitted by least squares to the unwrapped encoder over ``t_query +- window_s / 2`` (exact for a
+    constant angular acceleration on a symmetric window), the central differences where fewer
+    than 3 readings fall in it. The rate is the latency's regressor (factors.encoder_factor): the
+    readings' own differences carry their noise into it, which at a constant table rate would
+    look like information on the latency that the data do not have."""
     if log.t_encoder is None or log.theta_encoder is None:
         return np.zeros(len(t_query))
     th = np.unwrap(log.theta_encoder)
     if len(th) < 3:
         return np.zeros(len(t_query))
-    return np.interp(t_query, log.t_encoder, np.gradient(th, log.t_encoder, edge_order=2))
+    t_enc = np.asarray(log.t_encoder, float)
+    out = np.interp(t_query, t_enc, np.gradient(th, t_enc, edge_order=2))
+    lo = np.searchsorted(t_enc, np.asarray(t_query) - 0.5 * window_s, side="left")
+    hi = np.searchsorted(t_enc, np.asarray(t_query) + 0.5 * window_s, side="right")
+    for i in np.flatnonzero(hi - lo >= 3):
+        tt = t_enc[lo[i]:hi[i]] - t_query[i]
+        yy = th[lo[i]:hi[i]]
+        dt = tt - tt.mean()
+        out[i] = float(dt @ (yy - yy.mean())) / float(dt @ dt)
+    return out
 
 
 #: encoder dropouts of up to this many missing samples are interpolated across (the IMU's

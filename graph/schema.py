@@ -63,12 +63,28 @@ def _estimate_fields() -> dict[str, Any]:
     }
 
 
+def instrument_schema(with_values: bool = True) -> dict[str, Any]:
+    """``instrument``: the extended model's terms (graph.parameters' INSTRUMENT_NAMES), each
+    with its sigma (SI and display unit), ``observable``, ``at_prior`` (the reason) and, for the
+    mount tilt, ``includes`` (what the estimated tilt stands for); ``value`` unless
+    ``with_values`` is False (a plan)."""
+    req = (["value"] if with_values else []) + ["sigma", "unit", "observable"]
+    item = {"type": "object", "required": req,
+            "properties": {"value": _NUM, "sigma": _NONNEG, "unit": {"type": "string"},
+                           "observable": {"type": "boolean"}, "at_prior": {"type": "string"},
+                           "includes": {"type": "string"}}}
+    return {"type": "object", "required": list(P.INSTRUMENT_NAMES),
+            "properties": {n: item for n in P.INSTRUMENT_NAMES}, "additionalProperties": False}
+
+
 def estimate_schema() -> dict[str, Any]:
     """The JSON Schema of :meth:`Estimate.to_json_dict` (extra top-level keys allowed)."""
     fields = _estimate_fields()
     props = dict(fields)
     props["series"] = {"type": "object", "required": ["t_s"],
                        "additionalProperties": {"type": "array"}}
+    props["instrument_model"] = {"enum": ["basic", "extended"]}
+    props["instrument"] = instrument_schema()
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": "northfinder/estimate.schema.json",
@@ -176,7 +192,9 @@ def plan_schema() -> dict[str, Any]:
         "gyrocompass_bound_deg": {"type": ["number", "null"]},
         "method": _STR, "runtime_s": _NONNEG,
     }
-    one = _document("plan", "northfinder experiment plan", "", fields)
+    one = _document("plan", "northfinder experiment plan", "", fields,
+                    {"instrument_model": {"enum": ["basic", "extended"]},
+                     "instrument": instrument_schema(with_values=False)})
     out = {k: one[k] for k in ("$schema", "$id")}
     out.update({
         "title": "northfinder experiment plan",

@@ -46,6 +46,7 @@ How each estimator gets ``info_data``:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +75,10 @@ SPLIT_BY_PRIORS: str = ("rotation about one axis shows the x/y gyros only mount 
                         "z-sensitivity and the x/y accelerometers only bias + g x mount tilt: "
                         "the split rests on the priors (and, on a tilted base, on the z "
                         "accelerometer seeing the turning gravity through the mount tilt)")
+#: what the estimated mount tilt stands for
+MOUNT_TILT_INCLUDES: str = ("the estimated mount tilt includes the co-rotating rotor wobble "
+                            "(bearing runout, 1st harmonic): to first order it is the same "
+                            "constant tilt of the case on the rotor, inseparable by any motion")
 #: the table has turned when the integrated z rate spans more than this [rad]
 TURN_RANGE_RAD: float = 10 * DEG
 #: the rate varies when std(w^2) exceeds this fraction of mean(w^2)
@@ -86,6 +91,8 @@ class Motion:
 
     turns: bool    #: the table turns at all
     varies: bool   #: w^2 varies (reciprocating, indexed, oscillating)
+    #: span of the table angle over the log [rad] (inf: not known)
+    angle_range_rad: float = math.inf
 
     @classmethod
     def of(cls, log: ImuLog) -> Motion:
@@ -96,7 +103,17 @@ class Motion:
         turns = angle_range > TURN_RANGE_RAD
         varies = turns and float(np.std(wz ** 2)) > RATE_VARIATION * max(
             float(np.mean(wz ** 2)), 1e-12)
-        return cls(bool(turns), bool(varies))
+        return cls(bool(turns), bool(varies), angle_range)
+
+    @property
+    def constant_rate(self) -> bool:
+        """The table turns at a constant rate."""
+        return self.turns and not self.varies
+
+    @property
+    def full_turn(self) -> bool:
+        """The table angle spans at least one revolution."""
+        return self.angle_range_rad >= 2.0 * math.pi * (1.0 - 1e-6)
 
 
 @dataclass(frozen=True)
@@ -138,14 +155,10 @@ def reason(name: str, motion: Motion, estimated: bool = True, extended: bool = F
     group = P.EXTENDED_BY_NAME[name].group
     if not estimated:
         return "not estimated by this method (held at its given value)"
-    if group in ("mount_tilt", "gyro_z_sensitivity") or (
-            extended and name in ("accel_bias_x", "accel_bias_y")):
-        return SPLIT_BY_PRIORS if motion.turns else (
-            "the table does not turn: the mount tilt and z-sensitivity are not seen")
-    if group == "gyro_z_asymmetry":
-        return "no encoder, or the rate does not reverse: the z-scale asymmetry is not seen"
-    if group in ("encoder_harmonics", "encoder_latency"):
-        return "no encoder, or the table does not turn far enough to see it beyond its prior"
+    if extended:
+        words = _extended_reason(name, group, motion)
+        if words:
+            return words
     if group == "arms":
         if not motion.turns:
             return "the table does not turn: the arms are not seen"
@@ -159,6 +172,50 @@ def reason(name: str, motion: Motion, estimated: bool = True, extended: bool = F
     if group == "attitude":
         return "determined mainly by the priors, not by the data"
     return "not separable from the other parameters with this motion"
+
+
+#: extended model, constant rate: what merges with what (``w`` the table rate)
+CONSTANT_RATE_MERGES: dict[str, str] = {
+    "gyro_xy_z_sensitivity_x": "a constant rate merges the x-gyro z-sensitivity with the x-gyro "
+                               "bias (m_x w is a constant x rate)",
+    "gyro_xy_z_sensitivity_y": "a constant rate merges the y-gyro z-sensitivity with the y-gyro "
+                               "bias (m_y w is a constant y rate)",
+    "gyro_bias_x": "a constant rate merges the x-gyro bias with the x-gyro z-sensitivity and "
+                   "the y mount tilt (a constant x rate)",
+    "gyro_bias_y": "a constant rate merges the y-gyro bias with the y-gyro z-sensitivity and "
+                   "the x mount tilt (a constant y rate)",
+    "mount_tilt_x": "a constant rate merges the x mount tilt with the y-gyro bias and "
+                    "z-sensitivity (a constant y rate) and the y accelerometer bias (g x tilt)",
+    "mount_tilt_y": "a constant rate merges the y mount tilt with the x-gyro bias and "
+                    "z-sensitivity (a constant x rate) and the x accelerometer bias (g x tilt)",
+    "encoder_latency": "a constant rate merges the encoder latency with the base heading "
+                       "(tau w is a constant angle between the encoder and the IMU)",
+    "heading": "a constant rate merges the base heading with the encoder latency (tau w is a "
+               "constant angle): the heading rests on the latency prior",
+}
+#: extended model: the part of a turn an oscillation sweeps leaves a harmonic of the angle
+#: close to a low-order polynomial in it
+PART_TURN: str = ("the table sweeps only part of a turn: over it a harmonic of the angle is close "
+                  "to a polynomial in the angle, merged with the z-gyro scale (sin th ~ th) and "
+                  "the base heading (cos th ~ 1)")
+
+
+def _extended_reason(name: str, group: str, motion: Motion) -> str | None:
+    """The extended model's words for ``name``, or None for the basic model's."""
+    if motion.constant_rate and name in CONSTANT_RATE_MERGES:
+        return CONSTANT_RATE_MERGES[name]
+    if group in ("mount_tilt", "gyro_z_sensitivity") or name in ("accel_bias_x", "accel_bias_y"):
+        return (SPLIT_BY_PRIORS + "; " + MOUNT_TILT_INCLUDES) if motion.turns else (
+            "the table does not turn: the mount tilt and z-sensitivity are not seen")
+    if group == "gyro_z_asymmetry":
+        return "no encoder, or the rate does not reverse: the z-scale asymmetry is not seen"
+    if group in ("encoder_harmonics", "encoder_latency"):
+        if motion.turns and not motion.full_turn and group == "encoder_harmonics":
+            return "no encoder, or " + PART_TURN
+        return "no encoder, or the table does not turn far enough to see it beyond its prior"
+    if group == "gyro_z_scale" and motion.turns and not motion.full_turn:
+        return "no encoder, or the rate does not reverse, or " + PART_TURN
+    return None
 
 
 def judge(info_data: np.ndarray, info_prior: np.ndarray, euler_jacobian: np.ndarray,
@@ -249,6 +306,8 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
     if split and motion.turns:
         out.append(f"extended model: {SPLIT_BY_PRIORS} ({', '.join(split)} held at the prior; "
                    "the x/y accelerometer-bias sigma carries the prior-limited tilt)")
+    if "mount_tilt_x" in obs and motion.turns:
+        out.append(f"extended model: {MOUNT_TILT_INCLUDES}")
     return out
 
 
@@ -256,6 +315,9 @@ __all__ = [
     "PRIOR_INFLATION",
     "RULE",
     "SPLIT_BY_PRIORS",
+    "CONSTANT_RATE_MERGES",
+    "MOUNT_TILT_INCLUDES",
+    "PART_TURN",
     "Motion",
     "Verdict",
     "data_only_covariance",

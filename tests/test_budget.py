@@ -177,12 +177,6 @@ def test_cli_smooth_tolerances_refusals(short_log, tmp_path, capsys, argv, msg):
     assert tol.read_text() == before
 
 
-def test_cli_plan_extended_model_needs_budget(capsys):
-    """plan --extended-model without --budget is refused in one line."""
-    assert main(["plan", "--extended-model", "--duration", "40", "--quiet"]) == 2
-    assert "--budget only" in capsys.readouterr().err
-
-
 def test_cli_smooth_tolerances_of_estimated_terms_add_nothing(short_log, tmp_path, capsys):
     """With --extended-model a mount-tilt limit is estimated, not budgeted: model part 0."""
     tol = tmp_path / "tol.yaml"

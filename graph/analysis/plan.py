@@ -28,9 +28,12 @@ from northfinder.factors.attitude import Rx, Ry, Rz
 from northfinder.factors.earth import OMEGA_IE
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
+from northfinder.factors.mount import mount_rotation
 from northfinder.factors.preintegration import keyframe_indices
 from northfinder.factors.units import ARCSEC, DEG
 from northfinder.graph import keys as K
+from northfinder.graph import parameters as P
+from northfinder.graph.analysis.instrument_table import instrument_values
 from northfinder.graph.batch import Solution, estimate_from_solution
 from northfinder.graph.model import Linearization, ModelOptions, add_priors, build_graph
 from northfinder.graph.parameters import NAMES, PARAMETERS
@@ -40,6 +43,9 @@ from northfinder.graph.schema import PLAN_ESTIMATE_KEYS, VERSIONS
 #: parameters of a plan in print order: (observability key, label, unit label, scale to unit)
 ROWS: tuple[tuple[str, str, str, float], ...] = tuple(
     (p.name, p.label, p.display_unit, p.per_display) for p in PARAMETERS)
+#: ... and the extended instrument model's ten rows after them
+EXTENDED_ROWS: tuple[tuple[str, str, str, float], ...] = ROWS + tuple(
+    (p.name, p.label, p.display_unit, p.per_display) for p in P.INSTRUMENT_PARAMETERS)
 
 
 def sigmas_of(est: Estimate) -> dict[str, float]:
@@ -77,7 +83,8 @@ def gyrocompass_bound(noise_density: float, lat_rad: float, duration_s: float,
     return base / math.sqrt(loss) if loss > 1e-12 else math.inf
 
 
-def truth_values(sc: Any, t_kf: np.ndarray) -> tuple[gtsam.Values, Linearization]:
+def truth_values(sc: Any, t_kf: np.ndarray, extended: bool = False
+                 ) -> tuple[gtsam.Values, Linearization]:
     """Graph values and linearisation point at the truth of scenario ``sc``.
 
     Parameters
@@ -86,12 +93,18 @@ def truth_values(sc: Any, t_kf: np.ndarray) -> tuple[gtsam.Values, Linearization
         The planned scenario.
     t_kf : ndarray, shape (K+1,)
         Keyframe times [s].
+    extended : bool
+        Also the extended model's keys (mount tilt, gyro extras, encoder errors) at the
+        scenario's instrument truth (:func:`instrument_truth`); the keyframe attitudes then
+        carry the mount tilt.
     """
     theta = np.asarray(sc.profile.evaluate(t_kf)[0], float)
     C_nt = sc.C_nt
     eps, phi = sc.wobble_rad, sc.wobble_phase_rad
+    inst = instrument_truth(sc) if extended else None
+    C_rb = mount_rotation(np.array(sc.installation.mount_tilt_rad)) if extended else np.eye(3)
     R_kf = np.array([C_nt @ Rx(eps * math.cos(a + phi)) @ Ry(eps * math.sin(a + phi)) @ Rz(a)
-                     for a in theta])
+                     @ C_rb for a in theta])
     v = gtsam.Values()
     for k, R in enumerate(R_kf):
         v.insert(K.R(k), gtsam.Rot3(R))
@@ -102,7 +115,27 @@ def truth_values(sc: Any, t_kf: np.ndarray) -> tuple[gtsam.Values, Linearization
     v.insert(K.S, np.array([s]))
     v.insert(K.A, np.asarray(sc.imu.accel_bias_mps2, float))
     v.insert(K.P, rho_to_arms(np.array(sc.rho_x_b), np.array(sc.rho_y_b)))
-    return v, Linearization(b_g.copy(), s, R_kf)
+    x_g = None
+    if inst is not None:
+        x_g = inst[P.GYRO_EXTRA].copy()
+        v.insert(K.M, inst[P.MOUNT_TILT].copy())
+        v.insert(K.X, x_g)
+        v.insert(K.E, inst[P.ENCODER_ERRORS].copy())
+    return v, Linearization(b_g.copy(), s, R_kf, x_g)
+
+
+def instrument_truth(sc: Any) -> np.ndarray:
+    """The extended model's ten terms at the truth of ``sc``, as a (24,) parameter vector
+    whose :data:`graph.parameters.INSTRUMENT` slice holds them (the first 14 entries zero) [SI];
+    the mapping of graph.analysis.instrument_table.instrument_values (the mount tilt includes
+    the co-rotating rotor wobble)."""
+    ins, sen = sc.installation, sc.sensor
+    v = instrument_values(ins.mount_tilt_rad, sc.wobble_rad, sc.wobble_phase_rad,
+                          sen.gyro_matrix_error, sen.gyro_z_asymmetry, ins.encoder_harmonics_rad,
+                          ins.encoder_harmonic_phases_rad, ins.encoder_latency_s)
+    x = np.zeros(P.N_EXTENDED)
+    x[P.INSTRUMENT] = [v[n] for n in P.INSTRUMENT_NAMES]
+    return x
 
 
 @dataclass(frozen=True)
@@ -135,9 +168,40 @@ class Plan:
     runtime_s: float
 
     @property
+    def extended(self) -> bool:
+        """True when planned with the extended instrument model."""
+        return "instrument" in self.estimate.extra
+
+    @property
+    def rows(self) -> tuple[tuple[str, str, str, float], ...]:
+        """The table's rows: :data:`ROWS`, or :data:`EXTENDED_ROWS` for the extended model."""
+        return EXTENDED_ROWS if self.extended else ROWS
+
+    @property
     def sigmas(self) -> dict[str, float]:
-        """Sigma of every parameter (SI, rad), keys as in :data:`ROWS`."""
-        return sigmas_of(self.estimate)
+        """Sigma of every parameter (SI, rad), keys as in :attr:`rows`."""
+        out = sigmas_of(self.estimate)
+        out.update({n: float(e["sigma"]) for n, e in self.instrument.items()})
+        return out
+
+    @property
+    def instrument(self) -> dict[str, Any]:
+        """The extended model's terms (``Estimate.extra["instrument"]``; empty for basic)."""
+        return dict(self.estimate.extra.get("instrument", {}))
+
+    @property
+    def observable(self) -> dict[str, bool]:
+        """Observable flag of every row."""
+        out = dict(self.estimate.observable)
+        out.update({n: bool(e["observable"]) for n, e in self.instrument.items()})
+        return out
+
+    @property
+    def reasons(self) -> dict[str, str]:
+        """Why each row that is not observable rests on its prior (graph.verdict's words)."""
+        out = dict(self.estimate.at_prior)
+        out.update({n: e["at_prior"] for n, e in self.instrument.items() if "at_prior" in e})
+        return out
 
     def to_json_dict(self) -> dict[str, Any]:
         """``smooth``'s key names for the sigmas, plus the plan's description."""
@@ -151,6 +215,10 @@ class Plan:
                                       else None)
         d["method"] = "plan (Fisher information of a noise-free simulation)"
         d["runtime_s"] = self.runtime_s
+        if self.extended:
+            d["instrument_model"] = "extended"
+            d["instrument"] = {n: {k: v for k, v in item.items() if not k.startswith("value")}
+                               for n, item in self.instrument.items()}
         return d
 
 
@@ -186,7 +254,7 @@ def plan_experiment(sc: Any, noise: ImuNoise | None = None,
         raise ValueError(f"a {log.duration_s:g} s run is shorter than two keyframe intervals "
                          f"({opts.keyframe_s:g} s)")
     kf = keyframe_indices(log.t, opts.keyframe_s)
-    values, lin = truth_values(sc0, log.t[kf])
+    values, lin = truth_values(sc0, log.t[kf], opts.extended)
     if not (opts.use_encoder and log.has_encoder):
         # without an encoder the graph's base frame is the IMU at the first sample
         values.update(K.T, gtsam.Rot3(lin.R_kf[0]))
@@ -208,23 +276,42 @@ def plan_experiment(sc: Any, noise: ImuNoise | None = None,
 def _cell(p: Plan, key: str, scale: float) -> str:
     s = p.sigmas[key] / scale
     txt = f"{s:.3g}"
-    return txt if p.estimate.observable.get(key, True) else f"({txt})*"
+    return txt if p.observable.get(key, True) else f"({txt})*"
+
+
+def _label_width(plans: list[Plan]) -> int:
+    """Width of the label column: the basic table's 15, wider for the extended rows."""
+    return 26 if any(p.extended for p in plans) else 15
+
+
+def reason_lines(p: Plan, prefix: str = "at prior") -> list[str]:
+    """The extended model's reasons, one line per distinct reason with the parameters it names
+    (empty for the basic model, whose notes say it)."""
+    if not p.extended:
+        return []
+    by_reason: dict[str, list[str]] = {}
+    for name, why in p.reasons.items():
+        by_reason.setdefault(why, []).append(name)
+    return [f"{prefix}: {', '.join(names)}: {why}" for why, names in by_reason.items()]
 
 
 def format_plan(p: Plan) -> str:
     """One plan as a table: parameter, predicted sigma, unit, observable."""
+    lw = _label_width([p])
     lines = [f"plan: {p.profile}; {p.duration_s:g} s at {p.rate_hz:g} Hz, latitude "
              f"{p.latitude_deg:g} deg, IMU {p.imu}; heading of the "
              + ("base (encoder)" if p.estimate.heading_of == "base"
-                else "IMU at the first sample"),
-             f"{'parameter':<15}{'sigma':>12}  {'unit':<7}observable"]
-    for key, label, unit, scale in ROWS:
-        obs = p.estimate.observable.get(key, True)
-        lines.append(f"{label:<15}{p.sigmas[key] / scale:>12.3g}  {unit:<7}"
-                     + ("yes" if obs else "NO: at prior"))
+                else "IMU at the first sample")
+             + ("; extended instrument model" if p.extended else ""),
+             f"{'parameter':<{lw}}{'sigma':>12}  {'unit':<7}observable"]
+    obs, sig = p.observable, p.sigmas
+    for key, label, unit, scale in p.rows:
+        lines.append(f"{label:<{lw}}{sig[key] / scale:>12.3g}  {unit:<7}"
+                     + ("yes" if obs.get(key, True) else "NO: at prior"))
     if math.isfinite(p.bound_rad):
         lines.append(f"gyrocompass bound (white gyro noise, biases free): "
                      f"{p.bound_rad / ARCSEC:.3g} arcsec")
+    lines.extend(reason_lines(p))
     lines.extend(f"note: {n}" for n in p.estimate.notes)
     return "\n".join(lines)
 
@@ -235,18 +322,22 @@ def format_comparison(plans: list[Plan]) -> str:
     ``(x)*`` marks a parameter the motion leaves unobservable (sigma at its prior).
     """
     w = max(14, *(min(len(p.profile), 26) + 2 for p in plans))
-    head = f"{'parameter':<15}{'unit':<8}" + "".join(f"{p.profile[:w - 2]:>{w}}" for p in plans)
-    lines = [f"plan comparison: latitude {plans[0].latitude_deg:g} deg, IMU {plans[0].imu}", head]
-    lines.append(f"{'duration':<15}{'s':<8}" + "".join(f"{p.duration_s:>{w}.4g}" for p in plans))
-    for key, label, unit, scale in ROWS:
-        lines.append(f"{label:<15}{unit:<8}" + "".join(f"{_cell(p, key, scale):>{w}}"
+    lw = _label_width(plans)
+    head = f"{'parameter':<{lw}}{'unit':<8}" + "".join(f"{p.profile[:w - 2]:>{w}}" for p in plans)
+    lines = [f"plan comparison: latitude {plans[0].latitude_deg:g} deg, IMU {plans[0].imu}"
+             + ("; extended instrument model" if plans[0].extended else ""), head]
+    lines.append(f"{'duration':<{lw}}{'s':<8}" + "".join(f"{p.duration_s:>{w}.4g}" for p in plans))
+    for key, label, unit, scale in plans[0].rows:
+        lines.append(f"{label:<{lw}}{unit:<8}" + "".join(f"{_cell(p, key, scale):>{w}}"
                                                        for p in plans))
     lines.append("(x)* = not observable with this motion: the value stays at its prior sigma")
     for p in plans:
+        lines.extend(reason_lines(p, f"at prior [{p.profile}]"))
         for n in p.estimate.notes:
             lines.append(f"note [{p.profile}]: {n}")
     return "\n".join(lines)
 
 
 __all__ = ["Plan", "plan_experiment", "gyrocompass_bound", "truth_values", "format_plan",
-           "format_comparison", "sigmas_of", "ROWS"]
+           "format_comparison", "sigmas_of", "ROWS", "EXTENDED_ROWS", "instrument_truth",
+           "reason_lines"]

@@ -20,6 +20,11 @@ from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.units import ARCSEC, DEG, DPH, MM, PPM, UG
 from northfinder.graph import parameters as P
 from northfinder.graph.analysis.figures import save_png, subplots
+from northfinder.graph.analysis.instrument_table import (
+    instrument_head,
+    instrument_markdown,
+    instrument_rows,
+)
 from northfinder.graph.io.atomic import atomic_open, write_json
 from northfinder.graph.results import Estimate
 
@@ -478,6 +483,7 @@ def _index_texts(log: ImuLog, est: Estimate, truth: dict[str, Any] | None,
     md.append("")
     if truth is not None:
         md += ["Truth: the simulator's record in the log (the estimator did not read it).", ""]
+    md += instrument_markdown(est.extra, truth)
     md += [f"- note: {n}" for n in est.notes]
     if est.notes:
         md.append("")
@@ -495,6 +501,12 @@ def _index_texts(log: ImuLog, est: Estimate, truth: dict[str, Any] | None,
          "<tr>" + "".join(f"<th>{e(c)}</th>" for c in head) + "</tr>"]
     h += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows]
     h.append("</table>")
+    irows = instrument_rows(est.extra, truth)
+    if irows:
+        h += ["<h2>extended instrument model</h2>", "<table>",
+              "<tr>" + "".join(f"<th>{e(c)}</th>" for c in instrument_head(truth)) + "</tr>"]
+        h += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in irows]
+        h.append("</table>")
     h += [f"<p>note: {e(n)}</p>" for n in est.notes]
     if "residuals.png" not in figs:
         h.append(f"<p>{e(NO_RESIDUALS)}</p>")

@@ -7,6 +7,8 @@ lengths side by side so a lab can choose one. ``--budget`` prints the error budg
 instrument terms the model does not estimate instead (:mod:`graph.analysis.budget`): per unit of
 each term, the heading, arm and accelerometer-bias error, from short noise-free simulations
 (180 s at 100 Hz and 5-s keyframes unless --duration / --rate / --keyframe-s say otherwise).
+``--extended-model`` plans with smooth's extended instrument model: its ten terms get rows,
+observable or at their prior with graph.verdict's reason.
 """
 from __future__ import annotations
 
@@ -42,8 +44,10 @@ def register(subparsers: Any) -> None:
                    help="error budget: heading / arms / accel-bias error per unit of each "
                         "instrument term the model does not estimate (noise-free simulations)")
     p.add_argument("--extended-model", action="store_true",
-                   help="--budget with the extended model (its own terms are then estimated, "
-                        "not budgeted)")
+                   help="plan with smooth's extended instrument model: its mount tilt, x/y gyro "
+                        "z-sensitivity, z-scale asymmetry, encoder harmonics and latency get "
+                        "rows (observable or at prior, with the reason); with --budget they are "
+                        "estimated, not budgeted")
     p.add_argument("--json", metavar="OUT",
                    help="write the plan as JSON (smooth's key names; a list for several)")
     add_quiet_argument(p)
@@ -62,14 +66,13 @@ def run(args: argparse.Namespace) -> int:
     from northfinder.graph.model import ModelOptions
 
     guard_outputs(args, {"--json": args.json}, inputs=scenario_inputs(args))
-    if args.extended_model and not args.budget:
-        raise NorthfinderError("--extended-model applies to plan --budget only")
     if args.budget:
         return _run_budget(args)
     profiles: list[str | None] = list(args.profile or []) + list(args.compare or [])
     profiles = list(dict.fromkeys(profiles)) or [None]
     try:
-        opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s)
+        opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s,
+                            instrument_model="extended" if args.extended_model else "basic")
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
