@@ -12,11 +12,12 @@ and, with the encoder's own errors as a fourth key ``c = [c1, s1, c2, s2, tau]``
 encoder: harmonics of the rotor angle and a latency ``tau`` of its stamp), the rotor angle at the
 stamp is, to first order in the harmonics and second order in the latency::
 
-    theta = theta_enc - (c1 cos th + s1 sin th + c2 cos 2th + s2 sin 2th) + tau w + tau^2 alpha / 2,
+    theta = theta_enc - (c1 cos th + s1 sin th + c2 cos 2th + s2 sin 2th) + tau w - tau^2 alpha / 2,
 
-``th`` the encoder reading, ``w`` the table rate at the stamp as the encoder sees it (its own
-differences: the rate ``tau`` earlier, which is what the Taylor series from the delayed angle
-needs), ``alpha`` the table's angular acceleration (from the gyro).
+``th`` the encoder reading, ``w`` the table rate at the stamp and ``alpha`` the table's angular
+acceleration (both from the gyro): the Taylor series from the delayed angle,
+``theta(t) = theta(t - tau) + tau w(t - tau) + tau^2 alpha / 2`` with
+``w(t - tau) = w(t) - tau alpha``.
 """
 from __future__ import annotations
 
@@ -65,8 +66,8 @@ def encoder_angle(theta_enc: float, rate: float, accel: float, enc_errors: np.nd
     c = np.asarray(enc_errors, dtype=float)
     tau = float(c[4])
     harm = np.array([math.cos(th), math.sin(th), math.cos(2 * th), math.sin(2 * th)])
-    value = th - float(harm @ c[:4]) + tau * rate + 0.5 * tau * tau * accel
-    return value, np.concatenate([-harm, [rate + tau * accel]])
+    value = th - float(harm @ c[:4]) + tau * rate - 0.5 * tau * tau * accel
+    return value, np.concatenate([-harm, [rate - tau * accel]])
 
 
 def encoder_model_error(T: np.ndarray, R: np.ndarray, theta_enc: float, rate: float,

@@ -2,6 +2,23 @@
 
 A white rate noise of density ``N`` [rad/s/sqrt(Hz)] averaged over a sample of length ``dt`` has
 standard deviation ``N / sqrt(dt)``; a bias random walk of density ``K`` grows as ``K sqrt(T)``.
+
+Bias instability ``B`` (``gyroscope_bias_instability`` [rad/s], ``accelerometer_bias_instability``
+[m/s^2]; IEEE Std 952's flicker coefficient, as ``northfinder allan`` writes it): the Allan
+deviation's flat floor is ``sigma_min = 0.664 B`` (:data:`FLICKER_FLOOR`). By the definition of
+the Allan variance the means of two adjacent stretches of length ``T`` on that floor differ by
+``sqrt(2) sigma_min`` (rms), so the random-walk factor between two bias segments of length ``T``
+(``--bias-segment-s``) has (:meth:`ImuNoise.bias_segment_sigmas`)::
+
+    sigma_step^2 = K^2 T + 2 (0.664 B)^2.
+
+A flicker floor changes the bias over one segment by about ``B`` whatever ``T``; over many
+segments a random walk of that step lets it wander further than a flicker process does, so the
+segment model errs on the cautious side there. The bias of a run also sits about ``B`` away
+from its turn-on value, so the bias prior (of the first segment, or of the constant bias) is
+``sqrt(sigma_bias^2 + B^2)`` (:meth:`ImuNoise.bias_prior_sigmas`). Datasheets quote the floor
+itself ("bias instability 0.5 deg/h", the minimum of the Allan curve):
+:meth:`ImuNoise.from_datasheet` takes that figure and divides by 0.664.
 """
 from __future__ import annotations
 
@@ -16,6 +33,10 @@ from northfinder.factors.units import DPH, DPSH, PPM, UG, UGPSHZ
 DPHPSH: float = DPH / 60.0
 #: ug/sqrt(h) -> m/s^3/sqrt(Hz)  (accelerometer bias random walk)
 UGPSH: float = UG / 60.0
+#: sigma_min / B of flicker (bias-instability) noise: sqrt(2 ln 2 / pi) (IEEE Std 952)
+FLICKER_FLOOR: float = math.sqrt(2.0 * math.log(2.0) / math.pi)
+#: the noise file's bias-instability keys (optional)
+INSTABILITY_KEYS = ("gyroscope_bias_instability", "accelerometer_bias_instability")
 
 KALIBR_KEYS = (
     "gyroscope_noise_density",
@@ -47,6 +68,11 @@ class ImuNoise:
         Prior 1-sigma of the z-gyro scale factor error [ratio].
     name : str
         Model name for reports.
+    gyroscope_bias_instability : float
+        Gyro bias instability ``B`` [rad/s] (flicker coefficient; Allan floor ``0.664 B``;
+        0: none given).
+    accelerometer_bias_instability : float
+        Accelerometer bias instability ``B`` [m/s^2] (as the gyro's).
     """
 
     gyroscope_noise_density: float
@@ -57,13 +83,16 @@ class ImuNoise:
     accelerometer_bias_sigma: float = 1000.0 * UG
     gyro_z_scale_sigma: float = 1000.0 * PPM
     name: str = "custom"
+    gyroscope_bias_instability: float = 0.0
+    accelerometer_bias_instability: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             if f.name == "name":
                 continue
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                    or v < 0):
                 raise ValueError(f"{f.name} must be a finite number >= 0, got {v!r}")
         if self.gyroscope_noise_density <= 0 or self.accelerometer_noise_density <= 0:
             raise ValueError("noise densities must be > 0 (use a tiny value for an ideal IMU)")
@@ -72,12 +101,35 @@ class ImuNoise:
     def from_datasheet(cls, arw_dpsh: float, vrw_ugpshz: float, *,
                        gyro_bias_rw_dphpsh: float = 0.0, accel_bias_rw_ugpsh: float = 0.0,
                        gyro_bias_dph: float = 1.0, accel_bias_ug: float = 1000.0,
-                       gyro_z_scale_ppm: float = 1000.0, name: str = "custom") -> ImuNoise:
+                       gyro_z_scale_ppm: float = 1000.0, name: str = "custom",
+                       gyro_bias_instability_dph: float = 0.0,
+                       accel_bias_instability_ug: float = 0.0) -> ImuNoise:
         """Build from datasheet units: ARW [deg/sqrt(h)], VRW [ug/sqrt(Hz)], bias RW
-        [deg/h/sqrt(h)], [ug/sqrt(h)], bias priors [deg/h], [ug], scale prior [ppm]."""
+        [deg/h/sqrt(h)], [ug/sqrt(h)], bias priors [deg/h], [ug], scale prior [ppm], and the
+        datasheet's bias instability [deg/h], [ug]: the Allan floor, stored as ``B = floor /
+        0.664`` (module docstring)."""
         return cls(arw_dpsh * DPSH, vrw_ugpshz * UGPSHZ, gyro_bias_rw_dphpsh * DPHPSH,
                    accel_bias_rw_ugpsh * UGPSH, gyro_bias_dph * DPH, accel_bias_ug * UG,
-                   gyro_z_scale_ppm * PPM, name)
+                   gyro_z_scale_ppm * PPM, name,
+                   gyro_bias_instability_dph * DPH / FLICKER_FLOOR,
+                   accel_bias_instability_ug * UG / FLICKER_FLOOR)
+
+    def bias_prior_sigmas(self) -> tuple[float, float]:
+        """Prior 1-sigma of the gyro [rad/s] and accelerometer [m/s^2] bias of a run (its first
+        bias segment): the turn-on spread ``*_bias_sigma`` and the bias instability ``B``
+        root-sum-squared (module docstring)."""
+        return (math.hypot(self.gyroscope_bias_sigma, self.gyroscope_bias_instability),
+                math.hypot(self.accelerometer_bias_sigma, self.accelerometer_bias_instability))
+
+    def bias_segment_sigmas(self, segment_s: float) -> tuple[float, float]:
+        """1-sigma change of the gyro [rad/s] and accelerometer [m/s^2] bias from one bias
+        segment of ``segment_s`` [s] to the next: ``sqrt(K^2 T + 2 (0.664 B)^2)`` (module
+        docstring)."""
+        T = float(segment_s)
+        return (math.sqrt(self.gyroscope_random_walk ** 2 * T
+                          + 2.0 * (FLICKER_FLOOR * self.gyroscope_bias_instability) ** 2),
+                math.sqrt(self.accelerometer_random_walk ** 2 * T
+                          + 2.0 * (FLICKER_FLOOR * self.accelerometer_bias_instability) ** 2))
 
     def gyro_sigma(self, dt: float) -> float:
         """Standard deviation [rad/s] of one interval-mean gyro sample of length ``dt`` [s]."""
@@ -101,7 +153,13 @@ class ImuNoise:
         kw: dict[str, Any] = {}
         for f in fields(cls):
             if f.name in d and d[f.name] is not None:
-                kw[f.name] = d[f.name] if f.name == "name" else float(d[f.name])
+                v = d[f.name]
+                if f.name == "name":
+                    kw[f.name] = str(v)
+                    continue
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ValueError(f"{f.name} must be a number in SI units, got {v!r}")
+                kw[f.name] = float(v)
         if name is not None:
             kw["name"] = name
         return cls(**kw)

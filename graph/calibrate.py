@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from northfinder.factors.imu_log import ImuLog
-from northfinder.factors.imu_noise import KALIBR_KEYS, ImuNoise
+from northfinder.factors.imu_noise import INSTABILITY_KEYS, KALIBR_KEYS, ImuNoise
 from northfinder.graph import parameters as P
 from northfinder.graph.batch import smooth_batch
 from northfinder.graph.calibration import ArmCalibration
@@ -35,6 +35,7 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(),
     v = dict(zip(P.CALIBRATED_NAMES, est.values[P.CALIBRATED], strict=True))
     cov = est.arms_cov
     noise_keys = {k: getattr(noise, k) for k in KALIBR_KEYS}
+    noise_keys.update({k: getattr(noise, k) for k in INSTABILITY_KEYS if getattr(noise, k) > 0})
     inst = {n: (e["value"], e["sigma"]) for n, e in est.extra.get("instrument", {}).items()}
     outer_arm_m = np.array([v["outer_arm_x"], v["outer_arm_y"]])
     cal = ArmCalibration(float(v["r1"]), float(v["r2"]), outer_arm_m,

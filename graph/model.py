@@ -80,8 +80,9 @@ class ModelOptions:
         vibration of the table. None: unfiltered.
     bias_segment_s : float or None
         None: constant biases. Else one gyro and one accelerometer bias per segment of this
-        length [s], tied by random-walk factors ``b_j+1 - b_j ~ N(0, K^2 T)`` with the IMU's
-        bias random-walk densities (built-in ``BetweenFactorVector``).
+        length [s], tied by random-walk factors ``b_j+1 - b_j ~ N(0, K^2 T + 2 (0.664 B)^2)``
+        with the IMU's bias random-walk densities ``K`` and bias instabilities ``B``
+        (``ImuNoise.bias_segment_sigmas``; built-in ``BetweenFactorVector``).
     instrument_model : str
         ``basic`` (the IMU z axis is the table axis; gyros perfect but for bias and z scale) or
         ``extended`` (also mount tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder
@@ -163,35 +164,20 @@ def encoder_at(log: ImuLog, t_query: np.ndarray) -> np.ndarray:
     return np.interp(t_query, log.t_encoder, th)
 
 
-#: span of the centred least-squares slope that gives the encoder rate [s]: long enough that the
-#: encoder noise in the rate (the latency's regressor) is ~100x below that of its sample
-#: differences, short against the table's changes of acceleration
-ENCODER_RATE_WINDOW_S = 0.5
-
-
-def encoder_rate_at(log: ImuLog, t_query: np.ndarray,
-                    window_s: float = ENCODER_RATE_WINDOW_S) -> np.ndarray:
-    """Table rate [rad/s] at ``t_query`` (K,) as the encoder sees it: the slope of a straight line
-    fitted by least squares to the unwrapped encoder over ``t_query +- window_s / 2`` (exact for a
-    constant angular acceleration on a symmetric window), the central differences where fewer
-    than 3 readings fall in it. The rate is the latency's regressor (factors.encoder_factor): the
-    readings' own differences carry their noise into it, which at a constant table rate would
-    look like information on the latency that the data do not have."""
-    if log.t_encoder is None or log.theta_encoder is None:
-        return np.zeros(len(t_query))
-    th = np.unwrap(log.theta_encoder)
-    if len(th) < 3:
-        return np.zeros(len(t_query))
-    t_enc = np.asarray(log.t_encoder, float)
-    out = np.interp(t_query, t_enc, np.gradient(th, t_enc, edge_order=2))
-    lo = np.searchsorted(t_enc, np.asarray(t_query) - 0.5 * window_s, side="left")
-    hi = np.searchsorted(t_enc, np.asarray(t_query) + 0.5 * window_s, side="right")
-    for i in np.flatnonzero(hi - lo >= 3):
-        tt = t_enc[lo[i]:hi[i]] - t_query[i]
-        yy = th[lo[i]:hi[i]]
-        dt = tt - tt.mean()
-        out[i] = float(dt @ (yy - yy.mean())) / float(dt @ dt)
-    return out
+def table_rate_at(log: ImuLog, idx: np.ndarray, alpha: np.ndarray | None) -> np.ndarray:
+    """Table rate [rad/s] at the stamps of samples ``idx`` (K,) from the z gyro: an interval-mean
+    sample is the rate half a sample earlier, so ``+ alpha dt / 2`` (``alpha`` (N, 3) the
+    angular acceleration [rad/s^2]; None: 0). The encoder latency's regressor
+    (factors.encoder_factor): the encoder's own differences would carry its reading noise into it,
+    which at a constant table rate looks like information on the latency that the data do not
+    have; the gyro's is ~40x smaller (navigation grade), and its bias, scale and the earth
+    rate's vertical part move ``tau w`` by < 1e-7 rad."""
+    idx = np.asarray(idx, dtype=np.int64)
+    w = log.omega_ib_b[idx, 2].copy()
+    if log.interval_mean and alpha is not None and log.n > 1:
+        dt = np.diff(log.t, prepend=2.0 * log.t[0] - log.t[1])     # sample i covers dt[i]
+        w += 0.5 * alpha[idx, 2] * dt[idx]
+    return w
 
 
 #: encoder dropouts of up to this many missing samples are interpolated across (the IMU's
@@ -248,17 +234,17 @@ def add_bias_walk(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: Mode
                   j: int) -> None:
     """Random-walk factors between bias segments ``j-1`` and ``j``."""
     assert opts.bias_segment_s is not None, "bias walk factors need bias segments"
-    T = float(opts.bias_segment_s)
-    for key, dens in ((K.gyro_bias_segment, noise.gyroscope_random_walk),
-                      (K.accel_bias_segment, noise.accelerometer_random_walk)):
-        sig = max(dens * math.sqrt(T), RW_FLOOR)
+    steps = noise.bias_segment_sigmas(opts.bias_segment_s)   # random walk + bias instability
+    for key, step in zip((K.gyro_bias_segment, K.accel_bias_segment), steps, strict=True):
+        sig = max(step, RW_FLOOR)
         graph.add(gtsam.BetweenFactorVector(key(j - 1), key(j), np.zeros(3),
                                             gtsam.noiseModel.Isotropic.Sigma(3, sig)))
 
 
 def prior_sigmas(noise: ImuNoise, opts: ModelOptions) -> dict[str, float]:
     """Prior 1-sigma of every parameter that has one (SI)."""
-    out = {"gyro_bias": noise.gyroscope_bias_sigma, "accel_bias": noise.accelerometer_bias_sigma,
+    g_sigma, a_sigma = noise.bias_prior_sigmas()     # turn-on spread (+) bias instability
+    out = {"gyro_bias": g_sigma, "accel_bias": a_sigma,
            "gyro_z_scale": noise.gyro_z_scale_sigma, "arm": opts.arm_prior_sigma_m}
     if opts.extended:
         out.update(mount_tilt=opts.mount_tilt_sigma_rad,
@@ -417,9 +403,10 @@ def add_table_factors(graph: gtsam.NonlinearFactorGraph, log: ImuLog, opts: Mode
                              opts.tilt_sigma_rad)
         t_kf = log.t[kf[kf_range.start:k1 + 1]]
         theta, covered = encoder_at(log, t_kf), encoder_covered(log, t_kf)
-        rate = encoder_rate_at(log, t_kf) if opts.extended else None
+        idx_kf = kf[kf_range.start:k1 + 1]
+        rate = table_rate_at(log, idx_kf, alpha) if opts.extended else None
         acc_z = (np.zeros(len(t_kf)) if alpha is None or not opts.extended
-                 else alpha[kf[kf_range.start:k1 + 1], 2])
+                 else alpha[idx_kf, 2])
         enc_keys = (K.E,) if opts.extended else ()
         enc_robust = None
         if opts.robust_k is not None:

@@ -108,32 +108,29 @@ def test_cli_plan_extended_model(tmp_path, capsys):
     assert "instrument" not in json.loads(basic.read_text())
 
 
-def test_encoder_rate_is_a_windowed_slope():
-    """graph.model.encoder_rate_at: exact on a constant angular acceleration, and on a noisy
-    constant-rate encoder (1" noise, 100 Hz) its noise is > 30x below the readings'
-    differences (what the latency would otherwise take as information)."""
-    from northfinder.factors.imu_log import ImuLog
-    from northfinder.factors.units import ARCSEC
-    from northfinder.graph.model import encoder_rate_at
+def test_latency_regressor_is_the_gyro_table_rate():
+    """graph.model.table_rate_at on a noise-free reciprocating log: the true table rate at the
+    keyframe stamps within 1e-4 rad/s (earth rate, bias, scale; the raw encoder differences
+    carry ~3e-4 rad/s of reading noise on a 1" encoder at 100 Hz)."""
+    from northfinder.factors.preintegration import keyframe_indices, smoothed_angular_acceleration
+    from northfinder.graph.model import table_rate_at
+    from northfinder.sim import simulate
+    from tests.sim_cases import scenario
 
-    t = np.arange(0.0, 20.0, 0.01)
-    imu = np.zeros((len(t), 3))
-    quad = ImuLog(t, imu, imu, t_encoder=t, theta_encoder=0.3 * t + 0.05 * t * t)
-    tq = np.linspace(2.0, 18.0, 17)
-    assert np.allclose(encoder_rate_at(quad, tq), 0.3 + 0.1 * tq, atol=1e-9)
-    rng = np.random.default_rng(0)
-    noisy = ImuLog(t, imu, imu, t_encoder=t,
-                   theta_encoder=0.5 * t + rng.normal(0.0, ARCSEC, len(t)))
-    tq = np.linspace(1.0, 19.0, 200)
-    diff = np.interp(tq, t, np.gradient(noisy.theta_encoder, t))
-    assert np.std(encoder_rate_at(noisy, tq) - 0.5) < np.std(diff - 0.5) / 30.0
+    sc = scenario("reciprocate", 60.0)
+    log = simulate(sc)
+    kf = keyframe_indices(log.t, 1.0)
+    alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean, 10.0, 1e-6)
+    w_true = sc.profile.evaluate(log.t[kf])[1]
+    assert np.abs(w_true).max() > 0.5
+    assert np.abs(table_rate_at(log, kf, alpha) - w_true).max() < 1e-4
 
 
 def test_constant_rate_batch_does_not_claim_the_latency():
     """Noisy 300 s constant-rate nav-fog-installed log with an encoder, extended model: the
     latency rests on its prior with the constant-rate reason and the heading sigma carries it
     (>= 0.8 x latency prior x rate = 430"; with the encoder's raw differences as the latency's
-    regressor the batch claimed 0.43 ms and 111"), as the plan says."""
+    regressor the batch claimed 0.43 ms and 111", 1.0 sigma off), as the plan says."""
     from northfinder.factors.units import ARCSEC
     from northfinder.graph.batch import smooth_batch
     from northfinder.graph.verdict import CONSTANT_RATE_MERGES

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-#: sigma_min / B for flicker (bias instability) noise: sqrt(2 ln 2 / pi)
-FLICKER_FLOOR: float = math.sqrt(2.0 * math.log(2.0) / math.pi)
+from northfinder.factors.imu_noise import FLICKER_FLOOR
+
 #: local slope windows of the fits
 WHITE_SLOPE = (-0.75, -0.3)
 RW_SLOPE = (0.25, 0.75)
@@ -491,6 +491,8 @@ def kalibr_yaml_text(res: AllanResult, *, name: str, imu_topic: str, source: str
         f"{str(k['gyroscope_random_walk_is_upper_bound']).lower()}\n"
         "accelerometer_random_walk_is_upper_bound: "
         f"{str(k['accelerometer_random_walk_is_upper_bound']).lower()}\n"
+        "# bias instability: IEEE Std 952's B (the Allan floor is 0.664 B); sets the step of\n"
+        "# 'smooth --bias-segment-s' (factors.imu_noise)\n"
         f"gyroscope_bias_instability: {k['gyroscope_bias_instability']:.6e}  # [rad/s]\n"
         f"accelerometer_bias_instability: {k['accelerometer_bias_instability']:.6e}  "
         "# [m/s^2]\n")

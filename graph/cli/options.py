@@ -49,6 +49,7 @@ NOISE_LIMITS = {
     "gyroscope_noise_density": 1.0, "accelerometer_noise_density": 10.0,
     "gyroscope_random_walk": 1.0, "accelerometer_random_walk": 10.0,
     "gyroscope_bias_sigma": 1.0, "accelerometer_bias_sigma": 10.0, "gyro_z_scale_sigma": 0.5,
+    "gyroscope_bias_instability": 1.0, "accelerometer_bias_instability": 10.0,
 }
 #: most deeply nested structure accepted in an --imu / --calib file
 MAX_NESTING = 20
@@ -149,6 +150,7 @@ def estimate_dict(est: Any, noise: Any, log_path: str, series: Any = None) -> di
     """The JSON of an estimate as ``smooth`` / ``report`` write it."""
     out = est.to_json_dict()
     out["imu_model"] = noise.name
+    out["imu_noise"] = noise.to_dict()     # SI, the Kalibr keys and bias instabilities included
     out["log"] = str(log_path)
     if series is not None:
         out["series"] = {k: v.tolist() for k, v in series.items()}
