@@ -24,7 +24,11 @@ EXTENDED_PARAMETERS) by the same rule; its mount tilt, x/y gyro z-sensitivity an
 asymmetry are judged against their priors like the biases. Under rotation about one axis the
 x/y gyros see only the sum (mount tilt + z-sensitivity) x table rate and the x/y accelerometers
 only bias + g x mount tilt, so those three pairs are split by their priors alone: the reasons say
-so, and the x/y accelerometer biases then carry the prior-limited tilt in their sigma.
+so, and the x/y accelerometer biases then carry the prior-limited tilt in their sigma. The
+reasons follow the motion: a constant rate merges each x/y gyro z-sensitivity with its gyro bias
+and the encoder latency with the base heading (:data:`CONSTANT_RATE_MERGES`), part of a turn
+leaves an encoder harmonic close to a polynomial in the angle (:data:`PART_TURN`), and the
+estimated mount tilt includes the co-rotating rotor wobble (:data:`MOUNT_TILT_INCLUDES`).
 
 A parameter an estimator does not carry (the KF's arms without ``--augment``, its scale factor) is
 not observable, with the reason "not estimated". A parameter that is not observable is reported
