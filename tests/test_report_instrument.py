@@ -70,3 +70,19 @@ def test_instrument_truth_of_a_wobble_is_the_equivalent_tilt():
     assert t["encoder_harmonic_sin2"] == pytest.approx(s2) and t["encoder_latency"] == 0.0
     assert "mount_tilt_x" not in instrument_truth({"wobble_deg": 0.02})
     assert instrument_truth({"wobble_deg": 0.0})["mount_tilt_x"] == 0.0
+
+
+def test_smooth_prints_the_extended_terms(installed_log, capsys):
+    """smooth --extended-model prints the ten terms (value +- sigma, unit, observable) after its
+    summary; the basic model prints no such block."""
+    from northfinder.graph import parameters as P
+
+    assert main(["smooth", str(installed_log), "--extended-model"]) == 0
+    out = capsys.readouterr().out
+    assert "extended instrument model (value +- 1 sigma):" in out
+    block = out.split("extended instrument model (value +- 1 sigma):")[1].splitlines()[1:]
+    assert [line[:26].strip() for line in block[:10]] == [p.label for p in
+                                                          P.INSTRUMENT_PARAMETERS]
+    assert all(" +- " in line for line in block[:10])
+    assert main(["smooth", str(installed_log)]) == 0
+    assert "extended instrument model" not in capsys.readouterr().out

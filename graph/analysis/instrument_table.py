@@ -123,5 +123,13 @@ def instrument_text(extra: dict[str, Any]) -> list[str]:
             for r in instrument_rows(extra)]
 
 
+def instrument_summary(extra: dict[str, Any]) -> str:
+    """The terminal block printed after an estimate's summary: a heading and
+    :func:`instrument_text`, newline-terminated; empty without the extended model's terms."""
+    lines = instrument_text(extra)
+    return "\n".join(["extended instrument model (value +- 1 sigma):", *lines]) + "\n" \
+        if lines else ""
+
+
 __all__ = ["instrument_values", "instrument_truth", "instrument_rows", "instrument_head",
-           "instrument_markdown", "instrument_text"]
+           "instrument_markdown", "instrument_text", "instrument_summary"]

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from northfinder.graph.analysis.instrument_table import instrument_summary
 from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 
@@ -94,5 +95,6 @@ def run(args: argparse.Namespace) -> int:
         write_json(args.json, options.estimate_dict(est, noise, args.log, series))
     if not args.quiet:
         sys.stdout.write(est.summary(truth) + "\n")
+        sys.stdout.write(instrument_summary(est.extra))
         print(f"wrote report {out / 'index.html'} ({len(rep.files)} files)")
     return 0

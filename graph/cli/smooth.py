@@ -11,6 +11,7 @@ import argparse
 import sys
 from typing import Any
 
+from northfinder.graph.analysis.instrument_table import instrument_summary
 from northfinder.graph.cli.options import (
     add_config_argument,
     add_log_arguments,
@@ -99,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
             write_report(log, est, series, tmp, truth, residuals=res)
     if not args.quiet:
         sys.stdout.write(est.summary(truth) + "\n")
+        sys.stdout.write(instrument_summary(est.extra))
         if "model_uncertainty" in est.extra:
             from northfinder.graph.analysis.budget import format_model_uncertainty
 
@@ -168,6 +170,7 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
         _write_mcap_out(args, _result(args, est, noise, None), first, res.series, None)
     if not args.quiet:
         sys.stdout.write(est.summary(usable_truth(args, first)) + "\n")
+        sys.stdout.write(instrument_summary(est.extra))
     if est.extra.get("interrupted"):
         sys.stderr.write("northfinder: interrupted: wrote the estimate from the data so far\n")
         return 130
