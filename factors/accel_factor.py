@@ -192,40 +192,47 @@ _SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0],
 
 
 def _vec_R_jacobian(R: np.ndarray) -> np.ndarray:
-    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (9, 3): columns ``vec(R [e_i]x)``."""
-    return (R @ _SKEW_E).reshape(3, 9).T
+    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (..., 9, 3): columns ``vec(R [e_i]x)``."""
+    lead = R.shape[:-2]
+    return np.swapaxes((R[..., None, :, :] @ _SKEW_E).reshape(lead + (3, 9)), -1, -2)
 
 
-def accel_block_error(R_u: np.ndarray, c: np.ndarray, R: np.ndarray, b_g: np.ndarray, s_z: float,
+def accel_block_error(R_u: np.ndarray, c: np.ndarray, R: np.ndarray, b_g: np.ndarray, s_z,
                       b_a: np.ndarray, p: np.ndarray, b_g_lin: np.ndarray, s_lin: float,
                       jacobians: bool = False, x: np.ndarray | None = None,
                       x_lin: np.ndarray | None = None):
-    """Whitened compressed residual ``e = R_u z - c``, shape (n,), and optional Jacobians.
+    """Whitened compressed residual ``e = R_u z - c``, shape (..., n), and optional Jacobians,
+    for one block or N at once (a leading batch shape ``...``; the states broadcast).
 
     Parameters
     ----------
-    R_u, c : ndarray, shapes (20, 20), (20,)
-        One compressed block.
-    R : ndarray, shape (3, 3)
-        Keyframe attitude ``C_nb``.
-    b_g : (3,) [rad/s]; s_z : float; b_a : (3,) [m/s^2]; p : (4,) ``[r1, r2, d_x, d_y]`` [m].
-    x, x_lin : (3,), optional
+    R_u, c : ndarray, shapes (..., n, n), (..., n)
+        Compressed blocks (n = 20, or 23 extended).
+    R : ndarray, shape (..., 3, 3)
+        Keyframe attitudes ``C_nb``.
+    b_g : (..., 3) [rad/s]; s_z : float or (...); b_a : (..., 3) [m/s^2];
+    p : (..., 4) ``[r1, r2, d_x, d_y]`` [m].
+    x, x_lin : (..., 3), (3,), optional
         Extended gyro model ``[m_x, m_y, a]`` and its linearisation point (``n = 23``).
 
     Returns
     -------
-    e or (e, D_err_R (n, 3), D_err_b_g (n, 3), D_err_s (n, 1), D_err_b_a (n, 3),
-    D_err_p (n, 4)), plus D_err_x (n, 3) last with the extended model
+    e or (e, D_err_R (..., n, 3), D_err_b_g (..., n, 3), D_err_s (..., n, 1),
+    D_err_b_a (..., n, 3), D_err_p (..., n, 4)), plus D_err_x (..., n, 3) last with the
+    extended model
     """
-    parts = [R.reshape(9), np.asarray(b_g) - b_g_lin, [s_z - s_lin], b_a, p]
+    lead = R.shape[:-2]
+    parts = [R.reshape(lead + (9,)), np.asarray(b_g) - b_g_lin,
+             (np.asarray(s_z, dtype=float) - s_lin)[..., None], b_a, p]
     if x is not None:
         parts.append(np.asarray(x) - np.asarray(x_lin))
-    e = R_u @ np.concatenate(parts) - c
+    z = np.concatenate([np.broadcast_to(q, lead + (np.shape(q)[-1],)) for q in parts], axis=-1)
+    e = np.einsum("...ij,...j->...i", R_u, z) - c
     if not jacobians:
         return e
-    out = (e, R_u[:, SL_R] @ _vec_R_jacobian(R), R_u[:, SL_BG], R_u[:, SL_S], R_u[:, SL_BA],
-           R_u[:, SL_P])
-    return out if x is None else (*out, R_u[:, SL_X])
+    out = (e, R_u[..., :, SL_R] @ _vec_R_jacobian(R), R_u[..., :, SL_BG], R_u[..., :, SL_S],
+           R_u[..., :, SL_BA], R_u[..., :, SL_P])
+    return out if x is None else (*out, R_u[..., :, SL_X])
 
 
 def accel_callback(keys: tuple[int, ...], R_u: np.ndarray, c: np.ndarray,

@@ -16,35 +16,38 @@ import gtsam
 import numpy as np
 
 from northfinder.factors.mount import mount_jacobian, mount_rotation
-from northfinder.factors.so3 import skew1
+from northfinder.factors.so3 import skew
 
 _EZ = np.array([0.0, 0.0, 1.0])
+_SKEW_EZ = skew(_EZ)
 
 
 def axis_error(T: np.ndarray, R: np.ndarray, jacobians: bool = False):
-    """Residual [rad], shape (2,), of base ``T = C_nt`` and IMU ``R = C_nb`` attitudes, with
-    optional Jacobians ``(D_err_T (2, 3), D_err_R (2, 3))``."""
-    v = T.T @ R @ _EZ
-    e = v[:2].copy()
+    """Residual [rad], shape (..., 2), of base ``T = C_nt`` (3, 3) and IMU ``R = C_nb``
+    (..., 3, 3) attitudes (one or N at once), with optional Jacobians ``(D_err_T (..., 2, 3),
+    D_err_R (..., 2, 3))``."""
+    TR = T.T @ R
+    v = TR[..., :, 2]
+    e = v[..., :2].copy()
     if not jacobians:
         return e
-    D_T = skew1(v)[:2]
-    D_R = -(T.T @ R @ skew1(_EZ))[:2]
-    return e, D_T, D_R
+    return e, skew(v)[..., :2, :], -(TR @ _SKEW_EZ)[..., :2, :]
 
 
 def mounted_axis_error(T: np.ndarray, R: np.ndarray, mount_tilt: np.ndarray,
                        jacobians: bool = False):
-    """Residual [rad], shape (2,), with the table axis ``C_rb(m)^T e_z`` in the case frame;
-    optional Jacobians ``(D_err_T (2, 3), D_err_R (2, 3), D_err_m (2, 2))``."""
+    """Residual [rad], shape (..., 2), with the table axis ``C_rb(m)^T e_z`` in the case frame
+    (mount tilt (2,)); optional Jacobians ``(D_err_T (..., 2, 3), D_err_R (..., 2, 3),
+    D_err_m (..., 2, 2))``."""
     u = mount_rotation(mount_tilt).T @ _EZ
     TR = T.T @ R
     v = TR @ u
-    e = v[:2].copy()
+    e = v[..., :2].copy()
     if not jacobians:
         return e
-    Su = skew1(u)
-    return e, skew1(v)[:2], -(TR @ Su)[:2], (TR @ Su @ mount_jacobian(mount_tilt))[:2]
+    Su = skew(u)
+    return (e, skew(v)[..., :2, :], -(TR @ Su)[..., :2, :],
+            (TR @ (Su @ mount_jacobian(mount_tilt)))[..., :2, :])
 
 
 def axis_callback(keys: tuple[int, ...]):

@@ -26,63 +26,67 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.attitude import Rz
+from northfinder.factors.attitude import Rz_batch
 from northfinder.factors.mount import mount_jacobian, mount_rotation
 
 
-def encoder_error(T: np.ndarray, R: np.ndarray, theta: float, jacobians: bool = False):
-    """Residual [rad], shape (3,), of base attitude ``T = C_nt``, IMU attitude ``R = C_nb`` and
-    encoder angle ``theta`` [rad]; optional Jacobians ``(D_err_T, D_err_R)``, each (3, 3)."""
-    Z = Rz(theta)
-    A = Z.T @ T.T @ R
-    e = so3.log1(A)
+def encoder_error(T: np.ndarray, R: np.ndarray, theta, jacobians: bool = False):
+    """Residual [rad], shape (..., 3), of base attitude ``T = C_nt`` (3, 3), IMU attitudes
+    ``R = C_nb`` (..., 3, 3) and encoder angles ``theta`` (...) [rad] (one reading or N at
+    once); optional Jacobians ``(D_err_T, D_err_R)``, each (..., 3, 3)."""
+    Z = Rz_batch(theta)
+    A = so3.T(Z) @ so3.T(T) @ R
+    e = so3.log(A)
     if not jacobians:
         return e
-    Jinv = so3.right_jacobian_inv1(e)
-    return e, -Jinv @ A.T @ Z.T, Jinv
+    Jinv = so3.right_jacobian_inv(e)
+    return e, -Jinv @ so3.T(A) @ so3.T(Z), Jinv
 
 
-def mounted_encoder_error(T: np.ndarray, R: np.ndarray, theta: float, mount_tilt: np.ndarray,
+def mounted_encoder_error(T: np.ndarray, R: np.ndarray, theta, mount_tilt: np.ndarray,
                           jacobians: bool = False):
-    """Residual [rad], shape (3,), of ``C_nt = T``, ``C_nb = R``, encoder angle ``theta`` [rad]
-    and mount tilt (2,) [rad]; optional Jacobians ``(D_err_T (3, 3), D_err_R (3, 3),
-    D_err_m (3, 2))``."""
-    M = mount_rotation(mount_tilt).T @ Rz(theta).T           # C_rb^T Rz^T
+    """Residual [rad], shape (..., 3), of ``C_nt = T`` (3, 3), ``C_nb = R`` (..., 3, 3),
+    encoder angles ``theta`` (...) [rad] and mount tilt (2,) [rad]; optional Jacobians
+    ``(D_err_T (..., 3, 3), D_err_R (..., 3, 3), D_err_m (..., 3, 2))``."""
+    M = mount_rotation(mount_tilt).T @ so3.T(Rz_batch(theta))        # C_rb^T Rz^T
     A = M @ T.T @ R
-    e = so3.log1(A)
+    e = so3.log(A)
     if not jacobians:
         return e
-    Jinv = so3.right_jacobian_inv1(e)
-    return e, -Jinv @ A.T @ M, Jinv, -Jinv @ A.T @ mount_jacobian(mount_tilt)
+    Jinv = so3.right_jacobian_inv(e)
+    return e, -Jinv @ so3.T(A) @ M, Jinv, -Jinv @ so3.T(A) @ mount_jacobian(mount_tilt)
 
 
-def encoder_angle(theta_enc: float, rate: float, accel: float, enc_errors: np.ndarray
-                  ) -> tuple[float, np.ndarray]:
-    """Rotor angle [rad] of a reading ``theta_enc`` [rad] at table rate ``rate`` [rad/s] and
-    angular acceleration ``accel`` [rad/s^2] under encoder errors ``[c1, s1, c2, s2, tau]``
-    [rad x4, s] (module docstring), and its gradient (5,) in them."""
-    th = float(theta_enc)
+def encoder_angle(theta_enc, rate, accel, enc_errors: np.ndarray):
+    """Rotor angle [rad], shape (...), of readings ``theta_enc`` (...) [rad] at table rate
+    ``rate`` [rad/s] and angular acceleration ``accel`` [rad/s^2] (both (...)) under encoder
+    errors ``[c1, s1, c2, s2, tau]`` [rad x4, s] (module docstring), and its gradient (..., 5)
+    in them."""
+    th = np.asarray(theta_enc, dtype=float)
     c = np.asarray(enc_errors, dtype=float)
     tau = float(c[4])
-    harm = np.array([math.cos(th), math.sin(th), math.cos(2 * th), math.sin(2 * th)])
-    value = th - float(harm @ c[:4]) + tau * rate + 0.5 * tau * tau * accel
-    return value, np.concatenate([-harm, [rate + tau * accel]])
+    harm = np.stack([np.cos(th), np.sin(th), np.cos(2 * th), np.sin(2 * th)], axis=-1)
+    w, a = np.asarray(rate, dtype=float), np.asarray(accel, dtype=float)
+    value = th - harm @ c[:4] + tau * w + 0.5 * tau * tau * a
+    return value, np.concatenate([-harm, (w + tau * a)[..., None]], axis=-1)
 
 
-def encoder_model_error(T: np.ndarray, R: np.ndarray, theta_enc: float, rate: float,
-                        accel: float, mount_tilt: np.ndarray, enc_errors: np.ndarray,
+def encoder_model_error(T: np.ndarray, R: np.ndarray, theta_enc, rate, accel,
+                        mount_tilt: np.ndarray, enc_errors: np.ndarray,
                         jacobians: bool = False):
-    """Residual [rad], shape (3,), of the mounted encoder factor whose angle carries the
-    encoder's harmonics and latency (module docstring); optional Jacobians ``(D_err_T (3, 3),
-    D_err_R (3, 3), D_err_m (3, 2), D_err_c (3, 5))``."""
+    """Residual [rad], shape (..., 3), of the mounted encoder factor whose angle carries the
+    encoder's harmonics and latency (module docstring; readings, rates and accelerations of
+    shape (...)); optional Jacobians ``(D_err_T (..., 3, 3), D_err_R (..., 3, 3),
+    D_err_m (..., 3, 2), D_err_c (..., 3, 5))``."""
     theta, grad = encoder_angle(theta_enc, rate, accel, enc_errors)
     if not jacobians:
         return mounted_encoder_error(T, R, theta, mount_tilt)
     e, D_T, D_R, D_m = mounted_encoder_error(T, R, theta, mount_tilt, jacobians=True)
-    u = mount_rotation(mount_tilt).T[:, 2]                      # table axis in the case frame
-    A = mount_rotation(mount_tilt).T @ Rz(theta).T @ T.T @ R
-    D_theta = -so3.right_jacobian_inv1(e) @ A.T @ u
-    return e, D_T, D_R, D_m, np.outer(D_theta, grad)
+    Cm = mount_rotation(mount_tilt).T
+    u = Cm[:, 2]                                                 # table axis in the case frame
+    A = Cm @ so3.T(Rz_batch(theta)) @ T.T @ R
+    D_theta = -so3.right_jacobian_inv(e) @ so3.T(A) @ u
+    return e, D_T, D_R, D_m, D_theta[..., :, None] * grad[..., None, :]
 
 
 def encoder_sigmas(noise_rad: float, resolution_rad: float, tilt_rad: float) -> np.ndarray:

@@ -16,47 +16,51 @@ import numpy as np
 from northfinder.factors import so3
 
 
-def rotation_error(R_i: np.ndarray, R_j: np.ndarray, b_g: np.ndarray, s_z: float, dR: np.ndarray,
+def rotation_error(R_i: np.ndarray, R_j: np.ndarray, b_g: np.ndarray, s_z, dR: np.ndarray,
                    J_g: np.ndarray, J_s: np.ndarray, E_ie: np.ndarray, b_g_lin: np.ndarray,
                    s_lin: float, jacobians: bool = False, J_x: np.ndarray | None = None,
                    x: np.ndarray | None = None, x_lin: np.ndarray | None = None):
-    """Rotation residual [rad], shape (3,), unwhitened, and optional Jacobians.
+    """Rotation residual [rad], shape (..., 3), unwhitened, and optional Jacobians, for one
+    interval or N at once (a leading batch shape ``...`` on every per-interval argument; the
+    states and linearisation points broadcast).
 
     Parameters
     ----------
-    R_i, R_j : ndarray, shape (3, 3)
+    R_i, R_j : ndarray, shape (..., 3, 3)
         ``C_nb`` at the two keyframes.
-    b_g : ndarray, shape (3,)
+    b_g : ndarray, shape (..., 3)
         Gyro bias [rad/s].
-    s_z : float
+    s_z : float or ndarray, shape (...)
         z-gyro scale factor.
-    dR, J_g, J_s : ndarray, shapes (3, 3), (3, 3), (3,)
+    dR, J_g, J_s : ndarray, shapes (..., 3, 3), (..., 3, 3), (..., 3)
         Preintegrated rotation and its bias / scale Jacobians.
-    E_ie : ndarray, shape (3, 3)
+    E_ie : ndarray, shape (..., 3, 3)
         ``Exp(-omega_ie_n dt)``.
     b_g_lin, s_lin
         Linearisation point of the preintegration.
-    J_x, x, x_lin : ndarray, shapes (3, 3), (3,), (3,), optional
+    J_x, x, x_lin : ndarray, shapes (..., 3, 3), (..., 3), (3,), optional
         Extended gyro model: Jacobian, value and linearisation point of ``[m_x, m_y, a]``.
 
     Returns
     -------
-    e or (e, D_err_R_i (3, 3), D_err_R_j (3, 3), D_err_b_g (3, 3), D_err_s (3, 1)), plus
-    D_err_x (3, 3) last with the extended model
+    e or (e, D_err_R_i (..., 3, 3), D_err_R_j (..., 3, 3), D_err_b_g (..., 3, 3),
+    D_err_s (..., 3, 1)), plus D_err_x (..., 3, 3) last with the extended model
     """
-    delta = J_g @ (np.asarray(b_g) - b_g_lin) + J_s * (s_z - s_lin)
+    ds = np.asarray(s_z, dtype=float) - s_lin
+    delta = (np.einsum("...ij,...j->...i", J_g, np.asarray(b_g) - b_g_lin)
+             + J_s * ds[..., None])
     if J_x is not None:
-        delta = delta + J_x @ (np.asarray(x) - np.asarray(x_lin))
-    dRc = dR @ so3.exp1(delta)
-    A = dRc.T @ R_i.T @ E_ie.T @ R_j
-    e = so3.log1(A)
+        delta = delta + np.einsum("...ij,...j->...i", J_x, np.asarray(x) - np.asarray(x_lin))
+    dRc = dR @ so3.exp(delta)
+    A = so3.T(dRc) @ so3.T(R_i) @ so3.T(E_ie) @ R_j
+    e = so3.log(A)
     if not jacobians:
         return e
-    Jinv = so3.right_jacobian_inv1(e)
+    Jinv = so3.right_jacobian_inv(e)
     D_Rj = Jinv
-    D_Ri = -Jinv @ (R_j.T @ E_ie @ R_i)
-    D_delta = -Jinv @ A.T @ so3.right_jacobian1(delta)
-    out = (e, D_Ri, D_Rj, D_delta @ J_g, (D_delta @ J_s).reshape(3, 1))
+    D_Ri = -Jinv @ (so3.T(R_j) @ E_ie @ R_i)
+    D_delta = -Jinv @ so3.T(A) @ so3.right_jacobian(delta)
+    out = (e, D_Ri, D_Rj, D_delta @ J_g, D_delta @ J_s[..., None])
     return out if J_x is None else (*out, D_delta @ J_x)
 
 

@@ -139,3 +139,75 @@ def skew1(v: np.ndarray) -> np.ndarray:
     """``[v]x`` of one vector (3,) -> (3, 3) (faster than :func:`skew` inside a loop)."""
     x, y, z = float(v[0]), float(v[1]), float(v[2])
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+# --- batched Log and Jacobians (the factors' bulk evaluation; GTSAM's formulas) ----------------
+
+#: ``trace - 3`` above which ``Log`` uses GTSAM's Taylor series (angle below ~1e-3 rad)
+_LOG_TAYLOR = -1e-6
+#: ``trace + 1`` below which the angle is near pi (GTSAM's own branch, evaluated by GTSAM)
+_LOG_NEAR_PI = 1e-3
+#: angle [rad] below which the Jacobians use their Taylor series
+_JAC_TAYLOR = 1e-4
+
+
+def log(R: np.ndarray) -> np.ndarray:
+    """``Log`` of rotation matrices (..., 3, 3) -> rotation vectors (..., 3) [rad], angle in
+    [0, pi]: GTSAM's ``Rot3.Logmap`` formula (``theta / (2 sin theta)`` times the skew part, its
+    Taylor series near 0); the rare angles near pi go to GTSAM itself."""
+    R = np.asarray(R, dtype=float)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    tr_3 = tr - 3.0
+    small = tr_3 >= _LOG_TAYLOR
+    cos_t = np.clip(0.5 * (tr - 1.0), -1.0, 1.0)
+    theta = np.arccos(np.where(small, 1.0 - 1e-3, cos_t))
+    mag = np.where(small, 0.5 - tr_3 / 12.0 + tr_3 * tr_3 / 60.0, theta / (2.0 * np.sin(theta)))
+    out = mag[..., None] * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                                     R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    near_pi = tr + 1.0 < _LOG_NEAR_PI
+    if np.any(near_pi):
+        for idx in np.ndindex(near_pi.shape):
+            if near_pi[idx]:
+                out[idx] = log1(R[idx])
+    return out
+
+
+def T(M: np.ndarray) -> np.ndarray:
+    """Transposes of matrices (..., n, m) -> (..., m, n)."""
+    return np.swapaxes(M, -1, -2)
+
+
+def _jacobian_coefficients(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``theta^2`` and the coefficients ``(1 - cos)/theta^2``, ``(theta - sin)/theta^3``
+    (Taylor series below :data:`_JAC_TAYLOR`) of rotation vectors (..., 3)."""
+    th2 = np.einsum("...i,...i->...", phi, phi)
+    th = np.sqrt(th2)
+    small = th < _JAC_TAYLOR
+    ts = np.where(small, 1.0, th)
+    b = np.where(small, 0.5 - th2 / 24.0, 2.0 * np.sin(0.5 * ts) ** 2 / (ts * ts))
+    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ts - np.sin(ts)) / (ts * ts * ts))
+    return th2, b, c
+
+
+def right_jacobian(phi: np.ndarray) -> np.ndarray:
+    """``J_r`` (..., 3, 3) of rotation vectors (..., 3): ``I - b [phi]x + c [phi]x^2``
+    (GTSAM's ``ExpmapDerivative``)."""
+    phi = np.asarray(phi, dtype=float)
+    _, b, c = _jacobian_coefficients(phi)
+    W = skew(phi)
+    return np.eye(3) - b[..., None, None] * W + c[..., None, None] * (W @ W)
+
+
+def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
+    """``J_r^-1`` (..., 3, 3) of rotation vectors (..., 3): ``I + [phi]x / 2 + d [phi]x^2``,
+    ``d = 1/theta^2 - (1 + cos)/(2 theta sin)`` (GTSAM's ``LogmapDerivative``; Taylor series
+    ``1/12 + theta^2/720`` near 0)."""
+    phi = np.asarray(phi, dtype=float)
+    th2 = np.einsum("...i,...i->...", phi, phi)
+    th = np.sqrt(th2)
+    small = th < _JAC_TAYLOR
+    ts = np.where(small, 1.0, th)
+    d = np.where(small, 1.0 / 12.0 + th2 / 720.0,
+                 1.0 / (ts * ts) - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+    W = skew(phi)
+    return np.eye(3) + 0.5 * W + d[..., None, None] * (W @ W)

@@ -10,7 +10,7 @@ factors (exact); a parameter it rejects is reported at its prior, with the reaso
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import gtsam
@@ -29,6 +29,9 @@ from northfinder.factors.preintegration import (
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
+from northfinder.graph.bulk import BulkState, Layout, linearize
+from northfinder.graph.bulk_info import bulk_schur_information
+from northfinder.graph.bulk_lm import levenberg_marquardt_bulk
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.lm import levenberg_marquardt
@@ -128,18 +131,33 @@ class Solution:
     """Solved graph with everything needed for covariances and diagnostics."""
 
     built: BuiltGraph
-    graph: gtsam.NonlinearFactorGraph   #: data factors + priors
+    #: data factors + priors as a CustomFactor graph; None: ``built`` holds the priors too and
+    #: builds the graph on first use (the bulk path)
+    full_graph: gtsam.NonlinearFactorGraph | None
     values: gtsam.Values
     error: float
     iterations: int
     outer: int
     converged: bool = True   #: the last Levenberg-Marquardt run met its tolerance
+    state: BulkState | None = None   #: the bulk path's numpy state of ``values``
+    #: the bulk path's last linear system when it was taken at the solution
+    linear: gtsam.GaussianFactorGraph | None = None
+    timing_s: dict[str, float] = field(default_factory=dict)   #: seconds per stage
+
+    @property
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        """Data factors + priors (a CustomFactor graph)."""
+        return self.full_graph if self.full_graph is not None else self.built.graph
 
 
 def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           C0: np.ndarray | None = None, max_outer: int = 4,
-          max_iterations: int = MAX_LM_ITERATIONS) -> Solution:
-    """Coarse-align (unless ``C0`` is given), then LM with re-linearisation."""
+          max_iterations: int = MAX_LM_ITERATIONS, bulk: bool = True) -> Solution:
+    """Coarse-align (unless ``C0`` is given), then LM with re-linearisation. ``bulk=False``
+    drives LM over the per-factor CustomFactor graph (the reference the bulk path is tested
+    against; same answer to round-off)."""
+    timing = {"coarse": 0.0, "preintegrate": 0.0, "build": 0.0, "solve": 0.0}
+    t0 = time.perf_counter()
     kf = keyframe_indices(log.t, opts.keyframe_s)
     use_enc = opts.use_encoder and log.has_encoder
     if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
@@ -147,41 +165,64 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended)
     lin = Linearization(np.zeros(3), 0.0, R_kf, np.zeros(3) if opts.extended else None)
+    timing["coarse"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
                                           opts.alpha_cutoff_hz, noise.gyroscope_noise_density)
-    its = 0
+    timing["preintegrate"] += time.perf_counter() - t0
+    lay = Layout(len(kf), n_seg, opts.extended)
+    state = BulkState.from_values(values, lay) if bulk else None
+    its, graph, linear = 0, None, None
     for outer in range(1, max_outer + 1):  # noqa: B007 (the pass count, read after the loop)
-        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=False,
-                            alpha=alpha)
-        graph = gtsam.NonlinearFactorGraph()
-        graph.push_back(built.graph)
-        add_priors(graph, noise, opts)
-        res = levenberg_marquardt(graph, values, max_iterations=max_iterations)
-        values, its = res.values, its + res.iterations
-        b_g, s_z = values.atVector(K.G), float(values.atVector(K.S)[0])
-        R_new = _kf_attitudes(values, len(kf))
-        # re-linearise when the first-order bias / scale corrections are large enough for their
-        # second-order remainder (~ |J d|^2 / 2) to matter (|J d| > 1e-6 rad), or the tilt moved
-        # (heading does not enter the blocks' gyro columns)
-        z_old = lin.R_kf[:, 2, :]            # the n-frame up axis seen in b, per keyframe
-        z_new = R_new[:, 2, :]
-        dtilt = float(np.max(np.linalg.norm(z_new - z_old, axis=-1)))
-        moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > RELIN_RAD
-                 or abs(s_z - lin.s_z) > RELIN_SCALE or dtilt > 1e-3)
-        x_g = None
-        if opts.extended:   # the extended gyro terms act like the scale factor
-            x_g = values.atVector(K.X)
-            x_lin = np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra
-            moved = moved or float(np.max(np.abs(x_g - x_lin))) > RELIN_SCALE
+        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=bulk,
+                            alpha=alpha, timing=timing)
+        t0 = time.perf_counter()
+        if state is not None:
+            bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations)
+            state, its, err, conv = bres.state, its + bres.iterations, bres.error, bres.converged
+            linear = bres.linear if bres.linear_at_state else None
+            b_g, s_z = state.get(lay.g(0)), float(state.get(slice(3, 4))[0])
+            R_new = state.R
+            x_g = state.get(lay.x).copy() if opts.extended else None
+        else:
+            graph = gtsam.NonlinearFactorGraph()
+            graph.push_back(built.graph)
+            add_priors(graph, noise, opts)
+            res = levenberg_marquardt(graph, values, max_iterations=max_iterations)
+            values, its, err, conv = res.values, its + res.iterations, res.error, res.converged
+            b_g, s_z = values.atVector(K.G), float(values.atVector(K.S)[0])
+            R_new = _kf_attitudes(values, len(kf))
+            x_g = values.atVector(K.X) if opts.extended else None
+        timing["solve"] += time.perf_counter() - t0
+        moved = _moved(lin, b_g, s_z, R_new, x_g, opts)
         lin = Linearization(b_g.copy(), s_z, R_new, x_g)
         if not moved:
             break
-    return Solution(built, graph, values, res.error, its, outer, res.converged)
+    if state is not None:
+        values = state.to_values(lay)
+    return Solution(built, graph, values, err, its, outer, conv, state, linear, timing)
+
+
+def _moved(lin: Linearization, b_g: np.ndarray, s_z: float, R_new: np.ndarray,
+           x_g: np.ndarray | None, opts: ModelOptions) -> bool:
+    """Re-linearise when the first-order bias / scale corrections are large enough for their
+    second-order remainder (~ |J d|^2 / 2) to matter (|J d| > 1e-6 rad), or the tilt moved
+    (heading does not enter the blocks' gyro columns), or the extended gyro terms moved (they
+    act like the scale factor)."""
+    z_old = lin.R_kf[:, 2, :]            # the n-frame up axis seen in b, per keyframe
+    z_new = R_new[:, 2, :]
+    dtilt = float(np.max(np.linalg.norm(z_new - z_old, axis=-1)))
+    moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > RELIN_RAD
+             or abs(s_z - lin.s_z) > RELIN_SCALE or dtilt > 1e-3)
+    if x_g is not None:
+        x_lin = np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra
+        moved = moved or float(np.max(np.abs(x_g - x_lin))) > RELIN_SCALE
+    return bool(moved)
 
 
 def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
                  lat_rad: float | None = None, C0: np.ndarray | None = None,
-                 method: str = "fg-batch") -> Estimate:
+                 method: str = "fg-batch", bulk: bool = True) -> Estimate:
     """Estimate heading, biases, arms and scale factor of a whole log with sigmas.
 
     Parameters
@@ -196,6 +237,9 @@ def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions
         Latitude [rad]; from the log's site metadata when omitted.
     C0 : ndarray, shape (3, 3), optional
         Start attitude of the IMU at the first sample (skips the coarse alignment).
+    bulk : bool
+        Bulk linearisation (graph.bulk); False: the CustomFactor graph (the reference, same
+        answer to round-off; not a CLI option).
     """
     t_start = time.perf_counter()
     if lat_rad is None:
@@ -205,7 +249,7 @@ def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions
     if log.duration_s < 2.0 * opts.keyframe_s:
         raise NorthfinderError(f"log of {log.duration_s:.2f} s is shorter than two keyframe "
                                f"intervals ({opts.keyframe_s} s): nothing to estimate")
-    sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
+    sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0, bulk=bulk)
     return estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
 
 
@@ -218,8 +262,10 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     # joint marginal of the attitude and all constant parameters, from a QR partial elimination
     # of the keyframe attitudes (robust where Cholesky-based gtsam.Marginals gives up)
     blocks = constant_blocks(opts)
-    P_state = covariance_of_information(schur_information(sol.graph, v, att_key, blocks))
-    info_data = data_information(sol, att_key, blocks) + calibration_information(opts)
+    t0 = time.perf_counter()
+    info_full, info_data = solution_information(sol, noise, opts, att_key, blocks)
+    P_state = covariance_of_information(info_full)
+    sol.timing_s["covariances"] = time.perf_counter() - t0
     C = v.atRot3(att_key).matrix()
     hpr, _ = attitude_with_sigma(C, P_state[P.ATTITUDE, P.ATTITUDE])
     J = euler_jacobian(C)
@@ -237,7 +283,8 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     extra: dict[str, Any] = {"iterations": sol.iterations, "bias_segments": _segment_biases(v),
              "relinearisations": sol.outer, "chi2_per_dof": fit, "stationary": stationary,
              "converged": sol.converged,
-             "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG}
+             "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG,
+             "timing_s": dict(sol.timing_s)}
     basic = slice(0, P.N_PARAMS)
     if opts.extended:
         extra["instrument_model"] = "extended"
@@ -348,6 +395,23 @@ def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                           for key, sl in mine if key in offs])
     out[np.ix_(dst, dst)] = H[np.ix_(src, src)]
     return 0.5 * (out + out.T)
+
+
+def solution_information(sol: Solution, noise: ImuNoise, opts: ModelOptions, att_key: int,
+                         blocks: tuple[tuple[int, slice], ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Information on the parameter vector of the whole graph and of the data (with a
+    calibration file, which counts as data). Bulk path: one elimination of the last linear
+    system (re-linearised only when LM's last one was not at the solution), the data's as the
+    whole minus graph.model.prior_information (the priors are linear in the constants); else
+    two eliminations of the CustomFactor graphs."""
+    if sol.state is None:
+        full = schur_information(sol.graph, sol.values, att_key, blocks)
+        return full, data_information(sol, att_key, blocks) + calibration_information(opts)
+    stack = sol.built.stack
+    lay = Layout.of(stack)
+    lin = sol.linear if sol.linear is not None else linearize(stack, sol.state, lay)
+    full = bulk_schur_information(lin, lay, att_key == K.T, blocks)
+    return full, full - prior_information(noise, opts)
 
 
 def data_information(sol: Solution, att_key: int,

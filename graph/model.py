@@ -17,16 +17,16 @@ extended table; without an encoder the encoder terms have their prior only).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks, make_accel_factor
-from northfinder.factors.axis_factor import make_axis_factor
+from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks
 from northfinder.factors.earth import g_n, omega_ie_n
-from northfinder.factors.encoder_factor import encoder_sigmas, make_encoder_factor
+from northfinder.factors.encoder_factor import encoder_sigmas
 from northfinder.factors.imu_log import MAX_BRIDGE_SAMPLES, ImuLog, gap_steps
 from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.preintegration import (
@@ -34,11 +34,23 @@ from northfinder.factors.preintegration import (
     preintegrate,
     smoothed_angular_acceleration,
 )
-from northfinder.factors.rotation_factor import make_rotation_factor
 from northfinder.factors.units import ARCMIN, ARCSEC, MS, PPM
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.calibration import ArmCalibration
+from northfinder.graph.stack import (
+    AccelRows,
+    AxisRows,
+    BiasWalkRows,
+    EncoderRows,
+    FactorStack,
+    GaugeRows,
+    PriorRows,
+    RotationRows,
+    custom_graph,
+    huber_threshold,
+    prior_factors,
+)
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
 EDGE_SAMPLES = 3    #: accelerometer samples left out at each end of the log
@@ -224,16 +236,19 @@ def bias_segments(t: np.ndarray, kf: np.ndarray, opts: ModelOptions) -> np.ndarr
     return np.floor((t[kf[:-1]] - t[kf[0]]) / opts.bias_segment_s + 1e-9).astype(np.int64)
 
 
-def add_bias_walk(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: ModelOptions,
-                  j: int) -> None:
-    """Random-walk factors between bias segments ``j-1`` and ``j``."""
-    assert opts.bias_segment_s is not None, "bias walk factors need bias segments"
+def bias_walk_rows(seg: np.ndarray, k0: int, k1: int, noise: ImuNoise,
+                   opts: ModelOptions) -> BiasWalkRows | None:
+    """Random-walk factors where the bias segment ``seg`` (K,) changes at an interval of
+    ``k0 .. k1 - 1`` (``b_j - b_j-1 ~ N(0, K^2 T)``); None with constant biases."""
+    if opts.bias_segment_s is None:
+        return None
     T = float(opts.bias_segment_s)
-    for key, dens in ((K.gyro_bias_segment, noise.gyroscope_random_walk),
-                      (K.accel_bias_segment, noise.accelerometer_random_walk)):
-        sig = max(dens * math.sqrt(T), RW_FLOOR)
-        graph.add(gtsam.BetweenFactorVector(key(j - 1), key(j), np.zeros(3),
-                                            gtsam.noiseModel.Isotropic.Sigma(3, sig)))
+    ks = np.arange(max(k0, 1), k1)
+    js = seg[ks[seg[ks] != seg[ks - 1]]].astype(np.int64)
+    n = len(js)
+    sg = max(noise.gyroscope_random_walk * math.sqrt(T), RW_FLOOR)
+    sa = max(noise.accelerometer_random_walk * math.sqrt(T), RW_FLOOR)
+    return BiasWalkRows(js, np.full(n, sg), np.full(n, sa))
 
 
 def prior_sigmas(noise: ImuNoise, opts: ModelOptions) -> dict[str, float]:
@@ -327,47 +342,46 @@ def calibration_information(opts: ModelOptions) -> np.ndarray:
     return L
 
 
-def add_priors(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: ModelOptions,
-               inflate: float = 1.0) -> None:
-    """Priors on the constant parameters (``inflate`` scales every sigma)."""
+def prior_rows(noise: ImuNoise, opts: ModelOptions, inflate: float = 1.0) -> PriorRows:
+    """Priors on the constant parameters (``inflate`` scales every sigma): zero-mean weak
+    priors on ``G, A`` and (without a calibration file) ``S, P``; a calibration file's joint
+    Gaussian on ``(P, S)``; the extended model's priors on ``M, X, E``."""
     ps = prior_sigmas(noise, opts)
-    iso = gtsam.noiseModel.Isotropic.Sigma
-    graph.add(gtsam.PriorFactorVector(K.G, np.zeros(3), iso(3, ps["gyro_bias"] * inflate)))
-    graph.add(gtsam.PriorFactorVector(K.A, np.zeros(3), iso(3, ps["accel_bias"] * inflate)))
+    blocks: list[tuple[tuple[int, ...], np.ndarray, np.ndarray]] = []
+
+    def iso(key: int, d: int, sig: float) -> None:
+        blocks.append(((key,), np.zeros(d), np.eye(d) / (sig * inflate)))
+
+    iso(K.G, 3, ps["gyro_bias"])
+    iso(K.A, 3, ps["accel_bias"])
     if opts.calib is None:
-        graph.add(gtsam.PriorFactorVector(K.S, np.zeros(1), iso(1, ps["gyro_z_scale"] * inflate)))
-        graph.add(gtsam.PriorFactorVector(K.P, np.zeros(4), iso(4, ps["arm"] * inflate)))
+        iso(K.S, 1, ps["gyro_z_scale"])
+        iso(K.P, 4, ps["arm"])
     else:
-        graph.add(calibration_prior(opts.calib, inflate))
+        cov = opts.calib.covariance * inflate**2 + np.diag(CALIB_REGULARISATION)
+        W = np.linalg.cholesky(np.linalg.inv(cov)).T      # W^T W = cov^-1, upper triangular
+        blocks.append(((K.P, K.S), np.asarray(opts.calib.vector, float), W))
     if opts.extended:
         sig = instrument_prior_sigmas(opts) * inflate
         mean = instrument_prior_means(opts)
         for key, sl in ((K.M, slice(0, 2)), (K.X, slice(2, 5)), (K.E, slice(5, 10))):
-            graph.add(gtsam.PriorFactorVector(key, mean[sl],
-                                              gtsam.noiseModel.Diagonal.Sigmas(sig[sl])))
+            blocks.append(((key,), mean[sl], np.diag(1.0 / sig[sl])))
+    return PriorRows(tuple(blocks))
 
 
-def calibration_prior(cal: ArmCalibration, inflate: float = 1.0) -> gtsam.CustomFactor:
-    """Joint Gaussian prior on (arms, scale) from a calibration file's estimate and covariance."""
-    mean = cal.vector
-    cov = cal.covariance * inflate**2 + np.diag(CALIB_REGULARISATION)
-    noise = gtsam.noiseModel.Gaussian.Covariance(cov)
-
-    def f(this, v: gtsam.Values, H):
-        e = np.concatenate([v.atVector(K.P), v.atVector(K.S)]) - mean
-        if H is not None:
-            H[0] = np.eye(5, 4)
-            H[1] = np.eye(5, 1, -4)
-        return e
-
-    return gtsam.CustomFactor(noise, [K.P, K.S], f)
+def add_priors(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: ModelOptions,
+               inflate: float = 1.0) -> None:
+    """Priors on the constant parameters (:func:`prior_rows`) as GTSAM factors."""
+    for f in prior_factors(prior_rows(noise, opts, inflate)):
+        graph.add(f)
 
 
 @dataclass
 class BuiltGraph:
-    """Factors of one linearisation, with bookkeeping for diagnostics."""
+    """Factors of one linearisation (as stacked arrays, graph.stack), with bookkeeping for
+    diagnostics; ``graph`` builds their CustomFactor graph on first use."""
 
-    graph: gtsam.NonlinearFactorGraph
+    stack: FactorStack
     kf: np.ndarray
     lin: Linearization
     has_encoder: bool
@@ -378,59 +392,109 @@ class BuiltGraph:
     n_enc: int
     n_z: int = N_Z    #: rows of each accelerometer block (23 with the extended model)
     n_gap_gauges: int = 0    #: weak yaw gauges after IMU gaps (no encoder)
+    _graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
+
+    @property
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        """The factors as a ``gtsam.NonlinearFactorGraph`` of CustomFactors (built once)."""
+        if self._graph is None:
+            self._graph = custom_graph(self.stack)
+        return self._graph
 
 
-def add_table_factors(graph: gtsam.NonlinearFactorGraph, log: ImuLog, opts: ModelOptions,
-                      kf: np.ndarray, k0: int, k1: int, gaps: np.ndarray | None = None,
-                      alpha: np.ndarray | None = None) -> int:
+def table_rows(log: ImuLog, opts: ModelOptions, kf: np.ndarray, k0: int, k1: int,
+               gaps: np.ndarray | None = None, alpha: np.ndarray | None = None
+               ) -> tuple[EncoderRows | None, AxisRows | None, GaugeRows | None]:
     """Encoder factors at the keyframes ``k0 .. k1`` the encoder covers (``k0`` itself only when
     it is the first keyframe: a window's previous block ended there), or, without an encoder,
     the rigid-axis factors, the gauge at the first keyframe and a weak yaw gauge after each IMU
-    gap; returns how many keyframes got an encoder or axis factor. ``alpha`` (N, 3): the log's
-    angular acceleration [rad/s^2], for the extended model's latency term."""
-    n_enc = 0
-    kf_range = range(k0 if k0 == 0 else k0 + 1, k1 + 1)   # k0 > 0: the previous block's last
+    gap. ``alpha`` (N, 3): the log's angular acceleration [rad/s^2], for the extended model's
+    latency term."""
+    ks = np.arange(k0 if k0 == 0 else k0 + 1, k1 + 1)   # k0 > 0: the previous block's last
     use_enc = opts.use_encoder and log.has_encoder
-    mount = (K.M,) if opts.extended else ()
     if use_enc:
         sig = encoder_sigmas(opts.encoder_noise_rad, opts.encoder_resolution_rad,
                              opts.tilt_sigma_rad)
-        t_kf = log.t[kf[kf_range.start:k1 + 1]]
+        t_kf = log.t[kf[ks]]
         theta, covered = encoder_at(log, t_kf), encoder_covered(log, t_kf)
-        rate = encoder_rate_at(log, t_kf) if opts.extended else None
-        acc_z = (np.zeros(len(t_kf)) if alpha is None or not opts.extended
-                 else alpha[kf[kf_range.start:k1 + 1], 2])
-        enc_keys = (K.E,) if opts.extended else ()
-        enc_robust = None
-        if opts.robust_k is not None:
-            enc_robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k * math.sqrt(3)),
-                gtsam.noiseModel.Diagonal.Sigmas(sig))
-        for i, (k, th, ok) in enumerate(zip(kf_range, theta, covered, strict=True)):
-            if ok:
-                graph.add(make_encoder_factor((K.T, K.R(k), *mount, *enc_keys), th, sig,
-                                              enc_robust, None if rate is None else float(rate[i]),
-                                              float(acc_z[i])))
-                n_enc += 1
-    else:
-        # single-axis table without encoder: the IMU z axis is the base's; the base yaw is a gauge
-        # fixed by "b == t at the first sample"
-        for k in kf_range:
-            graph.add(make_axis_factor((K.T, K.R(k), *mount), opts.tilt_sigma_rad))
-            n_enc += 1
-            if gaps is not None and k > 0 and gaps[k - 1]:   # the IMU turned unseen
-                graph.add(make_encoder_factor((K.T, K.R(k)), 0.0,
-                                              np.array([1.0, 1.0, GAP_YAW_GAUGE_RAD])))
-        if k0 == 0:
-            graph.add(make_encoder_factor((K.T, K.R(0)), 0.0, np.array([1.0, 1.0, 1e-3])))
-    return n_enc
+        rate = accel = None
+        if opts.extended:
+            rate = encoder_rate_at(log, t_kf)[covered]
+            accel = (np.zeros(len(t_kf)) if alpha is None else alpha[kf[ks], 2])[covered]
+        return (EncoderRows(ks[covered], theta[covered], sig, opts.extended, rate, accel),
+                None, None)
+    # single-axis table without encoder: the IMU z axis is the base's; the base yaw is a gauge
+    # fixed by "b == t at the first sample"
+    axis = AxisRows(ks, float(opts.tilt_sigma_rad), opts.extended)
+    g_k = [] if k0 != 0 else [0]
+    if gaps is not None:    # the IMU turned unseen
+        g_k += [int(k) for k in ks if k > 0 and gaps[k - 1]]
+    g_sig = [[1.0, 1.0, 1e-3] if k == 0 and k0 == 0 else [1.0, 1.0, GAP_YAW_GAUGE_RAD]
+             for k in g_k]
+    return None, axis, GaugeRows(np.array(g_k, dtype=np.int64), np.array(g_sig).reshape(-1, 3))
+
+
+def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
+                   lin: Linearization, lat_rad: float, k0: int, k1: int, alpha: np.ndarray,
+                   timing: dict[str, float] | None = None
+                   ) -> tuple[RotationRows, AccelRows, float, int]:
+    """Preintegrated rotation and compressed accelerometer rows of the intervals
+    ``k0 .. k1 - 1`` that span no IMU gap (in chunks: memory stays bounded), with the
+    compression's left-out chi2 and its degrees of freedom."""
+    w_ie = omega_ie_n(lat_rad)
+    gn = g_n(lat_rad, log.height_m)
+    seg = bias_segments(log.t, kf, opts)
+    x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
+    gaps = gap_intervals(log.t, kf)
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in
+                                          ("k", "dR", "J_g", "J_s", "E", "sig", "J_x", "R_u", "c")}
+    rest, dof = 0.0, 0
+    t_pre = 0.0
+    t_start = time.perf_counter()
+    for c0 in range(k0, k1, CHUNK_BLOCKS):
+        c1 = min(c0 + CHUNK_BLOCKS, k1)
+        t0 = time.perf_counter()
+        blocks = BlockIndex.from_keyframes(kf[c0:c1 + 1])
+        rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, lin.b_g, lin.s_z,
+                               noise.gyroscope_noise_density, alpha=alpha,
+                               interval_mean=log.interval_mean, gyro_extra=x_lin)
+        assert sa is not None  # with_samples defaults to True
+        t_pre += time.perf_counter() - t0
+        f = log.f_ib_b[blocks.idx]
+        # the two first / last samples only have one-sided angular-acceleration stencils
+        amask = blocks.mask & (blocks.idx >= EDGE_SAMPLES) & (blocks.idx < log.n - EDGE_SAMPLES)
+        acc = compress_blocks(sa, f, amask, lin.R_kf[c0:c1], w_ie, gn,
+                              noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z)
+        keep = ~gaps[c0:c1]
+        rest += float(acc.rest_chi2[keep].sum())
+        dof += int(acc.rest_dof[keep].sum())
+        for name, arr in (("k", np.arange(c0, c1)), ("dR", rot.dR), ("J_g", rot.J_g),
+                          ("J_s", rot.J_s), ("E", so3.exp(-rot.dt[:, None] * w_ie)),
+                          ("sig", rot.sigma), ("J_x", rot.J_x), ("R_u", acc.R_u), ("c", acc.c)):
+            if arr is not None:
+                parts[name].append(arr[keep])
+    n_z = N_Z if x_lin is None else N_Z + 3
+    empty: dict[str, np.ndarray] = {"k": np.zeros(0, dtype=np.int64), "dR": np.zeros((0, 3, 3)),
+             "J_g": np.zeros((0, 3, 3)), "J_s": np.zeros((0, 3)), "E": np.zeros((0, 3, 3)),
+             "sig": np.zeros(0), "J_x": np.zeros((0, 3, 3)), "R_u": np.zeros((0, n_z, n_z)),
+             "c": np.zeros((0, n_z))}
+    cat = {n: (np.concatenate(v) if v else empty[n]) for n, v in parts.items()}
+    k = cat["k"].astype(np.int64)
+    if timing is not None:
+        timing["preintegrate"] = timing.get("preintegrate", 0.0) + t_pre
+        timing["build"] = timing.get("build", 0.0) + time.perf_counter() - t_start - t_pre
+    rot_rows = RotationRows(k, seg[k], cat["dR"], cat["J_g"], cat["J_s"], cat["E"], cat["sig"],
+                            cat["J_x"] if opts.extended else None)
+    return rot_rows, AccelRows(k, seg[k], cat["R_u"], cat["c"]), rest, dof
 
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
                 lin: Linearization, *, lat_rad: float, with_priors: bool = True,
                 block_range: tuple[int, int] | None = None,
-                alpha: np.ndarray | None = None) -> BuiltGraph:
-    """All data factors (and priors) of the keyframe intervals in ``block_range``.
+                alpha: np.ndarray | None = None,
+                timing: dict[str, float] | None = None) -> BuiltGraph:
+    """All data factors (and priors) of the keyframe intervals in ``block_range``, as stacked
+    arrays (graph.stack; ``.graph`` gives their CustomFactor graph).
 
     Parameters
     ----------
@@ -450,61 +514,32 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
         Half-open range of keyframe intervals; all when omitted.
     alpha : ndarray, shape (N, 3), optional
         The log's (smoothed) angular acceleration, when already computed.
+    timing : dict, optional
+        Adds the seconds spent preintegrating (``"preintegrate"``) and compressing / stacking
+        (``"build"``).
     """
-    w_ie = omega_ie_n(lat_rad)
-    gn = g_n(lat_rad, log.height_m)
     if alpha is None:
         alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
                                               opts.alpha_cutoff_hz,
                                               noise.gyroscope_noise_density)
-    graph = gtsam.NonlinearFactorGraph()
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder
-    rest, dof = 0.0, 0
     seg = bias_segments(log.t, kf, opts)
-    x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
-    n_z = N_Z if x_lin is None else N_Z + 3
-    xkey = () if x_lin is None else (K.X,)
     gaps = gap_intervals(log.t, kf)
-    robust = None
-    if opts.robust_k is not None:
-        robust = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(opts.robust_k * math.sqrt(n_z)),
-            gtsam.noiseModel.Unit.Create(n_z))
-    for c0 in range(k0, k1, CHUNK_BLOCKS):
-        c1 = min(c0 + CHUNK_BLOCKS, k1)
-        blocks = BlockIndex.from_keyframes(kf[c0:c1 + 1])
-        rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, lin.b_g, lin.s_z,
-                               noise.gyroscope_noise_density, alpha=alpha,
-                               interval_mean=log.interval_mean, gyro_extra=x_lin)
-        assert sa is not None  # with_samples defaults to True
-        f = log.f_ib_b[blocks.idx]
-        # the two first / last samples only have one-sided angular-acceleration stencils
-        amask = blocks.mask & (blocks.idx >= EDGE_SAMPLES) & (blocks.idx < log.n - EDGE_SAMPLES)
-        acc = compress_blocks(sa, f, amask, lin.R_kf[c0:c1], w_ie, gn,
-                              noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z)
-        keep = ~gaps[c0:c1]
-        rest += float(acc.rest_chi2[keep].sum())
-        dof += int(acc.rest_dof[keep].sum())
-        E = so3.exp(-rot.dt[:, None] * w_ie)
-        for i in range(c1 - c0):
-            k = c0 + i
-            j = int(seg[k])
-            kg, ka = K.gyro_bias_segment(j), K.accel_bias_segment(j)
-            if k > 0 and seg[k] != seg[k - 1]:
-                add_bias_walk(graph, noise, opts, j)
-            if gaps[k]:
-                continue
-            J_x = None if rot.J_x is None else rot.J_x[i]
-            graph.add(make_rotation_factor((K.R(k), K.R(k + 1), kg, K.S, *xkey), rot.dR[i],
-                                           rot.J_g[i], rot.J_s[i], E[i], rot.sigma[i], lin.b_g,
-                                           lin.s_z, J_x, x_lin))
-            graph.add(make_accel_factor((K.R(k), kg, K.S, ka, K.P, *xkey), acc.R_u[i], acc.c[i],
-                                        lin.b_g, lin.s_z, robust, x_lin))
-    n_enc = add_table_factors(graph, log, opts, kf, k0, k1, gaps, alpha)
-    if with_priors:
-        add_priors(graph, noise, opts)
+    rot, acc, rest, dof = _interval_rows(log, noise, opts, kf, lin, lat_rad, k0, k1, alpha,
+                                         timing)
+    n_z = N_Z + 3 if opts.extended else N_Z
+    enc, axis, gauge = table_rows(log, opts, kf, k0, k1, gaps, alpha)
+    n_enc = len(enc.k) if enc is not None else (len(axis.k) if axis is not None else 0)
+    x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
+    stack = FactorStack(len(kf), int(seg[-1]) + 1 if len(seg) else 1, opts.extended,
+                        np.asarray(lin.b_g, float).copy(), float(lin.s_z),
+                        None if x_lin is None else np.asarray(x_lin, float).copy(), rot, acc,
+                        enc, axis, gauge, bias_walk_rows(seg, k0, k1, noise, opts),
+                        huber_threshold(opts.robust_k, n_z),
+                        huber_threshold(opts.robust_k, 3) if use_enc else None,
+                        prior_rows(noise, opts) if with_priors else None)
     n_blocks = k1 - k0 - int(gaps[k0:k1].sum())
     n_gauges = 0 if use_enc else int(gaps[k0:k1].sum())   # one after each gap interval
-    return BuiltGraph(graph, kf, lin, use_enc, rest, dof, n_blocks, n_blocks, n_enc, n_z,
+    return BuiltGraph(stack, kf, lin, use_enc, rest, dof, n_blocks, n_blocks, n_enc, n_z,
                       n_gauges)

@@ -334,7 +334,9 @@ BASIC_BEFORE = {
 @pytest.mark.parametrize("profile", sorted(BASIC_BEFORE))
 def test_basic_model_unchanged(profile):
     """The default (basic) model gives the numbers it gave before the extended model (encoder
-    log and no-encoder log, seeded): heading, arms and their sigmas to 1e-12 relative."""
+    log and no-encoder log, seeded): heading, arms and their sigmas to 1e-7 relative (1e-12
+    until the factors' SO(3) maps became numpy's batched ones (#13): the no-encoder log's
+    stiff rigid-axis rows then moved the numbers by 1.3e-8 relative, 1e-7 sigma)."""
     from northfinder.factors.imu_noise import NAVGRADE
     from northfinder.graph.batch import smooth_batch
     from northfinder.sim import ImuErrors
@@ -344,7 +346,7 @@ def test_basic_model_unchanged(profile):
                             encoder=profile == "reciprocate", seed=2)
     est = smooth_batch(log, NAVGRADE, lat_rad=sc.latitude_rad)
     got = [est.heading, est.heading_sigma, *est.arms, *est.arms_sigma]
-    np.testing.assert_allclose(got, BASIC_BEFORE[profile], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(got, BASIC_BEFORE[profile], rtol=1e-7, atol=0)
     assert "instrument" not in est.extra
 
 

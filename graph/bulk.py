@@ -1,0 +1,408 @@
+"""Bulk evaluation of a :class:`~northfinder.graph.stack.FactorStack`: the total error and one
+linear system per linearisation, every factor kind in one numpy pass::
+
+    E(x) = sum_f rho_f(|W_f e_f(x)|),   e_f(x (+) dx) ~ e_f(x) + D_f dx,
+
+with GTSAM's semantics: ``rho = |.|^2 / 2`` (Gaussian), or ``gtsam.noiseModel.mEstimator.Huber``
+(``d^2 / 2`` up to the threshold ``k``, ``k (d - k / 2)`` above), linearised as GTSAM's
+``Robust.WhitenSystem`` does (rows and right-hand side scaled by ``sqrt(w(d))``, ``w = k / d``
+above ``k``). The state lives in numpy (:class:`BulkState`: keyframe attitudes and one vector of
+constants); rotations retract as this GTSAM wheel's ``Rot3.retract``, ``R Exp(dx)``.
+
+The linear variables are ``R(k)`` (3 each, the keyframe attitudes' right tangents) and ONE key
+:data:`~northfinder.graph.keys.C` holding every constant (:class:`Layout`: base attitude
+tangent, scale, arms, the bias segments, the extended terms): all rows of a keyframe interval
+(rotation, accelerometer block, the encoder / axis / gauge rows of its first keyframe) become ONE
+``gtsam.JacobianFactor`` on ``R(k), R(k+1), C`` (this GTSAM's Python takes at most three keys per
+factor), so the elimination stays in C++ with K+1 factors.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from northfinder.factors import so3
+from northfinder.factors.accel_factor import accel_block_error
+from northfinder.factors.axis_factor import axis_error, mounted_axis_error
+from northfinder.factors.encoder_factor import (
+    encoder_error,
+    encoder_model_error,
+    mounted_encoder_error,
+)
+from northfinder.factors.rotation_factor import rotation_error
+from northfinder.graph import keys as K
+from northfinder.graph.stack import FactorStack
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each constant sits in the constant key ``C`` (tangent columns).
+
+    ``[T (3), S (1), P (4), G_0 .. G_n-1 (3 each), A_0 .. A_n-1 (3 each), M (2), X (3), E (5)]``
+    (the last three with the extended model only). ``T`` is a rotation (right tangent); the
+    rest are vectors, stored in :attr:`BulkState.v` at the same offsets less 3.
+    """
+
+    n_kf: int
+    n_seg: int
+    extended: bool
+
+    @property
+    def dim(self) -> int:
+        """Tangent dimension of ``C``."""
+        return 8 + 6 * self.n_seg + (10 if self.extended else 0)
+
+    def g(self, j: int | np.ndarray) -> np.ndarray:
+        """Columns (.., 3) of the gyro bias of segment(s) ``j``."""
+        return 8 + 3 * np.asarray(j)[..., None] + np.arange(3)
+
+    def a(self, j: int | np.ndarray) -> np.ndarray:
+        """Columns (.., 3) of the accelerometer bias of segment(s) ``j``."""
+        return 8 + 3 * self.n_seg + 3 * np.asarray(j)[..., None] + np.arange(3)
+
+    def vector_slots(self) -> list[tuple[int, slice]]:
+        """``(key, columns)`` of every vector constant, in the graph's keys."""
+        out = [(K.S, slice(3, 4)), (K.P, slice(4, 8))]
+        for j in range(self.n_seg):
+            o = 8 + 3 * j
+            out.append((K.gyro_bias_segment(j), slice(o, o + 3)))
+            o = 8 + 3 * self.n_seg + 3 * j
+            out.append((K.accel_bias_segment(j), slice(o, o + 3)))
+        if self.extended:
+            o = 8 + 6 * self.n_seg
+            out += [(K.M, slice(o, o + 2)), (K.X, slice(o + 2, o + 5)),
+                    (K.E, slice(o + 5, o + 10))]
+        return out
+
+    def columns(self, key: int) -> slice:
+        """Columns of constant ``key`` (``K.T`` included) in ``C``."""
+        if key == K.T:
+            return slice(0, 3)
+        for k, sl in self.vector_slots():
+            if k == key:
+                return sl
+        raise KeyError(f"{gtsam.Symbol(key)} is not a constant of this layout")
+
+    @property
+    def m(self) -> slice:
+        """Mount tilt columns (extended)."""
+        return self.columns(K.M)
+
+    @property
+    def x(self) -> slice:
+        """Extended gyro terms' columns."""
+        return self.columns(K.X)
+
+    @property
+    def e(self) -> slice:
+        """Encoder errors' columns (extended)."""
+        return self.columns(K.E)
+
+    @classmethod
+    def of(cls, stack: FactorStack) -> Layout:
+        """The layout of a stack's keys."""
+        return cls(stack.n_kf, stack.n_seg, stack.extended)
+
+
+@dataclass
+class BulkState:
+    """A point of the graph in numpy.
+
+    Attributes
+    ----------
+    R : ndarray, shape (K+1, 3, 3)
+        Keyframe attitudes ``C_nb(t_k)``.
+    T : ndarray, shape (3, 3)
+        Base attitude ``C_nt`` (or the IMU's at the first sample without an encoder).
+    v : ndarray, shape (Layout.dim - 3,)
+        The vector constants at their layout offsets less 3 (SI).
+    """
+
+    R: np.ndarray
+    T: np.ndarray
+    v: np.ndarray
+
+    def get(self, cols: slice | np.ndarray) -> np.ndarray:
+        """Vector constant at layout columns ``cols`` (``C`` offsets)."""
+        if isinstance(cols, slice):
+            return self.v[cols.start - 3:cols.stop - 3]
+        return self.v[np.asarray(cols) - 3]
+
+    def retract(self, dR: np.ndarray, dC: np.ndarray) -> BulkState:
+        """``R_k Exp(dR_k)``, ``T Exp(dC[:3])``, ``v + dC[3:]`` (GTSAM's Rot3 / vector retract).
+
+        Parameters
+        ----------
+        dR : ndarray, shape (K+1, 3)
+            Keyframe attitude steps [rad].
+        dC : ndarray, shape (Layout.dim,)
+            Constant steps (SI, [rad] for T).
+        """
+        return BulkState(self.R @ so3.exp(dR), self.T @ so3.exp(dC[:3]), self.v + dC[3:])
+
+    @classmethod
+    def from_values(cls, values: gtsam.Values, layout: Layout) -> BulkState:
+        """The state of ``values`` (keys of graph.keys)."""
+        R = np.array([values.atRot3(K.R(k)).matrix() for k in range(layout.n_kf)])
+        v = np.zeros(layout.dim - 3)
+        for key, sl in layout.vector_slots():
+            v[sl.start - 3:sl.stop - 3] = values.atVector(key)
+        return cls(R, values.atRot3(K.T).matrix(), v)
+
+    def to_values(self, layout: Layout) -> gtsam.Values:
+        """``gtsam.Values`` with the keys of graph.keys."""
+        out = gtsam.Values()
+        out.insert(K.T, gtsam.Rot3(self.T))
+        for k in range(layout.n_kf):
+            out.insert(K.R(k), gtsam.Rot3(self.R[k]))
+        for key, sl in layout.vector_slots():
+            out.insert(key, np.array(self.get(sl)))
+        return out
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Whitened residual rows of one factor kind, with their Jacobians (linearised only).
+
+    Attributes
+    ----------
+    k : ndarray, shape (n,)
+        Keyframe whose group (:func:`linearize`) the rows join: ``R(k)`` and ``R(k + 1)``.
+    e : ndarray, shape (n, d)
+        Whitened residuals.
+    huber : float or None
+        Huber threshold on ``|e|`` per factor.
+    D_i, D_j, D_c : ndarray, shapes (n, d, 3), (n, d, 3) or None, (n, d, Layout.dim)
+        Whitened Jacobians in ``R(k)``, ``R(k + 1)`` and ``C``.
+    """
+
+    k: np.ndarray
+    e: np.ndarray
+    huber: float | None = None
+    D_i: np.ndarray | None = None
+    D_j: np.ndarray | None = None
+    D_c: np.ndarray | None = None
+
+
+def _scatter(n: int, d: int, dim: int, parts: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Jacobian (n, d, dim) in ``C`` from ``(columns (n, w) or (w,), block (n, d, w))``."""
+    out = np.zeros((n, d, dim))
+    rows = np.arange(n)[:, None, None]
+    for cols, block in parts:
+        cols = np.broadcast_to(cols, (n, block.shape[-1]))
+        out[rows, np.arange(d)[None, :, None], cols[:, None, :]] += block
+    return out
+
+
+def rotation_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
+    """Whitened rotation residuals (n, 3) (factors.rotation_factor) and Jacobians."""
+    r = st.rot
+    b_g = x.get(lay.g(r.seg))
+    s = x.get(slice(3, 4))[0]
+    ext = r.J_x is not None
+    xg = x.get(lay.x) if ext else None
+    out = rotation_error(x.R[r.k], x.R[r.k + 1], b_g, s, r.dR, r.J_g, r.J_s, r.E_ie, st.b_g_lin,
+                         st.s_lin, jac, r.J_x, xg, st.x_lin)
+    w = (1.0 / r.sigma)[:, None]
+    if not jac:
+        return Rows(r.k, out * w)
+    e, D_i, D_j, D_g, D_s = out[:5]
+    parts = [(lay.g(r.seg), D_g), (np.arange(3, 4), D_s)]
+    if ext:
+        parts.append((np.arange(lay.x.start, lay.x.stop), out[5]))
+    D_c = _scatter(len(r.k), 3, lay.dim, parts)
+    ww = w[..., None]
+    return Rows(r.k, e * w, None, D_i * ww, D_j * ww, D_c * ww)
+
+
+def accel_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
+    """Whitened accelerometer-block residuals (n, nz) (factors.accel_factor) and Jacobians."""
+    a = st.acc
+    ext = st.x_lin is not None
+    out = accel_block_error(a.R_u, a.c, x.R[a.k], x.get(lay.g(a.seg)), x.get(slice(3, 4))[0],
+                            x.get(lay.a(a.seg)), x.get(slice(4, 8)), st.b_g_lin, st.s_lin, jac,
+                            x.get(lay.x) if ext else None, st.x_lin)
+    if not jac:
+        return Rows(a.k, out, st.robust_acc)
+    e, D_R, D_g, D_s, D_a, D_p = out[:6]
+    parts = [(lay.g(a.seg), D_g), (np.arange(3, 4), D_s), (lay.a(a.seg), D_a),
+             (np.arange(4, 8), D_p)]
+    if ext:
+        parts.append((np.arange(lay.x.start, lay.x.stop), out[6]))
+    return Rows(a.k, e, st.robust_acc, D_R, None,
+                _scatter(len(a.k), e.shape[-1], lay.dim, parts))
+
+
+def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows]:
+    """Whitened encoder, axis and gauge residuals (factors.encoder_factor, axis_factor) and
+    Jacobians."""
+    out: list[Rows] = []
+    if st.enc is not None and len(st.enc.k):
+        en = st.enc
+        R = x.R[en.k]
+        if en.rate is not None:
+            res = encoder_model_error(x.T, R, en.theta, en.rate, en.accel, x.get(lay.m),
+                                      x.get(lay.e), jac)
+        elif en.mounted:
+            res = mounted_encoder_error(x.T, R, en.theta, x.get(lay.m), jac)
+        else:
+            res = encoder_error(x.T, R, en.theta, jac)
+        out.append(_table(en.k, res, 1.0 / en.sigmas, st.robust_enc, lay, jac,
+                          [np.arange(lay.m.start, lay.m.stop) if en.mounted else None,
+                           np.arange(lay.e.start, lay.e.stop) if en.rate is not None else None]))
+    if st.axis is not None and len(st.axis.k):
+        ax = st.axis
+        R = x.R[ax.k]
+        res = (mounted_axis_error(x.T, R, x.get(lay.m), jac) if ax.mounted
+               else axis_error(x.T, R, jac))
+        out.append(_table(ax.k, res, np.full(2, 1.0 / ax.sigma), None, lay, jac,
+                          [np.arange(lay.m.start, lay.m.stop) if ax.mounted else None]))
+    if st.gauge is not None and len(st.gauge.k):
+        g = st.gauge
+        res = encoder_error(x.T, x.R[g.k], np.zeros(len(g.k)), jac)
+        out.append(_table(g.k, res, 1.0 / g.sigmas, None, lay, jac, []))
+    return out
+
+
+def _table(k: np.ndarray, res, w: np.ndarray, huber: float | None, lay: Layout, jac: bool,
+           cols: list[np.ndarray | None]) -> Rows:
+    """Whiten one table kind's residual (and Jacobians: T (columns 0-2), R, then the blocks
+    of ``cols``, None where the factor lacks the key)."""
+    if not jac:
+        return Rows(k, res * w, huber)
+    e, D_T, D_R, *rest = res
+    parts: list[tuple[np.ndarray, np.ndarray]] = [(np.arange(3), D_T)]
+    parts += [(c, D) for c, D in zip(cols, rest, strict=False) if c is not None]
+    ww = np.broadcast_to(w, e.shape)[..., None]
+    D_c = _scatter(len(k), e.shape[-1], lay.dim, parts)
+    return Rows(k, e * w, huber, D_R * ww, None, D_c * ww)
+
+
+def constant_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Whitened residual (p,) and Jacobian (p, Layout.dim) of the factors on constants only:
+    the bias random walks and the priors (all linear)."""
+    es, Ds = [], []
+    if st.walk is not None:
+        for j, sg, sa in zip(st.walk.j, st.walk.sigma_g, st.walk.sigma_a, strict=True):
+            for where, sig in ((lay.g, sg), (lay.a, sa)):
+                D = np.zeros((3, lay.dim))
+                D[np.arange(3), where(j)] = 1.0 / sig
+                D[np.arange(3), where(j - 1)] = -1.0 / sig
+                es.append((x.get(where(j)) - x.get(where(j - 1))) / sig)
+                Ds.append(D)
+    if st.priors is not None:
+        for keys, mean, W in st.priors.blocks:
+            cols = np.concatenate([np.arange(lay.columns(k).start, lay.columns(k).stop)
+                                   for k in keys])
+            D = np.zeros((len(mean), lay.dim))
+            D[:, cols] = W
+            es.append(W @ (x.get(cols) - mean))
+            Ds.append(D)
+    if not es:
+        return np.zeros(0), np.zeros((0, lay.dim))
+    return np.concatenate(es), np.vstack(Ds)
+
+
+def all_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows]:
+    """Every data factor kind's :class:`Rows` (empty kinds left out)."""
+    out = []
+    if len(st.rot.k):
+        out.append(rotation_rows(st, x, lay, jac))
+    if len(st.acc.k):
+        out.append(accel_rows(st, x, lay, jac))
+    return out + table_rows(st, x, lay, jac)
+
+
+def huber_loss(d: np.ndarray, k: float) -> np.ndarray:
+    """GTSAM's ``Huber.loss``: ``d^2 / 2`` for ``|d| <= k``, else ``k (|d| - k / 2)``."""
+    a = np.abs(d)
+    return np.where(a <= k, 0.5 * d * d, k * (a - 0.5 * k))
+
+
+def huber_sqrt_weight(d: np.ndarray, k: float) -> np.ndarray:
+    """``sqrt`` of GTSAM's ``Huber.weight``: 1 for ``|d| <= k``, else ``sqrt(k / |d|)``."""
+    a = np.abs(d)
+    return np.where(a <= k, 1.0, np.sqrt(k / np.maximum(a, 1e-300)))
+
+
+def error(st: FactorStack, x: BulkState, lay: Layout | None = None) -> float:
+    """Total error of the stack's factors at ``x`` (GTSAM's ``NonlinearFactorGraph.error``)."""
+    lay = Layout.of(st) if lay is None else lay
+    total = 0.0
+    for r in all_rows(st, x, lay, False):
+        if r.huber is None:
+            total += 0.5 * float(np.sum(r.e * r.e))
+        else:
+            total += float(np.sum(huber_loss(np.linalg.norm(r.e, axis=-1), r.huber)))
+    e_c, _ = constant_rows(st, x, lay)
+    return total + 0.5 * float(e_c @ e_c)
+
+
+def linear_system(st: FactorStack, x: BulkState, lay: Layout
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-keyframe groups of robust-reweighted whitened rows: ``A`` (K+1, m, 6 + dim) over
+    ``[R(k) | R(k+1) | C]``, ``b`` (K+1, m) (``= -e``), which groups touch ``R(k+1)`` (K+1,),
+    and the constant-only rows ``A_c`` (p, dim), ``b_c`` (p,). Rows a group lacks are zero."""
+    rows = all_rows(st, x, lay, True)
+    m = sum(r.e.shape[-1] for r in rows)
+    n = lay.n_kf
+    A = np.zeros((n, m, 6 + lay.dim))
+    b = np.zeros((n, m))
+    has_j = np.zeros(n, dtype=bool)
+    o = 0
+    for r in rows:
+        d = r.e.shape[-1]
+        w = (np.ones(len(r.k)) if r.huber is None
+             else huber_sqrt_weight(np.linalg.norm(r.e, axis=-1), r.huber))[:, None]
+        sl = slice(o, o + d)
+        assert r.D_i is not None and r.D_c is not None, "rows without Jacobians"
+        b[r.k, sl] += -r.e * w
+        A[r.k, sl, 0:3] += r.D_i * w[..., None]
+        if r.D_j is not None:
+            A[r.k, sl, 3:6] += r.D_j * w[..., None]
+            has_j[r.k] = True
+        A[r.k, sl, 6:] += r.D_c * w[..., None]
+        o += d
+    e_c, D_c = constant_rows(st, x, lay)
+    return A, b, has_j, D_c, -e_c
+
+
+_UNIT: dict[int, gtsam.noiseModel.Diagonal] = {}
+
+
+def _unit(d: int) -> gtsam.noiseModel.Diagonal:
+    if d not in _UNIT:
+        _UNIT[d] = gtsam.noiseModel.Unit.Create(d)
+    return _UNIT[d]
+
+
+def linearize(st: FactorStack, x: BulkState, lay: Layout | None = None
+              ) -> gtsam.GaussianFactorGraph:
+    """The stack's linear system at ``x`` as a ``gtsam.GaussianFactorGraph``: one
+    ``JacobianFactor`` per keyframe on ``R(k)[, R(k+1)], C`` (every row of that interval and
+    keyframe), one on ``C`` (priors, bias walks). Keys: ``K.R(k)`` and ``K.C``; its solution is
+    the step of :meth:`BulkState.retract`. Equal to the CustomFactor graph's
+    ``graph.linearize(values)`` up to round-off and the variables' grouping."""
+    lay = Layout.of(st) if lay is None else lay
+    A, b, has_j, A_c, b_c = linear_system(st, x, lay)
+    gfg = gtsam.GaussianFactorGraph()
+    unit = _unit(A.shape[1])
+    kc = K.C
+    for k in range(lay.n_kf):
+        if has_j[k] and k + 1 < lay.n_kf:
+            gfg.add(gtsam.JacobianFactor(K.R(k), A[k, :, 0:3], K.R(k + 1), A[k, :, 3:6], kc,
+                                         A[k, :, 6:], b[k], unit))
+        else:
+            gfg.add(gtsam.JacobianFactor(K.R(k), A[k, :, 0:3], kc, A[k, :, 6:], b[k], unit))
+    if len(b_c):
+        gfg.add(gtsam.JacobianFactor(kc, A_c, b_c, _unit(len(b_c))))
+    return gfg
+
+
+def split_step(delta: gtsam.VectorValues, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """``(dR (K+1, 3), dC (dim,))`` of a solution of :func:`linearize`'s graph (every key
+    present; VectorValues orders by key, and ``C`` < ``R(0)`` < ``R(1)`` ...)."""
+    v = delta.vector()
+    return v[lay.dim:].reshape(lay.n_kf, 3), v[:lay.dim]
