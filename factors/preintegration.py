@@ -151,12 +151,11 @@ def motion_bandwidth_hz(t: np.ndarray, omega: np.ndarray, gyro_noise_density: fl
         return 0.0
     h = float(np.median(np.diff(t)))
     a = (omega[:-4] - 8.0 * omega[1:-3] + 8.0 * omega[3:-1] - omega[4:]) / (12.0 * h)
-    from scipy.fft import next_fast_len, rfft
-
     m = len(a)
     win = np.hanning(m)
-    nfft = next_fast_len(m, real=True)      # a prime-ish length makes the FFT 10x slower
-    P = np.sum(np.abs(rfft((a - a.mean(axis=0)) * win[:, None], n=nfft, axis=0)) ** 2, axis=1)
+    nfft = next_fast_len(m)      # a prime-ish length makes the FFT 10x slower
+    P = np.sum(np.abs(np.fft.rfft((a - a.mean(axis=0)) * win[:, None], n=nfft, axis=0)) ** 2,
+               axis=1)
     P *= h / np.sum(win**2)
     f = np.fft.rfftfreq(nfft, h)
     x = 2.0 * np.pi * f * h
@@ -170,7 +169,8 @@ def motion_bandwidth_hz(t: np.ndarray, omega: np.ndarray, gyro_noise_density: fl
 def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True,
                                   cutoff_hz: float | None = 10.0,
                                   gyro_noise_density: float | None = None) -> np.ndarray:
-    """:func:`angular_acceleration` through a zero-phase 4th-order Butterworth low-pass.
+    """:func:`angular_acceleration` through a zero-phase 4th-order Butterworth low-pass
+    (:func:`zero_phase_lowpass`, one FFT pass).
 
     Differencing white gyro noise of density ``N`` gives an angular-acceleration noise that grows
     as ``f^2``; unfiltered at 200 Hz it is ~1e-3 rad/s^2 for a navgrade gyro, enough to make the
@@ -188,11 +188,59 @@ def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mea
         cutoff_hz = max(cutoff_hz, 4.0 * motion_bandwidth_hz(t, omega, gyro_noise_density))
     if cutoff_hz >= 0.4 * rate:
         return a
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(4, cutoff_hz / (0.5 * rate), output="sos")
     padlen = min(len(t) - 1, int(3 * rate / cutoff_hz))
-    return sosfiltfilt(sos, a, axis=0, padtype="odd", padlen=padlen)
+    return zero_phase_lowpass(a, cutoff_hz / rate, padlen)
+
+
+def next_fast_len(n: int) -> int:
+    """Smallest ``2^i 3^j 5^k >= n`` (a length numpy's FFT handles fast)."""
+    best = 1 << max(int(n - 1).bit_length(), 0)
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            m = p35 * (1 << max(int(-(-n // p35) - 1).bit_length(), 0))   # p35 * 2^i >= n
+            best = min(best, m)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
+#: order of the Butterworth low-pass whose zero-phase (forward-backward) response
+#: :func:`zero_phase_lowpass` applies
+LOWPASS_ORDER = 4
+#: the FFT's constant extension beyond the odd padding, in padding lengths: the forward-backward
+#: filter's memory has decayed far below round-off across it, so the FFT's wrap-around adds none
+FFT_GUARD_PADLENS = 10
+
+
+def zero_phase_lowpass(a: np.ndarray, cutoff: float, padlen: int) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth low-pass of ``a`` (N, ...) along axis 0 in one FFT pass.
+
+    The gain is scipy's ``sosfiltfilt(butter(4, 2 cutoff))``'s, ``|H|^2 = 1 / (1 + (tan(pi f) /
+    tan(pi cutoff))^8)`` (``f``, ``cutoff`` in cycles per sample; the bilinear Butterworth), on
+    the signal odd-extended by ``padlen`` samples at each end as sosfiltfilt does, then held at
+    its end values (sosfiltfilt's steady-state start) for :data:`FFT_GUARD_PADLENS` x ``padlen``
+    more. Far from the ends it equals sosfiltfilt to round-off; within about ``padlen`` of an end
+    the two start the filter differently (sosfiltfilt's backward pass starts from the forward
+    output's last value) and differ by a small fraction of the signal's local step.
+    """
+    a = np.asarray(a, dtype=float)
+    n = len(a)
+    pad = max(int(padlen), 1)
+    left = 2.0 * a[0] - a[pad:0:-1]
+    right = 2.0 * a[-1] - a[-2:-pad - 2:-1]
+    guard = FFT_GUARD_PADLENS * pad + 64
+    ext = np.concatenate([np.repeat(left[:1], guard, axis=0), left, a, right,
+                          np.repeat(right[-1:], guard, axis=0)])
+    nfft = next_fast_len(len(ext))
+    f = np.fft.rfftfreq(nfft)
+    ratio = np.tan(np.pi * np.minimum(f, 0.5 - 1e-12)) / np.tan(np.pi * cutoff)
+    gain = 1.0 / (1.0 + ratio ** (2 * LOWPASS_ORDER))
+    shape = (len(f),) + (1,) * (a.ndim - 1)
+    y = np.fft.irfft(np.fft.rfft(ext, n=nfft, axis=0) * gain.reshape(shape), n=nfft, axis=0)
+    o = guard + len(left)
+    return y[o:o + n]
 
 
 def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
