@@ -30,7 +30,6 @@ from typing import cast
 import gtsam
 import numpy as np
 
-from northfinder.factors import so3
 from northfinder.factors.lever_arm import arm_jacobian, lever_matrix
 from northfinder.factors.preintegration import SampleAttitudes
 from northfinder.factors.so3 import skew
@@ -79,34 +78,59 @@ def rho_to_arms(rho_x_b: np.ndarray, rho_y_b: np.ndarray) -> np.ndarray:
     return np.array([rho_x_b[0] - rho_y_b[0], rho_y_b[1] - rho_x_b[1], rho_y_b[0], rho_x_b[1]])
 
 
+def _rotate_small(tau: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``Exp(tau w) v`` (..., 3) for times ``tau`` (...) [s], one rate ``w`` (3,) and one
+    vector ``v`` (3,): the Rodrigues formula of so3.exp on the vector."""
+    th2 = tau * tau * float(w @ w)
+    th = np.sqrt(th2)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    wv = np.cross(w, v)
+    wwv = np.cross(w, wv)
+    return v + (a * tau)[..., None] * wv + (b * tau * tau)[..., None] * wwv
+
+
 def block_design(sa: SampleAttitudes, f_ib_b: np.ndarray, R_hat: np.ndarray,
                  omega_ie_n: np.ndarray, g_n: np.ndarray, geom: ArmGeometry,
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Unwhitened design ``H`` (K, M, 3, 20 or 23) and data ``y`` (K, M, 3) of a set of blocks.
+    """Unwhitened design and data of a set of blocks as one array ``Hy`` (K, M, 3, n + 1):
+    ``H`` (n = 20 or 23 columns) and ``y`` (the last column), and ``y`` (K, M, 3) (a view).
 
     ``f_ib_b`` (K, M, 3) [m/s^2] are the accelerometer samples; ``R_hat`` (K, 3, 3) the current
-    keyframe attitudes (used only for the small gyro-bias / scale columns).
+    keyframe attitudes (used only for the small gyro-bias / scale columns). ``M = I + c [w]x^2``
+    (``c = dt^2 / 24``) is applied as ``(1 - c |w|^2) X + c w (w^T X)``.
     """
     Kb, Mb = sa.tau.shape
-    gam = so3.exp(sa.tau[..., None] * omega_ie_n) @ (-np.asarray(g_n))      # (K, M, 3)
-    W = skew(sa.omega)
-    Mg = np.eye(3) + (sa.dt[..., None, None] ** 2 / 24.0) * (W @ W)
-    B = Mg @ np.swapaxes(sa.Q, -1, -2)                                      # M Q^T
-    H = np.zeros((Kb, Mb, 3, N_Z if sa.Jx is None else N_Z_EXTENDED))
-    H[..., SL_R] = (gam[..., None, :, None] * B[..., :, None, :]).reshape(Kb, Mb, 3, 9)
+    gam = _rotate_small(sa.tau, np.asarray(omega_ie_n, float), -np.asarray(g_n, float))
+    w = sa.omega
+    c = sa.dt ** 2 / 24.0
+    c1 = 1.0 - c * np.einsum("kmi,kmi->km", w, w)
+    Qt = np.swapaxes(sa.Q, -1, -2)
+    Qw = np.einsum("kmij,kmj->kmi", sa.Q, w)                                # (Q w)
+    B = c1[..., None, None] * Qt + (c[..., None, None] * w[..., :, None]) * Qw[..., None, :]
+    n_z = N_Z if sa.Jx is None else N_Z_EXTENDED
+    Hy = np.empty((Kb, Mb, 3, n_z + 1))
+    np.multiply(gam[..., None, :, None], B[..., :, None, :],
+                out=Hy[..., :9].reshape(Kb, Mb, 3, 3, 3))
     c_hat = np.einsum("kmji,kmj->kmi", sa.Q, np.einsum("kji,kmj->kmi", R_hat, gam))
-    Cx = Mg @ skew(c_hat)
-    H[..., SL_BG] = Cx @ sa.Jg
-    H[..., 12] = np.einsum("kmij,kmj->kmi", Cx, sa.Js)
+    # M [c]x = c1 [c]x + c w (w^T [c]x),  w^T [c]x = (w x c)^T
+    Cx = c1[..., None, None] * skew(c_hat) + (c[..., None, None] * w[..., :, None]) * \
+        np.cross(w, c_hat)[..., None, :]
+    Hy[..., SL_BG] = Cx @ sa.Jg
+    Hy[..., 12] = np.einsum("kmij,kmj->kmi", Cx, sa.Js)
     if sa.Jx is not None:
-        H[..., SL_X] = Cx @ sa.Jx
-    H[..., SL_BA] = np.eye(3)
+        Hy[..., SL_X] = Cx @ sa.Jx
+    Hy[..., SL_BA] = np.eye(3)
     K = lever_matrix(sa.omega, sa.alpha, sa.dt)
-    H[..., SL_P] = arm_jacobian(K)
+    Hy[..., SL_P] = arm_jacobian(K)
     ex, ey, zz = geom.rho_z_offset_b
-    const = np.stack([K[..., 0, 2] * geom.z_x, K[..., 1, 2] * geom.z_y,
-                      K[..., 2, 0] * ex + K[..., 2, 1] * ey + K[..., 2, 2] * zz], axis=-1)
-    return H, f_ib_b - const
+    y = Hy[..., n_z]
+    y[..., 0] = f_ib_b[..., 0] - K[..., 0, 2] * geom.z_x
+    y[..., 1] = f_ib_b[..., 1] - K[..., 1, 2] * geom.z_y
+    y[..., 2] = f_ib_b[..., 2] - (K[..., 2, 0] * ex + K[..., 2, 1] * ey + K[..., 2, 2] * zz)
+    return Hy, y
 
 
 @dataclass(frozen=True)
@@ -159,13 +183,12 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     b_g_lin, s_lin
         Linearisation point used by the preintegration.
     """
-    H, y = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
-    n_z = H.shape[-1]
+    Hy, _ = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
+    n_z = Hy.shape[-1] - 1
     wgt = np.where(mask, np.sqrt(np.maximum(sa.dt, 1e-300)) / accel_noise_density, 0.0)
     Kb, Mb = mask.shape
-    aug = np.empty((Kb, Mb * 3, n_z + 1))
-    aug[..., :n_z] = (H * wgt[..., None, None]).reshape(Kb, Mb * 3, n_z)
-    aug[..., n_z] = (y * wgt[..., None]).reshape(Kb, Mb * 3)
+    Hy *= wgt[..., None, None]
+    aug = Hy.reshape(Kb, Mb * 3, n_z + 1)
     # QR of [W H | W y]: R_aug = [[R_u, Q^T W y], [0, rho]], rho^2 the left-out residual; the
     # triangle alone is computed (no Q), one LAPACK call per block on one thread (many small
     # problems: BLAS threads only contend)

@@ -45,8 +45,10 @@ def lever_matrix(omega: np.ndarray, alpha: np.ndarray, dt: np.ndarray | None = N
         changes linearly at ``alpha`` and ``omega`` is its mid value: the mean of ``[omega]x^2``
         adds the within-sample spread ``(alpha alpha^T - |alpha|^2 I) dt^2 / 12``.
     """
-    W = skew(omega)
-    K = skew(alpha) + W @ W
+    w = np.asarray(omega, dtype=float)
+    # [w]x^2 = w w^T - |w|^2 I
+    K = skew(alpha) + w[..., :, None] * w[..., None, :] - \
+        np.einsum("...i,...i->...", w, w)[..., None, None] * np.eye(3)
     if dt is not None:
         a = np.asarray(alpha, dtype=float)
         aa = a[..., :, None] * a[..., None, :]

@@ -24,7 +24,7 @@ inverted sample by sample; they enter to first order like the scale factor,
 ``J_x = DeltaR^T sum_k P_k J_r(phi_k) (d omega_k / d x) dt_k`` (:func:`rate_sensitivities`).
 
 White gyro noise of density ``N`` gives an isotropic covariance ``N^2 (t_j - t_i) I``. The prefix
-products are a Hillis-Steele scan over quaternions: no Python loop over samples. The same pass
+products are one loop over a block's samples on all blocks at once (so3.quat_cumprod). The same pass
 yields, for every sample, the attitude at the sample's mid-time relative to its keyframe, which the
 accelerometer blocks need.
 """
@@ -48,6 +48,15 @@ def sample_dt(t: np.ndarray) -> np.ndarray:
     dt[1:] = np.diff(t)
     dt[0] = dt[1] if len(t) > 1 else 0.0
     return dt
+
+
+def _sample_dt_at(t: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """:func:`sample_dt` of ``t`` at indices ``i`` (any shape) without the whole array."""
+    lo = np.maximum(i - 1, 0)
+    out = t[i] - t[lo]
+    if len(t) > 1:
+        out = np.where(i == 0, t[1] - t[0], out)
+    return out
 
 
 def corrected_rates(omega_ib_b: np.ndarray, b_g: np.ndarray, s_z: float) -> np.ndarray:
@@ -407,23 +416,27 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     """
     b_g = np.asarray(b_g, dtype=float).reshape(3)
     ext = None if gyro_extra is None else np.asarray(gyro_extra, dtype=float).reshape(3)
-    dt_all = sample_dt(t)
-    w_all = (corrected_rates(omega_ib_b, b_g, s_z) if ext is None
-             else extended_rates(omega_ib_b, b_g, s_z, ext))
     idx, mask = blocks.idx, blocks.mask
-    dt = np.where(mask, dt_all[idx], 0.0)                      # (K, M)
-    w = w_all[idx]                                             # (K, M, 3)
+    # only the blocks' samples and each one's predecessor (a chunk of a long log needs no
+    # pass over the whole log): the same numbers as sample_dt / corrected_rates of it all
+    prev = np.where(idx - 1 >= 0, idx - 1, 0)
+    sel = np.concatenate([idx.reshape(-1), prev.reshape(-1)])
+    dt_sel = _sample_dt_at(t, sel)
+    w_sel = (corrected_rates(omega_ib_b[sel], b_g, s_z) if ext is None
+             else extended_rates(omega_ib_b[sel], b_g, s_z, ext))
+    n_idx = idx.size
+    dt = np.where(mask, dt_sel[:n_idx].reshape(idx.shape), 0.0)      # (K, M)
+    w = w_sel[:n_idx].reshape(idx.shape + (3,))                       # (K, M, 3)
     theta = w * dt[..., None]
     # two-sample coning correction (previous sample may sit in the previous block)
-    prev = np.where(idx - 1 >= 0, idx - 1, 0)
-    theta_prev = w_all[prev] * dt_all[prev][..., None]
+    theta_prev = (w_sel[n_idx:] * dt_sel[n_idx:, None]).reshape(idx.shape + (3,))
     if not interval_mean:
         phi = theta
     else:
         phi = theta + np.cross(theta_prev, theta) / 12.0
     phi = np.where(mask[..., None], phi, 0.0)
     q = so3.quat_exp(phi)
-    P = so3.quat_prefix_product(q)                              # inclusive prefix (K, M, 4)
+    P = so3.quat_cumprod(q)                                     # inclusive prefix (K, M, 4)
     Pm = so3.quat_to_matrix(P)                                 # (K, M, 3, 3)
     dR = Pm[:, -1]
     # J_r(phi) = I - [phi]x / 2 + O(phi^2): per-sample angles are < 0.01 rad, and this only

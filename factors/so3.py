@@ -105,6 +105,29 @@ def quat_prefix_product(q: np.ndarray, renormalise: bool = False) -> np.ndarray:
     return out
 
 
+def quat_cumprod(q: np.ndarray) -> np.ndarray:
+    """Inclusive prefix products along axis -2 like :func:`quat_prefix_product`, as one loop
+    over that axis on component arrays (``q`` (..., M, 4)): faster for the keyframe blocks'
+    short axis (M ~ 200) over many blocks; equal to the scan to round-off (another order of the
+    same associative products)."""
+    q = np.asarray(q, dtype=float)
+    m = q.shape[-2]
+    comp = [np.ascontiguousarray(np.moveaxis(q[..., i], -1, 0)) for i in range(4)]   # (M, ...)
+    out = [np.empty_like(c) for c in comp]
+    for c, o in zip(comp, out, strict=True):
+        o[0] = c[0]
+    ow, ox, oy, oz = out
+    qw, qx, qy, qz = comp
+    for j in range(1, m):
+        pw, px, py, pz = ow[j - 1], ox[j - 1], oy[j - 1], oz[j - 1]
+        a, b, c, d = qw[j], qx[j], qy[j], qz[j]
+        ow[j] = pw * a - px * b - py * c - pz * d
+        ox[j] = pw * b + px * a + py * d - pz * c
+        oy[j] = pw * c - px * d + py * a + pz * b
+        oz[j] = pw * d + px * c - py * b + pz * a
+    return np.stack([np.moveaxis(o, 0, -1) for o in out], axis=-1)
+
+
 # --- single rotations, for factor callbacks (GTSAM's C++ maps: ~20x less overhead) -------------
 
 def exp1(phi: np.ndarray) -> np.ndarray:

@@ -187,12 +187,18 @@ class Rows:
 
 
 def _scatter(n: int, d: int, dim: int, parts: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Jacobian (n, d, dim) in ``C`` from ``(columns (n, w) or (w,), block (n, d, w))``."""
+    """Jacobian (n, d, dim) in ``C`` from ``(columns (n, w) or (w,), block (n, d, w))``;
+    columns shared by every row (1-D, consecutive) are a plain slice assignment."""
     out = np.zeros((n, d, dim))
-    rows = np.arange(n)[:, None, None]
     for cols, block in parts:
+        cols = np.asarray(cols)
+        if cols.ndim == 2 and np.all(cols == cols[:1]):
+            cols = cols[0]
+        if cols.ndim == 1 and np.all(np.diff(cols) == 1):
+            out[:, :, cols[0]:cols[-1] + 1] += block
+            continue
         cols = np.broadcast_to(cols, (n, block.shape[-1]))
-        out[rows, np.arange(d)[None, :, None], cols[:, None, :]] += block
+        out[np.arange(n)[:, None, None], np.arange(d)[None, :, None], cols[:, None, :]] += block
     return out
 
 
@@ -390,12 +396,16 @@ def linearize(st: FactorStack, x: BulkState, lay: Layout | None = None
     gfg = gtsam.GaussianFactorGraph()
     unit = _unit(A.shape[1])
     kc = K.C
+    # contiguous per-key blocks: pybind11 hands each to Eigen without a strided copy
+    A_i, A_j = np.ascontiguousarray(A[:, :, 0:3]), np.ascontiguousarray(A[:, :, 3:6])
+    A_k = np.ascontiguousarray(A[:, :, 6:])
+    keys = [K.R(k) for k in range(lay.n_kf)]
     for k in range(lay.n_kf):
         if has_j[k] and k + 1 < lay.n_kf:
-            gfg.add(gtsam.JacobianFactor(K.R(k), A[k, :, 0:3], K.R(k + 1), A[k, :, 3:6], kc,
-                                         A[k, :, 6:], b[k], unit))
+            gfg.add(gtsam.JacobianFactor(keys[k], A_i[k], keys[k + 1], A_j[k], kc, A_k[k], b[k],
+                                         unit))
         else:
-            gfg.add(gtsam.JacobianFactor(K.R(k), A[k, :, 0:3], kc, A[k, :, 6:], b[k], unit))
+            gfg.add(gtsam.JacobianFactor(keys[k], A_i[k], kc, A_k[k], b[k], unit))
     if len(b_c):
         gfg.add(gtsam.JacobianFactor(kc, A_c, b_c, _unit(len(b_c))))
     return gfg
