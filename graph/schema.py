@@ -6,7 +6,8 @@ command writes which kind).
 
 Estimate version history: "2.0" adds ``schema_version``, the full ``covariance`` of the 14
 reported parameters with their names and units, ``at_prior`` (reasons) and the optional
-``series``; the unversioned contract before it counts as version 1. The other kinds start at
+``series``; the unversioned contract before it counts as version 1. The optional
+``timing_s`` (seconds per stage, #13) came later within 2.0: readers of 2.0 may ignore it. The other kinds start at
 "1.0" (their unversioned output before counts as version 0).
 """
 from __future__ import annotations
@@ -21,6 +22,8 @@ from northfinder.graph.results import SCHEMA_VERSION
 
 _NUM = {"type": "number"}
 _NONNEG = {"type": "number", "minimum": 0}
+#: the stages of an estimate's optional ``timing_s`` (seconds) every batch writes
+TIMING_STAGES = ("coarse", "preintegrate", "build", "solve", "covariances")
 
 
 def _vec(n: int, item: dict[str, Any] = _NUM) -> dict[str, Any]:
@@ -69,6 +72,13 @@ def estimate_schema() -> dict[str, Any]:
     props = dict(fields)
     props["series"] = {"type": "object", "required": ["t_s"],
                        "additionalProperties": {"type": "array"}}
+    props["timing_s"] = {
+        "type": "object",
+        "description": "wall seconds per stage of the estimator (batch: coarse, preintegrate, "
+                       "build, solve, covariances; other stages may be added)",
+        "properties": {k: _NONNEG for k in TIMING_STAGES},
+        "additionalProperties": _NONNEG,
+    }
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": "northfinder/estimate.schema.json",

@@ -63,3 +63,20 @@ def test_no_scipy_signal_or_matplotlib_on_the_path(command, tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=300).stdout.strip().splitlines()[-1]
     assert out == "0 []"
+
+
+def test_batch_reports_stage_timings():
+    """smooth_batch's extra["timing_s"] has every batch stage in seconds, their sum is at most
+    the run time, and the estimate JSON with it validates against the schema."""
+    from northfinder.factors.imu_noise import NAVGRADE
+    from northfinder.graph.batch import smooth_batch
+    from northfinder.graph.schema import TIMING_STAGES, validate
+    from northfinder.sim import ImuErrors
+    from tests.sim_cases import simulate_case
+
+    sc, log = simulate_case("reciprocate", 30.0, ImuErrors.preset("navgrade", seed=3), seed=3)
+    est = smooth_batch(log, NAVGRADE, lat_rad=sc.latitude_rad)
+    tm = est.extra["timing_s"]
+    assert set(TIMING_STAGES) <= set(tm) and all(v >= 0.0 for v in tm.values())
+    assert sum(tm.values()) <= est.runtime_s
+    validate("estimate", est.to_json_dict())
