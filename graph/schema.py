@@ -7,8 +7,8 @@ command writes which kind).
 Estimate version history: "2.0" adds ``schema_version``, the full ``covariance`` of the 14
 reported parameters with their names and units, ``at_prior`` (reasons) and the optional
 ``series``; the unversioned contract before it counts as version 1. The optional
-``timing_s`` (seconds per stage, #13) came later within 2.0: readers of 2.0 may ignore it. The other kinds start at
-"1.0" (their unversioned output before counts as version 0).
+``timing_s`` (seconds per stage, #13) came later within 2.0: readers of 2.0 may ignore it.
+The other kinds start at "1.0" (their unversioned output before counts as version 0).
 """
 from __future__ import annotations
 
