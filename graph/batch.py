@@ -31,7 +31,7 @@ from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.bulk import BulkState, Layout, linearize
 from northfinder.graph.bulk_info import bulk_schur_information
-from northfinder.graph.bulk_lm import levenberg_marquardt_bulk
+from northfinder.graph.bulk_lm import LM_GROUP, levenberg_marquardt_bulk
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.lm import levenberg_marquardt
@@ -408,7 +408,7 @@ def solution_information(sol: Solution, noise: ImuNoise, opts: ModelOptions, att
         full = schur_information(sol.graph, sol.values, att_key, blocks)
         return full, data_information(sol, att_key, blocks) + calibration_information(opts)
     stack = sol.built.stack
-    lay = Layout.of(stack)
+    lay = Layout.of(stack, LM_GROUP)
     lin = sol.linear if sol.linear is not None else linearize(stack, sol.state, lay)
     full = bulk_schur_information(lin, lay, att_key == K.T, blocks)
     return full, full - prior_information(noise, opts)

@@ -48,6 +48,23 @@ class Layout:
     n_kf: int
     n_seg: int
     extended: bool
+    #: keyframe attitudes per linear variable: 1 gives the keys ``K.R(k)``; ``g > 1`` groups
+    #: ``R(g j) .. R(g j + g - 1)`` into one variable ``v_j`` (:meth:`var_key`): the same
+    #: linear system in g-fold fewer variables and factors (fewer cliques to eliminate)
+    group: int = 1
+
+    @property
+    def n_var(self) -> int:
+        """Keyframe-attitude variables."""
+        return -(-self.n_kf // self.group)
+
+    def var_key(self, j: int) -> int:
+        """Key of keyframe variable ``j``."""
+        return K.R(j) if self.group == 1 else gtsam.symbol("v", j)
+
+    def var_dim(self, j: int) -> int:
+        """Tangent dimension of keyframe variable ``j``."""
+        return 3 * (min(self.n_kf, self.group * (j + 1)) - self.group * j)
 
     @property
     def dim(self) -> int:
@@ -101,9 +118,9 @@ class Layout:
         return self.columns(K.E)
 
     @classmethod
-    def of(cls, stack: FactorStack) -> Layout:
-        """The layout of a stack's keys."""
-        return cls(stack.n_kf, stack.n_seg, stack.extended)
+    def of(cls, stack: FactorStack, group: int = 1) -> Layout:
+        """The layout of a stack's keys (``group`` keyframes per linear variable)."""
+        return cls(stack.n_kf, stack.n_seg, stack.extended, group)
 
 
 @dataclass
@@ -364,12 +381,16 @@ def linear_system(st: FactorStack, x: BulkState, lay: Layout
              else huber_sqrt_weight(np.linalg.norm(r.e, axis=-1), r.huber))[:, None]
         sl = slice(o, o + d)
         assert r.D_i is not None and r.D_c is not None, "rows without Jacobians"
-        b[r.k, sl] += -r.e * w
-        A[r.k, sl, 0:3] += r.D_i * w[..., None]
+        # each kind has at most one factor per keyframe: its rows are assigned, not summed
+        kk: slice | np.ndarray = r.k
+        if len(r.k) and r.k[-1] - r.k[0] + 1 == len(r.k) and np.all(np.diff(r.k) == 1):
+            kk = slice(int(r.k[0]), int(r.k[-1]) + 1)
+        b[kk, sl] = -r.e * w
+        A[kk, sl, 0:3] = r.D_i * w[..., None]
         if r.D_j is not None:
-            A[r.k, sl, 3:6] += r.D_j * w[..., None]
-            has_j[r.k] = True
-        A[r.k, sl, 6:] += r.D_c * w[..., None]
+            A[kk, sl, 3:6] = r.D_j * w[..., None]
+            has_j[kk] = True
+        A[kk, sl, 6:] = r.D_c * w[..., None]
         o += d
     e_c, D_c = constant_rows(st, x, lay)
     return A, b, has_j, D_c, -e_c
@@ -387,32 +408,58 @@ def _unit(d: int) -> gtsam.noiseModel.Diagonal:
 def linearize(st: FactorStack, x: BulkState, lay: Layout | None = None
               ) -> gtsam.GaussianFactorGraph:
     """The stack's linear system at ``x`` as a ``gtsam.GaussianFactorGraph``: one
-    ``JacobianFactor`` per keyframe on ``R(k)[, R(k+1)], C`` (every row of that interval and
-    keyframe), one on ``C`` (priors, bias walks). Keys: ``K.R(k)`` and ``K.C``; its solution is
-    the step of :meth:`BulkState.retract`. Equal to the CustomFactor graph's
-    ``graph.linearize(values)`` up to round-off and the variables' grouping."""
+    ``JacobianFactor`` per keyframe variable ``j`` (every row of its intervals and keyframes) on
+    ``v_j[, v_j+1], C`` (``K.R(k)`` for ``Layout.group == 1``), one on ``C`` (priors, bias
+    walks). Its solution is the step of :meth:`BulkState.retract` (:func:`split_step`). Equal to
+    the CustomFactor graph's ``graph.linearize(values)`` up to round-off and the variables'
+    grouping."""
     lay = Layout.of(st) if lay is None else lay
     A, b, has_j, A_c, b_c = linear_system(st, x, lay)
+    G, bg, couple = _grouped(A, b, has_j, lay)
     gfg = gtsam.GaussianFactorGraph()
-    unit = _unit(A.shape[1])
-    kc = K.C
-    # contiguous per-key blocks: pybind11 hands each to Eigen without a strided copy
-    A_i, A_j = np.ascontiguousarray(A[:, :, 0:3]), np.ascontiguousarray(A[:, :, 3:6])
-    A_k = np.ascontiguousarray(A[:, :, 6:])
-    keys = [K.R(k) for k in range(lay.n_kf)]
-    for k in range(lay.n_kf):
-        if has_j[k] and k + 1 < lay.n_kf:
-            gfg.add(gtsam.JacobianFactor(keys[k], A_i[k], keys[k + 1], A_j[k], kc, A_k[k], b[k],
+    unit = _unit(G.shape[1])
+    kc, g3 = K.C, 3 * lay.group
+    for j in range(lay.n_var):
+        d, key = lay.var_dim(j), lay.var_key(j)
+        if couple[j]:
+            d1 = lay.var_dim(j + 1)
+            gfg.add(gtsam.JacobianFactor(key, G[j, :, :d], lay.var_key(j + 1),
+                                         G[j, :, g3:g3 + d1], kc, G[j, :, 2 * g3:], bg[j],
                                          unit))
         else:
-            gfg.add(gtsam.JacobianFactor(keys[k], A_i[k], kc, A_k[k], b[k], unit))
+            gfg.add(gtsam.JacobianFactor(key, G[j, :, :d], kc, G[j, :, 2 * g3:], bg[j], unit))
     if len(b_c):
         gfg.add(gtsam.JacobianFactor(kc, A_c, b_c, _unit(len(b_c))))
     return gfg
 
 
+def _grouped(A: np.ndarray, b: np.ndarray, has_j: np.ndarray, lay: Layout
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The per-keyframe rows of :func:`linear_system` stacked per keyframe variable: ``G``
+    (n_var, g m, 3 g + 3 g + dim) over ``[v_j | v_j+1 | C]``, ``b`` (n_var, g m) and whether
+    ``v_j+1`` appears (n_var,); keyframes past the end are zero rows."""
+    g, n, m = lay.group, lay.n_kf, A.shape[1]
+    nv = lay.n_var
+    pad = nv * g - n
+    if pad:
+        A = np.concatenate([A, np.zeros((pad,) + A.shape[1:])])
+        b = np.concatenate([b, np.zeros((pad, m))])
+        has_j = np.concatenate([has_j, np.zeros(pad, dtype=bool)])
+    A = A.reshape(nv, g, m, A.shape[-1])
+    has_j = has_j.reshape(nv, g).copy()
+    has_j[-1, (n - 1) - g * (nv - 1)] = False        # the last keyframe has no successor
+    G = np.zeros((nv, g, m, 6 * g + lay.dim))
+    for i in range(g):
+        G[:, i, :, 3 * i:3 * i + 3] = A[:, i, :, 0:3]
+        G[:, i, :, 3 * (i + 1):3 * (i + 1) + 3] = A[:, i, :, 3:6]   # v_j's next or v_j+1's first
+    G[..., 6 * g:] = A[..., 6:]
+    couple = has_j[:, -1] & (np.arange(nv) + 1 < nv)
+    return (np.ascontiguousarray(G.reshape(nv, g * m, -1)), b.reshape(nv, g * m), couple)
+
+
 def split_step(delta: gtsam.VectorValues, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
     """``(dR (K+1, 3), dC (dim,))`` of a solution of :func:`linearize`'s graph (every key
-    present; VectorValues orders by key, and ``C`` < ``R(0)`` < ``R(1)`` ...)."""
+    present; VectorValues orders by key, and ``C`` < ``R(0)`` < ``R(1)`` ... or ``C`` < ``v_0``
+    < ``v_1`` ...: the keyframes' tangents in time order either way)."""
     v = delta.vector()
-    return v[lay.dim:].reshape(lay.n_kf, 3), v[:lay.dim]
+    return v[lay.dim:lay.dim + 3 * lay.n_kf].reshape(lay.n_kf, 3), v[:lay.dim]

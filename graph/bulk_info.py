@@ -38,14 +38,14 @@ def bulk_schur_information(lin: gtsam.GaussianFactorGraph, lay: Layout, base_att
         Constant keys and their slices in the parameter vector.
     """
     order = gtsam.Ordering()
-    for k in range(0 if base_attitude else 1, lay.n_kf):
-        order.push_back(K.R(k))
+    for j in range(0 if base_attitude else 1, lay.n_var):
+        order.push_back(lay.var_key(j))
     _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
     keep_keys = gtsam.Ordering()
     keep_keys.push_back(K.C)
     if not base_attitude:
-        keep_keys.push_back(K.R(0))
-    A, _ = rem.jacobian(keep_keys)       # columns: C, then R(0)
+        keep_keys.push_back(lay.var_key(0))
+    A, _ = rem.jacobian(keep_keys)       # columns: C, then the first variable (R(0) first)
     if A.shape[0] < A.shape[1]:          # fewer rows than columns: pad (R keeps its shape)
         A = np.vstack([A, np.zeros((A.shape[1] - A.shape[0], A.shape[1]))])
     att = np.arange(3) if base_attitude else lay.dim + np.arange(3)

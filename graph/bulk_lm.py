@@ -40,8 +40,8 @@ class BulkLMResult:
 def chain_ordering(lay: bulk.Layout) -> gtsam.Ordering:
     """Keyframe attitudes in time order, then the constants (a chain: no fill beyond ``C``)."""
     order = gtsam.Ordering()
-    for k in range(lay.n_kf):
-        order.push_back(K.R(k))
+    for j in range(lay.n_var):
+        order.push_back(lay.var_key(j))
     order.push_back(K.C)
     return order
 
@@ -50,20 +50,30 @@ def _damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
     """``sqrt(lambda) I`` on every variable."""
     g = gtsam.GaussianFactorGraph()
     sq = float(np.sqrt(lam))
-    unit3 = gtsam.noiseModel.Unit.Create(3)
-    D3, z3 = sq * np.eye(3), np.zeros(3)
-    for k in range(lay.n_kf):
-        g.add(gtsam.JacobianFactor(K.R(k), D3, z3, unit3))
+    units: dict[int, gtsam.noiseModel.Diagonal] = {}
+    for j in range(lay.n_var):
+        d = lay.var_dim(j)
+        if d not in units:
+            units[d] = gtsam.noiseModel.Unit.Create(d)
+        g.add(gtsam.JacobianFactor(lay.var_key(j), sq * np.eye(d), np.zeros(d), units[d]))
     g.add(gtsam.JacobianFactor(K.C, sq * np.eye(lay.dim), np.zeros(lay.dim),
                                gtsam.noiseModel.Unit.Create(lay.dim)))
     return g
 
 
+#: keyframe attitudes per linear variable in the batch's LM (graph.bulk.Layout.group): the same
+#: system in 4x fewer cliques; measured on 1 h, LM from a perturbed start (min of 3, shared
+#: machine): 1.09 s ungrouped, 0.81 s at 4, 1.12 s at 8, 2.09 s at 16 (dense cliques grow)
+LM_GROUP = 4
+
+
 def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
                              max_iterations: int = 50, rel_tol: float = 1e-10,
-                             abs_tol: float = 1e-9, lambda0: float = 1e-6) -> BulkLMResult:
-    """Minimise :func:`bulk.error` from ``state``; returns the best state found."""
-    lay = bulk.Layout.of(stack)
+                             abs_tol: float = 1e-9, lambda0: float = 1e-6,
+                             group: int = LM_GROUP) -> BulkLMResult:
+    """Minimise :func:`bulk.error` from ``state``; returns the best state found (``group``
+    keyframes per linear variable)."""
+    lay = bulk.Layout.of(stack, group)
     order = chain_ordering(lay)
     lam = lambda0
     err = bulk.error(stack, state, lay)
@@ -71,6 +81,7 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
     converged = False
     lin = None
     at_state = False
+    damping: dict[float, gtsam.GaussianFactorGraph] = {}   # lambda takes few values: reuse
     while it < max_iterations:
         it += 1
         lin = bulk.linearize(stack, state, lay)
@@ -79,7 +90,9 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
         while lam < 1e12:
             damped = gtsam.GaussianFactorGraph()
             damped.push_back(lin)
-            damped.push_back(_damping(lay, lam))
+            if lam not in damping:
+                damping[lam] = _damping(lay, lam)
+            damped.push_back(damping[lam])
             try:
                 delta = damped.optimize(order)
             except RuntimeError:  # numerically indeterminate at this damping: damp more

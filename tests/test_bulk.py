@@ -84,8 +84,9 @@ def _tangent_columns(lay: bulk.Layout, values: gtsam.Values) -> np.ndarray:
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_linear_system_and_error_equal_the_custom_factor_graphs(case):
     """At a perturbed point the bulk error equals graph.error and the bulk dense Hessian and
-    gradient equal the CustomFactor graph's linearisation to round-off (1e-12 of the largest
-    entry); with the shock the Huber loss is active on some block."""
+    gradient (keyframes ungrouped and grouped by 3) equal the CustomFactor graph's
+    linearisation to round-off (1e-12 of the largest entry); with the shock the Huber loss is
+    active on some block."""
     opts, encoder, gap, shock = CASES[case]
     sc, log = _log(encoder, gap, shock)
     kf = keyframe_indices(log.t, opts.keyframe_s)
@@ -102,11 +103,13 @@ def test_linear_system_and_error_equal_the_custom_factor_graphs(case):
     graph = built.graph
     assert bulk.error(built.stack, x, lay) == pytest.approx(graph.error(values), rel=1e-12)
     H_ref, g_ref = graph.linearize(values).hessian()
-    H, g = bulk.linearize(built.stack, x, lay).hessian()
     p = _tangent_columns(lay, values)
-    assert H.shape == H_ref.shape
-    np.testing.assert_allclose(H[np.ix_(p, p)], H_ref, rtol=0, atol=1e-12 * np.abs(H_ref).max())
-    np.testing.assert_allclose(g[p], g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
+    for group in (1, 3):    # per keyframe, and 3 keyframes per variable (the last one short)
+        H, g = bulk.linearize(built.stack, x, bulk.Layout.of(built.stack, group)).hessian()
+        assert H.shape == H_ref.shape
+        np.testing.assert_allclose(H[np.ix_(p, p)], H_ref, rtol=0,
+                                   atol=1e-12 * np.abs(H_ref).max())
+        np.testing.assert_allclose(g[p], g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
     if shock:
         acc = bulk.accel_rows(built.stack, x, lay, False)
         d = np.linalg.norm(acc.e, axis=-1)
@@ -120,7 +123,8 @@ def _vector(est):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_smooth_batch_same_answer_both_paths(case):
     """smooth_batch via the bulk path and via the CustomFactor graph: every sigma equal to
-    1e-9 relative; heading, attitude, arms, biases and scale within 1e-6 sigma (what LM's
+    1e-8 relative (measured: 2e-9 on the no-encoder log with a gap, whose weak yaw gauge makes
+    it the worst conditioned, 1e-12 elsewhere); heading, attitude, arms, biases and scale within 1e-6 sigma (what LM's
     stopping rule leaves free when round-off differs: measured 1.5e-7 sigma on the no-encoder
     log with a gap, 1.5e-8 without the gap, below 1e-9 with an encoder); the same verdict,
     notes and iteration count."""
@@ -128,7 +132,7 @@ def test_smooth_batch_same_answer_both_paths(case):
     sc, log = _log(encoder, gap, shock)
     a = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
     b = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad, bulk=False)
-    np.testing.assert_allclose(a.sigmas, b.sigmas, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(a.sigmas, b.sigmas, rtol=1e-8, atol=0)
     held = b.sigmas > 0
     assert np.all(np.abs(a.values - b.values)[held] < 1e-6 * b.sigmas[held])
     assert np.all(a.values[~held] == b.values[~held])
