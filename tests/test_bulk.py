@@ -124,7 +124,8 @@ def _vector(est):
 def test_smooth_batch_same_answer_both_paths(case):
     """smooth_batch via the bulk path and via the CustomFactor graph: every sigma equal to
     1e-8 relative (measured: 2e-9 on the no-encoder log with a gap, whose weak yaw gauge makes
-    it the worst conditioned, 1e-12 elsewhere); heading, attitude, arms, biases and scale within 1e-6 sigma (what LM's
+    it the worst conditioned, 1e-12 elsewhere); heading, attitude, arms, biases and scale
+    within 1e-6 sigma (what LM's
     stopping rule leaves free when round-off differs: measured 1.5e-7 sigma on the no-encoder
     log with a gap, 1.5e-8 without the gap, below 1e-9 with an encoder); the same verdict,
     notes and iteration count."""
