@@ -24,6 +24,8 @@ columns for ``x - x_ = [m_x, m_y, a] - x_`` follow (:data:`N_Z_EXTENDED` = 23).
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import cast
 
@@ -192,7 +194,7 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     # QR of [W H | W y]: R_aug = [[R_u, Q^T W y], [0, rho]], rho^2 the left-out residual; the
     # triangle alone is computed (no Q), one LAPACK call per block on one thread (many small
     # problems: BLAS threads only contend)
-    with _one_blas_thread():
+    with one_blas_thread():
         # mode "r" returns the triangle alone (numpy's stubs type it as the (Q, R) pair)
         R_aug = cast(np.ndarray, np.linalg.qr(aug, mode="r"))
     R_u = np.ascontiguousarray(R_aug[:, :n_z, :n_z])
@@ -203,11 +205,25 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin))
 
 
-def _one_blas_thread():
-    """Context limiting BLAS to one thread (threadpoolctl, a dependency)."""
+_BLAS_DEPTH = [0]   #: open :func:`one_blas_thread` contexts (this thread's code only)
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Context limiting BLAS to one thread (threadpoolctl, a dependency); re-entrant, and only
+    the outermost one pays threadpoolctl's ~1 ms library scan (wrap a loop of many
+    :func:`compress_blocks` calls in one)."""
+    if _BLAS_DEPTH[0]:
+        yield
+        return
     from threadpoolctl import threadpool_limits
 
-    return threadpool_limits(limits=1, user_api="blas")
+    with threadpool_limits(limits=1, user_api="blas"):
+        _BLAS_DEPTH[0] += 1
+        try:
+            yield
+        finally:
+            _BLAS_DEPTH[0] -= 1
 
 
 _SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],

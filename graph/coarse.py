@@ -16,7 +16,15 @@ from northfinder.factors import so3
 from northfinder.factors.attitude import wahba
 from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.imu_log import ImuLog
-from northfinder.factors.preintegration import BlockIndex, keyframe_indices, preintegrate
+from northfinder.factors.preintegration import (
+    BlockIndex,
+    angular_acceleration,
+    keyframe_indices,
+    preintegrate,
+)
+
+#: keyframe blocks preintegrated per numpy batch
+CHUNK_BLOCKS = 128
 
 
 def inertial_alignment(log: ImuLog, *, lat_rad: float | None = None, block_s: float = 1.0,
@@ -36,19 +44,24 @@ def inertial_alignment(log: ImuLog, *, lat_rad: float | None = None, block_s: fl
     w_ie = omega_ie_n(lat)
     gn = g_n(lat, log.height_m)
     kf = keyframe_indices(log.t, min(block_s, max(log.duration_s / 4.0, 1e-3)))
-    blocks = BlockIndex.from_keyframes(kf)
-    rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, np.zeros(3), 0.0, 1.0,
-                           interval_mean=log.interval_mean)
-    assert sa is not None  # with_samples defaults to True
-    f = np.where(blocks.mask[..., None], log.f_ib_b[blocks.idx], 0.0)
-    u = np.einsum("kmij,kmj->ki", sa.Q, f * sa.dt[..., None])          # per block, in b_k
-    K = blocks.n_blocks
+    alpha = angular_acceleration(log.t, log.omega_ib_b, log.interval_mean)
+    K = len(kf) - 1
+    u, dR, dt = np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(K)
+    for c0 in range(0, K, CHUNK_BLOCKS):    # chunks stay in cache; blocks are independent
+        c1 = min(c0 + CHUNK_BLOCKS, K)
+        blocks = BlockIndex.from_keyframes(kf[c0:c1 + 1])
+        rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, np.zeros(3), 0.0, 1.0,
+                               alpha=alpha, interval_mean=log.interval_mean)
+        assert sa is not None  # with_samples defaults to True
+        f = np.where(blocks.mask[..., None], log.f_ib_b[blocks.idx], 0.0)
+        u[c0:c1] = np.einsum("kmij,kmj->ki", sa.Q, f * sa.dt[..., None])   # per block, in b_k
+        dR[c0:c1], dt[c0:c1] = rot.dR, rot.dt
     C = np.empty((K + 1, 3, 3))
     C[0] = np.eye(3)
     for k in range(K):                      # one step per block, not per sample
-        C[k + 1] = C[k] @ rot.dR[k]
+        C[k + 1] = C[k] @ dR[k]
     V_b = np.cumsum(np.einsum("kij,kj->ki", C[:-1], u), axis=0)
     tk = log.t[kf]
     tmid = 0.5 * (tk[:-1] + tk[1:]) - tk[0]
-    V_n = np.cumsum(so3.exp(tmid[:, None] * w_ie) @ (-gn) * rot.dt[:, None], axis=0)
+    V_n = np.cumsum(so3.exp(tmid[:, None] * w_ie) @ (-gn) * dt[:, None], axis=0)
     return wahba(V_n, V_b)

@@ -24,7 +24,7 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks
+from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks, one_blas_thread
 from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.encoder_factor import encoder_sigmas
 from northfinder.factors.imu_log import MAX_BRIDGE_SAMPLES, ImuLog, gap_steps
@@ -441,16 +441,40 @@ def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndar
     """Preintegrated rotation and compressed accelerometer rows of the intervals
     ``k0 .. k1 - 1`` that span no IMU gap (in chunks: memory stays bounded), with the
     compression's left-out chi2 and its degrees of freedom."""
-    w_ie = omega_ie_n(lat_rad)
-    gn = g_n(lat_rad, log.height_m)
     seg = bias_segments(log.t, kf, opts)
     x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
-    gaps = gap_intervals(log.t, kf)
     parts: dict[str, list[np.ndarray]] = {n: [] for n in
                                           ("k", "dR", "J_g", "J_s", "E", "sig", "J_x", "R_u", "c")}
-    rest, dof = 0.0, 0
-    t_pre = 0.0
     t_start = time.perf_counter()
+    with one_blas_thread():   # many small QRs: BLAS threads only contend
+        rest, dof, t_pre = _chunk_rows(log, noise, opts, kf, lin, lat_rad, k0, k1, alpha, x_lin,
+                                       parts)
+    n_z = N_Z if x_lin is None else N_Z + 3
+    empty: dict[str, np.ndarray] = {"k": np.zeros(0, dtype=np.int64), "dR": np.zeros((0, 3, 3)),
+             "J_g": np.zeros((0, 3, 3)), "J_s": np.zeros((0, 3)), "E": np.zeros((0, 3, 3)),
+             "sig": np.zeros(0), "J_x": np.zeros((0, 3, 3)), "R_u": np.zeros((0, n_z, n_z)),
+             "c": np.zeros((0, n_z))}
+    cat = {n: (np.concatenate(v) if v else empty[n]) for n, v in parts.items()}
+    k = cat["k"].astype(np.int64)
+    if timing is not None:
+        timing["preintegrate"] = timing.get("preintegrate", 0.0) + t_pre
+        timing["build"] = timing.get("build", 0.0) + time.perf_counter() - t_start - t_pre
+    rot_rows = RotationRows(k, seg[k], cat["dR"], cat["J_g"], cat["J_s"], cat["E"], cat["sig"],
+                            cat["J_x"] if opts.extended else None)
+    return rot_rows, AccelRows(k, seg[k], cat["R_u"], cat["c"]), rest, dof
+
+
+def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
+                lin: Linearization, lat_rad: float, k0: int, k1: int, alpha: np.ndarray,
+                x_lin: np.ndarray | None, parts: dict[str, list[np.ndarray]]
+                ) -> tuple[float, int, float]:
+    """:func:`_interval_rows`' loop over chunks of :data:`CHUNK_BLOCKS` intervals: appends each
+    chunk's rows to ``parts``; returns the left-out chi2, its dof and the seconds spent in
+    preintegration."""
+    w_ie = omega_ie_n(lat_rad)
+    gn = g_n(lat_rad, log.height_m)
+    gaps = gap_intervals(log.t, kf)
+    rest, dof, t_pre = 0.0, 0, 0.0
     for c0 in range(k0, k1, CHUNK_BLOCKS):
         c1 = min(c0 + CHUNK_BLOCKS, k1)
         t0 = time.perf_counter()
@@ -473,19 +497,7 @@ def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndar
                           ("sig", rot.sigma), ("J_x", rot.J_x), ("R_u", acc.R_u), ("c", acc.c)):
             if arr is not None:
                 parts[name].append(arr[keep])
-    n_z = N_Z if x_lin is None else N_Z + 3
-    empty: dict[str, np.ndarray] = {"k": np.zeros(0, dtype=np.int64), "dR": np.zeros((0, 3, 3)),
-             "J_g": np.zeros((0, 3, 3)), "J_s": np.zeros((0, 3)), "E": np.zeros((0, 3, 3)),
-             "sig": np.zeros(0), "J_x": np.zeros((0, 3, 3)), "R_u": np.zeros((0, n_z, n_z)),
-             "c": np.zeros((0, n_z))}
-    cat = {n: (np.concatenate(v) if v else empty[n]) for n, v in parts.items()}
-    k = cat["k"].astype(np.int64)
-    if timing is not None:
-        timing["preintegrate"] = timing.get("preintegrate", 0.0) + t_pre
-        timing["build"] = timing.get("build", 0.0) + time.perf_counter() - t_start - t_pre
-    rot_rows = RotationRows(k, seg[k], cat["dR"], cat["J_g"], cat["J_s"], cat["E"], cat["sig"],
-                            cat["J_x"] if opts.extended else None)
-    return rot_rows, AccelRows(k, seg[k], cat["R_u"], cat["c"]), rest, dof
+    return rest, dof, t_pre
 
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
