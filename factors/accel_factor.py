@@ -116,7 +116,7 @@ def block_design(sa: SampleAttitudes, f_ib_b: np.ndarray, R_hat: np.ndarray,
     Hy = np.empty((Kb, Mb, 3, n_z + 1))
     np.multiply(gam[..., None, :, None], B[..., :, None, :],
                 out=Hy[..., :9].reshape(Kb, Mb, 3, 3, 3))
-    c_hat = np.einsum("kmji,kmj->kmi", sa.Q, np.einsum("kji,kmj->kmi", R_hat, gam))
+    c_hat = np.einsum("kmji,kmj->kmi", sa.Q, gam @ R_hat)      # Q^T R^T gam (matmul: 30x)
     # M [c]x = c1 [c]x + c w (w^T [c]x),  w^T [c]x = (w x c)^T
     Cx = c1[..., None, None] * skew(c_hat) + (c[..., None, None] * w[..., :, None]) * \
         np.cross(w, c_hat)[..., None, :]

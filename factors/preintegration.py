@@ -36,7 +36,6 @@ from typing import cast
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.so3 import skew
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
@@ -441,7 +440,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     dR = Pm[:, -1]
     # J_r(phi) = I - [phi]x / 2 + O(phi^2): per-sample angles are < 0.01 rad, and this only
     # enters the first-order bias / scale Jacobians
-    Wg = (Pm - 0.5 * (Pm @ skew(phi))) * dt[..., None, None]     # P_k J_r(phi_k) dt_k (K, M, 3, 3)
+    Wg = (Pm - 0.5 * _times_skew(Pm, phi)) * dt[..., None, None]   # P_k J_r(phi_k) dt_k
     dRt = np.swapaxes(dR, -1, -2)
     if ext is None:
         D = np.diag([1.0, 1.0, 1.0 / (1.0 + s_z)])
@@ -481,7 +480,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
             half_s = T_prev + 0.5 * Pprev_m[..., :, 2] * (w[..., 2] * dt / (1.0 + s_z))[..., None]
         else:
             half_g, half_s = S, T
-        Jg = -Qt @ half_g @ D
+        Jg = (Qt @ half_g) * -np.diag(D)                              # -Q^T half_g D
         Jx = None
     else:
         half_g, half_s, half_x = _half_sums(S, T, cast(np.ndarray, Wx), Wg, Pprev_m, dt, sens,
@@ -492,6 +491,17 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     tm = t[idx] - (0.5 * dt if interval_mean else 0.0)
     tau = np.where(mask, tm - tk[:, None], 0.0)
     return rot, SampleAttitudes(tau, dt, Q, Jg, Js, w, a, Jx)
+
+
+def _times_skew(P: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``P [v]x`` (..., 3, 3) of matrices (..., 3, 3) and vectors (..., 3): row ``i`` is
+    ``p_i x v`` (no matrix product)."""
+    out = np.empty_like(P)
+    v0, v1, v2 = (v[..., None, i] for i in range(3))
+    out[..., 0] = P[..., 1] * v2 - P[..., 2] * v1
+    out[..., 1] = P[..., 2] * v0 - P[..., 0] * v2
+    out[..., 2] = P[..., 0] * v1 - P[..., 1] * v0
+    return out
 
 
 def _extended_sums(Wg: np.ndarray, w: np.ndarray, mask: np.ndarray, s_z: float, ext: np.ndarray
