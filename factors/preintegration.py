@@ -512,9 +512,20 @@ def _extended_sums(Wg: np.ndarray, w: np.ndarray, mask: np.ndarray, s_z: float, 
     (sign as the basic model's) and ``X = cumsum(P J_r (dw/dx) dt)`` (K, M, 3, 3)."""
     D_b, d_s, D_x = rate_sensitivities(w, s_z, ext)
     D_b = np.where(mask[..., None, None], D_b, 0.0)
-    S = np.cumsum(Wg @ D_b, axis=1)                            # already carries -D
+    S = np.cumsum(_times_sensitivity(Wg, D_b), axis=1)         # already carries -D
     Wz = -np.einsum("kmij,kmj->kmi", Wg, d_s)
-    return (D_b, d_s, D_x), S, Wz, np.cumsum(Wg @ D_x, axis=1)
+    return (D_b, d_s, D_x), S, Wz, np.cumsum(_times_sensitivity(Wg, D_x), axis=1)
+
+
+def _times_sensitivity(M: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """``M @ D`` (..., 3, 3) for a rate sensitivity ``D`` of :func:`rate_sensitivities`
+    (``d w / d b_g`` or ``d w / d x``): nonzero only on ``D[0, 0]``, ``D[1, 1]`` and the last
+    column, so two column scales and one matrix-vector product."""
+    out = np.empty(np.broadcast_shapes(M.shape, D.shape))
+    out[..., 0] = M[..., 0] * D[..., None, 0, 0]
+    out[..., 1] = M[..., 1] * D[..., None, 1, 1]
+    out[..., 2] = np.einsum("...ij,...j->...i", M, D[..., :, 2])
+    return out
 
 
 def _corrected_alpha(alpha: np.ndarray, w: np.ndarray, s_z: float,
@@ -539,9 +550,9 @@ def _half_sums(S: np.ndarray, T: np.ndarray, X: np.ndarray, Wg: np.ndarray, Ppre
     D_b, d_s, D_x = sens
     if not interval_mean:
         return S, T, X
-    own_b, own_x = Wg @ D_b, Wg @ D_x
+    own_b, own_x = _times_sensitivity(Wg, D_b), _times_sensitivity(Wg, D_x)
     own_s = -np.einsum("kmij,kmj->kmi", Wg, d_s)
     hdt = 0.5 * dt[..., None, None]
-    return (S - own_b + (Pprev_m @ D_b) * hdt,
+    return (S - own_b + _times_sensitivity(Pprev_m, D_b) * hdt,
             T - own_s - np.einsum("kmij,kmj->kmi", Pprev_m, d_s) * hdt[..., 0],
-            X - own_x + (Pprev_m @ D_x) * hdt)
+            X - own_x + _times_sensitivity(Pprev_m, D_x) * hdt)
