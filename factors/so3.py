@@ -179,6 +179,8 @@ def log(R: np.ndarray) -> np.ndarray:
     [0, pi]: GTSAM's ``Rot3.Logmap`` formula (``theta / (2 sin theta)`` times the skew part, its
     Taylor series near 0); the rare angles near pi go to GTSAM itself."""
     R = np.asarray(R, dtype=float)
+    if R.ndim == 2:                  # one rotation (a factor callback): GTSAM's, same formula
+        return log1(R)
     tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
     tr_3 = tr - 3.0
     small = tr_3 >= _LOG_TAYLOR
@@ -216,6 +218,8 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
     """``J_r`` (..., 3, 3) of rotation vectors (..., 3): ``I - b [phi]x + c [phi]x^2``
     (GTSAM's ``ExpmapDerivative``)."""
     phi = np.asarray(phi, dtype=float)
+    if phi.ndim == 1:                # one vector (a factor callback): GTSAM's, same formula
+        return right_jacobian1(phi)
     _, b, c = _jacobian_coefficients(phi)
     W = skew(phi)
     return np.eye(3) - b[..., None, None] * W + c[..., None, None] * (W @ W)
@@ -226,6 +230,8 @@ def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
     ``d = 1/theta^2 - (1 + cos)/(2 theta sin)`` (GTSAM's ``LogmapDerivative``; Taylor series
     ``1/12 + theta^2/720`` near 0)."""
     phi = np.asarray(phi, dtype=float)
+    if phi.ndim == 1:                # one vector (a factor callback): GTSAM's, same formula
+        return right_jacobian_inv1(phi)
     th2 = np.einsum("...i,...i->...", phi, phi)
     th = np.sqrt(th2)
     small = th < _JAC_TAYLOR

@@ -3,6 +3,7 @@ lever-arm regressor (factors/lever_arm) against independent constructions."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from northfinder.factors import so3
 from northfinder.factors.accel_factor import arms_to_rho
@@ -74,3 +75,19 @@ def test_arm_regressor_equals_the_reading_of_each_proof_mass():
     # K rho = alpha x rho + omega x (omega x rho)
     cross = np.cross(alpha, rho[0]) + np.cross(omega, np.cross(omega, rho[0]))
     assert np.max(np.abs(K @ rho[0] - cross)) < 1e-15
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-3, 0.3, 3.1])
+def test_batched_log_and_jacobians_equal_gtsams(scale):
+    """so3.log, right_jacobian and right_jacobian_inv on a batch equal GTSAM's Rot3.Logmap,
+    ExpmapDerivative and LogmapDerivative one by one (the single-rotation path) to 1e-14 of
+    the angle / 1e-14."""
+    rng = np.random.default_rng(2)
+    phi = rng.normal(size=(40, 3))
+    phi *= scale * rng.uniform(0.5, 1.0, (40, 1)) / np.linalg.norm(phi, axis=1)[:, None]
+    R = so3.exp(phi)
+    one = np.array([so3.log(r) for r in R])
+    assert np.abs(so3.log(R) - one).max() < 1e-13 * scale
+    for batched, single in ((so3.right_jacobian, so3.right_jacobian1),
+                            (so3.right_jacobian_inv, so3.right_jacobian_inv1)):
+        assert np.abs(batched(phi) - np.array([single(p) for p in phi])).max() < 1e-14
