@@ -24,13 +24,14 @@ columns for ``x - x_ = [m_x, m_y, a] - x_`` follow (:data:`N_Z_EXTENDED` = 23).
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import cast
 
 import gtsam
 import numpy as np
 
-from northfinder.factors import so3
 from northfinder.factors.lever_arm import arm_jacobian, lever_matrix
 from northfinder.factors.preintegration import SampleAttitudes
 from northfinder.factors.so3 import skew
@@ -79,34 +80,59 @@ def rho_to_arms(rho_x_b: np.ndarray, rho_y_b: np.ndarray) -> np.ndarray:
     return np.array([rho_x_b[0] - rho_y_b[0], rho_y_b[1] - rho_x_b[1], rho_y_b[0], rho_x_b[1]])
 
 
+def _rotate_small(tau: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``Exp(tau w) v`` (..., 3) for times ``tau`` (...) [s], one rate ``w`` (3,) and one
+    vector ``v`` (3,): the Rodrigues formula of so3.exp on the vector."""
+    th2 = tau * tau * float(w @ w)
+    th = np.sqrt(th2)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    wv = np.cross(w, v)
+    wwv = np.cross(w, wv)
+    return v + (a * tau)[..., None] * wv + (b * tau * tau)[..., None] * wwv
+
+
 def block_design(sa: SampleAttitudes, f_ib_b: np.ndarray, R_hat: np.ndarray,
                  omega_ie_n: np.ndarray, g_n: np.ndarray, geom: ArmGeometry,
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Unwhitened design ``H`` (K, M, 3, 20 or 23) and data ``y`` (K, M, 3) of a set of blocks.
+    """Unwhitened design and data of a set of blocks as one array ``Hy`` (K, M, 3, n + 1):
+    ``H`` (n = 20 or 23 columns) and ``y`` (the last column), and ``y`` (K, M, 3) (a view).
 
     ``f_ib_b`` (K, M, 3) [m/s^2] are the accelerometer samples; ``R_hat`` (K, 3, 3) the current
-    keyframe attitudes (used only for the small gyro-bias / scale columns).
+    keyframe attitudes (used only for the small gyro-bias / scale columns). ``M = I + c [w]x^2``
+    (``c = dt^2 / 24``) is applied as ``(1 - c |w|^2) X + c w (w^T X)``.
     """
     Kb, Mb = sa.tau.shape
-    gam = so3.exp(sa.tau[..., None] * omega_ie_n) @ (-np.asarray(g_n))      # (K, M, 3)
-    W = skew(sa.omega)
-    Mg = np.eye(3) + (sa.dt[..., None, None] ** 2 / 24.0) * (W @ W)
-    B = Mg @ np.swapaxes(sa.Q, -1, -2)                                      # M Q^T
-    H = np.zeros((Kb, Mb, 3, N_Z if sa.Jx is None else N_Z_EXTENDED))
-    H[..., SL_R] = (gam[..., None, :, None] * B[..., :, None, :]).reshape(Kb, Mb, 3, 9)
-    c_hat = np.einsum("kmji,kmj->kmi", sa.Q, np.einsum("kji,kmj->kmi", R_hat, gam))
-    Cx = Mg @ skew(c_hat)
-    H[..., SL_BG] = Cx @ sa.Jg
-    H[..., 12] = np.einsum("kmij,kmj->kmi", Cx, sa.Js)
+    gam = _rotate_small(sa.tau, np.asarray(omega_ie_n, float), -np.asarray(g_n, float))
+    w = sa.omega
+    c = sa.dt ** 2 / 24.0
+    c1 = 1.0 - c * np.einsum("kmi,kmi->km", w, w)
+    Qt = np.swapaxes(sa.Q, -1, -2)
+    Qw = np.einsum("kmij,kmj->kmi", sa.Q, w)                                # (Q w)
+    B = c1[..., None, None] * Qt + (c[..., None, None] * w[..., :, None]) * Qw[..., None, :]
+    n_z = N_Z if sa.Jx is None else N_Z_EXTENDED
+    Hy = np.empty((Kb, Mb, 3, n_z + 1))
+    np.multiply(gam[..., None, :, None], B[..., :, None, :],
+                out=Hy[..., :9].reshape(Kb, Mb, 3, 3, 3))
+    c_hat = np.einsum("kmji,kmj->kmi", sa.Q, gam @ R_hat)      # Q^T R^T gam (matmul: 30x)
+    # M [c]x = c1 [c]x + c w (w^T [c]x),  w^T [c]x = (w x c)^T
+    Cx = c1[..., None, None] * skew(c_hat) + (c[..., None, None] * w[..., :, None]) * \
+        np.cross(w, c_hat)[..., None, :]
+    Hy[..., SL_BG] = Cx @ sa.Jg
+    Hy[..., 12] = np.einsum("kmij,kmj->kmi", Cx, sa.Js)
     if sa.Jx is not None:
-        H[..., SL_X] = Cx @ sa.Jx
-    H[..., SL_BA] = np.eye(3)
+        Hy[..., SL_X] = Cx @ sa.Jx
+    Hy[..., SL_BA] = np.eye(3)
     K = lever_matrix(sa.omega, sa.alpha, sa.dt)
-    H[..., SL_P] = arm_jacobian(K)
+    Hy[..., SL_P] = arm_jacobian(K)
     ex, ey, zz = geom.rho_z_offset_b
-    const = np.stack([K[..., 0, 2] * geom.z_x, K[..., 1, 2] * geom.z_y,
-                      K[..., 2, 0] * ex + K[..., 2, 1] * ey + K[..., 2, 2] * zz], axis=-1)
-    return H, f_ib_b - const
+    y = Hy[..., n_z]
+    y[..., 0] = f_ib_b[..., 0] - K[..., 0, 2] * geom.z_x
+    y[..., 1] = f_ib_b[..., 1] - K[..., 1, 2] * geom.z_y
+    y[..., 2] = f_ib_b[..., 2] - (K[..., 2, 0] * ex + K[..., 2, 1] * ey + K[..., 2, 2] * zz)
+    return Hy, y
 
 
 @dataclass(frozen=True)
@@ -159,17 +185,16 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     b_g_lin, s_lin
         Linearisation point used by the preintegration.
     """
-    H, y = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
-    n_z = H.shape[-1]
+    Hy, _ = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
+    n_z = Hy.shape[-1] - 1
     wgt = np.where(mask, np.sqrt(np.maximum(sa.dt, 1e-300)) / accel_noise_density, 0.0)
     Kb, Mb = mask.shape
-    aug = np.empty((Kb, Mb * 3, n_z + 1))
-    aug[..., :n_z] = (H * wgt[..., None, None]).reshape(Kb, Mb * 3, n_z)
-    aug[..., n_z] = (y * wgt[..., None]).reshape(Kb, Mb * 3)
+    Hy *= wgt[..., None, None]
+    aug = Hy.reshape(Kb, Mb * 3, n_z + 1)
     # QR of [W H | W y]: R_aug = [[R_u, Q^T W y], [0, rho]], rho^2 the left-out residual; the
     # triangle alone is computed (no Q), one LAPACK call per block on one thread (many small
     # problems: BLAS threads only contend)
-    with _one_blas_thread():
+    with one_blas_thread():
         # mode "r" returns the triangle alone (numpy's stubs type it as the (Q, R) pair)
         R_aug = cast(np.ndarray, np.linalg.qr(aug, mode="r"))
     R_u = np.ascontiguousarray(R_aug[:, :n_z, :n_z])
@@ -180,11 +205,25 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin))
 
 
-def _one_blas_thread():
-    """Context limiting BLAS to one thread (threadpoolctl, a dependency)."""
+_BLAS_DEPTH = [0]   #: open :func:`one_blas_thread` contexts (this thread's code only)
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Context limiting BLAS to one thread (threadpoolctl, a dependency); re-entrant, and only
+    the outermost one pays threadpoolctl's ~1 ms library scan (wrap a loop of many
+    :func:`compress_blocks` calls in one)."""
+    if _BLAS_DEPTH[0]:
+        yield
+        return
     from threadpoolctl import threadpool_limits
 
-    return threadpool_limits(limits=1, user_api="blas")
+    with threadpool_limits(limits=1, user_api="blas"):
+        _BLAS_DEPTH[0] += 1
+        try:
+            yield
+        finally:
+            _BLAS_DEPTH[0] -= 1
 
 
 _SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
@@ -192,40 +231,47 @@ _SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0],
 
 
 def _vec_R_jacobian(R: np.ndarray) -> np.ndarray:
-    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (9, 3): columns ``vec(R [e_i]x)``."""
-    return (R @ _SKEW_E).reshape(3, 9).T
+    """d vec_row(R Exp(xi)) / d xi at xi = 0, shape (..., 9, 3): columns ``vec(R [e_i]x)``."""
+    lead = R.shape[:-2]
+    return np.swapaxes((R[..., None, :, :] @ _SKEW_E).reshape(lead + (3, 9)), -1, -2)
 
 
-def accel_block_error(R_u: np.ndarray, c: np.ndarray, R: np.ndarray, b_g: np.ndarray, s_z: float,
+def accel_block_error(R_u: np.ndarray, c: np.ndarray, R: np.ndarray, b_g: np.ndarray, s_z,
                       b_a: np.ndarray, p: np.ndarray, b_g_lin: np.ndarray, s_lin: float,
                       jacobians: bool = False, x: np.ndarray | None = None,
                       x_lin: np.ndarray | None = None):
-    """Whitened compressed residual ``e = R_u z - c``, shape (n,), and optional Jacobians.
+    """Whitened compressed residual ``e = R_u z - c``, shape (..., n), and optional Jacobians,
+    for one block or N at once (a leading batch shape ``...``; the states broadcast).
 
     Parameters
     ----------
-    R_u, c : ndarray, shapes (20, 20), (20,)
-        One compressed block.
-    R : ndarray, shape (3, 3)
-        Keyframe attitude ``C_nb``.
-    b_g : (3,) [rad/s]; s_z : float; b_a : (3,) [m/s^2]; p : (4,) ``[r1, r2, d_x, d_y]`` [m].
-    x, x_lin : (3,), optional
+    R_u, c : ndarray, shapes (..., n, n), (..., n)
+        Compressed blocks (n = 20, or 23 extended).
+    R : ndarray, shape (..., 3, 3)
+        Keyframe attitudes ``C_nb``.
+    b_g : (..., 3) [rad/s]; s_z : float or (...); b_a : (..., 3) [m/s^2];
+    p : (..., 4) ``[r1, r2, d_x, d_y]`` [m].
+    x, x_lin : (..., 3), (3,), optional
         Extended gyro model ``[m_x, m_y, a]`` and its linearisation point (``n = 23``).
 
     Returns
     -------
-    e or (e, D_err_R (n, 3), D_err_b_g (n, 3), D_err_s (n, 1), D_err_b_a (n, 3),
-    D_err_p (n, 4)), plus D_err_x (n, 3) last with the extended model
+    e or (e, D_err_R (..., n, 3), D_err_b_g (..., n, 3), D_err_s (..., n, 1),
+    D_err_b_a (..., n, 3), D_err_p (..., n, 4)), plus D_err_x (..., n, 3) last with the
+    extended model
     """
-    parts = [R.reshape(9), np.asarray(b_g) - b_g_lin, [s_z - s_lin], b_a, p]
+    lead = R.shape[:-2]
+    parts = [R.reshape(lead + (9,)), np.asarray(b_g) - b_g_lin,
+             (np.asarray(s_z, dtype=float) - s_lin)[..., None], b_a, p]
     if x is not None:
         parts.append(np.asarray(x) - np.asarray(x_lin))
-    e = R_u @ np.concatenate(parts) - c
+    z = np.concatenate([np.broadcast_to(q, lead + (np.shape(q)[-1],)) for q in parts], axis=-1)
+    e = np.einsum("...ij,...j->...i", R_u, z) - c
     if not jacobians:
         return e
-    out = (e, R_u[:, SL_R] @ _vec_R_jacobian(R), R_u[:, SL_BG], R_u[:, SL_S], R_u[:, SL_BA],
-           R_u[:, SL_P])
-    return out if x is None else (*out, R_u[:, SL_X])
+    out = (e, R_u[..., :, SL_R] @ _vec_R_jacobian(R), R_u[..., :, SL_BG], R_u[..., :, SL_S],
+           R_u[..., :, SL_BA], R_u[..., :, SL_P])
+    return out if x is None else (*out, R_u[..., :, SL_X])
 
 
 def accel_callback(keys: tuple[int, ...], R_u: np.ndarray, c: np.ndarray,

@@ -24,7 +24,7 @@ inverted sample by sample; they enter to first order like the scale factor,
 ``J_x = DeltaR^T sum_k P_k J_r(phi_k) (d omega_k / d x) dt_k`` (:func:`rate_sensitivities`).
 
 White gyro noise of density ``N`` gives an isotropic covariance ``N^2 (t_j - t_i) I``. The prefix
-products are a Hillis-Steele scan over quaternions: no Python loop over samples. The same pass
+products are one loop over a block's samples on all blocks at once (so3.quat_cumprod). The same pass
 yields, for every sample, the attitude at the sample's mid-time relative to its keyframe, which the
 accelerometer blocks need.
 """
@@ -36,7 +36,6 @@ from typing import cast
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.so3 import skew
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
@@ -48,6 +47,15 @@ def sample_dt(t: np.ndarray) -> np.ndarray:
     dt[1:] = np.diff(t)
     dt[0] = dt[1] if len(t) > 1 else 0.0
     return dt
+
+
+def _sample_dt_at(t: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """:func:`sample_dt` of ``t`` at indices ``i`` (any shape) without the whole array."""
+    lo = np.maximum(i - 1, 0)
+    out = t[i] - t[lo]
+    if len(t) > 1:
+        out = np.where(i == 0, t[1] - t[0], out)
+    return out
 
 
 def corrected_rates(omega_ib_b: np.ndarray, b_g: np.ndarray, s_z: float) -> np.ndarray:
@@ -151,12 +159,11 @@ def motion_bandwidth_hz(t: np.ndarray, omega: np.ndarray, gyro_noise_density: fl
         return 0.0
     h = float(np.median(np.diff(t)))
     a = (omega[:-4] - 8.0 * omega[1:-3] + 8.0 * omega[3:-1] - omega[4:]) / (12.0 * h)
-    from scipy.fft import next_fast_len, rfft
-
     m = len(a)
     win = np.hanning(m)
-    nfft = next_fast_len(m, real=True)      # a prime-ish length makes the FFT 10x slower
-    P = np.sum(np.abs(rfft((a - a.mean(axis=0)) * win[:, None], n=nfft, axis=0)) ** 2, axis=1)
+    nfft = next_fast_len(m)      # a prime-ish length makes the FFT 10x slower
+    P = np.sum(np.abs(np.fft.rfft((a - a.mean(axis=0)) * win[:, None], n=nfft, axis=0)) ** 2,
+               axis=1)
     P *= h / np.sum(win**2)
     f = np.fft.rfftfreq(nfft, h)
     x = 2.0 * np.pi * f * h
@@ -170,7 +177,8 @@ def motion_bandwidth_hz(t: np.ndarray, omega: np.ndarray, gyro_noise_density: fl
 def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mean: bool = True,
                                   cutoff_hz: float | None = 10.0,
                                   gyro_noise_density: float | None = None) -> np.ndarray:
-    """:func:`angular_acceleration` through a zero-phase 4th-order Butterworth low-pass.
+    """:func:`angular_acceleration` through a zero-phase 4th-order Butterworth low-pass
+    (:func:`zero_phase_lowpass`, one FFT pass).
 
     Differencing white gyro noise of density ``N`` gives an angular-acceleration noise that grows
     as ``f^2``; unfiltered at 200 Hz it is ~1e-3 rad/s^2 for a navgrade gyro, enough to make the
@@ -188,11 +196,59 @@ def smoothed_angular_acceleration(t: np.ndarray, omega: np.ndarray, interval_mea
         cutoff_hz = max(cutoff_hz, 4.0 * motion_bandwidth_hz(t, omega, gyro_noise_density))
     if cutoff_hz >= 0.4 * rate:
         return a
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(4, cutoff_hz / (0.5 * rate), output="sos")
     padlen = min(len(t) - 1, int(3 * rate / cutoff_hz))
-    return sosfiltfilt(sos, a, axis=0, padtype="odd", padlen=padlen)
+    return zero_phase_lowpass(a, cutoff_hz / rate, padlen)
+
+
+def next_fast_len(n: int) -> int:
+    """Smallest ``2^i 3^j 5^k >= n`` (a length numpy's FFT handles fast)."""
+    best = 1 << max(int(n - 1).bit_length(), 0)
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            m = p35 * (1 << max(int(-(-n // p35) - 1).bit_length(), 0))   # p35 * 2^i >= n
+            best = min(best, m)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
+#: order of the Butterworth low-pass whose zero-phase (forward-backward) response
+#: :func:`zero_phase_lowpass` applies
+LOWPASS_ORDER = 4
+#: the FFT's constant extension beyond the odd padding, in padding lengths: the forward-backward
+#: filter's memory has decayed far below round-off across it, so the FFT's wrap-around adds none
+FFT_GUARD_PADLENS = 10
+
+
+def zero_phase_lowpass(a: np.ndarray, cutoff: float, padlen: int) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth low-pass of ``a`` (N, ...) along axis 0 in one FFT pass.
+
+    The gain is scipy's ``sosfiltfilt(butter(4, 2 cutoff))``'s, ``|H|^2 = 1 / (1 + (tan(pi f) /
+    tan(pi cutoff))^8)`` (``f``, ``cutoff`` in cycles per sample; the bilinear Butterworth), on
+    the signal odd-extended by ``padlen`` samples at each end as sosfiltfilt does, then held at
+    its end values (sosfiltfilt's steady-state start) for :data:`FFT_GUARD_PADLENS` x ``padlen``
+    more. Far from the ends it equals sosfiltfilt to round-off; within about ``padlen`` of an end
+    the two start the filter differently (sosfiltfilt's backward pass starts from the forward
+    output's last value) and differ by a small fraction of the signal's local step.
+    """
+    a = np.asarray(a, dtype=float)
+    n = len(a)
+    pad = max(int(padlen), 1)
+    left = 2.0 * a[0] - a[pad:0:-1]
+    right = 2.0 * a[-1] - a[-2:-pad - 2:-1]
+    guard = FFT_GUARD_PADLENS * pad + 64
+    ext = np.concatenate([np.repeat(left[:1], guard, axis=0), left, a, right,
+                          np.repeat(right[-1:], guard, axis=0)])
+    nfft = next_fast_len(len(ext))
+    f = np.fft.rfftfreq(nfft)
+    ratio = np.tan(np.pi * np.minimum(f, 0.5 - 1e-12)) / np.tan(np.pi * cutoff)
+    gain = 1.0 / (1.0 + ratio ** (2 * LOWPASS_ORDER))
+    shape = (len(f),) + (1,) * (a.ndim - 1)
+    y = np.fft.irfft(np.fft.rfft(ext, n=nfft, axis=0) * gain.reshape(shape), n=nfft, axis=0)
+    o = guard + len(left)
+    return y[o:o + n]
 
 
 def keyframe_indices(t: np.ndarray, spacing_s: float) -> np.ndarray:
@@ -359,28 +415,32 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     """
     b_g = np.asarray(b_g, dtype=float).reshape(3)
     ext = None if gyro_extra is None else np.asarray(gyro_extra, dtype=float).reshape(3)
-    dt_all = sample_dt(t)
-    w_all = (corrected_rates(omega_ib_b, b_g, s_z) if ext is None
-             else extended_rates(omega_ib_b, b_g, s_z, ext))
     idx, mask = blocks.idx, blocks.mask
-    dt = np.where(mask, dt_all[idx], 0.0)                      # (K, M)
-    w = w_all[idx]                                             # (K, M, 3)
+    # only the blocks' samples and each one's predecessor (a chunk of a long log needs no
+    # pass over the whole log): the same numbers as sample_dt / corrected_rates of it all
+    prev = np.where(idx - 1 >= 0, idx - 1, 0)
+    sel = np.concatenate([idx.reshape(-1), prev.reshape(-1)])
+    dt_sel = _sample_dt_at(t, sel)
+    w_sel = (corrected_rates(omega_ib_b[sel], b_g, s_z) if ext is None
+             else extended_rates(omega_ib_b[sel], b_g, s_z, ext))
+    n_idx = idx.size
+    dt = np.where(mask, dt_sel[:n_idx].reshape(idx.shape), 0.0)      # (K, M)
+    w = w_sel[:n_idx].reshape(idx.shape + (3,))                       # (K, M, 3)
     theta = w * dt[..., None]
     # two-sample coning correction (previous sample may sit in the previous block)
-    prev = np.where(idx - 1 >= 0, idx - 1, 0)
-    theta_prev = w_all[prev] * dt_all[prev][..., None]
+    theta_prev = (w_sel[n_idx:] * dt_sel[n_idx:, None]).reshape(idx.shape + (3,))
     if not interval_mean:
         phi = theta
     else:
         phi = theta + np.cross(theta_prev, theta) / 12.0
     phi = np.where(mask[..., None], phi, 0.0)
     q = so3.quat_exp(phi)
-    P = so3.quat_prefix_product(q)                              # inclusive prefix (K, M, 4)
+    P = so3.quat_cumprod(q)                                     # inclusive prefix (K, M, 4)
     Pm = so3.quat_to_matrix(P)                                 # (K, M, 3, 3)
     dR = Pm[:, -1]
     # J_r(phi) = I - [phi]x / 2 + O(phi^2): per-sample angles are < 0.01 rad, and this only
     # enters the first-order bias / scale Jacobians
-    Wg = (Pm - 0.5 * (Pm @ skew(phi))) * dt[..., None, None]     # P_k J_r(phi_k) dt_k (K, M, 3, 3)
+    Wg = (Pm - 0.5 * _times_skew(Pm, phi)) * dt[..., None, None]   # P_k J_r(phi_k) dt_k
     dRt = np.swapaxes(dR, -1, -2)
     if ext is None:
         D = np.diag([1.0, 1.0, 1.0 / (1.0 + s_z)])
@@ -420,7 +480,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
             half_s = T_prev + 0.5 * Pprev_m[..., :, 2] * (w[..., 2] * dt / (1.0 + s_z))[..., None]
         else:
             half_g, half_s = S, T
-        Jg = -Qt @ half_g @ D
+        Jg = (Qt @ half_g) * -np.diag(D)                              # -Q^T half_g D
         Jx = None
     else:
         half_g, half_s, half_x = _half_sums(S, T, cast(np.ndarray, Wx), Wg, Pprev_m, dt, sens,
@@ -433,6 +493,17 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     return rot, SampleAttitudes(tau, dt, Q, Jg, Js, w, a, Jx)
 
 
+def _times_skew(P: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``P [v]x`` (..., 3, 3) of matrices (..., 3, 3) and vectors (..., 3): row ``i`` is
+    ``p_i x v`` (no matrix product)."""
+    out = np.empty_like(P)
+    v0, v1, v2 = (v[..., None, i] for i in range(3))
+    out[..., 0] = P[..., 1] * v2 - P[..., 2] * v1
+    out[..., 1] = P[..., 2] * v0 - P[..., 0] * v2
+    out[..., 2] = P[..., 0] * v1 - P[..., 1] * v0
+    return out
+
+
 def _extended_sums(Wg: np.ndarray, w: np.ndarray, mask: np.ndarray, s_z: float, ext: np.ndarray
                    ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray,
                               np.ndarray]:
@@ -441,9 +512,20 @@ def _extended_sums(Wg: np.ndarray, w: np.ndarray, mask: np.ndarray, s_z: float, 
     (sign as the basic model's) and ``X = cumsum(P J_r (dw/dx) dt)`` (K, M, 3, 3)."""
     D_b, d_s, D_x = rate_sensitivities(w, s_z, ext)
     D_b = np.where(mask[..., None, None], D_b, 0.0)
-    S = np.cumsum(Wg @ D_b, axis=1)                            # already carries -D
+    S = np.cumsum(_times_sensitivity(Wg, D_b), axis=1)         # already carries -D
     Wz = -np.einsum("kmij,kmj->kmi", Wg, d_s)
-    return (D_b, d_s, D_x), S, Wz, np.cumsum(Wg @ D_x, axis=1)
+    return (D_b, d_s, D_x), S, Wz, np.cumsum(_times_sensitivity(Wg, D_x), axis=1)
+
+
+def _times_sensitivity(M: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """``M @ D`` (..., 3, 3) for a rate sensitivity ``D`` of :func:`rate_sensitivities`
+    (``d w / d b_g`` or ``d w / d x``): nonzero only on ``D[0, 0]``, ``D[1, 1]`` and the last
+    column, so two column scales and one matrix-vector product."""
+    out = np.empty(np.broadcast_shapes(M.shape, D.shape))
+    out[..., 0] = M[..., 0] * D[..., None, 0, 0]
+    out[..., 1] = M[..., 1] * D[..., None, 1, 1]
+    out[..., 2] = np.einsum("...ij,...j->...i", M, D[..., :, 2])
+    return out
 
 
 def _corrected_alpha(alpha: np.ndarray, w: np.ndarray, s_z: float,
@@ -468,9 +550,9 @@ def _half_sums(S: np.ndarray, T: np.ndarray, X: np.ndarray, Wg: np.ndarray, Ppre
     D_b, d_s, D_x = sens
     if not interval_mean:
         return S, T, X
-    own_b, own_x = Wg @ D_b, Wg @ D_x
+    own_b, own_x = _times_sensitivity(Wg, D_b), _times_sensitivity(Wg, D_x)
     own_s = -np.einsum("kmij,kmj->kmi", Wg, d_s)
     hdt = 0.5 * dt[..., None, None]
-    return (S - own_b + (Pprev_m @ D_b) * hdt,
+    return (S - own_b + _times_sensitivity(Pprev_m, D_b) * hdt,
             T - own_s - np.einsum("kmij,kmj->kmi", Pprev_m, d_s) * hdt[..., 0],
-            X - own_x + (Pprev_m @ D_x) * hdt)
+            X - own_x + _times_sensitivity(Pprev_m, D_x) * hdt)
