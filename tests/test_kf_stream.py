@@ -34,9 +34,13 @@ def test_pieces_give_the_whole_log_answer(ten_minutes, monkeypatch, kw):
     for piece_s in (7.3, 60.0):
         e = run_kf(iter_chunks(ten_minutes, piece_s), NAVGRADE, arms, **kw)
         np.testing.assert_allclose(e.values, whole.values, rtol=1e-9, atol=1e-15)
-        np.testing.assert_allclose(e.sigmas, whole.sigmas, rtol=1e-9, atol=1e-18)
+        # sigmas to 1e-8 as in test_kf_memory (the heading sigma moves by a few 1e-9
+        # relative between chunkings)
+        np.testing.assert_allclose(e.sigmas, whole.sigmas, rtol=1e-8, atol=1e-18)
+        # rtol 1e-9 as the values (the open loop's attitude prefix products are grouped by
+        # chunk: 3e-11 relative measured on the early, degree-sigma headings)
         np.testing.assert_allclose(e.series["heading_deg"], whole.series["heading_deg"],
-                                   rtol=1e-11)
+                                   rtol=1e-9)
         assert e.duration_s == whole.duration_s and e.samples == whole.samples
         assert e.notes == whole.notes
 

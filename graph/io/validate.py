@@ -531,14 +531,16 @@ def check_units(log: ImuLog, warn: list[str]) -> None:
     stat = _stationary_mask(log)
     s, e = _runs(stat)
     T = float(np.median(np.diff(log.t)))
-    norms, weights = [], []
-    for a, b in zip(s, e):
-        if (b - a) * T >= MIN_STATIONARY_S:
-            norms.append(float(np.linalg.norm(w[a:b].mean(axis=0))))
-            weights.append(b - a)
-    if norms:
+    long = (e - s) * T >= MIN_STATIONARY_S
+    s, e = s[long], e[long]
+    if len(s):
+        # the mean of each long run in one reduceat (a per-run Python loop cost ~1 s per hour
+        # of a reciprocating log, whose stationary mask flickers into thousands of runs)
+        bounds = np.column_stack([s, e]).ravel()
+        sums = np.add.reduceat(np.vstack([w, np.zeros((1, 3))]), bounds, axis=0)[::2]
+        norms = np.linalg.norm(sums / (e - s)[:, None], axis=1)
         order = np.argsort(norms)
-        cw = np.cumsum(np.asarray(weights)[order])
+        cw = np.cumsum((e - s)[order])
         m = norms[order[int(np.searchsorted(cw, cw[-1] / 2))]]
         ratio = m / OMEGA_IE
         if DEGPS_RATIO_BAND[0] <= ratio <= DEGPS_RATIO_BAND[1]:

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from northfinder.factors.lever_arm import arm_regressor as arm_regressor  # re-exported
 from northfinder.factors.units import MM
@@ -148,4 +147,38 @@ def angular_acceleration(t: np.ndarray, omega_ib_b: np.ndarray,
     dt = float(np.median(np.diff(t)))
     w = max(5, int(round(window_s / dt)) | 1)
     w = min(w, n if n % 2 else n - 1)
-    return savgol_filter(omega_ib_b, w, 2, deriv=1, delta=dt, axis=0, mode="interp")
+    return _savgol_derivative(np.asarray(omega_ib_b, dtype=float), w, dt)
+
+
+def _savgol_derivative(x: np.ndarray, w: int, dt: float) -> np.ndarray:
+    """``scipy.signal.savgol_filter(x, w, 2, deriv=1, delta=dt, axis=0, mode="interp")`` in
+    numpy (the same numbers to round-off; ``import scipy.signal`` alone cost 1.5-3 s).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Samples (N >= w).
+    w : int
+        Odd window length [samples].
+    dt : float
+        Sample spacing [s].
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        The derivative [unit of x / s]: inside, the quadratic least-squares fit's slope at the
+        window centre (= the linear fit's slope, ``sum_i i x_i / sum_i i^2``); the first and
+        last ``w // 2`` samples take the slope of a quadratic fitted to the first / last ``w``.
+    """
+    h = w // 2
+    i = np.arange(-h, h + 1, dtype=float)
+    c = i / (np.sum(i * i) * dt)
+    out = np.empty_like(x)
+    # sliding dot product with the (antisymmetric) weights, all axes at once
+    win = np.lib.stride_tricks.sliding_window_view(x, w, axis=0)      # (N - w + 1, 3, w)
+    out[h:len(x) - h] = win @ c
+    pos = np.arange(w, dtype=float)
+    for sl, k in ((slice(0, w), np.arange(h)), (slice(len(x) - w, len(x)), np.arange(h + 1, w))):
+        a2, a1, _ = np.polyfit(pos, x[sl], 2)                          # each (3,)
+        out[sl][k] = (2.0 * a2[None, :] * pos[k, None] + a1[None, :]) / dt
+    return out

@@ -36,7 +36,7 @@ import itertools
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -48,21 +48,29 @@ from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.so3 import exp1 as _rot
 from northfinder.factors.so3 import log1 as _log_rot
-from northfinder.factors.so3 import skew
-from northfinder.factors.so3 import skew1 as _skew3
 from northfinder.factors.units import DEG
 from northfinder.graph import parameters as P
 from northfinder.graph.kf.arms import ArmSpec, parse_arms
-from northfinder.graph.kf.mechanisation import IntervalIntegrals
+from northfinder.graph.kf.passes import (
+    ARM,
+    DV,
+    EPS,
+    NAB,
+    PHI,
+    REC_DP,
+    REC_EPS,
+    REC_NAB,
+    REC_XI,
+    XI,
+    Noise,
+    PassOut,
+    closed_loop_pass,
+    open_loop_pass,
+)
 from northfinder.graph.kf.stream import Chunk, IntervalStream
 from northfinder.graph.results import Estimate
 from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
 
-#: state slices
-PHI, DV, EPS, NAB, XI, ARM = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
-                              slice(12, 15), slice(15, 19))
-#: slices of a recorded estimate ``[eps (3), nabla (3), dp (4), xi (3)]``
-REC_EPS, REC_NAB, REC_DP, REC_XI = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 #: KF states of the parameter vector's constant blocks (graph.parameters); the attitude's state
 #: is XI (the IMU at t0) or PHI (the base, with an encoder)
 STATE_OF: tuple[tuple[slice, slice], ...] = ((P.GYRO_BIAS, EPS), (P.ACCEL_BIAS, NAB),
@@ -125,145 +133,6 @@ def _euler_cov(C: np.ndarray, P_phi: np.ndarray) -> tuple[np.ndarray, np.ndarray
     left perturbation ``Exp(phi) C`` with ``Cov(phi) = P_phi``."""
     J = euler_jacobian(C, left=True)
     return np.array(euler_from_C(C)), J @ P_phi @ J.T
-
-
-@dataclass
-class _PassOut:
-    """Estimates at the end of a pass and at the recorded epochs (interval ``rec_j`` ending at
-    ``rec_t`` [s]; ``rec_x``: ``[eps (3), nabla (3), dp (4), xi (3)]``, attitude ``rec_C``);
-    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw."""
-
-    C_end: np.ndarray
-    P_end: np.ndarray
-    eps: np.ndarray
-    nab: np.ndarray
-    dp: np.ndarray
-    xi: np.ndarray
-    rec_j: list[int]
-    rec_t: list[float]
-    rec_C: list[np.ndarray]
-    rec_P: list[np.ndarray]
-    rec_x: list[np.ndarray]
-    intervals: int
-    samples: int
-
-
-def _filter_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, Qc: np.ndarray,
-                 R: np.ndarray, w_ie: np.ndarray, g: np.ndarray, rec_every: int, *,
-                 closed_loop: bool = True, nominal: tuple[np.ndarray, ...] | None = None,
-                 x0: np.ndarray | None = None) -> _PassOut:
-    """One pass over all KF intervals, chunk by chunk (the only per-interval Python loop);
-    records every ``rec_every``-th interval and the last.
-
-    Closed loop (default): the estimates are fed back into the mechanisation after every update.
-    Open loop: the mechanisation runs with the fixed ``nominal = (eps, nabla, dp)`` from
-    ``C_nb0`` and the filter estimates the deviation of the truth from that nominal trajectory
-    (a linearised KF about it: second-order terms stay at the size of the nominal's errors),
-    starting from the prior mean ``x0`` expressed relative to the nominal.
-    """
-    n = P0.shape[0]
-    aug = n > 15
-    I_n = np.eye(n)
-    Om = skew(w_ie)
-    C = np.array(C_nb0, dtype=float)
-    v = np.zeros(3)
-    if nominal is None:
-        eps, nab, dp = np.zeros(3), np.zeros(3), np.zeros(4)
-    else:
-        eps, nab, dp = (np.array(a, dtype=float) for a in nominal)
-    xi = np.zeros(3)
-    xh = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
-    P = P0.copy()
-    T_prev = -1.0
-    E_T = np.eye(3)
-    rec = _Recorder()
-    Phi = I_n.copy()
-    j, t_j, k_end = -1, math.nan, -1
-    for j, ii, jl, t_j in _intervals(chunks):
-        k_end = int(ii.k_end[jl])
-        T = float(ii.T[jl])
-        if T != T_prev:
-            E_T = _rot(-w_ie * T)
-            A_pp = np.eye(3) - Om * T
-            A_vv = np.eye(3) - 2.0 * Om * T
-            QT = Qc * T
-            T_prev = T
-        Cj = C
-        M = ii.M[jl]
-        u = ii.U[jl] - M @ nab + ii.Q[jl] @ eps
-        if aug:
-            assert ii.N is not None, "an augmented pass needs the arm regressor integrals"
-            u = u - ii.N[jl] @ dp
-        v = v + Cj @ u - Om @ (Cj @ ii.W[jl]) + g * T - 2.0 * T * (Om @ v)
-        C = E_T @ Cj @ _rot(-(M @ eps)) @ ii.C_end[jl]
-        CM = Cj @ M
-        Phi[PHI, PHI] = A_pp
-        Phi[PHI, EPS] = -CM
-        Phi[DV, PHI] = _skew3(Cj @ u)
-        Phi[DV, DV] = A_vv
-        Phi[DV, EPS] = -(Cj @ ii.Q[jl])
-        Phi[DV, NAB] = CM
-        if aug:
-            assert ii.N is not None
-            Phi[DV, ARM] = Cj @ ii.N[jl]
-        if not closed_loop:
-            xh = Phi @ xh
-        P = Phi @ P @ Phi.T + QT
-        # zero-velocity update: z = v_computed = dv + n, H = [0 I 0 ...]
-        K = P[:, DV] @ np.linalg.inv(P[DV, DV] + R)
-        xh = xh + K @ (v - xh[DV])
-        IKH = I_n.copy()
-        IKH[:, DV] -= K
-        P = IKH @ P @ IKH.T + K @ R @ K.T
-        P = 0.5 * (P + P.T)
-        if closed_loop:
-            C = _rot(xh[PHI]) @ C
-            v = v - xh[DV]
-            eps = eps + xh[EPS]
-            nab = nab + xh[NAB]
-            xi = xi + xh[XI]
-            if aug:
-                dp = dp + xh[ARM]
-            xh[:] = 0.0
-        if (j + 1) % rec_every == 0:
-            rec.append(j, t_j, C, P, xh, (eps, nab, dp, xi), aug)
-    if j < 0:
-        raise ValueError("log gives no KF interval")
-    if not rec.j or rec.j[-1] != j:
-        rec.append(j, t_j, C, P, xh, (eps, nab, dp, xi), aug)
-    x = rec.x[-1]
-    return _PassOut(rec.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], rec.j, rec.t,
-                    rec.C, rec.P, rec.x, j + 1, k_end + 1)
-
-
-def _intervals(chunks: Iterable[Chunk]) -> Iterator[tuple[int, IntervalIntegrals, int, float]]:
-    """``(global interval index, its chunk's integrals, index in the chunk, end time [s])``."""
-    for c in chunks:
-        for jl in range(len(c.t_end)):
-            yield c.j0 + jl, c.ii, jl, float(c.t_end[jl])
-
-
-@dataclass
-class _Recorder:
-    """Estimates at the recorded epochs (lists of :class:`_PassOut`)."""
-
-    j: list[int] = field(default_factory=list)
-    t: list[float] = field(default_factory=list)
-    C: list[np.ndarray] = field(default_factory=list)
-    P: list[np.ndarray] = field(default_factory=list)
-    x: list[np.ndarray] = field(default_factory=list)
-
-    def append(self, j: int, t: float, C: np.ndarray, P: np.ndarray, xh: np.ndarray,
-               nominal: tuple[np.ndarray, ...], aug: bool) -> None:
-        """Record interval ``j`` (ending at ``t`` [s]): the attitude and ``[eps, nabla, dp,
-        xi]`` with the filter's current (not fed back) correction ``xh`` applied."""
-        eps, nab, dp, xi = nominal
-        dp_x = xh[ARM] if aug else np.zeros(4)
-        self.j.append(j)
-        self.t.append(t)
-        self.C.append(_rot(xh[PHI]) @ C)
-        self.P.append(P.copy())
-        self.x.append(np.concatenate([eps + xh[EPS], nab + xh[NAB], dp + dp_x, xi + xh[XI]]))
 
 
 def _check_piece(log: ImuLog) -> None:
@@ -350,13 +219,14 @@ def _model(noise: ImuNoise, spec: ArmSpec, cfg: KfConfig, augment: bool, T_kf: f
 NEVER = 2**62
 
 
-def _final_pass(first: _PassOut, chunks: Iterable[Chunk], C_coarse: np.ndarray,
+def _final_pass(first: PassOut, chunks: Iterable[Chunk], C_coarse: np.ndarray,
                 w_ie: np.ndarray, g: np.ndarray, m: _Model, cfg: KfConfig,
-                rec_every: int) -> tuple[_PassOut, np.ndarray]:
+                rec_every: int) -> tuple[PassOut, np.ndarray]:
     """The reported pass over ``chunks`` (the log again) after the closed-loop ``first`` from the
     coarse attitude; (that pass, its t0 attitude ``C0``)."""
+    nz = Noise(m.Qc, m.R)
     if cfg.passes == 1:
-        return _filter_pass(chunks, C_coarse, m.P0, m.Qc, m.R, w_ie, g, rec_every), C_coarse
+        return closed_loop_pass(chunks, C_coarse, m.P0, nz, w_ie, g, rec_every), C_coarse
     # pass 1 (closed loop) gives a nominal trajectory close to the truth; pass 2 is the KF
     # linearised about it (open loop), with pass 1's priors: its early null-direction
     # wander (tilt vs bias before the table has turned) is never fed back, so the
@@ -369,8 +239,8 @@ def _final_pass(first: _PassOut, chunks: Iterable[Chunk], C_coarse: np.ndarray,
     x0[NAB] = -first.nab
     if n > 15:
         x0[ARM] = -first.dp
-    out = _filter_pass(chunks, C0, m.P0, m.Qc, m.R, w_ie, g, rec_every, closed_loop=False,
-                       nominal=(first.eps, first.nab, first.dp), x0=x0)
+    out = open_loop_pass(chunks, C0, m.P0, nz, w_ie, g, rec_every,
+                         nominal=(first.eps, first.nab, first.dp), x0=x0)
     return out, C0
 
 
@@ -393,7 +263,7 @@ class _Attitude:
         return _rot(xi) @ self.C0
 
 
-def _series(out: _PassOut, att: _Attitude, spec: ArmSpec, augment: bool) -> dict[str, list]:
+def _series(out: PassOut, att: _Attitude, spec: ArmSpec, augment: bool) -> dict[str, list]:
     """Convergence series (one row per recorded epoch) with the JSON's key names."""
     keys = ["t_s", "heading_deg", "heading_sigma_deg", "pitch_deg", "pitch_sigma_deg",
             "roll_deg", "roll_sigma_deg", "accel_bias_mps2", "accel_bias_sigma_mps2",
@@ -442,7 +312,7 @@ def _embed(A: np.ndarray, blocks: list[tuple[slice, slice]]) -> np.ndarray:
     return out
 
 
-def _verdict(out: _PassOut, m: _Model, J: np.ndarray, augment: bool, prior_sigma: np.ndarray,
+def _verdict(out: PassOut, m: _Model, J: np.ndarray, augment: bool, prior_sigma: np.ndarray,
              motion: Motion) -> Verdict:
     """graph.verdict's rule on the information the updates added, ``inv(P_post) - inv(P0)``, on
     the CONSTANT states: the t0 attitude error ``xi`` (the same left perturbation as the base's
@@ -461,7 +331,7 @@ def _verdict(out: _PassOut, m: _Model, J: np.ndarray, augment: bool, prior_sigma
                  np.sqrt(np.clip(np.diag(post_cov), 0.0, None)), motion, estimated)
 
 
-def _parameters(out: _PassOut, m: _Model, att: _Attitude, spec: ArmSpec, augment: bool,
+def _parameters(out: PassOut, m: _Model, att: _Attitude, spec: ArmSpec, augment: bool,
                 motion: Motion) -> tuple[np.ndarray, np.ndarray, Verdict]:
     """Parameter vector (14,), its covariance (14, 14) (the reported attitude's state: ``phi``
     with an encoder, else ``xi``) and the verdict (:func:`_verdict`), from the last pass."""
@@ -548,22 +418,92 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
     config : KfConfig, optional
         Further tuning; its ``kf_rate_hz`` is overridden by the argument.
     reread : callable, optional
-        Returns the same log's pieces again (e.g. a new ``iter_checked_log`` of the file): the
-        first pass streams ``source``, the second integrates the log again from ``reread()``
-        and nothing grows with the log's length (bounded memory). Same answer as without.
+        Returns the same log's pieces again (e.g. a new ``iter_checked_log`` of the file).
+        **Read policy**: the log is read once and its interval integrals (~300 B per KF
+        interval, ~400 B augmented: 11-14 MB per hour at 10 Hz) are kept for both filter
+        passes while they fit ``KEEP_BUDGET_MB`` (128 MB: ~9 h at 10 Hz); a longer log with
+        ``reread`` is read again for each pass (three reads, nothing kept: memory then does
+        not grow with the log). Measured on a 1 h 200 Hz log, the two extra reads (read,
+        validate, integrate) took ~2/3 of the KF's time. Same answer either way (to 1e-12).
 
     Returns
     -------
     Estimate
         The estimators' common result; the convergence ``series`` is set. Arms (without
         ``augment``) and the z-gyro scale are the given values, sigma 0, not observable.
+        ``extra["timing_s"]``: wall time per stage [s]: ``read`` (reading, decoding and
+        validating the log's pieces, every read), ``integrate`` (interval integrals),
+        ``pass1``, ``pass2`` (the filter recursions), ``results`` (verdict, series), ``total``.
     """
-    t_wall = time.perf_counter()
-    cfg = config or KfConfig()
+    with _one_blas_thread():
+        return _run(source, noise, parse_arms(arms), augment, kf_rate_hz, latitude_deg,
+                    config or KfConfig(), reread)
+
+
+def _one_blas_thread() -> Any:
+    """One BLAS thread: on a shared machine OpenBLAS's threads turned a 3x3 or 11 000-sample
+    product into a 15 ms wait (measured: ``np.dot`` of 11 000 numbers 15.8 ms vs 4.5 us)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+#: the interval integrals of a log are kept (one read) while they take at most this [MB]
+KEEP_BUDGET_MB = 128.0
+
+
+class _Clock:
+    """Wall time per stage [s]; ``read`` and ``chunks`` accumulate inside the generators."""
+
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+        self.read = self.chunks = 0.0
+
+    def timed(self, it: Iterable[Any], attr: str) -> Iterator[Any]:
+        """``it`` with the time spent producing its items added to ``self.<attr>``."""
+        src = iter(it)
+        while True:
+            t = time.perf_counter()
+            item = next(src, _END)
+            setattr(self, attr, getattr(self, attr) + time.perf_counter() - t)
+            if item is _END:
+                return
+            yield item
+
+
+_END = object()
+
+
+def _kept_bytes(c: Chunk) -> int:
+    """Memory [B] one kept chunk takes."""
+    ii = c.ii
+    arrays = (ii.k_start, ii.k_end, ii.T, ii.U, ii.W, ii.M, ii.Q, ii.C_end, c.t_end)
+    return sum(a.nbytes for a in arrays) + (ii.N.nbytes if ii.N is not None else 0)
+
+
+def _first_read(chunks: Iterable[Chunk], can_reread: bool) -> list[Chunk] | None:
+    """Consume the first read; its chunks, or None once they exceed :data:`KEEP_BUDGET_MB`
+    (only when the log can be read again)."""
+    kept: list[Chunk] | None = []
+    size = 0
+    for c in chunks:
+        if kept is None:
+            continue
+        kept.append(c)
+        size += _kept_bytes(c)
+        if can_reread and size > KEEP_BUDGET_MB * 1e6:
+            kept = None                 # too long to keep: read the log again for each pass
+    return kept
+
+
+def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augment: bool,
+         kf_rate_hz: float, latitude_deg: float | None, cfg: KfConfig,
+         reread: Callable[[], Iterable[ImuLog]] | None) -> Estimate:
+    """:func:`run_kf` with the arms parsed."""
+    clock = _Clock()
     if kf_rate_hz != cfg.kf_rate_hz:
         cfg = KfConfig(**{**cfg.__dict__, "kf_rate_hz": float(kf_rate_hz)})
-    spec: ArmSpec = parse_arms(arms)
-    pieces = iter([source] if isinstance(source, ImuLog) else source)
+    pieces = clock.timed([source] if isinstance(source, ImuLog) else source, "read")
     first = next((p for p in pieces if p.n), None)
     if first is None:
         raise ValueError("log has no IMU samples")
@@ -575,33 +515,53 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         return IntervalStream(spec, augment, step, cfg.coarse_s, cfg.domega_window_s,
                               first.rate_hz, w_ie, g, first.has_encoder, theta_every)
 
-    log1 = _checked(itertools.chain([first], pieces))
-    if reread is None:      # one read: the interval integrals are kept for the second pass
-        s1 = s2 = stream(1)
-        kept = list(s1.chunks(log1))
-        pass1: Iterable[Chunk] = kept
-        pass2: Iterable[Chunk] = kept
-    else:                   # three reads: the summary, pass 1, pass 2 (nothing kept)
-        s1 = stream(None)
-        for _ in s1.chunks(log1):
-            pass
-        pass1 = stream(None).chunks(_checked(reread()))
+    def read_again(s: IntervalStream) -> Iterator[Chunk]:
+        assert reread is not None
+        return clock.timed(s.chunks(_checked(clock.timed(reread(), "read"))), "chunks")
+
+    s1 = s2 = stream(1)
+    kept = _first_read(clock.timed(s1.chunks(_checked(itertools.chain([first], pieces))),
+                                   "chunks"), reread is not None)
     assert s1.C_coarse is not None
     if s1.enc is not None and not np.isfinite(s1.theta_at(np.array([s1.last_j]))[0]):
         raise ValueError(f"the encoder stopped before the log's end ({s1.last_t:.1f} s): "
                          "the base heading needs it there; run with --no-encoder")
     T_kf = s1.kf_interval_s()
     m = _model(noise, spec, cfg, augment, T_kf)
-    first_pass = _filter_pass(pass1, s1.C_coarse, m.P0, m.Qc, m.R, w_ie, g, NEVER)
     series_dt = cfg.series_dt_s or max(1.0, s1.last_t / 1000.0)
     rec_every = max(1, int(round(series_dt / T_kf)))
-    if reread is not None:
+    timing: dict[str, float] = {}
+    lap = [time.perf_counter(), clock.chunks]
+
+    def stage(name: str) -> None:      # wall since the last stage, less the reading in it
+        now = time.perf_counter()
+        timing[name] = now - lap[0] - (clock.chunks - lap[1])
+        lap[:] = [now, clock.chunks]
+
+    first_pass = closed_loop_pass(kept if kept is not None else read_again(stream(None)),
+                                  s1.C_coarse, m.P0, Noise(m.Qc, m.R), w_ie, g, NEVER)
+    stage("pass1")
+    if kept is None:
         s2 = stream(rec_every)
-        pass2 = s2.chunks(_checked(reread()))
-    out, C0 = _final_pass(first_pass, pass2, s1.C_coarse, w_ie, g, m, cfg, rec_every)
+    out, C0 = _final_pass(first_pass, kept if kept is not None else read_again(s2),
+                          s1.C_coarse, w_ie, g, m, cfg, rec_every)
+    stage("pass2")
     if not (first_pass.intervals == out.intervals == s1.intervals
             and first_pass.samples == out.samples):
         raise ValueError("the log changed between its reads")
+    est = _estimate(out, C0, s1, s2, m, spec, augment, clock.t0)
+    stage("results")
+    timing.update(read=clock.read, integrate=clock.chunks - clock.read,
+                  total=time.perf_counter() - clock.t0)
+    est.extra["timing_s"] = {k: float(timing[k]) for k in
+                             ("read", "integrate", "pass1", "pass2", "results", "total")}
+    est.extra["kf_reads"] = 1 if kept is not None else 3
+    return est
+
+
+def _estimate(out: PassOut, C0: np.ndarray, s1: IntervalStream, s2: IntervalStream, m: _Model,
+              spec: ArmSpec, augment: bool, t0: float) -> Estimate:
+    """The Estimate of the reported pass ``out`` (t0 attitude ``C0``)."""
     att = _Attitude(s2.theta_at(np.array(out.rec_j)) if s2.enc is not None else None, C0)
     x, cov, verdict = _parameters(out, m, att, spec, augment, s1.motion.motion())
     method = "kf-aug" if augment else ("kf-none" if spec.is_zero else "kf-comp")
@@ -609,7 +569,7 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
             and np.isfinite(verdict.data_sigma[P.index(n)])]   # estimated, not observable
     return Estimate(
         x, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, verdict.observable, method, s1.last_t,
-        out.samples, time.perf_counter() - t_wall,
+        out.samples, time.perf_counter() - t0,
         heading_of="base" if att.use_enc else "imu_t0",
         notes=_notes(method, spec, held, float(np.sqrt(max(cov[0, 0], 0.0))), s1.gaps),
         at_prior=verdict.reasons, series=_series(out, att, spec, augment))

@@ -1,0 +1,330 @@
+"""The KF's passes over the interval integrals: the closed-loop and the open-loop recursion.
+
+Per KF interval ``j`` (:mod:`.filter` for the model, :mod:`.mechanisation` for the integrals)::
+
+    predict   P = Phi_j P Phi_j^T + Qc T_j            x = Phi_j x   (open loop only)
+    update    S = P_vv + R,  P -= P_:v S^-1 P_v:,     x -= P_:v S^-1 (x_v - v_j)
+
+with ``P_:v`` the velocity columns before the update (``H = [0 I 0 ...]``: the zero-velocity
+measurement ``z = v_computed``). This is the Joseph form ``(I-KH) P (I-KH)^T + K R K^T`` of
+``K = P_:v S^-1`` multiplied out (equal to round-off; one 3x3 inverse and one outer product
+per interval instead of four 19x19 products), symmetrised after each update as before.
+
+Speed. The recursion is sequential (each interval's gain needs the previous covariance), so
+the per-interval work is cut to a few numpy calls on small matrices: everything that does not
+depend on the filter's state is computed per chunk in bulk (the ``Phi_j`` of an open-loop pass
+entirely, its nominal attitudes by a prefix product and its velocities by an affine prefix
+scan; in a closed-loop pass the stacked ``[-Q M N W]`` maps), the mean and covariance of the
+open loop travel as one ``[P | x]`` matrix, and the small rotations are Rodrigues in floats.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from northfinder.factors.so3 import exp as exp_batch
+from northfinder.factors.so3 import skew
+from northfinder.graph.kf.mechanisation import IntervalIntegrals
+from northfinder.graph.kf.stream import Chunk
+
+#: state slices (see :mod:`.filter`)
+PHI, DV, EPS, NAB, XI, ARM = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
+                              slice(12, 15), slice(15, 19))
+#: slices of a recorded estimate ``[eps (3), nabla (3), dp (4), xi (3)]``
+REC_EPS, REC_NAB, REC_DP, REC_XI = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
+
+
+def rot(x: float, y: float, z: float) -> np.ndarray:
+    """``Exp([x, y, z])`` (3, 3) by Rodrigues' formula in floats (no numpy call per term)."""
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-16:
+        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+    else:
+        t = math.sqrt(t2)
+        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
+    return np.array([[1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y],
+                     [b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x],
+                     [b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y)]])
+
+
+def _inv3(S: np.ndarray) -> np.ndarray:
+    """Inverse of a 3x3 matrix by cofactors in floats."""
+    a, b, c, d, e, f, g, h, i = S.ravel().tolist()
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    return np.array([[A, c * h - b * i, b * f - c * e],
+                     [B, a * i - c * g, c * d - a * f],
+                     [C, b * g - a * h, a * e - b * d]]) / det
+
+
+@dataclass
+class PassOut:
+    """Estimates at the end of a pass and at the recorded epochs (interval ``rec_j`` ending at
+    ``rec_t`` [s]; ``rec_x``: ``[eps (3), nabla (3), dp (4), xi (3)]``, attitude ``rec_C``);
+    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw."""
+
+    C_end: np.ndarray
+    P_end: np.ndarray
+    eps: np.ndarray
+    nab: np.ndarray
+    dp: np.ndarray
+    xi: np.ndarray
+    rec_j: list[int]
+    rec_t: list[float]
+    rec_C: list[np.ndarray]
+    rec_P: list[np.ndarray]
+    rec_x: list[np.ndarray]
+    intervals: int
+    samples: int
+
+
+@dataclass
+class _Recorder:
+    """Estimates at the recorded epochs."""
+
+    j: list[int] = field(default_factory=list)
+    t: list[float] = field(default_factory=list)
+    C: list[np.ndarray] = field(default_factory=list)
+    P: list[np.ndarray] = field(default_factory=list)
+    x: list[np.ndarray] = field(default_factory=list)
+
+    def append(self, j: int, t: float, C: np.ndarray, P: np.ndarray, xh: np.ndarray,
+               nominal: tuple[np.ndarray, ...], aug: bool) -> None:
+        """Record interval ``j`` (ending at ``t`` [s]): the attitude and ``[eps, nabla, dp,
+        xi]`` with the filter's current (not fed back) correction ``xh`` applied."""
+        eps, nab, dp, xi = nominal
+        dp_x = xh[ARM] if aug else np.zeros(4)
+        self.j.append(j)
+        self.t.append(t)
+        self.C.append(rot(*xh[PHI].tolist()) @ C)
+        self.P.append(P.copy())
+        self.x.append(np.concatenate([eps + xh[EPS], nab + xh[NAB], dp + dp_x, xi + xh[XI]]))
+
+    def out(self, P: np.ndarray, intervals: int, samples: int) -> PassOut:
+        """The pass's result (the last record is the end)."""
+        x = self.x[-1]
+        return PassOut(self.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], self.j,
+                       self.t, self.C, self.P, self.x, intervals, samples)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Process and measurement noise: ``Qc`` (n, n) continuous [per s], ``R`` (3, 3)."""
+
+    Qc: np.ndarray
+    R: np.ndarray
+
+
+class _Steps:
+    """Interval-length dependent matrices, cached per distinct length ``T`` [s]."""
+
+    def __init__(self, w_ie: np.ndarray, Qc: np.ndarray) -> None:
+        self.w_ie, self.Om, self.Qc = w_ie, skew(w_ie), Qc
+        self.cache: dict[float, tuple[np.ndarray, ...]] = {}
+
+    def at(self, T: float) -> tuple[np.ndarray, ...]:
+        """``(E_T = Exp(-w_ie T), I - Om T, I - 2 Om T, Qc T)``."""
+        got = self.cache.get(T)
+        if got is None:
+            w = -self.w_ie * T
+            got = (rot(*w.tolist()), np.eye(3) - self.Om * T, np.eye(3) - 2.0 * self.Om * T,
+                   self.Qc * T)
+            self.cache[T] = got
+        return got
+
+
+def _maps(ii: IntervalIntegrals, aug: bool) -> np.ndarray:
+    """``[-Q M (N) W]`` per interval, (J, 3, 10 or 14): one ``C_nb @`` gives the
+    ``Phi[dv, eps|nabla]`` block, ``C M`` (``-Phi[phi, eps]``), ``C N`` and ``C W``."""
+    parts = [-ii.Q, ii.M] + ([ii.N] if aug and ii.N is not None else []) + [ii.W[:, :, None]]
+    return np.concatenate(parts, axis=2)
+
+
+def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, nz: Noise,
+                     w_ie: np.ndarray, g: np.ndarray, rec_every: int) -> PassOut:
+    """One closed-loop pass from ``C_nb0`` (the estimates fed back into the mechanisation
+    after every update, prior mean zero); records every ``rec_every``-th interval and the
+    last."""
+    n = P0.shape[0]
+    aug = n > 15
+    steps = _Steps(w_ie, nz.Qc)
+    Om, R = steps.Om, nz.R
+    C, v, P = np.array(C_nb0, dtype=float), np.zeros(3), P0.copy()
+    y = np.zeros(10 if aug else 6)             # [eps, nabla, (dp)], the fed-back estimates
+    xi = np.zeros(3)
+    Phi = np.eye(n)
+    rec = _Recorder()
+    j, t_j, k_end = -1, math.nan, -1
+    for c in chunks:
+        ii = c.ii
+        X = _maps(ii, aug)
+        # u_j = U_j - M_j nabla + Q_j eps (- N_j dp) = U_j + G_j @ y
+        G = np.concatenate([ii.Q, -ii.M] + ([-ii.N] if aug and ii.N is not None else []),
+                           axis=2)
+        for jl in range(len(c.t_end)):
+            j, t_j = c.j0 + jl, float(c.t_end[jl])
+            E_T, A_pp, A_vv, QT = steps.at(float(ii.T[jl]))
+            u = ii.U[jl] + G[jl] @ y
+            Cu = C @ u
+            CX = C @ X[jl]
+            v = A_vv @ v + Cu - Om @ CX[:, -1] + g * float(ii.T[jl])
+            me = -(ii.M[jl] @ y[:3])
+            C = E_T @ C @ rot(*me.tolist()) @ ii.C_end[jl]
+            Phi[PHI, PHI] = A_pp
+            Phi[PHI, EPS] = -CX[:, 3:6]
+            Phi[DV, PHI] = skew(Cu)
+            Phi[DV, DV] = A_vv
+            Phi[DV, 6:12] = CX[:, 0:6]
+            if aug:
+                Phi[DV, ARM] = CX[:, 6:10]
+            P = Phi @ P @ Phi.T + QT
+            Si = _inv3(P[DV, DV] + R)
+            Pv = P[:, DV]
+            xh = Pv @ (Si @ v)                 # x = 0 before the update (fed back)
+            P = P - Pv @ (Si @ P[DV, :])
+            P = 0.5 * (P + P.T)
+            C = rot(*xh[PHI].tolist()) @ C
+            v = v - xh[DV]
+            y[:6] += xh[6:12]
+            if aug:
+                y[6:] += xh[ARM]
+            xi = xi + xh[XI]
+            if (j + 1) % rec_every == 0:
+                rec.append(j, t_j, C, P, np.zeros(n), _split(y, xi), aug)
+        k_end = int(ii.k_end[-1])
+    if j < 0:
+        raise ValueError("log gives no KF interval")
+    if not rec.j or rec.j[-1] != j:
+        rec.append(j, t_j, C, P, np.zeros(n), _split(y, xi), aug)
+    return rec.out(P, j + 1, k_end + 1)
+
+
+def _split(y: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(eps, nabla, dp, xi)`` from the stacked fed-back estimates."""
+    return y[:3].copy(), y[3:6].copy(), (y[6:10].copy() if len(y) > 6 else np.zeros(4)), \
+        xi.copy()
+
+
+def _prefix_matmul(D: np.ndarray) -> np.ndarray:
+    """``out[k] = D_0 D_1 ... D_k`` for (K, 3, 3) by a Hillis-Steele scan."""
+    out = np.array(D, dtype=float, copy=True)
+    s = 1
+    while s < len(out):
+        out[s:] = out[:-s] @ out[s:]
+        s *= 2
+    return out
+
+
+def _affine_scan(A: np.ndarray, c: np.ndarray, v0: np.ndarray) -> np.ndarray:
+    """``v_k`` after ``v_{k+1} = A_k v_k + c_k`` from ``v0``: (K, 3), ``v_1 .. v_K``."""
+    A, c = np.array(A, dtype=float, copy=True), np.array(c, dtype=float, copy=True)
+    s = 1
+    while s < len(A):                          # compose (A_k, c_k) o (A_{k-s}, c_{k-s})
+        c[s:] = np.einsum("kab,kb->ka", A[s:], c[:-s]) + c[s:]
+        A[s:] = A[s:] @ A[:-s]
+        s *= 2
+    return np.einsum("kab,b->ka", A, v0) + c
+
+
+class _Nominal:
+    """The open-loop mechanisation with fixed ``(eps, nabla, dp)``, chunk by chunk in bulk:
+    ``C_{j+1} = E_T C_j Exp(-M_j eps) C_end_j`` as ``C_j = Exp(-w_ie t_j) C_0 B_j`` with
+    ``B_j`` a prefix product (the earth rotations all share one axis), and the velocity
+    ``v_{j+1} = (I - 2 Om T) v_j + C_j u_j - Om C_j W_j + g T`` by an affine scan."""
+
+    def __init__(self, C_nb0: np.ndarray, nominal: tuple[np.ndarray, ...], w_ie: np.ndarray,
+                 g: np.ndarray, aug: bool) -> None:
+        self.C0 = np.array(C_nb0, dtype=float)
+        self.eps, self.nab, self.dp = (np.array(a, dtype=float) for a in nominal)
+        self.w_ie, self.Om, self.g, self.aug = w_ie, skew(w_ie), g, aug
+        self.B = np.eye(3)                     # B at the chunk's first interval start
+        self.tau = 0.0                         # time of the chunk's first interval start [s]
+        self.v = np.zeros(3)
+
+    def chunk(self, ii: IntervalIntegrals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(C at each interval start and at the last end (J + 1, 3, 3), u_j (J, 3), v at each
+        interval end (J, 3))."""
+        D = exp_batch(-(ii.M @ self.eps)) @ ii.C_end
+        Bc = _prefix_matmul(np.concatenate([self.B[None], D]))          # B_j0 .. B_j0+J
+        tau = self.tau + np.concatenate([[0.0], np.cumsum(ii.T)])
+        E = exp_batch(-self.w_ie[None, :] * tau[:, None])
+        Cs = E @ self.C0 @ Bc                                           # (J + 1, 3, 3)
+        u = ii.U - ii.M @ self.nab + ii.Q @ self.eps
+        if self.aug and ii.N is not None:
+            u = u - ii.N @ self.dp
+        Cj = Cs[:-1]
+        c = (np.einsum("jab,jb->ja", Cj, u)
+             - np.einsum("ab,jbc,jc->ja", self.Om, Cj, ii.W) + self.g[None, :] * ii.T[:, None])
+        A = np.eye(3)[None] - 2.0 * self.Om[None] * ii.T[:, None, None]
+        v = _affine_scan(A, c, self.v)
+        self.B, self.tau, self.v = Bc[-1], float(tau[-1]), v[-1]
+        return Cs, u, v
+
+
+def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, nz: Noise,
+                   w_ie: np.ndarray, g: np.ndarray, rec_every: int,
+                   nominal: tuple[np.ndarray, ...], x0: np.ndarray) -> PassOut:
+    """One open-loop pass: the mechanisation runs with the fixed ``nominal = (eps, nabla,
+    dp)`` from ``C_nb0`` and the filter estimates the deviation of the truth from that nominal
+    trajectory, from the prior mean ``x0`` relative to it; records every ``rec_every``-th
+    interval and the last."""
+    n = P0.shape[0]
+    aug = n > 15
+    steps = _Steps(w_ie, nz.Qc)
+    nom = _Nominal(C_nb0, nominal, w_ie, g, aug)
+    M = np.concatenate([P0, np.asarray(x0, float)[:, None]], axis=1)    # [P | x]
+    R = nz.R
+    rec = _Recorder()
+    j, t_j, k_end, C_last = -1, math.nan, -1, np.array(C_nb0, dtype=float)
+    for c in chunks:
+        ii = c.ii
+        Cs, u, v = nom.chunk(ii)
+        Phi = _phi_open(ii, Cs[:-1], u, steps, aug)
+        PhiT = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
+        for jl in range(len(c.t_end)):
+            j = c.j0 + jl
+            QT = steps.at(float(ii.T[jl]))[3]
+            M = Phi[jl] @ M
+            M[:, :n] = M[:, :n] @ PhiT[jl] + QT
+            r = M[DV].copy()
+            r[:, n] -= v[jl]
+            M -= M[:, DV] @ (_inv3(r[:, DV] + R) @ r)
+            Pm = M[:, :n]
+            M[:, :n] = 0.5 * (Pm + Pm.T)
+            if (j + 1) % rec_every == 0:
+                rec.append(j, float(c.t_end[jl]), Cs[jl + 1], M[:, :n],
+                           M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)), aug)
+        if len(c.t_end):
+            t_j, k_end = float(c.t_end[-1]), int(ii.k_end[-1])
+            C_last = Cs[-1]
+    if j < 0:
+        raise ValueError("log gives no KF interval")
+    if not rec.j or rec.j[-1] != j:
+        rec.append(j, t_j, C_last, M[:, :n], M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)),
+                   aug)
+    return rec.out(np.array(M[:, :n]), j + 1, k_end + 1)
+
+
+def _phi_open(ii: IntervalIntegrals, Cj: np.ndarray, u: np.ndarray, steps: _Steps,
+              aug: bool) -> np.ndarray:
+    """``Phi_j`` (J, n, n) of an open-loop chunk (the nominal fixes every entry)."""
+    J = len(ii.T)
+    n = 19 if aug else 15
+    Phi = np.broadcast_to(np.eye(n), (J, n, n)).copy()
+    Om, T = steps.Om, ii.T[:, None, None]
+    CM = Cj @ ii.M
+    Phi[:, PHI, PHI] = np.eye(3) - Om * T
+    Phi[:, PHI, EPS] = -CM
+    Phi[:, DV, PHI] = skew(np.einsum("jab,jb->ja", Cj, u))
+    Phi[:, DV, DV] = np.eye(3) - 2.0 * Om * T
+    Phi[:, DV, EPS] = -(Cj @ ii.Q)
+    Phi[:, DV, NAB] = CM
+    if aug and ii.N is not None:
+        Phi[:, DV, ARM] = Cj @ ii.N
+    return Phi
+
+
+__all__ = ["Noise", "PassOut", "closed_loop_pass", "open_loop_pass", "rot"]
