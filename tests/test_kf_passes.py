@@ -91,3 +91,17 @@ def test_rodrigues_and_prefix_scans_are_exact():
         v = A[k] @ v + c[k]
         out.append(v)
     np.testing.assert_allclose(passes._affine_scan(A, c, v0), np.array(out), atol=1e-12)
+
+
+def test_blocked_quaternion_scan_equals_the_full_scan():
+    """mechanisation.quat_scan (blocks + a scan of their totals) gives the rotations of
+    factors.so3.quat_prefix_product over the whole array, for lengths around the block size."""
+    from northfinder.factors.so3 import quat_exp, quat_prefix_product, quat_to_matrix
+    from northfinder.graph.kf.mechanisation import quat_scan
+
+    rng = np.random.default_rng(6)
+    for n in (1, 15, 16, 17, 1000):
+        q = quat_exp(0.05 * rng.normal(size=(n, 3)))
+        np.testing.assert_allclose(quat_to_matrix(quat_scan(q)),
+                                   quat_to_matrix(quat_prefix_product(q, renormalise=True)),
+                                   atol=1e-14)

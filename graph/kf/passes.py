@@ -137,10 +137,17 @@ class _Steps:
 
 
 def _maps(ii: IntervalIntegrals, aug: bool) -> np.ndarray:
-    """``[-Q M (N) W]`` per interval, (J, 3, 10 or 14): one ``C_nb @`` gives the
-    ``Phi[dv, eps|nabla]`` block, ``C M`` (``-Phi[phi, eps]``), ``C N`` and ``C W``."""
-    parts = [-ii.Q, ii.M] + ([ii.N] if aug and ii.N is not None else []) + [ii.W[:, :, None]]
+    """``[-Q M (N) W U]`` per interval, (J, 3, 11 or 15): one ``C_nb @`` gives the
+    ``Phi[dv, eps|nabla]`` block, ``C M`` (``-Phi[phi, eps]``), ``C N``, ``C W`` and ``C U``;
+    with ``y = [eps, nabla, (dp)]``, ``C u = C U - (C [-Q M N]) y``."""
+    parts = [-ii.Q, ii.M] + ([ii.N] if aug and ii.N is not None else []) + [ii.W[:, :, None],
+                                                                            ii.U[:, :, None]]
     return np.concatenate(parts, axis=2)
+
+
+def _skew3(x: float, y: float, z: float) -> np.ndarray:
+    """``[v]x`` (3, 3) of one vector given as floats."""
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, nz: Noise,
@@ -150,51 +157,51 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
     last."""
     n = P0.shape[0]
     aug = n > 15
+    k = 10 if aug else 6                       # y = [eps, nabla, (dp)], the fed-back estimates
     steps = _Steps(w_ie, nz.Qc)
     Om, R = steps.Om, nz.R
     C, v, P = np.array(C_nb0, dtype=float), np.zeros(3), P0.copy()
-    y = np.zeros(10 if aug else 6)             # [eps, nabla, (dp)], the fed-back estimates
-    xi = np.zeros(3)
+    y, xi = np.zeros(k), np.zeros(3)
     Phi = np.eye(n)
     rec = _Recorder()
-    j, t_j, k_end = -1, math.nan, -1
+    j, t_j, k_end, T_prev = -1, math.nan, -1, math.nan
+    E_T = A_vv = QT = gT = np.eye(3)
     for c in chunks:
         ii = c.ii
         X = _maps(ii, aug)
-        # u_j = U_j - M_j nabla + Q_j eps (- N_j dp) = U_j + G_j @ y
-        G = np.concatenate([ii.Q, -ii.M] + ([-ii.N] if aug and ii.N is not None else []),
-                           axis=2)
-        for jl in range(len(c.t_end)):
-            j, t_j = c.j0 + jl, float(c.t_end[jl])
-            E_T, A_pp, A_vv, QT = steps.at(float(ii.T[jl]))
-            u = ii.U[jl] + G[jl] @ y
-            Cu = C @ u
+        Ts, Mm, C_end = ii.T.tolist(), ii.M, ii.C_end
+        for jl, T in enumerate(Ts):
+            if T != T_prev:
+                E_T, A_pp, A_vv, QT = steps.at(T)
+                gT, T_prev = g * T, T
+                Phi[PHI, PHI] = A_pp
+                Phi[DV, DV] = A_vv
             CX = C @ X[jl]
-            v = A_vv @ v + Cu - Om @ CX[:, -1] + g * float(ii.T[jl])
-            me = -(ii.M[jl] @ y[:3])
-            C = E_T @ C @ rot(*me.tolist()) @ ii.C_end[jl]
-            Phi[PHI, PHI] = A_pp
+            Cu = CX[:, -1] - CX[:, :k] @ y
+            v = A_vv @ v + (Cu - Om @ CX[:, -2]) + gT
+            C = E_T @ C @ rot(*(-(Mm[jl] @ y[:3])).tolist()) @ C_end[jl]
             Phi[PHI, EPS] = -CX[:, 3:6]
-            Phi[DV, PHI] = skew(Cu)
-            Phi[DV, DV] = A_vv
+            Phi[DV, PHI] = _skew3(*Cu.tolist())
             Phi[DV, 6:12] = CX[:, 0:6]
             if aug:
                 Phi[DV, ARM] = CX[:, 6:10]
             P = Phi @ P @ Phi.T + QT
-            Si = _inv3(P[DV, DV] + R)
-            Pv = P[:, DV]
-            xh = Pv @ (Si @ v)                 # x = 0 before the update (fed back)
-            P = P - Pv @ (Si @ P[DV, :])
+            r = np.concatenate((P[DV], v[:, None]), axis=1)
+            W = P[:, DV] @ (_inv3(r[:, DV] + R) @ r)
+            xh = W[:, n]                       # x = 0 before the update (fed back)
+            P = P - W[:, :n]
             P = 0.5 * (P + P.T)
             C = rot(*xh[PHI].tolist()) @ C
             v = v - xh[DV]
             y[:6] += xh[6:12]
             if aug:
                 y[6:] += xh[ARM]
-            xi = xi + xh[XI]
-            if (j + 1) % rec_every == 0:
-                rec.append(j, t_j, C, P, np.zeros(n), _split(y, xi), aug)
-        k_end = int(ii.k_end[-1])
+            xi += xh[XI]
+            if (c.j0 + jl + 1) % rec_every == 0:
+                rec.append(c.j0 + jl, float(c.t_end[jl]), C, P, np.zeros(n), _split(y, xi),
+                           aug)
+        if len(Ts):
+            j, t_j, k_end = c.j0 + len(Ts) - 1, float(c.t_end[-1]), int(ii.k_end[-1])
     if j < 0:
         raise ValueError("log gives no KF interval")
     if not rec.j or rec.j[-1] != j:
