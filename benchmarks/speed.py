@@ -1,112 +1,68 @@
-"""Throughput of every stage on logs of growing length, against gtsam's own C++ IMU factors.
+"""Speed to the floor (issue #13): every stage and every command as a ratio to reading the log.
 
-For a navgrade reciprocating log of length T (200 Hz, with encoder) it times::
+For a navgrade reciprocating log (200 Hz, with encoder) of each size it measures, in one run:
 
-    read      northfinder.graph.io.read_log of the MCAP file (the floor: merely reading the log)
-    preint    factors.preintegration.preintegrate of all 1-s keyframe intervals
-    fg-batch  graph.batch.smooth_batch          fg-window  graph.window.smooth_window
-    kf        graph.kf.run_kf (true arms compensated)
-    gtsam-imu a zero-velocity chain of gtsam.ImuFactor (C++ PreintegratedImuMeasurements fed
-              sample by sample, setOmegaCoriolis(omega_ie_n), one constant bias, zero-velocity
-              priors at every 1-s keyframe, C++ Levenberg-Marquardt, gtsam.Marginals)
+* **stages, in process**: ``read`` (``graph.io.read_log`` of the MCAP file: the floor),
+  ``validate`` (``graph.io.validate.check_log``), then the batch (``smooth_batch``), the window
+  (``smooth_window``, 60 s) and the KF (``run_kf``, arms ignored as ``northfinder kf``) on the
+  read log, each split into the stages it reports in ``Estimate.extra["timing_s"]``
+  (preintegrate, build, solve, covariances; the KF's integrate, pass1, pass2, results) and
+  ``write`` (its JSON document written to a file); a stage an estimator does not report is
+  "-". Every number is a ratio to ``read`` of the same log in the same run.
+* **end to end**: ``northfinder info``, ``smooth``, ``smooth --window 60`` and ``kf`` as
+  subprocesses (wall time from fork to exit, the peak RSS of that process from ``os.wait4``), the
+  minimum over ``--repeat`` runs, as ratios to ``info``.
+* **linearity**: seconds per hour of log of each command at each size, worst / best.
 
-and reports wall time, real-time factor ``T / time`` and the heading error of each estimator.
-gtsam's factors integrate each sample with a rectangle rule and have no arm terms: a
-cross-check of speed and of heading, not the model.
+``--memory`` instead runs ``smooth --window 60`` on a 24 h log and ``smooth`` on a 4 h log
+and prints their peak RSS against issue #13's targets (300 MB, 2 GB). ``--gtsam`` adds the
+cross-check with gtsam's C++ ImuFactor chain (:mod:`.gtsam_chain`; off by default: it feeds
+the samples one Python call each).
 
-Run: ``python -m northfinder.benchmarks.speed [--quick] [--sizes 10,60,240] [--out DIR]``
-(sizes in minutes; quick: 1 and 5 min).
+Run: ``python -m northfinder.benchmarks.speed [--quick] [--sizes 10,60,240] [--repeat N]``
+(sizes in minutes; quick: 0.3 and 0.6 min).
 """
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from northfinder.benchmarks import common as C
 from northfinder.factors.units import ARCSEC
 
-#: keyframe spacing of the gtsam ImuFactor chain [s]
-GTSAM_KEYFRAME_S: float = 1.0
-#: zero-velocity prior of the gtsam chain [m/s]
-ZUPT_SIGMA_MPS: float = 1e-4
+#: the stage columns, in pipeline order (an estimator's other timing keys are listed after)
+STAGES = ("validate", "preintegrate", "build", "solve", "covariances", "integrate", "pass1",
+          "pass2", "results", "write", "total")
+#: end-to-end commands: label -> arguments after ``northfinder``
+COMMANDS: dict[str, list[str]] = {"info": ["info"], "smooth": ["smooth"],
+                                  "smooth --window 60": ["smooth", "--window", "60"],
+                                  "kf": ["kf"]}
+#: issue #13's targets, end to end on the 1 h log (ratio to info)
+TARGETS = {"smooth": 3.0, "smooth --window 60": 4.0, "kf": 3.0}
+#: issue #13's memory targets [MB]: the window on 24 h, the batch on 4 h
+MEMORY_TARGETS_MB = {"smooth --window 60": (1440.0, 300.0), "smooth": (240.0, 2000.0)}
 
 
-def gtsam_imu_chain(log, noise, keyframe_s: float = GTSAM_KEYFRAME_S) -> dict[str, float]:
-    """Heading of the base from gtsam's C++ ImuFactor chain on a stationary-base log.
+def write_log(minutes: float, tmpdir: Path, seed: int = 7) -> tuple[Path, Any, float]:
+    """Simulate and write the benchmark log; (path, scenario, seconds it took)."""
+    from northfinder.graph.io import LogWriter
+    from northfinder.sim import simulate_chunks
 
-    Returns
-    -------
-    dict
-        ``heading`` [rad], ``heading_sigma`` [rad] (NaN when gtsam.Marginals finds the system
-        indeterminate), ``integrate_s``, ``solve_s`` (wall times).
-    """
-    import gtsam
-    from gtsam.symbol_shorthand import B, V, X
-
-    from northfinder.factors.attitude import Rz
-    from northfinder.factors.earth import g_n, omega_ie_n
-    from northfinder.factors.preintegration import keyframe_indices
-    from northfinder.graph.batch import propagate_attitudes
-    from northfinder.graph.coarse import inertial_alignment
-    from northfinder.graph.model import encoder_at
-    from northfinder.graph.results import attitude_with_sigma
-
-    lat = log.latitude_rad
-    g = float(np.linalg.norm(g_n(lat, log.height_m)))
-    p = gtsam.PreintegrationParams.MakeSharedU(g)
-    p.setAccelerometerCovariance(np.eye(3) * noise.accelerometer_noise_density**2)
-    p.setGyroscopeCovariance(np.eye(3) * noise.gyroscope_noise_density**2)
-    p.setIntegrationCovariance(np.eye(3) * 1e-10)
-    p.setOmegaCoriolis(omega_ie_n(lat))
-    kf = keyframe_indices(log.t, keyframe_s)
+    sc = C.make_scenario("reciprocating", seed, minutes * 60.0)
+    path = tmpdir / f"speed_{minutes:g}min.mcap"
     t0 = time.perf_counter()
-    graph = gtsam.NonlinearFactorGraph()
-    dts = np.diff(log.t)
-    bias0 = gtsam.imuBias.ConstantBias()
-    for k in range(len(kf) - 1):
-        pim = gtsam.PreintegratedImuMeasurements(p, bias0)
-        for i in range(kf[k] + 1, kf[k + 1] + 1):
-            pim.integrateMeasurement(log.f_ib_b[i], log.omega_ib_b[i], dts[i - 1])
-        graph.add(gtsam.ImuFactor(X(k), V(k), X(k + 1), V(k + 1), B(0), pim))
-    t_int = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    zupt = gtsam.noiseModel.Isotropic.Sigma(3, ZUPT_SIGMA_MPS)
-    for k in range(len(kf)):
-        graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), zupt))
-    graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(
-        np.array([10.0, 10.0, 10.0, 1e-3, 1e-3, 1e-3]))))
-    graph.add(gtsam.PriorFactorConstantBias(B(0), bias0, gtsam.noiseModel.Diagonal.Sigmas(
-        np.array([noise.accelerometer_bias_sigma] * 3 + [noise.gyroscope_bias_sigma] * 3))))
-    C0 = inertial_alignment(log, lat_rad=lat)
-    R_kf = propagate_attitudes(log, kf, C0, np.zeros(3), 0.0, lat)
-    values = gtsam.Values()
-    for k, R in enumerate(R_kf):
-        values.insert(X(k), gtsam.Pose3(gtsam.Rot3(R), np.zeros(3)))
-        values.insert(V(k), np.zeros(3))
-    values.insert(B(0), bias0)
-    lm = gtsam.LevenbergMarquardtParams()
-    lm.setMaxIterations(50)
-    res = gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
-    try:
-        P = gtsam.Marginals(graph, res).marginalCovariance(X(0))[:3, :3]
-    except RuntimeError:  # gtsam: "indeterminate linear system" on short, weakly-pinned chains
-        P = np.full((3, 3), np.nan)
-    C_nb0 = res.atPose3(X(0)).rotation().matrix()
-    th0 = float(encoder_at(log, log.t[:1])[0]) if log.has_encoder else 0.0
-    Rz0 = Rz(th0)
-    if np.all(np.isfinite(P)):
-        eul, sig = attitude_with_sigma(C_nb0 @ Rz0.T, Rz0 @ P @ Rz0.T)
-    else:
-        eul, sig = attitude_with_sigma(C_nb0 @ Rz0.T, np.zeros((3, 3)))
-        sig = np.full(3, np.nan)
-    return {"heading": float(eul[0]), "heading_sigma": float(sig[0]), "integrate_s": t_int,
-            "solve_s": time.perf_counter() - t0}
+    with LogWriter(path, site=sc.site_dict(), truth=sc.truth_dict()) as wr:
+        for ch in simulate_chunks(sc, 60.0):
+            wr.write_imu(ch.t, ch.omega_ib_b, ch.f_ib_b)
+            wr.write_encoder(ch.t_encoder, ch.theta_encoder)
+    return path, sc, time.perf_counter() - t0
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float, str | None]:
@@ -115,136 +71,325 @@ def _timed(fn: Callable[[], Any]) -> tuple[Any, float, str | None]:
     return r, time.perf_counter() - t0, err
 
 
-def bench_size(minutes: float, tmpdir: Path, stages: Sequence[str]) -> list[dict[str, Any]]:
-    """All stages on one log of ``minutes``; one row per stage."""
-    from northfinder.factors.preintegration import BlockIndex, keyframe_indices, preintegrate
-    from northfinder.graph.io import LogWriter, read_log
-    from northfinder.sim import simulate_chunks
-
-    D = minutes * 60.0
-    sc = C.make_scenario("reciprocating", 7, D)
-    noise = C.noise_model("navgrade")
-    path = tmpdir / f"speed_{minutes:g}min.mcap"
-    t0 = time.perf_counter()
-    with LogWriter(path, site=sc.site_dict(), truth=sc.truth_dict()) as wr:
-        for ch in simulate_chunks(sc, 60.0):
-            wr.write_imu(ch.t, ch.omega_ib_b, ch.f_ib_b)
-            wr.write_encoder(ch.t_encoder, ch.theta_encoder)
-    t_sim = time.perf_counter() - t0
-    rows: list[dict[str, Any]] = []
-    truth = sc.heading_rad
-
-    def row(stage: str, wall: float, err: str | None, heading: float | None = None,
-            sigma: float | None = None, extra: str = "") -> None:
-        e = math.nan if heading is None else (heading - truth + math.pi) % (2 * math.pi) - math.pi
-        rows.append({"minutes": minutes, "stage": stage, "wall_s": wall,
-                     "realtime_factor": D / wall if wall > 0 else math.inf,
-                     "samples_per_s": sc.n_samples / wall if wall > 0 else math.inf,
-                     "heading_err_arcsec": e / ARCSEC,
-                     "heading_sigma_arcsec": math.nan if sigma is None else sigma / ARCSEC,
-                     "error": err, "note": extra})
-
-    log, w, err = _timed(lambda: read_log(path))
-    row("read", w, err, extra=f"{path.stat().st_size / 1e6:.1f} MB; simulate+write {t_sim:.1f} s")
-    if log is None:
-        return rows
-    if "preint" in stages:
-        def pre():
-            kf = keyframe_indices(log.t, 1.0)
-            return preintegrate(log.t, log.omega_ib_b, BlockIndex.from_keyframes(kf),
-                                np.zeros(3), 0.0, noise.gyroscope_noise_density)
-        _, w, err = _timed(pre)
-        row("preint (1-s keyframes)", w, err)
-    if "kf" in stages:
-        from northfinder.graph.kf import run_kf
-        r, w, err = _timed(lambda: run_kf(log, noise, arms=(sc.r1_m, sc.r2_m, *sc.outer_arm_m)))
-        row("kf-comp", w, err, None if r is None else r.heading,
-            None if r is None else r.heading_sigma)
-    if "batch" in stages:
+def _estimators(noise: Any) -> dict[str, Callable[[Any], Any]]:
+    """name -> function of the read log returning an Estimate."""
+    def batch(log: Any) -> Any:
         from northfinder.graph.batch import smooth_batch
-        r, w, err = _timed(lambda: smooth_batch(log, noise))
-        row("fg-batch", w, err, None if r is None else r.heading,
-            None if r is None else r.heading_sigma)
-    if "window" in stages:
+        return smooth_batch(log, noise)
+
+    def window(log: Any) -> Any:
         from northfinder.graph.model import ModelOptions
         from northfinder.graph.window import smooth_window
-        r, w, err = _timed(lambda: smooth_window(log, noise, ModelOptions(), window_s=60.0))
-        row("fg-window (60 s)", w, err, None if r is None else r.estimate.heading,
-            None if r is None else r.estimate.heading_sigma)
-    if "gtsam" in stages:
-        r, w, err = _timed(lambda: gtsam_imu_chain(log, noise))
-        row("gtsam ImuFactor chain", w, err, None if r is None else r["heading"],
-            None if r is None else r["heading_sigma"],
-            "" if r is None else f"integrate {r['integrate_s']:.1f} s, solve {r['solve_s']:.1f} s")
+        return smooth_window(log, noise, ModelOptions(), window_s=60.0).estimate
+
+    def kf(log: Any) -> Any:
+        from northfinder.graph.kf import run_kf
+        return run_kf(log, noise)
+
+    return {"batch": batch, "window (60 s)": window, "kf": kf}
+
+
+def stage_rows(path: Path, minutes: float, truth_rad: float, tmpdir: Path,
+               names: Sequence[str]) -> list[dict[str, Any]]:
+    """Read, validate and run each estimator of ``names`` in this process: one row each, the
+    stages in seconds (NaN: not reported) and as ratios to the read."""
+    from northfinder.graph.io import read_log
+    from northfinder.graph.io.atomic import write_json
+    from northfinder.graph.io.validate import check_log
+
+    log, t_read, err = _timed(lambda: read_log(path))
+    if log is None:
+        raise ValueError(f"cannot read the benchmark log {path}: {err}")
+    checked, t_val, err = _timed(lambda: check_log(log))
+    log = checked[0] if checked is not None else log
+    rows = [{"minutes": minutes, "estimator": "read", "read_s": t_read,
+             "stages_s": {"validate": t_val}, "other": "", "error": err,
+             "heading_err_arcsec": math.nan, "heading_sigma_arcsec": math.nan}]
+    noise = C.noise_model("navgrade")
+    for name, fn in _estimators(noise).items():
+        if name not in names:
+            continue
+        est, wall, err = _timed(lambda fn=fn: fn(log))
+        stages: dict[str, float] = {}
+        other = ""
+        if est is not None:
+            t = dict(est.extra.get("timing_s", {}))
+            stages = {k: float(v) for k, v in t.items() if k in STAGES and k != "read"}
+            other = ", ".join(f"{k} {float(v):.3g} s" for k, v in t.items()
+                              if k not in STAGES and k != "read")
+            _, t_write, _ = _timed(lambda est=est: write_json(tmpdir / "est.json",
+                                                              est.to_json_dict()))
+            stages["write"] = t_write
+        stages["total"] = wall
+        e = math.nan if est is None else \
+            ((est.heading - truth_rad + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
+        rows.append({"minutes": minutes, "estimator": name, "read_s": t_read, "stages_s": stages,
+                     "other": other, "error": err, "heading_err_arcsec": e,
+                     "heading_sigma_arcsec": math.nan if est is None
+                     else est.heading_sigma / ARCSEC})
     return rows
 
 
-ALL_STAGES = ("preint", "kf", "batch", "window", "gtsam")
+#: a small Python that forks the command and reports its wall time and its own peak RSS: a
+#: child forked from this (large) process would start with this process's RSS as its high-water
+#: mark (Linux keeps it across exec), so the command is forked from this small one instead
+_WRAPPER = """import os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    os.execv(sys.argv[1], sys.argv[1:])
+_, status, usage = os.wait4(pid, 0)
+sys.stderr.write(f"\\nNF_SPEED {time.perf_counter() - t0!r} {usage.ru_maxrss}\\n")
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Time every stage at every size; table, JSON and a log-log PNG."""
-    p = C.base_parser("speed", "Throughput of read / preintegrate / batch / window / KF vs gtsam.")
-    p.add_argument("--sizes", default=None, help="log lengths [min], comma-separated "
-                                                 "(10,60,240; quick 1,5)")
-    p.add_argument("--stages", default=",".join(ALL_STAGES),
-                   help=f"comma-separated subset of {','.join(ALL_STAGES)}")
-    p.add_argument("--tmp", default=None, help="directory for the temporary MCAP files")
-    args = p.parse_args(argv)
-    sizes_txt = args.sizes or ("1,5" if args.quick else "10,60,240")
+def run_command(argv: Sequence[str], tmpdir: Path) -> tuple[float, float]:
+    """Run ``python -m northfinder ARGV``; (wall from fork to exit [s], peak RSS of that
+    process [MB] from ``os.wait4``). ValueError (one line) if it fails."""
+    err = tmpdir / "stderr.txt"
+    with open(err, "wb") as fh:
+        rc = subprocess.call([sys.executable, "-S", "-c", _WRAPPER, sys.executable, "-m",
+                              "northfinder", *argv], stdout=subprocess.DEVNULL, stderr=fh,
+                             stdin=subprocess.DEVNULL)
+    lines = err.read_text(errors="replace").strip().splitlines()
+    if rc or not lines or not lines[-1].startswith("NF_SPEED "):
+        msg = next((ln for ln in reversed(lines) if ln.strip() and
+                    not ln.startswith("NF_SPEED")), "no message")
+        raise ValueError(f"northfinder {' '.join(argv)} failed ({rc}): {msg}")
+    _, wall, rss_kb = lines[-1].split()
+    return float(wall), float(rss_kb) / 1024.0
+
+
+def command_rows(path: Path, minutes: float, tmpdir: Path, repeat: int,
+                 commands: Sequence[str]) -> list[dict[str, Any]]:
+    """Each command on the log, ``repeat`` times interleaved (so that the machine's load hits
+    every command alike); the minimum wall and the largest peak RSS of each."""
+    walls: dict[str, list[float]] = {c: [] for c in commands}
+    rss: dict[str, float] = {c: 0.0 for c in commands}
+    for _ in range(repeat):
+        for c in commands:
+            w, r = run_command([*COMMANDS[c][:1], str(path), *COMMANDS[c][1:]], tmpdir)
+            walls[c].append(w)
+            rss[c] = max(rss[c], r)
+    return [{"minutes": minutes, "command": c, "wall_s": min(walls[c]), "walls_s": walls[c],
+             "peak_rss_mb": rss[c]} for c in commands]
+
+
+def _ratio(x: float, ref: float) -> float:
+    return x / ref if ref > 0 and math.isfinite(x) else math.nan
+
+
+def stage_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The stage table: seconds of read, then every stage as a ratio to read."""
+    heads = ["log [min]", "estimator", "read [s]", *[f"{s} /read" for s in STAGES],
+             "heading err [\"]", "σ [\"]", "other stages", "error"]
+    out = []
+    for r in rows:
+        st = r["stages_s"]
+        out.append([r["minutes"], r["estimator"], r["read_s"],
+                    *[_ratio(st.get(s, math.nan), r["read_s"]) for s in STAGES],
+                    r["heading_err_arcsec"], r["heading_sigma_arcsec"], r["other"] or "-",
+                    r["error"] or "-"])
+    return C.md_table(heads, out)
+
+
+def command_table(rows: Sequence[dict[str, Any]]) -> str:
+    """End-to-end table: wall, ratio to info of the same size, peak RSS, real-time factor."""
+    info = {r["minutes"]: r["wall_s"] for r in rows if r["command"] == "info"}
+    out = []
+    for r in rows:
+        ref = info.get(r["minutes"], math.nan)
+        target = TARGETS.get(r["command"])
+        out.append([r["minutes"], r["command"], r["wall_s"], _ratio(r["wall_s"], ref),
+                    "-" if target is None else f"<= {target:g}", r["peak_rss_mb"],
+                    r["minutes"] * 60.0 / r["wall_s"] if r["wall_s"] > 0 else math.nan,
+                    " ".join(f"{w:.3g}" for w in r["walls_s"])])
+    return C.md_table(["log [min]", "command", "wall [s]", "/info", "target", "peak RSS [MB]",
+                       "real-time factor", "all runs [s]"], out)
+
+
+def linearity(rows: Sequence[dict[str, Any]]) -> tuple[str, dict[str, float]]:
+    """Seconds per hour of log of each command at each size and worst / best per command."""
+    sizes = sorted({r["minutes"] for r in rows})
+    out, spread = [], {}
+    for c in dict.fromkeys(r["command"] for r in rows):
+        per_h = {r["minutes"]: r["wall_s"] / (r["minutes"] / 60.0) for r in rows
+                 if r["command"] == c}
+        vals = [per_h[m] for m in sizes if m in per_h]
+        spread[c] = max(vals) / min(vals) if vals and min(vals) > 0 else math.nan
+        out.append([c, *[per_h.get(m, math.nan) for m in sizes], spread[c]])
+    return C.md_table(["command", *[f"s per h at {m:g} min" for m in sizes], "worst / best"],
+                      out), spread
+
+
+def _machine_line() -> str:
+    """CPU, cores and the load average now (the machine may be shared)."""
     try:
-        sizes = [float(s) for s in sizes_txt.split(",")]
+        load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        load = "unknown"
+    return f"{C.cpu_model()}, {os.cpu_count()} cores, load average (1, 5, 15 min) {load}"
+
+
+def _versions() -> str:
+    from importlib import metadata
+
+    def v(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+    return ", ".join(f"{n} {v(n)}" for n in ("northfinder", "numpy", "gtsam", "mcap"))
+
+
+def _gtsam_rows(path: Path, minutes: float, truth_rad: float) -> list[list[Any]]:
+    from northfinder.benchmarks.gtsam_chain import gtsam_imu_chain
+    from northfinder.graph.io import read_log
+
+    log = read_log(path)
+    r, wall, err = _timed(lambda: gtsam_imu_chain(log, C.noise_model("navgrade")))
+    if r is None:
+        return [[minutes, wall, math.nan, math.nan, f"FAILED: {err}"]]
+    e = ((r["heading"] - truth_rad + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
+    return [[minutes, wall, e, r["heading_sigma"] / ARCSEC,
+             f"integrate {r['integrate_s']:.1f} s, solve {r['solve_s']:.1f} s"]]
+
+
+def _sizes(text: str) -> list[float]:
+    try:
+        sizes = [float(s) for s in text.split(",")]
     except ValueError:
-        raise ValueError(f"--sizes must be minutes separated by commas, got {sizes_txt!r}"
-                         ) from None
+        raise ValueError(f"--sizes must be minutes separated by commas, got {text!r}") from None
     if any(not 0.2 <= s <= 1440 for s in sizes):
         raise ValueError("each size must be within 0.2-1440 min")
-    stages = args.stages.split(",")
-    bad = [s for s in stages if s not in ALL_STAGES]
-    if bad:
-        raise ValueError(f"unknown stage(s) {', '.join(bad)}: use {', '.join(ALL_STAGES)}")
-    out = C.Output("speed", args.out)
-    settings = {"sizes_min": sizes_txt, "stages": ",".join(stages), "profile": "reciprocating",
-                "imu": "navgrade", "rate_hz": C.RATE_HZ, "keyframe_s": 1.0}
-    print(C.header("speed", settings, out.machine), flush=True)
-    rows: list[dict[str, Any]] = []
-    with tempfile.TemporaryDirectory(dir=args.tmp) as d:
-        for m in sizes:
-            rs = bench_size(m, Path(d), stages)
-            for r in rs:
-                print(f"  {m:g} min {r['stage']:<24} {r['wall_s']:8.2f} s  "
-                      f"x{r['realtime_factor']:.0f}"
-                      f" real time  err {r['heading_err_arcsec']:.1f}\"" +
-                      (f"  FAILED {r['error']}" if r["error"] else ""), flush=True)
-            rows += rs
-    md = C.md_table(["log [min]", "stage", "wall [s]", "real-time factor", "samples/s",
-                     "heading err [\"]", "σ [\"]", "note"],
-                    [[r["minutes"], r["stage"], r["wall_s"], r["realtime_factor"],
-                      r["samples_per_s"], r["heading_err_arcsec"], r["heading_sigma_arcsec"],
-                      (r["note"] + (f" FAILED: {r['error']}" if r["error"] else "")).strip()]
-                     for r in rows])
-    md += ("\n\nReal-time factor = log length / wall time. The gtsam ImuFactor chain integrates "
-           "each sample with a rectangle rule and has no arm terms (cross-check only).\n")
+    return sizes
 
+
+def _parser() -> Any:
+    p = C.base_parser("speed", "Every stage and command of batch, window and KF as a ratio "
+                               "to reading the log (issue #13).")
+    p.add_argument("--sizes", default=None, help="log lengths [min], comma-separated "
+                                                 "(10,60,240; quick 0.3,0.6)")
+    p.add_argument("--repeat", type=int, default=None,
+                   help="runs of each command per size, minimum reported (1; quick 1)")
+    p.add_argument("--estimators", default="batch,window,kf",
+                   help="in-process stage rows: comma-separated subset of batch,window,kf")
+    p.add_argument("--commands", default=",".join(COMMANDS),
+                   help=f"end-to-end commands, comma-separated subset of {','.join(COMMANDS)}"
+                        " (info is always run: it is the reference)")
+    p.add_argument("--gtsam", action="store_true",
+                   help="also the gtsam ImuFactor chain cross-check (slow)")
+    p.add_argument("--memory", action="store_true",
+                   help="only the memory targets: smooth --window 60 on 24 h, smooth on 4 h")
+    p.add_argument("--tmp", default=None, help="directory for the temporary MCAP files")
+    return p
+
+
+def _parse(argv: Sequence[str] | None) -> tuple[Any, list[float], list[str], list[str]]:
+    args = _parser().parse_args(argv)
+    sizes = _sizes(args.sizes or ("0.3,0.6" if args.quick else "10,60,240"))
+    if args.repeat is None:
+        args.repeat = 1
+    if not 1 <= args.repeat <= 20:
+        raise ValueError("--repeat must be 1-20")
+    est = [e.strip() for e in args.estimators.split(",") if e.strip()]
+    bad = [e for e in est if e not in ("batch", "window", "kf")]
+    cmds = ["info", *(c.strip() for c in args.commands.split(",")
+                      if c.strip() and c.strip() != "info")]
+    bad += [c for c in cmds if c not in COMMANDS]
+    if bad:
+        raise ValueError(f"unknown estimator or command {', '.join(bad)}")
+    names = [n for n in _estimators(None) if n.split()[0] in est]
+    return args, sizes, names, cmds
+
+
+def memory_mode(out: Any, tmpdir: Path, settings: dict[str, Any]) -> int:
+    """Peak RSS of the window on 24 h and the batch on 4 h against the targets."""
+    rows = []
+    for cmd, (minutes, target) in MEMORY_TARGETS_MB.items():
+        path, _, t_sim = write_log(minutes, tmpdir)
+        wall, rss = run_command([*COMMANDS[cmd][:1], str(path), *COMMANDS[cmd][1:]], tmpdir)
+        rows.append([minutes, cmd, wall, rss, target, "yes" if rss <= target else "NO"])
+        print(f"  {minutes:g} min {cmd}: {wall:.1f} s, peak RSS {rss:.0f} MB "
+              f"(target {target:g} MB; log written in {t_sim:.0f} s)", flush=True)
+        path.unlink()
+    md = "## Memory\n\n" + C.md_table(["log [min]", "command", "wall [s]", "peak RSS [MB]",
+                                       "target [MB]", "met"], rows) + "\n"
+    out.write(settings, md, {"memory": rows})
+    print(md)
+    return 0
+
+
+def _body(stages: list[dict[str, Any]], cmds: list[dict[str, Any]],
+          gtsam: list[list[Any]]) -> tuple[str, dict[str, float]]:
+    lin, spread = linearity(cmds)
+    md = ("## Stages in process (ratio to read of the same log, this run)\n\n"
+          + stage_table(stages)
+          + "\n\n\"-\": the estimator does not report that stage (Estimate.extra[\"timing_s\"])."
+            " total: the estimator's call, without read and validate.\n\n"
+          "## End to end (subprocesses, ratio to `northfinder info` of the same log)\n\n"
+          + command_table(cmds) + "\n\n## Linearity (seconds per hour of log)\n\n" + lin + "\n")
+    if gtsam:
+        md += ("\n## gtsam ImuFactor chain (cross-check; rectangle rule, no arm terms)\n\n"
+               + C.md_table(["log [min]", "wall [s]", "heading err [\"]", "σ [\"]", "note"],
+                            gtsam) + "\n")
+    return md, spread
+
+
+def _plot(out: Any, cmds: Sequence[dict[str, Any]]) -> None:
     C.use_agg()
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for st in dict.fromkeys(r["stage"] for r in rows):
-        rr = [r for r in rows if r["stage"] == st and not r["error"]]
-        ax.loglog([r["minutes"] for r in rr], [r["wall_s"] for r in rr], "o-", label=st)
+    for c in dict.fromkeys(r["command"] for r in cmds):
+        rr = [r for r in cmds if r["command"] == c]
+        ax.semilogx([r["minutes"] for r in rr],
+                    [r["wall_s"] / (r["minutes"] / 60.0) for r in rr], "o-", label=c)
     ax.set_xlabel("log length [min]")
-    ax.set_ylabel("wall time [s]")
-    ax.set_title("Throughput per stage (200 Hz navgrade log)")
+    ax.set_ylabel("wall time per hour of log [s]")
+    ax.set_title("End to end, 200 Hz navgrade reciprocating log (flat = linear)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     out.png(fig, "speed")
-    out.write(settings, md, {"rows": rows})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Stages and commands at every size; tables, JSON and a PNG."""
+    args, sizes, names, commands = _parse(argv)
+    out = C.Output("speed", args.out)
+    settings = {"sizes_min": ",".join(f"{s:g}" for s in sizes), "repeat": args.repeat,
+                "estimators": ",".join(names), "commands": ",".join(commands),
+                "profile": "reciprocating", "imu": "navgrade", "rate_hz": C.RATE_HZ,
+                "machine_now": _machine_line(), "versions": _versions(),
+                "note": "shared machines: compare ratios within one run, not wall times"}
+    print(C.header("speed", settings, out.machine), flush=True)
+    with tempfile.TemporaryDirectory(dir=args.tmp) as d:
+        tmpdir = Path(d)
+        if args.memory:
+            return memory_mode(out, tmpdir, settings)
+        stages: list[dict[str, Any]] = []
+        cmds: list[dict[str, Any]] = []
+        gtsam: list[list[Any]] = []
+        for m in sizes:
+            path, sc, t_sim = write_log(m, tmpdir)
+            print(f"  {m:g} min: log {path.stat().st_size / 1e6:.1f} MB written in "
+                  f"{t_sim:.1f} s", flush=True)
+            cmds += command_rows(path, m, tmpdir, args.repeat, commands)
+            stages += stage_rows(path, m, sc.heading_rad, tmpdir, names)
+            if args.gtsam:
+                gtsam += _gtsam_rows(path, m, sc.heading_rad)
+            path.unlink()
+    md, spread = _body(stages, cmds, gtsam)
+    _plot(out, cmds)
+    out.write(settings, md, {"stages": stages, "commands": cmds, "linearity": spread,
+                             "gtsam": gtsam})
     print(md)
     return 0
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(C.cli_main(main))
+
+
+__all__ = ["COMMANDS", "STAGES", "main", "run_command", "stage_rows"]

@@ -192,16 +192,14 @@ def test_bench_bad_input_is_one_line_error(argv, msg, capsys, tmp_path):
     assert err.startswith("northfinder: error:") and msg in err and err.count("\n") == 1
 
 
-def test_crb_paper_speed_convergence_quick_runs(tmp_path):
+def test_crb_paper_convergence_quick_runs(tmp_path):
     """Each remaining benchmark runs in quick mode and writes its markdown, JSON and PNG."""
     runs = {
         "crb": ["--quick", "--minutes", "0.5", "--profiles", "reciprocating", "--block", "4"],
         "paper": ["--quick", "--minutes", "0.5"],
-        "speed": ["--quick", "--sizes", "0.5", "--stages", "preint,kf,gtsam"],
         "convergence": ["--quick", "--minutes", "1", "--prefixes", "1"],
     }
-    pngs = {"crb": "crb_heading", "paper": "paper_fig5", "speed": "speed",
-            "convergence": "convergence"}
+    pngs = {"crb": "crb_heading", "paper": "paper_fig5", "convergence": "convergence"}
     for name, args in runs.items():
         out = tmp_path / name
         assert cli(["bench", name, *args, "--out", str(out)]) == 0, name
@@ -209,9 +207,6 @@ def test_crb_paper_speed_convergence_quick_runs(tmp_path):
         d = json.loads((out / f"{name}.json").read_text())
         assert d["benchmark"] == name and "settings" in d
         assert (out / f"{pngs[name]}.png").stat().st_size > 1000
-    sp = json.loads((tmp_path / "speed" / "speed.json").read_text())["rows"]
-    assert {r["stage"] for r in sp} >= {"read", "kf-comp", "gtsam ImuFactor chain"}
-    assert all(r["error"] is None for r in sp)
 
 
 def test_arm_offset_and_defaults_are_in_si():
