@@ -8,7 +8,8 @@ Per KF interval ``j`` (:mod:`.filter` for the model, :mod:`.mechanisation` for t
 with ``P_:v`` the velocity columns before the update (``H = [0 I 0 ...]``: the zero-velocity
 measurement ``z = v_computed``). This is the Joseph form ``(I-KH) P (I-KH)^T + K R K^T`` of
 ``K = P_:v S^-1`` multiplied out (equal to round-off; one 3x3 inverse and one outer product
-per interval instead of four 19x19 products), symmetrised after each update as before.
+per interval instead of four 19x19 products), symmetrised every :data:`SYM_EVERY` intervals
+and wherever it is read (before: after each update).
 
 Speed. The recursion is sequential (each interval's gain needs the previous covariance), so
 the per-interval work is cut to a few numpy calls on small matrices: everything that does not
@@ -54,10 +55,15 @@ def _inv3(S: np.ndarray) -> np.ndarray:
     """Inverse of a 3x3 matrix by cofactors in floats."""
     a, b, c, d, e, f, g, h, i = S.ravel().tolist()
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * A + b * B + c * C
-    return np.array([[A, c * h - b * i, b * f - c * e],
-                     [B, a * i - c * g, c * d - a * f],
-                     [C, b * g - a * h, a * e - b * d]]) / det
+    r = 1.0 / (a * A + b * B + c * C)
+    return np.array([[A * r, (c * h - b * i) * r, (b * f - c * e) * r],
+                     [B * r, (a * i - c * g) * r, (c * d - a * f) * r],
+                     [C * r, (b * g - a * h) * r, (a * e - b * d) * r]])
+
+
+#: the covariance is symmetrised every this many intervals (and wherever it is read): the
+#: update ``P - P_:v S^-1 P_v:`` keeps it symmetric to round-off in between
+SYM_EVERY = 16
 
 
 @dataclass
@@ -154,59 +160,88 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
                      w_ie: np.ndarray, g: np.ndarray, rec_every: int) -> PassOut:
     """One closed-loop pass from ``C_nb0`` (the estimates fed back into the mechanisation
     after every update, prior mean zero); records every ``rec_every``-th interval and the
-    last."""
+    last.
+
+    (Feeding back only every 20-100 intervals, each block open loop about its start, was
+    measured 1.6x faster per interval but moved the reported answer of the arms-ignored KF,
+    whose model does not fit, by up to 0.07 sigma: not done.)
+    """
     n = P0.shape[0]
     aug = n > 15
-    k = 10 if aug else 6                       # y = [eps, nabla, (dp)], the fed-back estimates
     steps = _Steps(w_ie, nz.Qc)
-    Om, R = steps.Om, nz.R
-    C, v, P = np.array(C_nb0, dtype=float), np.zeros(3), P0.copy()
-    y, xi = np.zeros(k), np.zeros(3)
-    Phi = np.eye(n)
+    st = _State(np.array(C_nb0, dtype=float), np.zeros(3), P0.copy(),
+                np.zeros(10 if aug else 6), np.zeros(3))
     rec = _Recorder()
-    j, t_j, k_end, T_prev = -1, math.nan, -1, math.nan
-    E_T = A_vv = QT = gT = np.eye(3)
+    j, t_j, k_end = -1, math.nan, -1
     for c in chunks:
-        ii = c.ii
-        X = _maps(ii, aug)
-        Ts, Mm, C_end = ii.T.tolist(), ii.M, ii.C_end
-        for jl, T in enumerate(Ts):
-            if T != T_prev:
-                E_T, A_pp, A_vv, QT = steps.at(T)
-                gT, T_prev = g * T, T
-                Phi[PHI, PHI] = A_pp
-                Phi[DV, DV] = A_vv
-            CX = C @ X[jl]
-            Cu = CX[:, -1] - CX[:, :k] @ y
-            v = A_vv @ v + (Cu - Om @ CX[:, -2]) + gT
-            C = E_T @ C @ rot(*(-(Mm[jl] @ y[:3])).tolist()) @ C_end[jl]
-            Phi[PHI, EPS] = -CX[:, 3:6]
-            Phi[DV, PHI] = _skew3(*Cu.tolist())
-            Phi[DV, 6:12] = CX[:, 0:6]
-            if aug:
-                Phi[DV, ARM] = CX[:, 6:10]
-            P = Phi @ P @ Phi.T + QT
-            r = np.concatenate((P[DV], v[:, None]), axis=1)
-            W = P[:, DV] @ (_inv3(r[:, DV] + R) @ r)
-            xh = W[:, n]                       # x = 0 before the update (fed back)
-            P = P - W[:, :n]
-            P = 0.5 * (P + P.T)
-            C = rot(*xh[PHI].tolist()) @ C
-            v = v - xh[DV]
-            y[:6] += xh[6:12]
-            if aug:
-                y[6:] += xh[ARM]
-            xi += xh[XI]
-            if (c.j0 + jl + 1) % rec_every == 0:
-                rec.append(c.j0 + jl, float(c.t_end[jl]), C, P, np.zeros(n), _split(y, xi),
-                           aug)
-        if len(Ts):
-            j, t_j, k_end = c.j0 + len(Ts) - 1, float(c.t_end[-1]), int(ii.k_end[-1])
+        J = len(c.t_end)
+        if J:
+            st = _per_interval(c, st, steps, nz, g, aug, rec, rec_every)
+            j, t_j, k_end = c.j0 + J - 1, float(c.t_end[-1]), int(c.ii.k_end[-1])
     if j < 0:
         raise ValueError("log gives no KF interval")
+    P = 0.5 * (st.P + st.P.T)
     if not rec.j or rec.j[-1] != j:
-        rec.append(j, t_j, C, P, np.zeros(n), _split(y, xi), aug)
+        rec.append(j, t_j, st.C, P, np.zeros(n), _split(st.y, st.xi), aug)
     return rec.out(P, j + 1, k_end + 1)
+
+
+@dataclass
+class _State:
+    """A closed loop's fed-back state: attitude, velocity [m/s], covariance, ``y = [eps,
+    nabla, (dp)]`` and the t0 attitude correction ``xi``."""
+
+    C: np.ndarray
+    v: np.ndarray
+    P: np.ndarray
+    y: np.ndarray
+    xi: np.ndarray
+
+
+def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray, aug: bool,
+                  rec: _Recorder, rec_every: int) -> _State:
+    """The intervals of chunk ``c``, fed back after every update."""
+    ii = c.ii
+    n = st.P.shape[0]
+    k = len(st.y)
+    Om, R = steps.Om, nz.R
+    C, v, P, y, xi = st.C, st.v, st.P, st.y.copy(), st.xi.copy()
+    Phi = np.eye(n)
+    X = _maps(ii, aug)
+    Mm, C_end, T_prev = ii.M, ii.C_end, math.nan
+    E_T = A_vv = QT = gT = np.eye(3)
+    for jl, T in enumerate(ii.T.tolist()):
+        if T != T_prev:
+            E_T, A_pp, A_vv, QT = steps.at(T)
+            gT, T_prev = g * T, T
+            Phi[PHI, PHI] = A_pp
+            Phi[DV, DV] = A_vv
+        CX = C @ X[jl]
+        Cu = CX[:, -1] - CX[:, :k] @ y
+        v = A_vv @ v + (Cu - Om @ CX[:, -2]) + gT
+        C = E_T @ C @ rot(*(-(Mm[jl] @ y[:3])).tolist()) @ C_end[jl]
+        Phi[PHI, EPS] = -CX[:, 3:6]
+        Phi[DV, PHI] = _skew3(*Cu.tolist())
+        Phi[DV, 6:12] = CX[:, 0:6]
+        if aug:
+            Phi[DV, ARM] = CX[:, 6:10]
+        P = Phi @ P @ Phi.T + QT
+        r = np.concatenate((P[DV], v[:, None]), axis=1)
+        W = P[:, DV] @ (_inv3(r[:, DV] + R) @ r)
+        xh = W[:, n]                           # x = 0 before the update (fed back)
+        P = P - W[:, :n]
+        if not jl % SYM_EVERY:
+            P = 0.5 * (P + P.T)
+        C = rot(*xh[PHI].tolist()) @ C
+        v = v - xh[DV]
+        y[:6] += xh[6:12]
+        if aug:
+            y[6:] += xh[ARM]
+        xi += xh[XI]
+        if (c.j0 + jl + 1) % rec_every == 0:
+            rec.append(c.j0 + jl, float(c.t_end[jl]), C, 0.5 * (P + P.T), np.zeros(n),
+                       _split(y, xi), aug)
+    return _State(C, v, P, y, xi)
 
 
 def _split(y: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -299,9 +334,12 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
             r = M[DV].copy()
             r[:, n] -= v[jl]
             M -= M[:, DV] @ (_inv3(r[:, DV] + R) @ r)
-            Pm = M[:, :n]
-            M[:, :n] = 0.5 * (Pm + Pm.T)
+            if not jl % SYM_EVERY:
+                Pm = M[:, :n]
+                M[:, :n] = 0.5 * (Pm + Pm.T)
             if (j + 1) % rec_every == 0:
+                Pm = M[:, :n]
+                M[:, :n] = 0.5 * (Pm + Pm.T)
                 rec.append(j, float(c.t_end[jl]), Cs[jl + 1], M[:, :n],
                            M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)), aug)
         if len(c.t_end):
@@ -309,6 +347,8 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
             C_last = Cs[-1]
     if j < 0:
         raise ValueError("log gives no KF interval")
+    Pm = M[:, :n]
+    M[:, :n] = 0.5 * (Pm + Pm.T)
     if not rec.j or rec.j[-1] != j:
         rec.append(j, t_j, C_last, M[:, :n], M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)),
                    aug)
