@@ -12,7 +12,8 @@ For a navgrade reciprocating log (200 Hz, with encoder) of each size it measures
 * **end to end**: ``northfinder info``, ``smooth``, ``smooth --window 60`` and ``kf`` as
   subprocesses (wall time from fork to exit, the peak RSS of that process from ``os.wait4``), the
   minimum over ``--repeat`` runs, as ratios to ``info``.
-* **linearity**: seconds per hour of log of each command at each size, worst / best.
+* **linearity**: seconds per hour of log at each size, worst / best: each command end to end
+  and each estimator's call in process (without the interpreter's fixed start).
 
 ``--memory`` instead runs ``smooth --window 60`` on a 24 h log and ``smooth`` on a 4 h log
 and prints their peak RSS against issue #13's targets (300 MB, 2 GB). ``--gtsam`` adds the
@@ -209,17 +210,21 @@ def command_table(rows: Sequence[dict[str, Any]]) -> str:
                        "real-time factor", "all runs [s]"], out)
 
 
-def linearity(rows: Sequence[dict[str, Any]]) -> tuple[str, dict[str, float]]:
-    """Seconds per hour of log of each command at each size and worst / best per command."""
-    sizes = sorted({r["minutes"] for r in rows})
+def linearity(rows: Sequence[dict[str, Any]],
+              stages: Sequence[dict[str, Any]] = ()) -> tuple[str, dict[str, float]]:
+    """Seconds per hour of log at each size and worst / best: each command end to end (with
+    the interpreter's start, a fixed cost), and each estimator's call in process (``total``)."""
+    walls = [(r["command"], r["minutes"], r["wall_s"]) for r in rows]
+    walls += [(f"{r['estimator']} (in process)", r["minutes"], r["stages_s"]["total"])
+              for r in stages if "total" in r["stages_s"]]
+    sizes = sorted({m for _, m, _ in walls})
     out, spread = [], {}
-    for c in dict.fromkeys(r["command"] for r in rows):
-        per_h = {r["minutes"]: r["wall_s"] / (r["minutes"] / 60.0) for r in rows
-                 if r["command"] == c}
+    for c in dict.fromkeys(name for name, _, _ in walls):
+        per_h = {m: w / (m / 60.0) for name, m, w in walls if name == c}
         vals = [per_h[m] for m in sizes if m in per_h]
         spread[c] = max(vals) / min(vals) if vals and min(vals) > 0 else math.nan
         out.append([c, *[per_h.get(m, math.nan) for m in sizes], spread[c]])
-    return C.md_table(["command", *[f"s per h at {m:g} min" for m in sizes], "worst / best"],
+    return C.md_table(["run", *[f"s per h at {m:g} min" for m in sizes], "worst / best"],
                       out), spread
 
 
@@ -323,7 +328,7 @@ def memory_mode(out: Any, tmpdir: Path, settings: dict[str, Any]) -> int:
 
 def _body(stages: list[dict[str, Any]], cmds: list[dict[str, Any]],
           gtsam: list[list[Any]]) -> tuple[str, dict[str, float]]:
-    lin, spread = linearity(cmds)
+    lin, spread = linearity(cmds, stages)
     md = ("## Stages in process (ratio to read of the same log, this run)\n\n"
           + stage_table(stages)
           + "\n\n\"-\": the estimator does not report that stage (Estimate.extra[\"timing_s\"])."

@@ -34,7 +34,8 @@ def test_quick_run_writes_stages_commands_and_linearity(tmp_path):
     assert {(r["minutes"], r["command"]) for r in cmds} == {
         (m, c) for m in (0.3, 0.6) for c in ("info", "kf")}
     assert all(r["wall_s"] > 0 and 20.0 < r["peak_rss_mb"] < 2000.0 for r in cmds)
-    assert set(d["linearity"]) == {"info", "kf"}
+    assert set(d["linearity"]) == {"info", "kf", "batch (in process)",
+                                   "window (60 s) (in process)", "kf (in process)"}
     assert (out / "speed.png").stat().st_size > 1000
 
 

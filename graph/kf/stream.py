@@ -290,9 +290,12 @@ class IntervalStream:
         step, buf = self.step, self.buf
         j_all = (buf.end - 1) // step                      # complete intervals so far
         j_ready = j_all if final else max((buf.end - 1 - self.pad) // step, 0)
+        # the first chunk holds the coarse window, the others CHUNK_INTERVALS (a whole log
+        # given as one piece was one chunk: 105 MB of per-interval Phi per hour, 2x slower)
+        first = max(CHUNK_INTERVALS, math.ceil(self.first_chunk_s / (self.period_s * step)))
         while self.j_done < j_ready:
-            j1 = j_ready if self.C_coarse is None else min(self.j_done + CHUNK_INTERVALS,
-                                                           j_ready)
+            j1 = min(self.j_done + (first if self.C_coarse is None else CHUNK_INTERVALS),
+                     j_ready)
             yield self._chunk(self.j_done, j1, final and j1 == j_all)
             self.j_done = j1
         buf.drop_before(self.j_done * step - 1 - self.pad)
