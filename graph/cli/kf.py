@@ -3,8 +3,8 @@
 Inertial-frame coarse alignment, then a 12-state zero-velocity KF (``graph.kf``); the
 accelerometers are optionally compensated with given arms, ``a0 = ap - w x (w x r) - dw/dt x r``
 (paper eq. 20 plus the tangential term), or the arms are carried as filter states (``--augment``).
-The log is read three times (summary, two filter passes), so memory does not grow with its
-length. Prints a summary and writes the estimators' common JSON (plus a convergence ``series``)
+The log is read once while its KF-interval integrals fit 128 MB (about 9 h at 10 Hz), else
+three times (summary, two filter passes), so memory stops growing with its length there. Prints a summary and writes the estimators' common JSON (plus a convergence ``series``)
 atomically.
 """
 from __future__ import annotations
