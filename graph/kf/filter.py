@@ -482,9 +482,11 @@ def _kept_bytes(c: Chunk) -> int:
     return sum(a.nbytes for a in arrays) + (ii.N.nbytes if ii.N is not None else 0)
 
 
-def _first_read(chunks: Iterable[Chunk], can_reread: bool) -> list[Chunk] | None:
-    """Consume the first read; its chunks, or None once they exceed :data:`KEEP_BUDGET_MB`
-    (only when the log can be read again)."""
+def _first_read(chunks: Iterable[Chunk], can_reread: bool,
+                s: IntervalStream) -> list[Chunk] | None:
+    """Consume the first read (the chunks of stream ``s``); its chunks, or None once they
+    exceed :data:`KEEP_BUDGET_MB` (only when the log can be read again: ``s`` then stops
+    keeping the table angle of every interval, the passes' own reads track theirs)."""
     kept: list[Chunk] | None = []
     size = 0
     for c in chunks:
@@ -494,6 +496,7 @@ def _first_read(chunks: Iterable[Chunk], can_reread: bool) -> list[Chunk] | None
         size += _kept_bytes(c)
         if can_reread and size > KEEP_BUDGET_MB * 1e6:
             kept = None                 # too long to keep: read the log again for each pass
+            s.theta_every = None
     return kept
 
 
@@ -522,7 +525,7 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
 
     s1 = s2 = stream(1)
     kept = _first_read(clock.timed(s1.chunks(_checked(itertools.chain([first], pieces))),
-                                   "chunks"), reread is not None)
+                                   "chunks"), reread is not None, s1)
     assert s1.C_coarse is not None
     if s1.enc is not None and not np.isfinite(s1.theta_at(np.array([s1.last_j]))[0]):
         raise ValueError(f"the encoder stopped before the log's end ({s1.last_t:.1f} s): "
