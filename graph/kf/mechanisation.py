@@ -129,10 +129,10 @@ def quat_scan(q: np.ndarray, block: int = 16) -> np.ndarray:
     """
     n = len(q)
     nb = -(-n // block)
-    qq = np.empty((nb * block, 4))
-    qq[:n] = q
-    qq[n:] = (1.0, 0.0, 0.0, 0.0)
-    qq = qq.reshape(nb, block, 4)
+    flat = np.empty((nb * block, 4))
+    flat[:n] = q
+    flat[n:] = (1.0, 0.0, 0.0, 0.0)
+    qq = flat.reshape(nb, block, 4)
     for i in range(1, block):
         qq[:, i] = quat_mul(qq[:, i - 1], qq[:, i])
     tot = quat_prefix_product(qq[:, -1, :], renormalise=True)
