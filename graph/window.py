@@ -1,14 +1,15 @@
 """Sliding-window (fixed-lag) smoothing of a log, streamed in chunks of keyframe intervals::
 
-    at each update: add the factors of the new intervals, keep keyframe attitudes younger than the
-    lag, marginalise older ones into a prior (gtsam.IncrementalFixedLagSmoother / ISAM2),
+    at each update: add the factors of the new intervals, iterate the window to convergence,
+    keep keyframe attitudes younger than the lag, marginalise older ones into a linear prior
+    (graph.fixed_lag: QR partial elimination, never re-linearised),
 
 while the constant parameters (base attitude, biases, scale factor, arms) are re-stamped with the
-current time at every update so that they stay in the window (NOTES.md). The graph never holds
-more than the lag's keyframes; the answer at the end uses all the data, like the batch.
+current time at every update so that they stay in the window. The graph never holds more than
+the lag's keyframes (and one update's); the answer at the end uses all the data, like the batch.
 
 :class:`KeyframeStream` buffers the incoming slices and finds keyframes; :class:`WindowSmoother`
-adds keyframe intervals to the ISAM2 fixed-lag smoother and reads the final :class:`Estimate`;
+adds keyframe intervals to the fixed-lag graph and reads the final :class:`Estimate`;
 :func:`smooth_window` drives the two. The verdict is graph.verdict's rule, fed with the exact data
 information ``inv(P_post) - info_prior`` (the joint posterior of the constants from a Schur
 complement of the window's factors, its marginalised past included).
@@ -48,7 +49,7 @@ from northfinder.graph.batch import (
 )
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.lm import levenberg_marquardt
+from northfinder.graph.fixed_lag import FixedLagGraph
 from northfinder.graph.model import (
     BuiltGraph,
     Linearization,
@@ -56,7 +57,6 @@ from northfinder.graph.model import (
     build_graph,
     encoder_at,
     encoder_covered,
-    gap_intervals,
     prior_information,
     prior_vectors,
 )
@@ -64,10 +64,8 @@ from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacob
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
 
-#: ISAM2 re-linearises a variable whose update exceeds this (rad for attitudes); every
-#: CustomFactor re-linearisation copies the window's Values into Python, so re-linearising
-#: everything at every update (threshold ~0) is what makes a fixed-lag smoother slow
-RELINEARIZE_THRESHOLD = 1e-7
+#: the stages of :attr:`WindowSmoother.timing` (the batch's names where they mean the same)
+TIMING_STAGES = ("read", "build", "solve", "marginalise", "covariances")
 
 SERIES_KEYS = ("t_s", "heading_deg", "heading_sigma_deg", "r1_m", "r1_sigma_m", "r2_m",
                "r2_sigma_m", "accel_bias_mps2", "accel_bias_sigma_mps2", "gyro_bias_radps",
@@ -81,10 +79,6 @@ class WindowResult:
 
     estimate: Estimate
     series: dict[str, np.ndarray]
-
-
-def _sigmas(sm: gtsam.IncrementalFixedLagSmoother, key: int) -> np.ndarray:
-    return np.sqrt(np.clip(np.diag(sm.marginalCovariance(key)), 0.0, None))
 
 
 def _concat(a: ImuLog | None, b: ImuLog) -> ImuLog:
@@ -202,7 +196,8 @@ class KeyframeStream:
 
 
 class WindowSmoother:
-    """ISAM2 fixed-lag smoother over keyframe intervals with the constants kept in the window.
+    """Fixed-lag smoother (graph.fixed_lag) over keyframe intervals with the constants kept in
+    the window.
 
     Parameters
     ----------
@@ -220,11 +215,8 @@ class WindowSmoother:
 
     def __init__(self, noise: ImuNoise, opts: ModelOptions, window_s: float, lat_rad: float,
                  C0: np.ndarray, use_encoder: bool) -> None:
-        params = gtsam.ISAM2Params()
-        params.findUnusedFactorSlots = True
-        params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-        params.setFactorization("QR")  # the rigid-axis constraints make Cholesky ill-conditioned
-        self.sm = gtsam.IncrementalFixedLagSmoother(float(window_s), params)
+        self.fl = FixedLagGraph()
+        self.lag = float(window_s)
         self.noise, self.opts, self.lat_rad = noise, opts, lat_rad
         self.use_enc = use_encoder
         self.has_T = not use_encoder   #: the base attitude is in the graph (with an encoder:
@@ -243,8 +235,9 @@ class WindowSmoother:
         self.fit = _Misfit()
         self.good: _Snapshot | None = None   #: the state after the last completed update
         self.converged, self.settle_steps = False, 0   #: set by :meth:`settle`
+        #: wall time per stage [s] (Estimate.extra["timing_s"])
+        self.timing: dict[str, float] = dict.fromkeys(TIMING_STAGES, 0.0)
         self.t_first = math.nan   #: time of the first keyframe [s]
-        self.gap_before = False   #: the last update ended on an IMU gap (no data after it yet)
 
     def _keyframe_attitudes(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int
                             ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -260,7 +253,7 @@ class WindowSmoother:
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
         if self.has_T:
-            T_now = self.sm.calculateEstimateRot3(K.T).matrix()
+            T_now = self.fl.values.atRot3(K.T).matrix()
         elif covered.any():    # the first keyframe the encoder covers fixes the base's start
             first = int(np.argmax(covered))
             U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)
@@ -285,8 +278,10 @@ class WindowSmoother:
         return R_kf
 
     def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> float:
-        """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``); returns
-        the time [s] of the last keyframe added."""
+        """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``), iterate
+        the window to convergence and marginalise what left the lag; returns the time [s] of
+        the last keyframe added."""
+        tic = time.perf_counter()
         R_kf, T_new = self._keyframe_attitudes(sub, kf_loc, k0, k1)
         R_all = np.zeros((k1 + 1, 3, 3))
         R_all[k0:k1 + 1] = R_kf
@@ -294,15 +289,49 @@ class WindowSmoother:
                             None if self.x_g is None else self.x_g.copy())
         built = build_graph(sub, self.noise, self.opts, kf_loc, lin, lat_rad=self.lat_rad,
                             with_priors=self.first, block_range=(k0, k1))
-        new_v = gtsam.Values()
-        stamps = gtsam.FixedLagSmootherKeyTimestampMap()
         t_now = float(sub.t[kf_loc[k1]])
+        new_v, stamps = self._new_variables(sub, kf_loc, k0, k1, R_kf, T_new, t_now)
+        n_new_par, with_gauge = new_v.dim(), self.first
+        self.fl.add(built.graph, new_v, stamps)
+        self.first, self.has_T = False, self.has_T or T_new is not None
+        self.timing["build"] += time.perf_counter() - tic
+        tic = time.perf_counter()
+        res = self.fl.optimise(MAX_LM_ITERATIONS)
+        self.converged, self.settle_steps = res.converged, res.iterations
+        self.timing["solve"] += time.perf_counter() - tic
+        est = self.fl.values
+        self.b_g = est.atVector(K.G).copy()
+        self.s_z = float(est.atVector(K.S)[0])
+        if self.x_g is not None:
+            self.x_g = est.atVector(K.X).copy()
+        self.R_last = est.atRot3(K.R(k1)).matrix()
+        tic = time.perf_counter()
+        self._record(est, t_now)
+        self.timing["covariances"] += time.perf_counter() - tic
+        self.fit.add(built, float(sub.t[kf_loc[k0]]), n_new_par, with_gauge)
+        tic = time.perf_counter()
+        t_cut = t_now - self.lag
+        if self.fl.leaving(t_cut):   # residuals of factors about to leave, at their smoothed values
+            self.fit.evaluate_older_than(t_cut + self.opts.keyframe_s, est)
+            self.fl.marginalise_older_than(t_cut)
+        self.timing["marginalise"] += time.perf_counter() - tic
+        self.good = _Snapshot(gtsam.Values(self.fl.values), self.fl.graph(), t_now,
+                              self.fit.copy(), self.converged, self.settle_steps)
+        return t_now
+
+    def _new_variables(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int,
+                       R_kf: np.ndarray, T_new: np.ndarray | None, t_now: float
+                       ) -> tuple[gtsam.Values, dict[int, float]]:
+        """Start values of the variables entering with keyframes ``k0 .. k1`` and the time
+        stamps [s] of the window's variables (the constants re-stamped with ``t_now``)."""
+        new_v = gtsam.Values()
+        stamps: dict[int, float] = {}
         if self.first:
             self.t_first = float(sub.t[kf_loc[k0]])
         for i, k in enumerate(range(k0, k1 + 1)):
             if self.first or k > k0:
                 new_v.insert(K.R(k), gtsam.Rot3(R_kf[i]))
-            stamps.insert((K.R(k), float(sub.t[kf_loc[k]])))
+            stamps[K.R(k)] = float(sub.t[kf_loc[k]])
         if self.first:
             if not self.use_enc:
                 U, _, Vt = np.linalg.svd(self.R_last)
@@ -313,71 +342,30 @@ class WindowSmoother:
             new_v.insert(K.T, gtsam.Rot3(T_new))
         for key in self.const_keys + ((K.T,) if self.use_enc and (self.has_T or T_new is not None)
                                       else ()):   # constants stay in the window
-            stamps.insert((key, t_now))
-        if self.good is not None:   # residuals of factors about to leave, at their smoothed values
-            self.fit.evaluate_older_than(t_now - float(self.sm.smootherLag())
-                                         + self.opts.keyframe_s, self.good.values)
-        n_new_par, with_gauge = new_v.dim(), self.first
-        gaps = gap_intervals(sub.t, kf_loc)[k0:k1]
-        if (self.gap_before or gaps.any()) and not self.first and (not self.use_enc
-                                                                   or not self.has_T):
-            new_v = self._placed_after_gap(built.graph, new_v)
-        self.gap_before = bool(gaps[-1:].any())
-        self.sm.update(built.graph, new_v, stamps)
-        self.sm.update()  # a second ISAM2 step: the new intervals move the old estimates too
-        self.first, self.has_T = False, self.has_T or T_new is not None
-        est = self.sm.calculateEstimate()
-        self.b_g = est.atVector(K.G).copy()
-        self.s_z = float(est.atVector(K.S)[0])
-        if self.x_g is not None:
-            self.x_g = est.atVector(K.X).copy()
-        self.R_last = est.atRot3(K.R(k1)).matrix()
-        self._record(est, t_now)
-        self.fit.add(built, float(sub.t[kf_loc[k0]]), n_new_par, with_gauge)
-        self.good = _Snapshot(est, self._window_graph(), t_now, self.fit.copy())
-        return t_now
-
-    def _placed_after_gap(self, graph: gtsam.NonlinearFactorGraph,
-                          new_v: gtsam.Values) -> gtsam.Values:
-        """The new keyframe attitudes where the batch's Levenberg-Marquardt puts them on the
-        window's factors plus ``graph``: after an IMU gap without an encoder the restarted
-        chain's yaw (propagated across the gap, where the table turned unseen) is free but for
-        the earth rate, and ISAM2's two steps per update leave it unsettled (chi2/dof ~10 where
-        the batch fits); ISAM2 goes on from LM's answer."""
-        full = self._window_graph()
-        full.push_back(graph)
-        start = gtsam.Values(self.sm.calculateEstimate())
-        start.insert(new_v)
-        res = levenberg_marquardt(full, start, max_iterations=MAX_LM_ITERATIONS)
-        placed = gtsam.Values()
-        for key in new_v.keys():   # after the first update only attitudes enter
-            placed.insert(key, res.values.atRot3(key))
-        return placed
+            stamps[key] = t_now
+        return new_v, stamps
 
     def settle(self) -> None:
-        """While the whole log is still in the window (nothing marginalised), iterate its
-        factors to convergence with the batch's Levenberg-Marquardt: ISAM2's two steps per
-        update do not converge on a log of seconds. Sets ``converged`` and the snapshot."""
-        snap = self.good
-        if snap is None:
+        """Check that an update completed (each update iterates its window to convergence with
+        the batch's Levenberg-Marquardt; ``converged`` is the last one's)."""
+        if self.good is None:
             raise NorthfinderError("log is too short for the sliding window")
-        if snap.t_s - self.t_first > float(self.sm.smootherLag()):
-            # a marginalised past is a linear prior at ISAM2's old linearisation point: far
-            # moves from there are not the batch's; ISAM2's incremental estimate is kept
-            self.converged = True
-            return
-        res = levenberg_marquardt(snap.graph, snap.values, max_iterations=MAX_LM_ITERATIONS)
-        self.converged, self.settle_steps = res.converged, res.iterations
-        self.good = _Snapshot(res.values, snap.graph, snap.t_s, snap.fit.copy())
+        self.converged, self.settle_steps = self.good.converged, self.good.iterations
 
     def _record(self, est: gtsam.Values, t_now: float) -> None:
-        """One row of the convergence series (once the reported attitude is in the graph)."""
-        rows, sm = self.rows, self.sm
+        """One row of the convergence series (once the reported attitude is in the graph):
+        marginal sigmas from the joint posterior of the window's factors."""
+        rows = self.rows
         if not est.exists(self.att_key):
             return
+        try:
+            cov = covariance_of_information(self.posterior_information(est))
+        except NorthfinderError:   # not yet determined (a few keyframes): no row
+            return
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         C = est.atRot3(self.att_key).matrix()
-        hpr, hs = attitude_with_sigma(C, sm.marginalCovariance(self.att_key))
-        p, sp = est.atVector(K.P), _sigmas(sm, K.P)
+        hpr, hs = attitude_with_sigma(C, cov[P.ATTITUDE, P.ATTITUDE])
+        p, sp = est.atVector(K.P), sd[P.ARMS]
         r1, r2 = P.index("r1") - P.ARMS.start, P.index("r2") - P.ARMS.start
         rows["t_s"].append(t_now)
         rows["heading_deg"].append(hpr[0] / DEG % 360.0)
@@ -387,30 +375,21 @@ class WindowSmoother:
         rows["r2_m"].append(p[r2])
         rows["r2_sigma_m"].append(sp[r2])
         rows["accel_bias_mps2"].append(est.atVector(K.A).copy())
-        rows["accel_bias_sigma_mps2"].append(_sigmas(sm, K.A))
+        rows["accel_bias_sigma_mps2"].append(sd[P.ACCEL_BIAS])
         rows["gyro_bias_radps"].append(est.atVector(K.G).copy())
-        rows["gyro_bias_sigma_radps"].append(_sigmas(sm, K.G))
+        rows["gyro_bias_sigma_radps"].append(sd[P.GYRO_BIAS])
 
     def series(self) -> dict[str, np.ndarray]:
         """The convergence series, one row per update."""
         n = min(len(v) for v in self.rows.values())
         return {k: np.array(v[:n]) for k, v in self.rows.items()}
 
-    def _window_graph(self) -> gtsam.NonlinearFactorGraph:
-        """Every factor in the window (marginalised past and priors included), as a copy."""
-        factors = self.sm.getFactors()
-        graph = gtsam.NonlinearFactorGraph()
-        for i in range(factors.size()):
-            if factors.exists(i):
-                graph.push_back(factors.at(i))
-        return graph
-
     def posterior_information(self, est: gtsam.Values,
                               graph: gtsam.NonlinearFactorGraph | None = None) -> np.ndarray:
         """Joint posterior information (14, 14; 24 extended) of the constants: Schur
         complement of every factor in the window (``graph``, default the smoother's now) at
         ``est``."""
-        return schur_information(graph if graph is not None else self._window_graph(), est,
+        return schur_information(graph if graph is not None else self.fl.graph(), est,
                                  self.att_key, self.blocks)
 
     def _posterior(self) -> tuple[gtsam.Values, np.ndarray, np.ndarray, np.ndarray]:
@@ -437,6 +416,7 @@ class WindowSmoother:
         noise, opts = self.noise, self.opts
         if not self.has_T:
             raise NorthfinderError("the encoder covers none of the log: run with --no-encoder")
+        tic = time.perf_counter()
         est, hpr, sig, info_post = self._posterior()
         C = est.atRot3(self.att_key).matrix()
         J = euler_jacobian(C)
@@ -448,11 +428,12 @@ class WindowSmoother:
                                     prior_mean, prior_sigma)
         notes = verdict_notes(verdict, motion, noise.gyroscope_bias_sigma)
         fit = self.good.fit.value(est) if self.good is not None else math.nan
+        self.timing["covariances"] += time.perf_counter() - tic
         notes += misfit_notes(fit) + convergence_notes(self.converged, self.settle_steps)
         extra: dict[str, Any] = {
-            "window_s": float(self.sm.smootherLag()), "keyframe_s": opts.keyframe_s,
+            "window_s": self.lag, "keyframe_s": opts.keyframe_s,
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
-            "stationary": bool(fit < MAX_CHI2_PER_DOF)}
+            "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing)}
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument_model"] = "extended"
             extra["instrument"] = instrument_dict(values, cov, verdict)
@@ -474,6 +455,8 @@ class _Snapshot:
     graph: gtsam.NonlinearFactorGraph
     t_s: float
     fit: _Misfit
+    converged: bool = True   #: the update's Levenberg-Marquardt met its tolerance
+    iterations: int = 0      #: ... in this many iterations
 
 
 @dataclass
@@ -555,7 +538,9 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s
             if stream.ended:
                 break
             stream.drop_before(k_done, margin)   # what the next updates no longer need
+            tic = time.perf_counter()
             stream.read()
+            smoother.timing["read"] += time.perf_counter() - tic
             _refuse_a_late_encoder(stream, smoother)
     except KeyboardInterrupt:   # Ctrl-C: keep the last completed update
         if smoother.good is None:
@@ -617,6 +602,7 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     sp = opts.keyframe_s
     stream = KeyframeStream(_chunks_of(source, opts, update_s), sp)
     first_log = stream.read_at_least(max(align_s, 4 * sp))
+    t_read = time.perf_counter() - t_start
     if lat_rad is None:
         if "latitude_deg" not in first_log.site:
             raise NorthfinderError("the log has no site latitude: pass --lat DEG")
@@ -627,6 +613,7 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     # no-encoder one, gauge included, so the window cannot switch to it)
     smoother = WindowSmoother(noise, opts, window_s, lat_rad, C0,
                               opts.use_encoder and first_log.has_encoder)
+    smoother.timing["read"] += t_read
     t_origin = float(first_log.t[0])
     bar = _progress_bar(progress)
     try:
