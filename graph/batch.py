@@ -328,14 +328,20 @@ def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     (graph.parameters; attitude as the tangent of ``att_key``) with every other variable
     (keyframe attitudes, base or first attitude, later bias segments) eliminated by QR (Schur
     complement), as a dense Hessian."""
-    lin = graph.linearize(values)
+    return linear_schur_information(graph.linearize(values), values, att_key, blocks)
+
+
+def linear_schur_information(lin: gtsam.GaussianFactorGraph, values: gtsam.Values,
+                             att_key: int, blocks: tuple[tuple[int, slice], ...] | None = None
+                             ) -> np.ndarray:
+    """:func:`schur_information` of a linearised graph ``lin`` (of the variables ``values``)."""
     mine = [(att_key, P.ATTITUDE), *(CONSTANT_BLOCKS if blocks is None else blocks)]
     order = _elimination_order(values, {key for key, _ in mine})
     _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
     H, _ = rem.hessian()
     # a constant no factor of ``graph`` touches (the encoder terms of a log without encoder,
     # data factors only) has no column: zero information
-    seen = set(graph.keys())
+    seen = set(lin.keys())
     offs, o = {}, 0
     for key, sl in sorted(mine):      # GTSAM's dense Hessian orders the keys by value
         if key in seen:
@@ -419,7 +425,8 @@ def chi2_per_dof(sol: Solution) -> float:
 
 
 __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",
-           "encoder_start", "estimate_from_solution", "schur_information", "CONSTANT_BLOCKS",
+           "encoder_start", "estimate_from_solution", "schur_information",
+           "linear_schur_information", "CONSTANT_BLOCKS",
            "EXTENDED_BLOCKS", "constant_blocks", "instrument_dict",
            "covariance_of_information", "constant_values", "data_dof", "misfit",
            "misfit_notes", "MAX_CHI2_PER_DOF", "convergence_notes"]

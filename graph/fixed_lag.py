@@ -52,6 +52,10 @@ class FixedLagGraph:
         self.values = gtsam.Values()
         self.factors: list[gtsam.NonlinearFactor] = []
         self.stamps: dict[int, float] = {}
+        #: the last optimisation's final linearisation (one linear factor per factor, in
+        #: order) and where it was taken; None once the factors changed
+        self.linear: gtsam.GaussianFactorGraph | None = None
+        self.linear_at: gtsam.Values | None = None
 
     def add(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
             stamps: dict[int, float]) -> None:
@@ -62,6 +66,7 @@ class FixedLagGraph:
             if f is not None:
                 self.factors.append(f)
         self.stamps.update(stamps)
+        self.linear = self.linear_at = None
 
     def graph(self) -> gtsam.NonlinearFactorGraph:
         """Every factor of the window (its linear prior included), as a new graph."""
@@ -74,7 +79,15 @@ class FixedLagGraph:
         """Iterate the window to convergence from its current values (kept in ``values``)."""
         res = levenberg_marquardt(self.graph(), self.values, max_iterations=max_iterations)
         self.values = res.values
+        self.linear, self.linear_at = res.linear, res.linear_at
         return res
+
+    def linearised(self) -> tuple[gtsam.GaussianFactorGraph, gtsam.Values]:
+        """The window's factors linearised (the last optimisation's final linearisation, taken
+        before its last, converged step, when the factors have not changed since) and where."""
+        if self.linear is None or self.linear_at is None:
+            self.linear, self.linear_at = self.graph().linearize(self.values), self.values
+        return self.linear, self.linear_at
 
     def leaving(self, t_cut: float) -> list[int]:
         """Keys stamped before ``t_cut`` [s]."""
@@ -88,19 +101,20 @@ class FixedLagGraph:
         if not out:
             return Marginalised((), gone)
         leave = set(out)
-        touching = gtsam.NonlinearFactorGraph()
+        lin_all, at = self.linearised()
+        touching = gtsam.GaussianFactorGraph()
         staying: list[gtsam.NonlinearFactor] = []
-        for f in self.factors:
+        for i, f in enumerate(self.factors):
             if leave.intersection(f.keys()):
-                touching.add(f)
+                touching.push_back(lin_all.at(i))
             else:
                 staying.append(f)
-        lin = touching.linearize(self.values)
-        _, rem = lin.eliminatePartialMultifrontal(_time_order(out), gtsam.EliminateQR)
-        prior = gtsam.LinearContainerFactor.ConvertLinearGraph(rem, self.values)
+        _, rem = touching.eliminatePartialMultifrontal(_time_order(out), gtsam.EliminateQR)
+        prior = gtsam.LinearContainerFactor.ConvertLinearGraph(rem, at)
         for i in range(prior.size()):
             staying.append(prior.at(i))
         self.factors = staying
+        self.linear = self.linear_at = None
         gone = _extract(self.values, out)
         for key in out:
             self.values.erase(key)

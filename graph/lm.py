@@ -20,6 +20,10 @@ class LMResult:
     error: float
     iterations: int
     converged: bool
+    #: the last linearisation (``graph.linearize(linear_at)``, one linear factor per factor of
+    #: the graph, in its order) and where it was taken: the values before the last step
+    linear: gtsam.GaussianFactorGraph | None = None
+    linear_at: gtsam.Values | None = None
 
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
@@ -33,9 +37,10 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     err = graph.error(values)
     it = 0
     converged = False
+    lin, lin_at = None, values
     while it < max_iterations:
         it += 1
-        lin = graph.linearize(values)
+        lin, lin_at = graph.linearize(values), values
         improved = False
         while lam < 1e12:
             damped = gtsam.GaussianFactorGraph()
@@ -67,4 +72,4 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
             break
         if converged:
             break
-    return LMResult(values, float(err), it, converged)
+    return LMResult(values, float(err), it, converged, lin, lin_at)

@@ -429,7 +429,8 @@ def add_table_factors(graph: gtsam.NonlinearFactorGraph, log: ImuLog, opts: Mode
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
                 lin: Linearization, *, lat_rad: float, with_priors: bool = True,
                 block_range: tuple[int, int] | None = None,
-                alpha: np.ndarray | None = None) -> BuiltGraph:
+                alpha: np.ndarray | None = None,
+                segments: np.ndarray | None = None) -> BuiltGraph:
     """All data factors (and priors) of the keyframe intervals in ``block_range``.
 
     Parameters
@@ -450,6 +451,9 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
         Half-open range of keyframe intervals; all when omitted.
     alpha : ndarray, shape (N, 3), optional
         The log's (smoothed) angular acceleration, when already computed.
+    segments : ndarray of int, shape (K,), optional
+        Bias segment of each keyframe interval (default :func:`bias_segments` of ``log``; a
+        window of a longer log passes the segments of the whole log's time origin).
     """
     w_ie = omega_ie_n(lat_rad)
     gn = g_n(lat_rad, log.height_m)
@@ -461,7 +465,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder
     rest, dof = 0.0, 0
-    seg = bias_segments(log.t, kf, opts)
+    seg = bias_segments(log.t, kf, opts) if segments is None else segments
     x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
     n_z = N_Z if x_lin is None else N_Z + 3
     xkey = () if x_lin is None else (K.X,)

@@ -43,6 +43,7 @@ from northfinder.graph.batch import (
     covariance_of_information,
     data_dof,
     instrument_dict,
+    linear_schur_information,
     misfit,
     misfit_notes,
     schur_information,
@@ -231,6 +232,9 @@ class WindowSmoother:
         #: (re-read after every update, like the bias and z scale)
         self.x_g: np.ndarray | None = np.zeros(3) if opts.extended else None
         self.first = True
+        self.seg_last = 0   #: bias segment of the last keyframe interval added
+        #: bias random walk: each segment's (gyro, accel) biases when it left the window
+        self.seg_left: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.rows: dict[str, list] = {k: [] for k in SERIES_KEYS}
         self.fit = _Misfit()
         self.good: _Snapshot | None = None   #: the state after the last completed update
@@ -282,15 +286,20 @@ class WindowSmoother:
         the window to convergence and marginalise what left the lag; returns the time [s] of
         the last keyframe added."""
         tic = time.perf_counter()
+        if self.first:
+            self.t_first = float(sub.t[kf_loc[k0]])
         R_kf, T_new = self._keyframe_attitudes(sub, kf_loc, k0, k1)
         R_all = np.zeros((k1 + 1, 3, 3))
         R_all[k0:k1 + 1] = R_kf
         lin = Linearization(self.b_g.copy(), self.s_z, R_all,
                             None if self.x_g is None else self.x_g.copy())
+        segs = self._segments(sub, kf_loc, k0, k1)
         built = build_graph(sub, self.noise, self.opts, kf_loc, lin, lat_rad=self.lat_rad,
-                            with_priors=self.first, block_range=(k0, k1))
+                            with_priors=self.first, block_range=(k0, k1), segments=segs)
         t_now = float(sub.t[kf_loc[k1]])
         new_v, stamps = self._new_variables(sub, kf_loc, k0, k1, R_kf, T_new, t_now)
+        if segs is not None:
+            self._new_segments(segs, sub.t[kf_loc], k0, k1, new_v, stamps)
         n_new_par, with_gauge = new_v.dim(), self.first
         self.fl.add(built.graph, new_v, stamps)
         self.first, self.has_T = False, self.has_T or T_new is not None
@@ -300,7 +309,7 @@ class WindowSmoother:
         self.converged, self.settle_steps = res.converged, res.iterations
         self.timing["solve"] += time.perf_counter() - tic
         est = self.fl.values
-        self.b_g = est.atVector(K.G).copy()
+        self.b_g = est.atVector(K.gyro_bias_segment(self.seg_last)).copy()
         self.s_z = float(est.atVector(K.S)[0])
         if self.x_g is not None:
             self.x_g = est.atVector(K.X).copy()
@@ -313,7 +322,11 @@ class WindowSmoother:
         t_cut = t_now - self.lag
         if self.fl.leaving(t_cut):   # residuals of factors about to leave, at their smoothed values
             self.fit.evaluate_older_than(t_cut + self.opts.keyframe_s, est)
-            self.fl.marginalise_older_than(t_cut)
+            gone = self.fl.marginalise_older_than(t_cut)
+            for j in range(1, self.seg_last + 1):
+                if K.gyro_bias_segment(j) in gone.keys:
+                    self.seg_left[j] = (gone.values.atVector(K.gyro_bias_segment(j)),
+                                        gone.values.atVector(K.accel_bias_segment(j)))
         self.timing["marginalise"] += time.perf_counter() - tic
         self.good = _Snapshot(gtsam.Values(self.fl.values), self.fl.graph(), t_now,
                               self.fit.copy(), self.converged, self.settle_steps)
@@ -326,8 +339,6 @@ class WindowSmoother:
         stamps [s] of the window's variables (the constants re-stamped with ``t_now``)."""
         new_v = gtsam.Values()
         stamps: dict[int, float] = {}
-        if self.first:
-            self.t_first = float(sub.t[kf_loc[k0]])
         for i, k in enumerate(range(k0, k1 + 1)):
             if self.first or k > k0:
                 new_v.insert(K.R(k), gtsam.Rot3(R_kf[i]))
@@ -345,6 +356,53 @@ class WindowSmoother:
             stamps[key] = t_now
         return new_v, stamps
 
+    def _segments(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> np.ndarray | None:
+        """Bias segment of keyframe intervals ``k0 - 1 .. k1 - 1`` (shape (k1,), counted from
+        the first keyframe as the batch counts them), or None for constant biases."""
+        S = self.opts.bias_segment_s
+        if S is None:
+            return None
+        seg = np.zeros(k1, dtype=np.int64)
+        seg[k0:k1] = np.floor((sub.t[kf_loc[k0:k1]] - self.t_first) / S + 1e-9)
+        if k0 > 0:
+            seg[k0 - 1] = self.seg_last
+        return seg
+
+    def _new_segments(self, seg: np.ndarray, t_kf: np.ndarray, k0: int, k1: int,
+                      new_v: gtsam.Values, stamps: dict[int, float]) -> None:
+        """Biases of the segments that start in intervals ``k0 .. k1 - 1`` enter (at the last
+        segment's estimate; the random-walk factors tie them to it); each segment after the
+        first is stamped with its last keyframe [s], so it leaves with its keyframes (the
+        first stays: it is the bias the batch reports). ``t_kf``: keyframe times (k1 + 1,)."""
+        j_new = int(seg[k1 - 1])
+        est = self.fl.values
+        g0 = np.zeros(3) if self.first else est.atVector(K.gyro_bias_segment(self.seg_last))
+        a0 = np.zeros(3) if self.first else est.atVector(K.accel_bias_segment(self.seg_last))
+        for j in range(self.seg_last + 1, j_new + 1):
+            new_v.insert(K.gyro_bias_segment(j), np.array(g0))
+            new_v.insert(K.accel_bias_segment(j), np.array(a0))
+        for j in range(max(self.seg_last, 1), j_new + 1):
+            k_last = k0 + int(np.searchsorted(seg[k0:k1], j, side="right")) - 1
+            t_j = float(t_kf[max(k_last, k0 - 1) + 1])
+            stamps[K.gyro_bias_segment(j)] = stamps[K.accel_bias_segment(j)] = t_j
+        self.seg_last = j_new
+
+    def segment_biases(self, est: gtsam.Values) -> dict[str, list] | None:
+        """Each bias segment's (gyro, accel) biases, as the batch's ``extra["bias_segments"]``:
+        those that left the window at their estimate then, the rest at ``est``; None with
+        constant biases."""
+        if self.seg_last == 0:
+            return None
+        out: dict[str, list] = {"gyro_bias_radps": [], "accel_bias_mps2": []}
+        for j in range(self.seg_last + 1):
+            g = est.atVector(K.gyro_bias_segment(j)) if est.exists(K.gyro_bias_segment(j)) \
+                else self.seg_left[j][0]
+            a = est.atVector(K.accel_bias_segment(j)) if est.exists(K.accel_bias_segment(j)) \
+                else self.seg_left[j][1]
+            out["gyro_bias_radps"].append(np.asarray(g).tolist())
+            out["accel_bias_mps2"].append(np.asarray(a).tolist())
+        return out
+
     def settle(self) -> None:
         """Check that an update completed (each update iterates its window to convergence with
         the batch's Levenberg-Marquardt; ``converged`` is the last one's)."""
@@ -358,8 +416,10 @@ class WindowSmoother:
         rows = self.rows
         if not est.exists(self.att_key):
             return
+        lin, at = self.fl.linearised()
         try:
-            cov = covariance_of_information(self.posterior_information(est))
+            cov = covariance_of_information(linear_schur_information(lin, at, self.att_key,
+                                                                     self.blocks))
         except NorthfinderError:   # not yet determined (a few keyframes): no row
             return
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -433,7 +493,8 @@ class WindowSmoother:
         extra: dict[str, Any] = {
             "window_s": self.lag, "keyframe_s": opts.keyframe_s,
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
-            "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing)}
+            "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
+            "bias_segments": self.segment_biases(est)}
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument_model"] = "extended"
             extra["instrument"] = instrument_dict(values, cov, verdict)
@@ -597,8 +658,6 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     t_start = time.perf_counter()
     if not (math.isfinite(window_s) and window_s >= 2 * opts.keyframe_s):
         raise NorthfinderError(f"--window {window_s} s must be at least two keyframe intervals")
-    if opts.bias_segment_s is not None:
-        raise NorthfinderError("random-walk biases (--bias-segment-s) are batch-only for now")
     sp = opts.keyframe_s
     stream = KeyframeStream(_chunks_of(source, opts, update_s), sp)
     first_log = stream.read_at_least(max(align_s, 4 * sp))
