@@ -163,12 +163,15 @@ class KeyframeStream:
         (an interval is ready once ``margin`` samples follow its end, or the stream ended)."""
         buf = self.log
         tt = buf.t
-        while self.scanned < buf.n:
-            if tt[self.scanned] >= self.next_target - 1e-9:
-                self.kf.append(self.off + self.scanned)
-                while self.next_target <= tt[self.scanned] + 1e-9:
-                    self.next_target += self.spacing_s
-            self.scanned += 1
+        while self.scanned < buf.n:   # the next sample at or after the target (stamps ascend)
+            i = self.scanned + int(np.searchsorted(tt[self.scanned:], self.next_target - 1e-9))
+            if i >= buf.n:
+                self.scanned = buf.n
+                break
+            self.kf.append(self.off + i)
+            while self.next_target <= tt[i] + 1e-9:
+                self.next_target += self.spacing_s
+            self.scanned = i + 1
         last = self.off + buf.n - 1
         if self.ended and self.kf[-1] != last:
             self.kf.append(last)
@@ -576,13 +579,15 @@ def _chunks_of(source: ImuLog | Iterable[ImuLog], opts: ModelOptions,
     return iter(source)
 
 
-def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s: float,
-           bar) -> tuple[float, bool]:
-    """Feed the stream's keyframe intervals to the smoother, ``step`` at a time, until the
-    stream ends; (time of the last keyframe added [s], interrupted by Ctrl-C)."""
+def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, int],
+           margin_s: float, bar) -> tuple[float, bool]:
+    """Feed the stream's keyframe intervals to the smoother until the stream ends, as many per
+    update as have been added so far, within ``steps`` (min, max); (time of the last keyframe
+    added [s], interrupted by Ctrl-C)."""
     k_done, t_last = 0, None
     try:
         while True:
+            step = max(steps[0], min(steps[1], k_done))
             margin = int(math.ceil(margin_s * max(stream.log.rate_hz, 1.0)))
             ready = stream.scan(margin)
             if not stream.ended:   # an interval is ready once margin samples follow its end
@@ -612,6 +617,14 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s
     return t_last, False
 
 
+def _update_steps(update_s: float | None, window_s: float, spacing_s: float) -> tuple[int, int]:
+    """Keyframe intervals per update (min, max): ``update_s`` when given, else from 10 s
+    growing with the data added (10, 10, 20, 40, ... s) up to the lag."""
+    lo = max(1, int(round((10.0 if update_s is None else update_s) / spacing_s)))
+    hi = lo if update_s is not None else max(lo, int(round(window_s / spacing_s)))
+    return lo, hi
+
+
 def _refuse_a_late_encoder(stream: KeyframeStream, smoother: WindowSmoother) -> None:
     """A stream whose start (``align_s``) had no encoder runs without one (its reported
     attitude is the IMU's at the first sample, the marginalised past holds the no-encoder
@@ -629,7 +642,8 @@ def _refuse_a_late_encoder(stream: KeyframeStream, smoother: WindowSmoother) -> 
 
 def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
                   opts: ModelOptions = ModelOptions(), *, window_s: float = 60.0,
-                  update_s: float = 10.0, align_s: float = 60.0, lat_rad: float | None = None,
+                  update_s: float | None = None, align_s: float = 60.0,
+                  lat_rad: float | None = None,
                   progress: bool = False, method: str = "fg-window",
                   margin_s: float = 1.0) -> WindowResult:
     """Fixed-lag smoothing with lag ``window_s`` [s], an update every ``update_s`` [s].
@@ -645,8 +659,12 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
         Model options (as the batch).
     window_s : float
         Smoother lag [s] (>= 2 keyframe intervals).
-    update_s : float
-        Data added per update [s].
+    update_s : float, optional
+        Data added per update [s]; default 10 s at the start, then as much as has been added so
+        far (10, 10, 20, 40, ... s), up to the lag: each update iterates the window (lag +
+        update) to convergence, so a factor is linearised in ``(lag + update) / update`` updates
+        (on a 900 s log, lag 60 s, measured: updates of 10 / 30 / 60 / 120 s took 3.2 / 1.9 /
+        1.4 / 1.1 x the batch's time, all within 5e-4 sigma of its heading).
     align_s : float
         Data used for the coarse start [s] (only the beginning is known when streaming).
     lat_rad : float, optional
@@ -659,7 +677,8 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     if not (math.isfinite(window_s) and window_s >= 2 * opts.keyframe_s):
         raise NorthfinderError(f"--window {window_s} s must be at least two keyframe intervals")
     sp = opts.keyframe_s
-    stream = KeyframeStream(_chunks_of(source, opts, update_s), sp)
+    stream = KeyframeStream(_chunks_of(source, opts, 10.0 if update_s is None else update_s),
+                            sp)
     first_log = stream.read_at_least(max(align_s, 4 * sp))
     t_read = time.perf_counter() - t_start
     if lat_rad is None:
@@ -676,7 +695,7 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     t_origin = float(first_log.t[0])
     bar = _progress_bar(progress)
     try:
-        t_end, interrupted = _drive(stream, smoother, max(1, int(round(update_s / sp))),
+        t_end, interrupted = _drive(stream, smoother, _update_steps(update_s, window_s, sp),
                                     margin_s, bar)
         smoother.settle()
     finally:
