@@ -48,6 +48,7 @@ from northfinder.graph.batch import (
     misfit_notes,
     schur_information,
 )
+from northfinder.graph.bulk_window import BulkWindow
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.fixed_lag import FixedLagGraph
@@ -64,6 +65,11 @@ from northfinder.graph.model import (
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
+from northfinder.graph.window_bulk import BulkFit, add_bulk, values_of
+
+#: run the window on bulk factors where it can (graph.window_bulk); False: always on the
+#: CustomFactor graph (graph.fixed_lag), the reference the bulk path is tested against
+USE_BULK = True
 
 #: the stages of :attr:`WindowSmoother.timing` (the batch's names where they mean the same)
 TIMING_STAGES = ("read", "build", "solve", "marginalise", "covariances")
@@ -220,6 +226,9 @@ class WindowSmoother:
     def __init__(self, noise: ImuNoise, opts: ModelOptions, window_s: float, lat_rad: float,
                  C0: np.ndarray, use_encoder: bool) -> None:
         self.fl = FixedLagGraph()
+        #: the window on bulk factors (graph.bulk_window), chosen at the first update: with an
+        #: encoder from the first keyframe and constant biases; else the CustomFactor graph
+        self.bw: BulkWindow | None = None
         self.lag = float(window_s)
         self.noise, self.opts, self.lat_rad = noise, opts, lat_rad
         self.use_enc = use_encoder
@@ -239,7 +248,7 @@ class WindowSmoother:
         #: bias random walk: each segment's (gyro, accel) biases when it left the window
         self.seg_left: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.rows: dict[str, list] = {k: [] for k in SERIES_KEYS}
-        self.fit = _Misfit()
+        self.fit: _Misfit | BulkFit = _Misfit()
         self.good: _Snapshot | None = None   #: the state after the last completed update
         self.converged, self.settle_steps = False, 0   #: set by :meth:`settle`
         #: wall time per stage [s] (Estimate.extra["timing_s"])
@@ -260,7 +269,8 @@ class WindowSmoother:
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
         if self.has_T:
-            T_now = self.fl.values.atRot3(K.T).matrix()
+            T_now = (self.bw.x.T if self.bw is not None and self.bw.x is not None
+                     else self.fl.values.atRot3(K.T).matrix())
         elif covered.any():    # the first keyframe the encoder covers fixes the base's start
             first = int(np.argmax(covered))
             U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)
@@ -292,6 +302,9 @@ class WindowSmoother:
         if self.first:
             self.t_first = float(sub.t[kf_loc[k0]])
         R_kf, T_new = self._keyframe_attitudes(sub, kf_loc, k0, k1)
+        if (self.first and USE_BULK and self.use_enc and T_new is not None
+                and self.opts.bias_segment_s is None):
+            self.bw, self.fit = BulkWindow(self.opts.extended), BulkFit()
         R_all = np.zeros((k1 + 1, 3, 3))
         R_all[k0:k1 + 1] = R_kf
         lin = Linearization(self.b_g.copy(), self.s_z, R_all,
@@ -300,6 +313,15 @@ class WindowSmoother:
         built = build_graph(sub, self.noise, self.opts, kf_loc, lin, lat_rad=self.lat_rad,
                             with_priors=self.first, block_range=(k0, k1), segments=segs)
         t_now = float(sub.t[kf_loc[k1]])
+        if self.bw is not None:
+            info = add_bulk(self, built, k0, k1, R_kf, sub.t[kf_loc[k0:k1 + 1]], T_new, t_now,
+                            tic)
+            assert self.bw.x is not None and isinstance(self.fit, BulkFit)
+            self.good = _Snapshot(values_of(self.bw.x, self.bw.layout), None, t_now,
+                                  replace(self.fit, bw=replace(self.bw)), self.converged,
+                                  self.settle_steps, info)
+            return t_now
+        assert isinstance(self.fit, _Misfit)
         new_v, stamps = self._new_variables(sub, kf_loc, k0, k1, R_kf, T_new, t_now)
         if segs is not None:
             self._new_segments(segs, sub.t[kf_loc], k0, k1, new_v, stamps)
@@ -416,7 +438,6 @@ class WindowSmoother:
     def _record(self, est: gtsam.Values, t_now: float) -> None:
         """One row of the convergence series (once the reported attitude is in the graph):
         marginal sigmas from the joint posterior of the window's factors."""
-        rows = self.rows
         if not est.exists(self.att_key):
             return
         lin, at = self.fl.linearised()
@@ -425,6 +446,12 @@ class WindowSmoother:
                                                                      self.blocks))
         except NorthfinderError:   # not yet determined (a few keyframes): no row
             return
+        self.row(est, cov, t_now)
+
+    def row(self, est: gtsam.Values, cov: np.ndarray, t_now: float) -> None:
+        """Append the series row of ``est`` with the joint posterior covariance ``cov`` (of
+        the parameter vector, attitude as a tangent) at ``t_now`` [s]."""
+        rows = self.rows
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         C = est.atRot3(self.att_key).matrix()
         hpr, hs = attitude_with_sigma(C, cov[P.ATTITUDE, P.ATTITUDE])
@@ -462,7 +489,9 @@ class WindowSmoother:
         snap = self.good
         if snap is None:
             raise NorthfinderError("interrupted before the first window update")
-        est, info_post = snap.values, self.posterior_information(snap.values, snap.graph)
+        est = snap.values
+        info_post = snap.info if snap.info is not None else self.posterior_information(
+            snap.values, snap.graph)
         C = est.atRot3(self.att_key).matrix()
         P_state = covariance_of_information(info_post)
         hpr, _ = attitude_with_sigma(C, P_state[P.ATTITUDE, P.ATTITUDE])
@@ -516,11 +545,12 @@ class _Snapshot:
     misfit bookkeeping after a completed update."""
 
     values: gtsam.Values
-    graph: gtsam.NonlinearFactorGraph
+    graph: gtsam.NonlinearFactorGraph | None   #: None on bulk factors (graph.window_bulk)
     t_s: float
-    fit: _Misfit
+    fit: _Misfit | BulkFit
     converged: bool = True   #: the update's Levenberg-Marquardt met its tolerance
     iterations: int = 0      #: ... in this many iterations
+    info: np.ndarray | None = None   #: posterior information of the constants, when known
 
 
 @dataclass

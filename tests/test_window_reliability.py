@@ -130,7 +130,37 @@ def test_ctrl_c_inside_an_isam2_update(case, monkeypatch, after_calls):
         return built
 
     monkeypatch.setattr(W, "build_graph", build)
+    monkeypatch.setattr(W, "USE_BULK", False)   # the CustomFactor graph carries the factor
     r = smooth_window(iter_chunks(log, 10.0), NAVGRADE, window_s=30.0)
+    _check_interrupted(r, 60.0)
+
+
+@pytest.mark.parametrize("after_calls", [0, 2, 5])
+def test_ctrl_c_inside_a_bulk_update(case, monkeypatch, after_calls):
+    """KeyboardInterrupt raised inside the bulk linearisation of the fourth update (the window
+    already holds its new keyframes): the estimate of the last completed update is returned,
+    flagged, with finite sigmas."""
+    import northfinder.graph.bulk_window as BW
+
+    _, log = case
+    real, state = BW.linearize_stack, {"updates": 0, "calls": 0}
+    real_add = BW.BulkWindow.add
+
+    def add(self, *a, **k):
+        state["updates"] += 1
+        return real_add(self, *a, **k)
+
+    def lin(*a, **k):
+        if state["updates"] >= 4:
+            state["calls"] += 1
+            if state["calls"] == after_calls + 1:
+                raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(BW.BulkWindow, "add", add)
+    monkeypatch.setattr(BW, "linearize_stack", lin)
+    r = smooth_window(iter_chunks(log, 10.0), NAVGRADE, window_s=30.0)
+    assert state["calls"] > after_calls   # the interrupt came from inside the fourth update
     _check_interrupted(r, 60.0)
 
 
