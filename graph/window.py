@@ -72,7 +72,8 @@ from northfinder.graph.window_bulk import BulkFit, add_bulk, values_of
 USE_BULK = True
 
 #: the stages of :attr:`WindowSmoother.timing` (the batch's names where they mean the same)
-TIMING_STAGES = ("read", "build", "solve", "marginalise", "covariances")
+TIMING_STAGES = ("read", "coarse", "preintegrate", "build", "solve", "marginalise",
+                 "covariances")
 
 SERIES_KEYS = ("t_s", "heading_deg", "heading_sigma_deg", "r1_m", "r1_sigma_m", "r2_m",
                "r2_sigma_m", "accel_bias_mps2", "accel_bias_sigma_mps2", "gyro_bias_radps",
@@ -310,8 +311,12 @@ class WindowSmoother:
         lin = Linearization(self.b_g.copy(), self.s_z, R_all,
                             None if self.x_g is None else self.x_g.copy())
         segs = self._segments(sub, kf_loc, k0, k1)
+        tm: dict[str, float] = {}
         built = build_graph(sub, self.noise, self.opts, kf_loc, lin, lat_rad=self.lat_rad,
-                            with_priors=self.first, block_range=(k0, k1), segments=segs)
+                            with_priors=self.first, block_range=(k0, k1), segments=segs,
+                            timing=tm)
+        self.timing["preintegrate"] += tm.get("preintegrate", 0.0)
+        tic += tm.get("preintegrate", 0.0)   # "build": the rest of this stage
         t_now = float(sub.t[kf_loc[k1]])
         if self.bw is not None:
             info = add_bulk(self, built, k0, k1, R_kf, sub.t[kf_loc[k0:k1 + 1]], T_new, t_now,
@@ -715,13 +720,16 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
         if "latitude_deg" not in first_log.site:
             raise NorthfinderError("the log has no site latitude: pass --lat DEG")
         lat_rad = first_log.latitude_rad
+    tic = time.perf_counter()
     C0 = inertial_alignment(first_log.slice_time(0.0, max(align_s, 4 * sp)), lat_rad=lat_rad)
+    t_coarse = time.perf_counter() - tic
     # encoder or not from the start (an encoder starting later is refused by
     # _refuse_a_late_encoder: the model's graph of a piece without encoder samples is the
     # no-encoder one, gauge included, so the window cannot switch to it)
     smoother = WindowSmoother(noise, opts, window_s, lat_rad, C0,
                               opts.use_encoder and first_log.has_encoder)
     smoother.timing["read"] += t_read
+    smoother.timing["coarse"] += t_coarse
     t_origin = float(first_log.t[0])
     bar = _progress_bar(progress)
     try:
