@@ -8,6 +8,10 @@ while the constant parameters (base attitude, biases, scale factor, arms) are re
 current time at every update so that they stay in the window. The graph never holds more than
 the lag's keyframes (and one update's); the answer at the end uses all the data, like the batch.
 
+With an encoder from the first keyframe and constant biases the window runs on bulk factors
+(graph.window_bulk: stacked arrays linearised in one numpy pass, the same problem); bias segments
+and logs without an encoder run on the CustomFactor graph (graph.fixed_lag).
+
 :class:`KeyframeStream` buffers the incoming slices and finds keyframes; :class:`WindowSmoother`
 adds keyframe intervals to the fixed-lag graph and reads the final :class:`Estimate`;
 :func:`smooth_window` drives the two. The verdict is graph.verdict's rule, fed with the exact data
