@@ -243,10 +243,14 @@ class BulkWindow:
         for k in range(c):
             order.push_back(K.R(k))
         _, rem = touching.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
+        keys = set(rem.keys())
         keep = gtsam.Ordering()
-        keep.push_back(K.R(c))
+        if K.R(c) in keys:
+            keep.push_back(K.R(c))
         keep.push_back(K.C)
         A, b = rem.jacobian(keep)
+        if K.R(c) not in keys:   # an IMU gap cut the chain there: the prior is on C alone
+            A = np.hstack([np.zeros((A.shape[0], 3)), A])
         n = len(x.R) - c
         self.prior = LinearPrior(A, b, x.R[c].copy(), x.T.copy(), x.v.copy())
         stacks = []
