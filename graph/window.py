@@ -271,6 +271,10 @@ class WindowSmoother:
         th, covered = encoder_at(sub, t_kf), encoder_covered(sub, t_kf)
         if not covered.any() and self.has_T:
             return self._propagated(sub, kf_loc, k0, k1), None
+        if covered.all() and self.has_T:   # the encoder places every one: no propagation
+            T_all = (self.bw.x.T if self.bw is not None and self.bw.x is not None
+                     else self.fl.values.atRot3(K.T).matrix())
+            return np.array([T_all @ Rz(a) for a in th]), None
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
         if self.has_T:
