@@ -630,14 +630,14 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, i
     k_done, t_last = 0, None
     try:
         while True:
-            step = max(steps[0], min(steps[1], k_done))
             margin = int(math.ceil(margin_s * max(stream.log.rate_hz, 1.0)))
             ready = stream.scan(margin)
             if not stream.ended:   # an interval is ready once margin samples follow its end
                 while ready > k_done and stream.kf[ready] + margin > stream.off + stream.log.n - 1:
                     ready -= 1
-            while ready - k_done >= (step if not stream.ended else 1):
-                k1 = min(k_done + step, ready)
+            # the update sizes depend on k_done alone, not on how the stream is sliced
+            while ready - k_done >= (_step(steps, k_done) if not stream.ended else 1):
+                k1 = min(k_done + _step(steps, k_done), ready)
                 sub, kf_loc = stream.slice_for(k_done, k1, margin)
                 t_prev = float(sub.t[kf_loc[k_done]])
                 t_last = smoother.add(sub, kf_loc, k_done, k1)
@@ -658,6 +658,12 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, i
     if t_last is None:
         raise NorthfinderError("log is too short for the sliding window")
     return t_last, False
+
+
+def _step(steps: tuple[int, int], k_done: int) -> int:
+    """Keyframe intervals of the next update after ``k_done``: as many as added so far,
+    within ``steps`` (min, max)."""
+    return max(steps[0], min(steps[1], k_done))
 
 
 def _update_steps(update_s: float | None, window_s: float, spacing_s: float) -> tuple[int, int]:

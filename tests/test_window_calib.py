@@ -20,12 +20,12 @@ from tests.sim_cases import simulate_case
 
 @pytest.mark.parametrize("encoder", [True, False])
 def test_window_ends_within_a_tenth_sigma_of_batch(encoder):
-    """The fixed-lag smoother (60 s lag) ends within 0.1 sigma of the batch on the same log, and
-    its time series of sigmas shrinks."""
+    """The fixed-lag smoother (60 s lag, an update every 10 s: one series row each) ends within
+    0.1 sigma of the batch on the same log, and its time series of sigmas shrinks."""
     sc, log = simulate_case("reciprocate", 240.0, ImuErrors.preset("navgrade", seed=7),
                             encoder=encoder, seed=7)
     b = smooth_batch(log, NAVGRADE)
-    w = smooth_window(log, NAVGRADE, window_s=60.0)
+    w = smooth_window(log, NAVGRADE, window_s=60.0, update_s=10.0)
     e = w.estimate
     assert abs(e.heading - b.heading) < 0.1 * b.heading_sigma
     assert np.all(np.abs(e.arms[:2] - b.arms[:2]) < 0.1 * b.arms_sigma[:2])
