@@ -245,7 +245,8 @@ def bias_segments(t: np.ndarray, kf: np.ndarray, opts: ModelOptions) -> np.ndarr
 def bias_walk_rows(seg: np.ndarray, k0: int, k1: int, noise: ImuNoise,
                    opts: ModelOptions) -> BiasWalkRows | None:
     """Random-walk factors where the bias segment ``seg`` (K,) changes at an interval of
-    ``k0 .. k1 - 1`` (``b_j - b_j-1 ~ N(0, K^2 T + 2 floor^2)``: ImuNoise.bias_segment_sigmas); None with constant biases."""
+    ``k0 .. k1 - 1`` (``b_j - b_j-1 ~ N(0, K^2 T + 2 floor^2)``,
+    ImuNoise.bias_segment_sigmas); None with constant biases."""
     if opts.bias_segment_s is None:
         return None
     T = float(opts.bias_segment_s)
@@ -443,12 +444,13 @@ def table_rows(log: ImuLog, opts: ModelOptions, kf: np.ndarray, k0: int, k1: int
 
 def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
                    lin: Linearization, lat_rad: float, k0: int, k1: int, alpha: np.ndarray,
-                   timing: dict[str, float] | None = None
+                   timing: dict[str, float] | None = None, segments: np.ndarray | None = None
                    ) -> tuple[RotationRows, AccelRows, float, int]:
     """Preintegrated rotation and compressed accelerometer rows of the intervals
     ``k0 .. k1 - 1`` that span no IMU gap (in chunks: memory stays bounded), with the
-    compression's left-out chi2 and its degrees of freedom."""
-    seg = bias_segments(log.t, kf, opts)
+    compression's left-out chi2 and its degrees of freedom (``segments`` as
+    :func:`build_graph`'s)."""
+    seg = bias_segments(log.t, kf, opts) if segments is None else segments
     x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
     parts: dict[str, list[np.ndarray]] = {n: [] for n in
                                           ("k", "dR", "J_g", "J_s", "E", "sig", "J_x", "R_u", "c")}
@@ -511,7 +513,8 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                 lin: Linearization, *, lat_rad: float, with_priors: bool = True,
                 block_range: tuple[int, int] | None = None,
                 alpha: np.ndarray | None = None,
-                timing: dict[str, float] | None = None) -> BuiltGraph:
+                timing: dict[str, float] | None = None,
+                segments: np.ndarray | None = None) -> BuiltGraph:
     """All data factors (and priors) of the keyframe intervals in ``block_range``, as stacked
     arrays (graph.stack; ``.graph`` gives their CustomFactor graph).
 
@@ -536,6 +539,9 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     timing : dict, optional
         Adds the seconds spent preintegrating (``"preintegrate"``) and compressing / stacking
         (``"build"``).
+    segments : ndarray of int, shape (K,), optional
+        Bias segment of each keyframe interval (default :func:`bias_segments` of ``log``; a
+        window of a longer log passes the segments counted from the whole log's start).
     """
     if alpha is None:
         alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
@@ -543,10 +549,10 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                                               noise.gyroscope_noise_density)
     k0, k1 = block_range if block_range is not None else (0, len(kf) - 1)
     use_enc = opts.use_encoder and log.has_encoder
-    seg = bias_segments(log.t, kf, opts)
+    seg = bias_segments(log.t, kf, opts) if segments is None else segments
     gaps = gap_intervals(log.t, kf)
     rot, acc, rest, dof = _interval_rows(log, noise, opts, kf, lin, lat_rad, k0, k1, alpha,
-                                         timing)
+                                         timing, segments)
     n_z = N_Z + 3 if opts.extended else N_Z
     enc, axis, gauge = table_rows(log, opts, kf, k0, k1, gaps, alpha)
     n_enc = len(enc.k) if enc is not None else (len(axis.k) if axis is not None else 0)

@@ -1,14 +1,19 @@
 """Sliding-window (fixed-lag) smoothing of a log, streamed in chunks of keyframe intervals::
 
-    at each update: add the factors of the new intervals, keep keyframe attitudes younger than the
-    lag, marginalise older ones into a prior (gtsam.IncrementalFixedLagSmoother / ISAM2),
+    at each update: add the factors of the new intervals, iterate the window to convergence,
+    keep keyframe attitudes younger than the lag, marginalise older ones into a linear prior
+    (graph.fixed_lag: QR partial elimination, never re-linearised),
 
 while the constant parameters (base attitude, biases, scale factor, arms) are re-stamped with the
-current time at every update so that they stay in the window (NOTES.md). The graph never holds
-more than the lag's keyframes; the answer at the end uses all the data, like the batch.
+current time at every update so that they stay in the window. The graph never holds more than
+the lag's keyframes (and one update's); the answer at the end uses all the data, like the batch.
+
+With an encoder from the first keyframe and constant biases the window runs on bulk factors
+(graph.window_bulk: stacked arrays linearised in one numpy pass, the same problem); bias segments
+and logs without an encoder run on the CustomFactor graph (graph.fixed_lag).
 
 :class:`KeyframeStream` buffers the incoming slices and finds keyframes; :class:`WindowSmoother`
-adds keyframe intervals to the ISAM2 fixed-lag smoother and reads the final :class:`Estimate`;
+adds keyframe intervals to the fixed-lag graph and reads the final :class:`Estimate`;
 :func:`smooth_window` drives the two. The verdict is graph.verdict's rule, fed with the exact data
 information ``inv(P_post) - info_prior`` (the joint posterior of the constants from a Schur
 complement of the window's factors, its marginalised past included).
@@ -42,13 +47,15 @@ from northfinder.graph.batch import (
     covariance_of_information,
     data_dof,
     instrument_dict,
+    linear_schur_information,
     misfit,
     misfit_notes,
     schur_information,
 )
+from northfinder.graph.bulk_window import BulkWindow
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.lm import levenberg_marquardt
+from northfinder.graph.fixed_lag import FixedLagGraph
 from northfinder.graph.model import (
     BuiltGraph,
     Linearization,
@@ -56,18 +63,21 @@ from northfinder.graph.model import (
     build_graph,
     encoder_at,
     encoder_covered,
-    gap_intervals,
     prior_information,
     prior_vectors,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
+from northfinder.graph.window_bulk import BulkFit, add_bulk, values_of
 
-#: ISAM2 re-linearises a variable whose update exceeds this (rad for attitudes); every
-#: CustomFactor re-linearisation copies the window's Values into Python, so re-linearising
-#: everything at every update (threshold ~0) is what makes a fixed-lag smoother slow
-RELINEARIZE_THRESHOLD = 1e-7
+#: run the window on bulk factors where it can (graph.window_bulk); False: always on the
+#: CustomFactor graph (graph.fixed_lag), the reference the bulk path is tested against
+USE_BULK = True
+
+#: the stages of :attr:`WindowSmoother.timing` (the batch's names where they mean the same)
+TIMING_STAGES = ("read", "coarse", "preintegrate", "build", "solve", "marginalise",
+                 "covariances")
 
 SERIES_KEYS = ("t_s", "heading_deg", "heading_sigma_deg", "r1_m", "r1_sigma_m", "r2_m",
                "r2_sigma_m", "accel_bias_mps2", "accel_bias_sigma_mps2", "gyro_bias_radps",
@@ -81,10 +91,6 @@ class WindowResult:
 
     estimate: Estimate
     series: dict[str, np.ndarray]
-
-
-def _sigmas(sm: gtsam.IncrementalFixedLagSmoother, key: int) -> np.ndarray:
-    return np.sqrt(np.clip(np.diag(sm.marginalCovariance(key)), 0.0, None))
 
 
 def _concat(a: ImuLog | None, b: ImuLog) -> ImuLog:
@@ -168,12 +174,15 @@ class KeyframeStream:
         (an interval is ready once ``margin`` samples follow its end, or the stream ended)."""
         buf = self.log
         tt = buf.t
-        while self.scanned < buf.n:
-            if tt[self.scanned] >= self.next_target - 1e-9:
-                self.kf.append(self.off + self.scanned)
-                while self.next_target <= tt[self.scanned] + 1e-9:
-                    self.next_target += self.spacing_s
-            self.scanned += 1
+        while self.scanned < buf.n:   # the next sample at or after the target (stamps ascend)
+            i = self.scanned + int(np.searchsorted(tt[self.scanned:], self.next_target - 1e-9))
+            if i >= buf.n:
+                self.scanned = buf.n
+                break
+            self.kf.append(self.off + i)
+            while self.next_target <= tt[i] + 1e-9:
+                self.next_target += self.spacing_s
+            self.scanned = i + 1
         last = self.off + buf.n - 1
         if self.ended and self.kf[-1] != last:
             self.kf.append(last)
@@ -202,7 +211,8 @@ class KeyframeStream:
 
 
 class WindowSmoother:
-    """ISAM2 fixed-lag smoother over keyframe intervals with the constants kept in the window.
+    """Fixed-lag smoother (graph.fixed_lag) over keyframe intervals with the constants kept in
+    the window.
 
     Parameters
     ----------
@@ -220,11 +230,11 @@ class WindowSmoother:
 
     def __init__(self, noise: ImuNoise, opts: ModelOptions, window_s: float, lat_rad: float,
                  C0: np.ndarray, use_encoder: bool) -> None:
-        params = gtsam.ISAM2Params()
-        params.findUnusedFactorSlots = True
-        params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-        params.setFactorization("QR")  # the rigid-axis constraints make Cholesky ill-conditioned
-        self.sm = gtsam.IncrementalFixedLagSmoother(float(window_s), params)
+        self.fl = FixedLagGraph()
+        #: the window on bulk factors (graph.bulk_window), chosen at the first update: with an
+        #: encoder from the first keyframe and constant biases; else the CustomFactor graph
+        self.bw: BulkWindow | None = None
+        self.lag = float(window_s)
         self.noise, self.opts, self.lat_rad = noise, opts, lat_rad
         self.use_enc = use_encoder
         self.has_T = not use_encoder   #: the base attitude is in the graph (with an encoder:
@@ -239,12 +249,16 @@ class WindowSmoother:
         #: (re-read after every update, like the bias and z scale)
         self.x_g: np.ndarray | None = np.zeros(3) if opts.extended else None
         self.first = True
+        self.seg_last = 0   #: bias segment of the last keyframe interval added
+        #: bias random walk: each segment's (gyro, accel) biases when it left the window
+        self.seg_left: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.rows: dict[str, list] = {k: [] for k in SERIES_KEYS}
-        self.fit = _Misfit()
+        self.fit: _Misfit | BulkFit = _Misfit()
         self.good: _Snapshot | None = None   #: the state after the last completed update
         self.converged, self.settle_steps = False, 0   #: set by :meth:`settle`
+        #: wall time per stage [s] (Estimate.extra["timing_s"])
+        self.timing: dict[str, float] = dict.fromkeys(TIMING_STAGES, 0.0)
         self.t_first = math.nan   #: time of the first keyframe [s]
-        self.gap_before = False   #: the last update ended on an IMU gap (no data after it yet)
 
     def _keyframe_attitudes(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int
                             ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -257,10 +271,15 @@ class WindowSmoother:
         th, covered = encoder_at(sub, t_kf), encoder_covered(sub, t_kf)
         if not covered.any() and self.has_T:
             return self._propagated(sub, kf_loc, k0, k1), None
+        if covered.all() and self.has_T:   # the encoder places every one: no propagation
+            T_all = (self.bw.x.T if self.bw is not None and self.bw.x is not None
+                     else self.fl.values.atRot3(K.T).matrix())
+            return np.array([T_all @ Rz(a) for a in th]), None
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
         if self.has_T:
-            T_now = self.sm.calculateEstimateRot3(K.T).matrix()
+            T_now = (self.bw.x.T if self.bw is not None and self.bw.x is not None
+                     else self.fl.values.atRot3(K.T).matrix())
         elif covered.any():    # the first keyframe the encoder covers fixes the base's start
             first = int(np.argmax(covered))
             U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)
@@ -285,24 +304,83 @@ class WindowSmoother:
         return R_kf
 
     def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> float:
-        """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``); returns
-        the time [s] of the last keyframe added."""
+        """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``), iterate
+        the window to convergence and marginalise what left the lag; returns the time [s] of
+        the last keyframe added."""
+        tic = time.perf_counter()
+        if self.first:
+            self.t_first = float(sub.t[kf_loc[k0]])
         R_kf, T_new = self._keyframe_attitudes(sub, kf_loc, k0, k1)
+        if (self.first and USE_BULK and self.use_enc and T_new is not None
+                and self.opts.bias_segment_s is None):
+            self.bw, self.fit = BulkWindow(self.opts.extended), BulkFit()
         R_all = np.zeros((k1 + 1, 3, 3))
         R_all[k0:k1 + 1] = R_kf
         lin = Linearization(self.b_g.copy(), self.s_z, R_all,
                             None if self.x_g is None else self.x_g.copy())
+        segs = self._segments(sub, kf_loc, k0, k1)
+        tm: dict[str, float] = {}
         built = build_graph(sub, self.noise, self.opts, kf_loc, lin, lat_rad=self.lat_rad,
-                            with_priors=self.first, block_range=(k0, k1))
-        new_v = gtsam.Values()
-        stamps = gtsam.FixedLagSmootherKeyTimestampMap()
+                            with_priors=self.first, block_range=(k0, k1), segments=segs,
+                            timing=tm)
+        self.timing["preintegrate"] += tm.get("preintegrate", 0.0)
+        tic += tm.get("preintegrate", 0.0)   # "build": the rest of this stage
         t_now = float(sub.t[kf_loc[k1]])
-        if self.first:
-            self.t_first = float(sub.t[kf_loc[k0]])
+        if self.bw is not None:
+            info = add_bulk(self, built, k0, k1, R_kf, sub.t[kf_loc[k0:k1 + 1]], T_new, t_now,
+                            tic)
+            assert self.bw.x is not None and isinstance(self.fit, BulkFit)
+            self.good = _Snapshot(values_of(self.bw.x, self.bw.layout), None, t_now,
+                                  replace(self.fit, bw=replace(self.bw)), self.converged,
+                                  self.settle_steps, info)
+            return t_now
+        assert isinstance(self.fit, _Misfit)
+        new_v, stamps = self._new_variables(sub, kf_loc, k0, k1, R_kf, T_new, t_now)
+        if segs is not None:
+            self._new_segments(segs, sub.t[kf_loc], k0, k1, new_v, stamps)
+        n_new_par, with_gauge = new_v.dim(), self.first
+        self.fl.add(built.graph, new_v, stamps)
+        self.first, self.has_T = False, self.has_T or T_new is not None
+        self.timing["build"] += time.perf_counter() - tic
+        tic = time.perf_counter()
+        res = self.fl.optimise(MAX_LM_ITERATIONS)
+        self.converged, self.settle_steps = res.converged, res.iterations
+        self.timing["solve"] += time.perf_counter() - tic
+        est = self.fl.values
+        self.b_g = est.atVector(K.gyro_bias_segment(self.seg_last)).copy()
+        self.s_z = float(est.atVector(K.S)[0])
+        if self.x_g is not None:
+            self.x_g = est.atVector(K.X).copy()
+        self.R_last = est.atRot3(K.R(k1)).matrix()
+        tic = time.perf_counter()
+        self._record(est, t_now)
+        self.timing["covariances"] += time.perf_counter() - tic
+        self.fit.add(built, float(sub.t[kf_loc[k0]]), n_new_par, with_gauge)
+        tic = time.perf_counter()
+        t_cut = t_now - self.lag
+        if self.fl.leaving(t_cut):   # residuals of factors about to leave, at their smoothed values
+            self.fit.evaluate_older_than(t_cut + self.opts.keyframe_s, est)
+            gone = self.fl.marginalise_older_than(t_cut)
+            for j in range(1, self.seg_last + 1):
+                if K.gyro_bias_segment(j) in gone.keys:
+                    self.seg_left[j] = (gone.values.atVector(K.gyro_bias_segment(j)),
+                                        gone.values.atVector(K.accel_bias_segment(j)))
+        self.timing["marginalise"] += time.perf_counter() - tic
+        self.good = _Snapshot(gtsam.Values(self.fl.values), self.fl.graph(), t_now,
+                              self.fit.copy(), self.converged, self.settle_steps)
+        return t_now
+
+    def _new_variables(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int,
+                       R_kf: np.ndarray, T_new: np.ndarray | None, t_now: float
+                       ) -> tuple[gtsam.Values, dict[int, float]]:
+        """Start values of the variables entering with keyframes ``k0 .. k1`` and the time
+        stamps [s] of the window's variables (the constants re-stamped with ``t_now``)."""
+        new_v = gtsam.Values()
+        stamps: dict[int, float] = {}
         for i, k in enumerate(range(k0, k1 + 1)):
             if self.first or k > k0:
                 new_v.insert(K.R(k), gtsam.Rot3(R_kf[i]))
-            stamps.insert((K.R(k), float(sub.t[kf_loc[k]])))
+            stamps[K.R(k)] = float(sub.t[kf_loc[k]])
         if self.first:
             if not self.use_enc:
                 U, _, Vt = np.linalg.svd(self.R_last)
@@ -313,71 +391,84 @@ class WindowSmoother:
             new_v.insert(K.T, gtsam.Rot3(T_new))
         for key in self.const_keys + ((K.T,) if self.use_enc and (self.has_T or T_new is not None)
                                       else ()):   # constants stay in the window
-            stamps.insert((key, t_now))
-        if self.good is not None:   # residuals of factors about to leave, at their smoothed values
-            self.fit.evaluate_older_than(t_now - float(self.sm.smootherLag())
-                                         + self.opts.keyframe_s, self.good.values)
-        n_new_par, with_gauge = new_v.dim(), self.first
-        gaps = gap_intervals(sub.t, kf_loc)[k0:k1]
-        if (self.gap_before or gaps.any()) and not self.first and (not self.use_enc
-                                                                   or not self.has_T):
-            new_v = self._placed_after_gap(built.graph, new_v)
-        self.gap_before = bool(gaps[-1:].any())
-        self.sm.update(built.graph, new_v, stamps)
-        self.sm.update()  # a second ISAM2 step: the new intervals move the old estimates too
-        self.first, self.has_T = False, self.has_T or T_new is not None
-        est = self.sm.calculateEstimate()
-        self.b_g = est.atVector(K.G).copy()
-        self.s_z = float(est.atVector(K.S)[0])
-        if self.x_g is not None:
-            self.x_g = est.atVector(K.X).copy()
-        self.R_last = est.atRot3(K.R(k1)).matrix()
-        self._record(est, t_now)
-        self.fit.add(built, float(sub.t[kf_loc[k0]]), n_new_par, with_gauge)
-        self.good = _Snapshot(est, self._window_graph(), t_now, self.fit.copy())
-        return t_now
+            stamps[key] = t_now
+        return new_v, stamps
 
-    def _placed_after_gap(self, graph: gtsam.NonlinearFactorGraph,
-                          new_v: gtsam.Values) -> gtsam.Values:
-        """The new keyframe attitudes where the batch's Levenberg-Marquardt puts them on the
-        window's factors plus ``graph``: after an IMU gap without an encoder the restarted
-        chain's yaw (propagated across the gap, where the table turned unseen) is free but for
-        the earth rate, and ISAM2's two steps per update leave it unsettled (chi2/dof ~10 where
-        the batch fits); ISAM2 goes on from LM's answer."""
-        full = self._window_graph()
-        full.push_back(graph)
-        start = gtsam.Values(self.sm.calculateEstimate())
-        start.insert(new_v)
-        res = levenberg_marquardt(full, start, max_iterations=MAX_LM_ITERATIONS)
-        placed = gtsam.Values()
-        for key in new_v.keys():   # after the first update only attitudes enter
-            placed.insert(key, res.values.atRot3(key))
-        return placed
+    def _segments(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> np.ndarray | None:
+        """Bias segment of keyframe intervals ``k0 - 1 .. k1 - 1`` (shape (k1,), counted from
+        the first keyframe as the batch counts them), or None for constant biases."""
+        S = self.opts.bias_segment_s
+        if S is None:
+            return None
+        seg = np.zeros(k1, dtype=np.int64)
+        seg[k0:k1] = np.floor((sub.t[kf_loc[k0:k1]] - self.t_first) / S + 1e-9)
+        if k0 > 0:
+            seg[k0 - 1] = self.seg_last
+        return seg
+
+    def _new_segments(self, seg: np.ndarray, t_kf: np.ndarray, k0: int, k1: int,
+                      new_v: gtsam.Values, stamps: dict[int, float]) -> None:
+        """Biases of the segments that start in intervals ``k0 .. k1 - 1`` enter (at the last
+        segment's estimate; the random-walk factors tie them to it); each segment after the
+        first is stamped with its last keyframe [s], so it leaves with its keyframes (the
+        first stays: it is the bias the batch reports). ``t_kf``: keyframe times (k1 + 1,)."""
+        j_new = int(seg[k1 - 1])
+        est = self.fl.values
+        g0 = np.zeros(3) if self.first else est.atVector(K.gyro_bias_segment(self.seg_last))
+        a0 = np.zeros(3) if self.first else est.atVector(K.accel_bias_segment(self.seg_last))
+        for j in range(self.seg_last + 1, j_new + 1):
+            new_v.insert(K.gyro_bias_segment(j), np.array(g0))
+            new_v.insert(K.accel_bias_segment(j), np.array(a0))
+        for j in range(max(self.seg_last, 1), j_new + 1):
+            k_last = k0 + int(np.searchsorted(seg[k0:k1], j, side="right")) - 1
+            t_j = float(t_kf[max(k_last, k0 - 1) + 1])
+            stamps[K.gyro_bias_segment(j)] = stamps[K.accel_bias_segment(j)] = t_j
+        self.seg_last = j_new
+
+    def segment_biases(self, est: gtsam.Values) -> dict[str, list] | None:
+        """Each bias segment's (gyro, accel) biases, as the batch's ``extra["bias_segments"]``:
+        those that left the window at their estimate then, the rest at ``est``; None with
+        constant biases."""
+        if self.seg_last == 0:
+            return None
+        out: dict[str, list] = {"gyro_bias_radps": [], "accel_bias_mps2": []}
+        for j in range(self.seg_last + 1):
+            g = est.atVector(K.gyro_bias_segment(j)) if est.exists(K.gyro_bias_segment(j)) \
+                else self.seg_left[j][0]
+            a = est.atVector(K.accel_bias_segment(j)) if est.exists(K.accel_bias_segment(j)) \
+                else self.seg_left[j][1]
+            out["gyro_bias_radps"].append(np.asarray(g).tolist())
+            out["accel_bias_mps2"].append(np.asarray(a).tolist())
+        return out
 
     def settle(self) -> None:
-        """While the whole log is still in the window (nothing marginalised), iterate its
-        factors to convergence with the batch's Levenberg-Marquardt: ISAM2's two steps per
-        update do not converge on a log of seconds. Sets ``converged`` and the snapshot."""
-        snap = self.good
-        if snap is None:
+        """Check that an update completed (each update iterates its window to convergence with
+        the batch's Levenberg-Marquardt; ``converged`` is the last one's)."""
+        if self.good is None:
             raise NorthfinderError("log is too short for the sliding window")
-        if snap.t_s - self.t_first > float(self.sm.smootherLag()):
-            # a marginalised past is a linear prior at ISAM2's old linearisation point: far
-            # moves from there are not the batch's; ISAM2's incremental estimate is kept
-            self.converged = True
-            return
-        res = levenberg_marquardt(snap.graph, snap.values, max_iterations=MAX_LM_ITERATIONS)
-        self.converged, self.settle_steps = res.converged, res.iterations
-        self.good = _Snapshot(res.values, snap.graph, snap.t_s, snap.fit.copy())
+        self.converged, self.settle_steps = self.good.converged, self.good.iterations
 
     def _record(self, est: gtsam.Values, t_now: float) -> None:
-        """One row of the convergence series (once the reported attitude is in the graph)."""
-        rows, sm = self.rows, self.sm
+        """One row of the convergence series (once the reported attitude is in the graph):
+        marginal sigmas from the joint posterior of the window's factors."""
         if not est.exists(self.att_key):
             return
+        lin, at = self.fl.linearised()
+        try:
+            cov = covariance_of_information(linear_schur_information(lin, at, self.att_key,
+                                                                     self.blocks))
+        except NorthfinderError:   # not yet determined (a few keyframes): no row
+            return
+        self.row(est, cov, t_now)
+
+    def row(self, est: gtsam.Values, cov: np.ndarray, t_now: float) -> None:
+        """Append the series row of ``est`` with the joint posterior covariance ``cov`` (of
+        the parameter vector, attitude as a tangent) at ``t_now`` [s]."""
+        rows = self.rows
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         C = est.atRot3(self.att_key).matrix()
-        hpr, hs = attitude_with_sigma(C, sm.marginalCovariance(self.att_key))
-        p, sp = est.atVector(K.P), _sigmas(sm, K.P)
+        hpr, hs = attitude_with_sigma(C, cov[P.ATTITUDE, P.ATTITUDE])
+        p, sp = est.atVector(K.P), sd[P.ARMS]
         r1, r2 = P.index("r1") - P.ARMS.start, P.index("r2") - P.ARMS.start
         rows["t_s"].append(t_now)
         rows["heading_deg"].append(hpr[0] / DEG % 360.0)
@@ -387,30 +478,21 @@ class WindowSmoother:
         rows["r2_m"].append(p[r2])
         rows["r2_sigma_m"].append(sp[r2])
         rows["accel_bias_mps2"].append(est.atVector(K.A).copy())
-        rows["accel_bias_sigma_mps2"].append(_sigmas(sm, K.A))
+        rows["accel_bias_sigma_mps2"].append(sd[P.ACCEL_BIAS])
         rows["gyro_bias_radps"].append(est.atVector(K.G).copy())
-        rows["gyro_bias_sigma_radps"].append(_sigmas(sm, K.G))
+        rows["gyro_bias_sigma_radps"].append(sd[P.GYRO_BIAS])
 
     def series(self) -> dict[str, np.ndarray]:
         """The convergence series, one row per update."""
         n = min(len(v) for v in self.rows.values())
         return {k: np.array(v[:n]) for k, v in self.rows.items()}
 
-    def _window_graph(self) -> gtsam.NonlinearFactorGraph:
-        """Every factor in the window (marginalised past and priors included), as a copy."""
-        factors = self.sm.getFactors()
-        graph = gtsam.NonlinearFactorGraph()
-        for i in range(factors.size()):
-            if factors.exists(i):
-                graph.push_back(factors.at(i))
-        return graph
-
     def posterior_information(self, est: gtsam.Values,
                               graph: gtsam.NonlinearFactorGraph | None = None) -> np.ndarray:
         """Joint posterior information (14, 14; 24 extended) of the constants: Schur
         complement of every factor in the window (``graph``, default the smoother's now) at
         ``est``."""
-        return schur_information(graph if graph is not None else self._window_graph(), est,
+        return schur_information(graph if graph is not None else self.fl.graph(), est,
                                  self.att_key, self.blocks)
 
     def _posterior(self) -> tuple[gtsam.Values, np.ndarray, np.ndarray, np.ndarray]:
@@ -420,7 +502,9 @@ class WindowSmoother:
         snap = self.good
         if snap is None:
             raise NorthfinderError("interrupted before the first window update")
-        est, info_post = snap.values, self.posterior_information(snap.values, snap.graph)
+        est = snap.values
+        info_post = snap.info if snap.info is not None else self.posterior_information(
+            snap.values, snap.graph)
         C = est.atRot3(self.att_key).matrix()
         P_state = covariance_of_information(info_post)
         hpr, _ = attitude_with_sigma(C, P_state[P.ATTITUDE, P.ATTITUDE])
@@ -437,6 +521,7 @@ class WindowSmoother:
         noise, opts = self.noise, self.opts
         if not self.has_T:
             raise NorthfinderError("the encoder covers none of the log: run with --no-encoder")
+        tic = time.perf_counter()
         est, hpr, sig, info_post = self._posterior()
         C = est.atRot3(self.att_key).matrix()
         J = euler_jacobian(C)
@@ -448,11 +533,13 @@ class WindowSmoother:
                                     prior_mean, prior_sigma)
         notes = verdict_notes(verdict, motion, noise.gyroscope_bias_sigma)
         fit = self.good.fit.value(est) if self.good is not None else math.nan
+        self.timing["covariances"] += time.perf_counter() - tic
         notes += misfit_notes(fit) + convergence_notes(self.converged, self.settle_steps)
         extra: dict[str, Any] = {
-            "window_s": float(self.sm.smootherLag()), "keyframe_s": opts.keyframe_s,
+            "window_s": self.lag, "keyframe_s": opts.keyframe_s,
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
-            "stationary": bool(fit < MAX_CHI2_PER_DOF)}
+            "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
+            "bias_segments": self.segment_biases(est)}
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument_model"] = "extended"
             extra["instrument"] = instrument_dict(values, cov, verdict)
@@ -471,9 +558,12 @@ class _Snapshot:
     misfit bookkeeping after a completed update."""
 
     values: gtsam.Values
-    graph: gtsam.NonlinearFactorGraph
+    graph: gtsam.NonlinearFactorGraph | None   #: None on bulk factors (graph.window_bulk)
     t_s: float
-    fit: _Misfit
+    fit: _Misfit | BulkFit
+    converged: bool = True   #: the update's Levenberg-Marquardt met its tolerance
+    iterations: int = 0      #: ... in this many iterations
+    info: np.ndarray | None = None   #: posterior information of the constants, when known
 
 
 @dataclass
@@ -532,10 +622,11 @@ def _chunks_of(source: ImuLog | Iterable[ImuLog], opts: ModelOptions,
     return iter(source)
 
 
-def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s: float,
-           bar) -> tuple[float, bool]:
-    """Feed the stream's keyframe intervals to the smoother, ``step`` at a time, until the
-    stream ends; (time of the last keyframe added [s], interrupted by Ctrl-C)."""
+def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, int],
+           margin_s: float, bar) -> tuple[float, bool]:
+    """Feed the stream's keyframe intervals to the smoother until the stream ends, as many per
+    update as have been added so far, within ``steps`` (min, max); (time of the last keyframe
+    added [s], interrupted by Ctrl-C)."""
     k_done, t_last = 0, None
     try:
         while True:
@@ -544,8 +635,9 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s
             if not stream.ended:   # an interval is ready once margin samples follow its end
                 while ready > k_done and stream.kf[ready] + margin > stream.off + stream.log.n - 1:
                     ready -= 1
-            while ready - k_done >= (step if not stream.ended else 1):
-                k1 = min(k_done + step, ready)
+            # the update sizes depend on k_done alone, not on how the stream is sliced
+            while ready - k_done >= (_step(steps, k_done) if not stream.ended else 1):
+                k1 = min(k_done + _step(steps, k_done), ready)
                 sub, kf_loc = stream.slice_for(k_done, k1, margin)
                 t_prev = float(sub.t[kf_loc[k_done]])
                 t_last = smoother.add(sub, kf_loc, k_done, k1)
@@ -555,7 +647,9 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s
             if stream.ended:
                 break
             stream.drop_before(k_done, margin)   # what the next updates no longer need
+            tic = time.perf_counter()
             stream.read()
+            smoother.timing["read"] += time.perf_counter() - tic
             _refuse_a_late_encoder(stream, smoother)
     except KeyboardInterrupt:   # Ctrl-C: keep the last completed update
         if smoother.good is None:
@@ -564,6 +658,20 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, step: int, margin_s
     if t_last is None:
         raise NorthfinderError("log is too short for the sliding window")
     return t_last, False
+
+
+def _step(steps: tuple[int, int], k_done: int) -> int:
+    """Keyframe intervals of the next update after ``k_done``: as many as added so far,
+    within ``steps`` (min, max)."""
+    return max(steps[0], min(steps[1], k_done))
+
+
+def _update_steps(update_s: float | None, window_s: float, spacing_s: float) -> tuple[int, int]:
+    """Keyframe intervals per update (min, max): ``update_s`` when given, else from 10 s
+    growing with the data added (10, 10, 20, 40, ... s) up to the lag."""
+    lo = max(1, int(round((10.0 if update_s is None else update_s) / spacing_s)))
+    hi = lo if update_s is not None else max(lo, int(round(window_s / spacing_s)))
+    return lo, hi
 
 
 def _refuse_a_late_encoder(stream: KeyframeStream, smoother: WindowSmoother) -> None:
@@ -583,7 +691,8 @@ def _refuse_a_late_encoder(stream: KeyframeStream, smoother: WindowSmoother) -> 
 
 def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
                   opts: ModelOptions = ModelOptions(), *, window_s: float = 60.0,
-                  update_s: float = 10.0, align_s: float = 60.0, lat_rad: float | None = None,
+                  update_s: float | None = None, align_s: float = 60.0,
+                  lat_rad: float | None = None,
                   progress: bool = False, method: str = "fg-window",
                   margin_s: float = 1.0) -> WindowResult:
     """Fixed-lag smoothing with lag ``window_s`` [s], an update every ``update_s`` [s].
@@ -599,8 +708,12 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
         Model options (as the batch).
     window_s : float
         Smoother lag [s] (>= 2 keyframe intervals).
-    update_s : float
-        Data added per update [s].
+    update_s : float, optional
+        Data added per update [s]; default 10 s at the start, then as much as has been added so
+        far (10, 10, 20, 40, ... s), up to the lag: each update iterates the window (lag +
+        update) to convergence, so a factor is linearised in ``(lag + update) / update`` updates
+        (on a 900 s log, lag 60 s, measured: updates of 10 / 30 / 60 / 120 s took 3.2 / 1.9 /
+        1.4 / 1.1 x the batch's time, all within 5e-4 sigma of its heading).
     align_s : float
         Data used for the coarse start [s] (only the beginning is known when streaming).
     lat_rad : float, optional
@@ -612,25 +725,29 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     t_start = time.perf_counter()
     if not (math.isfinite(window_s) and window_s >= 2 * opts.keyframe_s):
         raise NorthfinderError(f"--window {window_s} s must be at least two keyframe intervals")
-    if opts.bias_segment_s is not None:
-        raise NorthfinderError("random-walk biases (--bias-segment-s) are batch-only for now")
     sp = opts.keyframe_s
-    stream = KeyframeStream(_chunks_of(source, opts, update_s), sp)
+    stream = KeyframeStream(_chunks_of(source, opts, 10.0 if update_s is None else update_s),
+                            sp)
     first_log = stream.read_at_least(max(align_s, 4 * sp))
+    t_read = time.perf_counter() - t_start
     if lat_rad is None:
         if "latitude_deg" not in first_log.site:
             raise NorthfinderError("the log has no site latitude: pass --lat DEG")
         lat_rad = first_log.latitude_rad
+    tic = time.perf_counter()
     C0 = inertial_alignment(first_log.slice_time(0.0, max(align_s, 4 * sp)), lat_rad=lat_rad)
+    t_coarse = time.perf_counter() - tic
     # encoder or not from the start (an encoder starting later is refused by
     # _refuse_a_late_encoder: the model's graph of a piece without encoder samples is the
     # no-encoder one, gauge included, so the window cannot switch to it)
     smoother = WindowSmoother(noise, opts, window_s, lat_rad, C0,
                               opts.use_encoder and first_log.has_encoder)
+    smoother.timing["read"] += t_read
+    smoother.timing["coarse"] += t_coarse
     t_origin = float(first_log.t[0])
     bar = _progress_bar(progress)
     try:
-        t_end, interrupted = _drive(stream, smoother, max(1, int(round(update_s / sp))),
+        t_end, interrupted = _drive(stream, smoother, _update_steps(update_s, window_s, sp),
                                     margin_s, bar)
         smoother.settle()
     finally:
