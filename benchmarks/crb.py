@@ -12,6 +12,15 @@ r1, r2, d_x, d_y, z-gyro scale error. ``P0`` holds the same weak priors the esti
 (``graph.model.prior_sigmas``: gyro and accelerometer bias and scale priors of the noise model,
 arm prior 0.1 m; none on the angles). No estimator factor is used.
 
+``model="extended"`` bounds the factor graph's extended instrument model: ``x`` also holds the
+mount tilt (2), the x/y gyros' z-rate sensitivity (2) and the z-scale asymmetry (the simulator's
+``Installation.mount_tilt_rad``, ``SensorErrors.gyro_matrix_error[0:2, 2]`` and
+``gyro_z_asymmetry``, which are the estimator's parameters one to one, graph.parameters), with the
+estimator's own priors on them (``graph.model.prior_vectors`` of
+``ModelOptions(instrument_model="extended")``). The encoder's harmonics and latency do not enter:
+the table angle is taken as known, so the bound is one of a perfect encoder (a lower bound for
+logs with or without an encoder).
+
 The closed-form gyrocompass bound for comparison: ``sigma_heading >= N / (OMEGA_IE cos(lat)
 sqrt(T))`` with ``N`` the gyro white-noise density [rad/sqrt(s)].
 
@@ -39,6 +48,14 @@ CRB_PARAMS: tuple[str, ...] = pt.NAMES
 FD_STEP_OF_GROUP: dict[str, float] = {"attitude": 1e-5, "gyro_bias": 1e-8, "accel_bias": 1e-5,
                                       "arms": 1e-4, "gyro_z_scale": 1e-5}
 FD_STEPS: tuple[float, ...] = tuple(FD_STEP_OF_GROUP[p.group] for p in pt.PARAMETERS)
+#: the extended model's parameters that enter the IMU outputs (the encoder terms do not)
+EXT_IMU_PARAMS: tuple[str, ...] = pt.INSTRUMENT_NAMES[:5]
+#: parameter names of the extended bound, in order (graph.parameters' extended table, first 19)
+CRB_PARAMS_EXTENDED: tuple[str, ...] = CRB_PARAMS + EXT_IMU_PARAMS
+#: finite-difference steps of the five extra parameters [rad, rad, ratio]
+FD_STEPS_EXTENDED: tuple[float, ...] = FD_STEPS + (1e-5,) * len(EXT_IMU_PARAMS)
+#: the bounds :func:`crb` computes
+CRB_MODELS: tuple[str, ...] = ("basic", "extended")
 
 
 def gyrocompass_bound(gyro_noise_density: float, latitude_rad: float, duration_s: float) -> float:
@@ -61,23 +78,47 @@ def gyrocompass_bound(gyro_noise_density: float, latitude_rad: float, duration_s
     return gyro_noise_density / (OMEGA_IE * c * math.sqrt(duration_s))
 
 
-def param_vector(sc) -> np.ndarray:
-    """True parameter vector, shape (14,), of a scenario (order :data:`CRB_PARAMS`)."""
+def param_vector(sc, model: str = "basic") -> np.ndarray:
+    """True parameter vector of a scenario, shape (14,) (order :data:`CRB_PARAMS`) or (19,)
+    with ``model="extended"`` (:data:`CRB_PARAMS_EXTENDED`)."""
     imu = sc.imu
-    x = np.zeros(pt.N_PARAMS)
+    x = np.zeros(len(CRB_PARAMS_EXTENDED) if model == "extended" else pt.N_PARAMS)
     x[pt.ATTITUDE] = sc.heading_rad, sc.pitch_rad, sc.roll_rad
     x[pt.GYRO_BIAS] = imu.gyro_bias_radps
     x[pt.ACCEL_BIAS] = imu.accel_bias_mps2
     x[pt.ARMS] = sc.r1_m, sc.r2_m, *sc.outer_arm_m
     x[pt.GYRO_Z_SCALE] = imu.gyro_z_scale
+    if model == "extended":
+        G = np.asarray(sc.sensor.gyro_matrix_error, dtype=float)
+        x[pt.MOUNT_TILT] = sc.installation.mount_tilt_rad
+        x[pt.GYRO_XY_Z_SENSITIVITY] = G[0, 2], G[1, 2]
+        x[pt.GYRO_Z_SCALE_ASYMMETRY] = sc.sensor.gyro_z_asymmetry
     return x
 
 
+def _instrument_at(sc, x: np.ndarray) -> dict[str, Any]:
+    """``sensor`` and ``installation`` of ``sc`` (noise-free: no bias instability) with the
+    extended entries of ``x`` (19,) set; ``{}`` for a basic vector (14,)."""
+    from dataclasses import replace
+
+    if len(x) == pt.N_PARAMS:
+        return {}
+    G = np.array(sc.sensor.gyro_matrix_error, dtype=float)
+    G[0, 2], G[1, 2] = x[pt.GYRO_XY_Z_SENSITIVITY]
+    sensor = replace(sc.sensor, gyro_matrix_error=G,
+                     gyro_z_asymmetry=float(x[pt.GYRO_Z_SCALE_ASYMMETRY][0]),
+                     gyro_bias_instability=(0.0, 0.0, 0.0),
+                     accel_bias_instability=(0.0, 0.0, 0.0))
+    inst = replace(sc.installation, mount_tilt_rad=tuple(float(a) for a in x[pt.MOUNT_TILT]))
+    return {"sensor": sensor, "installation": inst}
+
+
 def scenario_at(sc, x: np.ndarray):
-    """Noise-free, encoder-free copy of scenario ``sc`` at parameters ``x`` (14,)."""
+    """Noise-free, encoder-free copy of scenario ``sc`` at parameters ``x`` (14,) or, for the
+    extended bound, (19,) (the other sensor and installation terms of ``sc`` kept)."""
     from northfinder.sim import ImuErrors, Scenario
 
-    v = dict(zip(pt.NAMES, (float(a) for a in x), strict=True))
+    v = dict(zip(CRB_PARAMS, (float(a) for a in x[:pt.N_PARAMS]), strict=True))
     errs = ImuErrors(None, tuple(x[pt.GYRO_BIAS]), tuple(x[pt.ACCEL_BIAS]), v["gyro_z_scale"],
                      name=sc.imu.name)
     z = (sc.rho_x_b[2], sc.rho_y_b[2], sc.rho_z_b[2])
@@ -86,7 +127,7 @@ def scenario_at(sc, x: np.ndarray):
                               (v["outer_arm_x"], v["outer_arm_y"]), z, rate_hz=sc.rate_hz,
                               wobble_rad=sc.wobble_rad, wobble_phase_rad=sc.wobble_phase_rad,
                               encoder=None, gravity_gradient=sc.gravity_gradient,
-                              quad_nodes=sc.quad_nodes)
+                              quad_nodes=sc.quad_nodes, **_instrument_at(sc, x))
 
 
 def _outputs(sc, x: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -173,8 +214,42 @@ def prior_sigmas(noise: ImuNoise, arm_prior_sigma_m: float = 0.1) -> np.ndarray:
     return s
 
 
+def prior_sigmas_extended(noise: ImuNoise, arm_prior_sigma_m: float = 0.1,
+                          opts: Any = None) -> np.ndarray:
+    """The extended factor graph's prior 1-sigmas on :data:`CRB_PARAMS_EXTENDED`, shape (19,),
+    ``inf`` where there is none: ``graph.model.prior_vectors`` of ``opts`` (default
+    ``ModelOptions(instrument_model="extended", arm_prior_sigma_m=...)``), the same numbers the
+    estimator's prior factors use."""
+    from northfinder.graph.model import ModelOptions, prior_vectors
+
+    if opts is None:
+        opts = ModelOptions(instrument_model="extended", arm_prior_sigma_m=arm_prior_sigma_m)
+    if not opts.extended:
+        raise ValueError("prior_sigmas_extended needs ModelOptions(instrument_model='extended')")
+    s = prior_vectors(noise, opts)[1][:len(CRB_PARAMS_EXTENDED)]
+    return np.where(np.isfinite(s), s, math.inf)
+
+
+def _jacobian(sc, x0: np.ndarray, steps: Sequence[float], idx: Sequence[int], block: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Central differences ``d y / d x_i`` of the noise-free outputs, shape (B, 6, len(idx)),
+    and the block end times (B,) [s]."""
+    cols = []
+    t_b = np.zeros(0)
+    for i in idx:
+        h = steps[i]
+        xp, xm = x0.copy(), x0.copy()
+        xp[i] += h
+        xm[i] -= h
+        yp, t_b = _outputs(sc, xp, block)
+        ym, _ = _outputs(sc, xm, block)
+        cols.append((yp - ym) / (2.0 * h))
+    return np.stack(cols, axis=-1), t_b
+
+
 def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_sigma_m: float = 0.1,
-        n_times: int = 40, free: Sequence[str] | None = None) -> CrbResult:
+        n_times: int = 40, free: Sequence[str] | None = None, model: str = "basic",
+        opts: Any = None) -> CrbResult:
     """Cramer-Rao bound of scenario ``sc`` with white-noise densities of ``noise``.
 
     Parameters
@@ -186,44 +261,56 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
     block : int
         Samples averaged per block before differencing (1: every sample).
     priors : bool
-        Add the estimators' weak priors (:func:`prior_sigmas`).
+        Add the estimators' weak priors (:func:`prior_sigmas`, or
+        :func:`prior_sigmas_extended` for the extended model).
     n_times : int
         Points of the cumulative heading bound.
     free : sequence of str, optional
         Estimate only these parameters (the others known exactly); default all.
+    model : str
+        ``basic`` (14 parameters) or ``extended`` (19: :data:`CRB_PARAMS_EXTENDED`).
+    opts : graph.model.ModelOptions, optional
+        Extended model: the estimator options whose priors are used.
     """
     if not isinstance(block, int) or block < 1:
         raise ValueError(f"block must be a positive integer, got {block!r}")
+    if model not in CRB_MODELS:
+        raise ValueError(f"model must be one of {', '.join(CRB_MODELS)}, got {model!r}")
     t_wall = time.perf_counter()
-    x0 = param_vector(sc)
-    idx = list(range(len(CRB_PARAMS))) if free is None else [CRB_PARAMS.index(n) for n in free]
-    cols = []
-    t_b = None
-    for i in idx:
-        h = FD_STEPS[i]
-        xp, xm = x0.copy(), x0.copy()
-        xp[i] += h
-        xm[i] -= h
-        yp, t_b = _outputs(sc, xp, block)
-        ym, _ = _outputs(sc, xm, block)
-        cols.append((yp - ym) / (2.0 * h))
-    J = np.stack(cols, axis=-1)                        # (B, 6, P)
+    ext = model == "extended"
+    all_names = CRB_PARAMS_EXTENDED if ext else CRB_PARAMS
+    x0 = param_vector(sc, model)
+    idx = list(range(len(all_names))) if free is None else [all_names.index(n) for n in free]
+    J, t_b = _jacobian(sc, x0, FD_STEPS_EXTENDED if ext else FD_STEPS, idx, block)
     dt = block / sc.rate_hz
     w = np.array([1.0 / noise.gyroscope_noise_density**2] * 3
                  + [1.0 / noise.accelerometer_noise_density**2] * 3) * dt
     Jw = J * np.sqrt(w)[None, :, None]
-    # cumulative information at n_times points
-    B = J.shape[0]
-    edges = np.unique(np.linspace(0, B, n_times + 1).astype(int))
     P = len(idx)
     prior_inf = np.zeros((P, P))
     if priors:
-        ps = prior_sigmas(noise, arm_prior_sigma_m)[idx]
+        ps = (prior_sigmas_extended(noise, arm_prior_sigma_m, opts) if ext
+              else prior_sigmas(noise, arm_prior_sigma_m))[idx]
         prior_inf = np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
+    h0 = pt.index("heading")
+    cov, t_out, h_t = _cumulative(Jw, t_b, prior_inf, idx.index(h0) if h0 in idx else None,
+                                  n_times)
+    names = tuple(all_names[i] for i in idx)
+    return CrbResult(names, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, t_out, h_t,
+                     gyrocompass_bound(noise.gyroscope_noise_density, sc.latitude_rad,
+                                       sc.duration_s),
+                     time.perf_counter() - t_wall,
+                     prior_inf if priors and free is None else None)
+
+
+def _cumulative(Jw: np.ndarray, t_b: np.ndarray, prior_inf: np.ndarray, hi: int | None,
+                n_times: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse information of whitened Jacobians ``Jw`` (B, 6, P) plus ``prior_inf`` (P, P),
+    and the heading bound (entry ``hi``) with data up to ``n_times`` points of ``t_b``."""
+    B, P = Jw.shape[0], Jw.shape[2]
+    edges = np.unique(np.linspace(0, B, n_times + 1).astype(int))
     info = prior_inf.copy()
     h_t, t_out = [], []
-    h0 = pt.index("heading")
-    hi = idx.index(h0) if h0 in idx else None
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         Jb = Jw[a:b].reshape(-1, P)
         info = info + Jb.T @ Jb
@@ -234,13 +321,7 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
             except np.linalg.LinAlgError:
                 h_t.append(math.inf)
             t_out.append(float(t_b[b - 1]))
-    cov = np.linalg.inv(info)
-    names = tuple(CRB_PARAMS[i] for i in idx)
-    return CrbResult(names, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, np.array(t_out),
-                     np.array(h_t), gyrocompass_bound(noise.gyroscope_noise_density,
-                                                      sc.latitude_rad, sc.duration_s),
-                     time.perf_counter() - t_wall,
-                     prior_inf if priors and free is None else None)
+    return np.linalg.inv(info), np.array(t_out), np.array(h_t)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
