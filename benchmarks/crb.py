@@ -18,8 +18,14 @@ mount tilt (2), the x/y gyros' z-rate sensitivity (2) and the z-scale asymmetry 
 ``gyro_z_asymmetry``, which are the estimator's parameters one to one, graph.parameters), with the
 estimator's own priors on them (``graph.model.prior_vectors`` of
 ``ModelOptions(instrument_model="extended")``). The encoder's harmonics and latency do not enter:
-the table angle is taken as known, so the bound is one of a perfect encoder (a lower bound for
-logs with or without an encoder).
+the table angle is taken as known, so the bound is one of a perfect encoder.
+
+``theta_modes=K`` (for logs without an encoder) drops that knowledge: the table angle becomes
+``theta(t) + sum_k a_k sin(2 pi f_k t)``, ``f_k = k / (4 T)``, k = 1..K, with the amplitudes
+``a_k`` as nuisance parameters without a prior (zero at t = 0, where the heading of a log without
+an encoder is defined), so what is known of the angle comes from the gyros as in the estimator.
+The slow modes are what matters for the heading; faster angle errors average out. A restricted
+nuisance space: the result is still a lower bound, a tighter one.
 
 The closed-form gyrocompass bound for comparison: ``sigma_heading >= N / (OMEGA_IE cos(lat)
 sqrt(T))`` with ``N`` the gyro white-noise density [rad/sqrt(s)].
@@ -54,6 +60,8 @@ EXT_IMU_PARAMS: tuple[str, ...] = pt.INSTRUMENT_NAMES[:5]
 CRB_PARAMS_EXTENDED: tuple[str, ...] = CRB_PARAMS + EXT_IMU_PARAMS
 #: finite-difference steps of the five extra parameters [rad, rad, ratio]
 FD_STEPS_EXTENDED: tuple[float, ...] = FD_STEPS + (1e-5,) * len(EXT_IMU_PARAMS)
+#: finite-difference step of a table-angle mode amplitude [rad]
+THETA_MODE_STEP: float = 1e-5
 #: the bounds :func:`crb` computes
 CRB_MODELS: tuple[str, ...] = ("basic", "extended")
 
@@ -130,11 +138,30 @@ def scenario_at(sc, x: np.ndarray):
                               quad_nodes=sc.quad_nodes, **_instrument_at(sc, x))
 
 
-def _outputs(sc, x: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free outputs at ``x`` as block means, shape (B, 6), and block end times (B,)."""
+def theta_mode_frequencies(duration_s: float, n_modes: int) -> np.ndarray:
+    """Frequencies ``f_k = k / (4 T)`` [Hz], k = 1..n_modes, of the table-angle modes."""
+    return np.arange(1, n_modes + 1) / (4.0 * duration_s)
+
+
+def _with_theta_modes(sc, amplitudes: np.ndarray):
+    """``sc`` with ``sum_k a_k sin(2 pi f_k t)`` added to its table angle [rad]."""
+    from dataclasses import replace
+
+    if len(amplitudes) == 0:
+        return sc
+    f = theta_mode_frequencies(sc.duration_s, len(amplitudes))
+    vib = tuple((float(a), float(fk), 0.0) for a, fk in zip(amplitudes, f, strict=True))
+    return replace(sc, profile=replace(sc.profile, vibration=sc.profile.vibration + vib))
+
+
+def _outputs(sc, x: np.ndarray, block: int, n_modes: int = 0
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free outputs at ``x`` (the last ``n_modes`` entries: table-angle mode amplitudes)
+    as block means, shape (B, 6), and block end times (B,)."""
     from northfinder.sim import simulate
 
-    log = simulate(scenario_at(sc, x))
+    n = len(x) - n_modes
+    log = simulate(scenario_at(_with_theta_modes(sc, x[n:]), x[:n]))
     y = np.concatenate([log.omega_ib_b, log.f_ib_b], axis=1)[1:]  # sample 0 has no interval
     t = log.t[1:]
     B = len(y) // block
@@ -230,8 +257,8 @@ def prior_sigmas_extended(noise: ImuNoise, arm_prior_sigma_m: float = 0.1,
     return np.where(np.isfinite(s), s, math.inf)
 
 
-def _jacobian(sc, x0: np.ndarray, steps: Sequence[float], idx: Sequence[int], block: int
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _jacobian(sc, x0: np.ndarray, steps: Sequence[float], idx: Sequence[int], block: int,
+              n_modes: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Central differences ``d y / d x_i`` of the noise-free outputs, shape (B, 6, len(idx)),
     and the block end times (B,) [s]."""
     cols = []
@@ -241,15 +268,15 @@ def _jacobian(sc, x0: np.ndarray, steps: Sequence[float], idx: Sequence[int], bl
         xp, xm = x0.copy(), x0.copy()
         xp[i] += h
         xm[i] -= h
-        yp, t_b = _outputs(sc, xp, block)
-        ym, _ = _outputs(sc, xm, block)
+        yp, t_b = _outputs(sc, xp, block, n_modes)
+        ym, _ = _outputs(sc, xm, block, n_modes)
         cols.append((yp - ym) / (2.0 * h))
     return np.stack(cols, axis=-1), t_b
 
 
 def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_sigma_m: float = 0.1,
         n_times: int = 40, free: Sequence[str] | None = None, model: str = "basic",
-        opts: Any = None) -> CrbResult:
+        opts: Any = None, theta_modes: int = 0) -> CrbResult:
     """Cramer-Rao bound of scenario ``sc`` with white-noise densities of ``noise``.
 
     Parameters
@@ -271,6 +298,9 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
         ``basic`` (14 parameters) or ``extended`` (19: :data:`CRB_PARAMS_EXTENDED`).
     opts : graph.model.ModelOptions, optional
         Extended model: the estimator options whose priors are used.
+    theta_modes : int
+        Table-angle modes estimated with the parameters (0: the angle is known; see the module
+        docstring); they are appended to ``names`` as ``table_angle_mode_k``.
     """
     if not isinstance(block, int) or block < 1:
         raise ValueError(f"block must be a positive integer, got {block!r}")
@@ -278,10 +308,14 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
         raise ValueError(f"model must be one of {', '.join(CRB_MODELS)}, got {model!r}")
     t_wall = time.perf_counter()
     ext = model == "extended"
-    all_names = CRB_PARAMS_EXTENDED if ext else CRB_PARAMS
-    x0 = param_vector(sc, model)
+    if not isinstance(theta_modes, int) or theta_modes < 0:
+        raise ValueError(f"theta_modes must be an integer >= 0, got {theta_modes!r}")
+    modes = tuple(f"table_angle_mode_{k}" for k in range(1, theta_modes + 1))
+    all_names = (CRB_PARAMS_EXTENDED if ext else CRB_PARAMS) + modes
+    x0 = np.concatenate([param_vector(sc, model), np.zeros(theta_modes)])
+    steps = (FD_STEPS_EXTENDED if ext else FD_STEPS) + (THETA_MODE_STEP,) * theta_modes
     idx = list(range(len(all_names))) if free is None else [all_names.index(n) for n in free]
-    J, t_b = _jacobian(sc, x0, FD_STEPS_EXTENDED if ext else FD_STEPS, idx, block)
+    J, t_b = _jacobian(sc, x0, steps, idx, block, theta_modes)
     dt = block / sc.rate_hz
     w = np.array([1.0 / noise.gyroscope_noise_density**2] * 3
                  + [1.0 / noise.accelerometer_noise_density**2] * 3) * dt
@@ -289,8 +323,9 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
     P = len(idx)
     prior_inf = np.zeros((P, P))
     if priors:
-        ps = (prior_sigmas_extended(noise, arm_prior_sigma_m, opts) if ext
-              else prior_sigmas(noise, arm_prior_sigma_m))[idx]
+        ps = np.concatenate([prior_sigmas_extended(noise, arm_prior_sigma_m, opts) if ext
+                             else prior_sigmas(noise, arm_prior_sigma_m),
+                             np.full(theta_modes, math.inf)])[idx]
         prior_inf = np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
     h0 = pt.index("heading")
     cov, t_out, h_t = _cumulative(Jw, t_b, prior_inf, idx.index(h0) if h0 in idx else None,
@@ -300,7 +335,8 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
                      gyrocompass_bound(noise.gyroscope_noise_density, sc.latitude_rad,
                                        sc.duration_s),
                      time.perf_counter() - t_wall,
-                     prior_inf if priors and free is None else None)
+                     prior_inf if priors and free is None and not ext and not modes
+                     else None)
 
 
 def _cumulative(Jw: np.ndarray, t_b: np.ndarray, prior_inf: np.ndarray, hi: int | None,

@@ -136,3 +136,18 @@ def test_quick_run_writes_the_tables(tmp_path):
     assert {r["method"] for r in d["records"]} == {"fg-ext", "kf-aug"}
     assert "reciprocating/1x" in d["crb"]
     assert C.cli_main(RI.main, ["--profiles", "spin"]) == 2
+
+
+def test_crb_without_encoder_adds_table_angle_modes():
+    """theta_modes adds the table-angle modes as nuisance parameters: the heading bound can only
+    grow, and the modes' own bound is finite (the gyros pin the angle)."""
+    sc, noise = RI.make_scenario("reciprocating", 0, 60.0, 1.0, False)
+    known = CRB.crb(sc, noise, block=4, n_times=2)
+    free = CRB.crb(sc, noise, block=4, n_times=2, theta_modes=3)
+    assert free.names[-3:] == ("table_angle_mode_1", "table_angle_mode_2", "table_angle_mode_3")
+    assert free.get("heading") >= known.get("heading") * (1.0 - 1e-9)
+    assert 0.0 < free.get("table_angle_mode_1") < 1e-3
+    f = CRB.theta_mode_frequencies(60.0, 3)
+    assert f == pytest.approx([1 / 240, 2 / 240, 3 / 240])
+    with pytest.raises(ValueError, match="theta_modes"):
+        CRB.crb(sc, noise, theta_modes=-1)

@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, str] = {
     "convergence": "northfinder.benchmarks.convergence",
     "speed": "northfinder.benchmarks.speed",
     "io": "northfinder.benchmarks.bench_io",
+    "real_instruments": "northfinder.benchmarks.real_instruments",
 }
 
 _HELP = {
@@ -31,13 +32,15 @@ _HELP = {
     "convergence": "heading error +-3 sigma against time: window, batch prefixes, KF",
     "speed": "throughput of read / preintegrate / batch / window / KF vs gtsam's ImuFactor",
     "io": "MCAP write/read throughput",
+    "real_instruments": "Monte Carlo on real-instrument logs: basic and extended factor graph, "
+                        "KF variants, the extended model's CRB, issue #12's criteria",
 }
 
 
 def register(subparsers: Any) -> None:
     """Add the ``bench`` sub-command."""
     p = subparsers.add_parser(
-        "bench", help="run a benchmark (mc, crb, paper, convergence, speed, io)",
+        "bench", help="run a benchmark (mc, crb, paper, convergence, speed, io, real_instruments)",
         description="Run a benchmark script; everything after NAME goes to the benchmark "
                     "(see 'northfinder bench NAME --help'). Benchmarks: "
                     + "; ".join(f"{k}: {v}" for k, v in _HELP.items()) + ".")
