@@ -465,6 +465,8 @@ def _parser():
                    help="add the class's bias instability (Gauss-Markov floor; the model has "
                         "constant biases)")
     p.add_argument("--crb-block", type=int, default=4, help="samples per CRB block mean (4)")
+    p.add_argument("--crb-from", metavar="JSON", default=None,
+                   help="reuse the CRBs of an earlier real_instruments (partial) JSON")
     p.add_argument("--summarise", nargs="+", metavar="JSON", default=None,
                    help="do not run: merge earlier real_instruments.json / partial files")
     return p
@@ -518,8 +520,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     st = _settings(args)
     print(C.header("real_instruments", st, out.machine), flush=True)
     dur = st["minutes"] * 60.0
+    known = _load_crbs(args.crb_from) if args.crb_from else {}
     jobs: list[tuple[str, tuple]] = [("crb", (p, dur, s, st["crb_block"]))
-                                     for p in st["profiles"] for s in st["scales"]]
+                                     for p in st["profiles"] for s in st["scales"]
+                                     if f"{p}/{s:g}x" not in known]
     jobs += [("mc", (p, seed, dur, s, e, tuple(st["methods"]), st["keyframe_s"],
                      st["bias_instability"]))
              for seed in range(st["first_seed"], st["first_seed"] + st["seeds"])
@@ -531,14 +535,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         from northfinder.graph.io.atomic import write_json
 
         print(f"  {len(crbs)} CRB, {len(records) // len(st['methods'])} logs of "
-              f"{len(jobs) - len(st['profiles']) * len(st['scales'])}, "
+              f"{sum(k == 'mc' for k, _ in jobs)}, "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
         write_json(partial, {"settings": st, "records": records, "crb": crbs})
 
     records, crbs = execute(jobs, st["workers"], progress)
+    crbs = {**known, **crbs}
     print(report(out, st, records, crbs, time.perf_counter() - t0))
     partial.unlink(missing_ok=True)
     return 0
+
+
+def _load_crbs(path: str) -> dict[str, dict[str, Any]]:
+    """The ``crb`` section of an earlier run's JSON."""
+    import json
+    from pathlib import Path
+
+    try:
+        return dict(json.loads(Path(path).read_text())["crb"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"cannot read the CRBs of {path}: {e}".splitlines()[0]) from None
 
 
 def _summarise_files(paths: Sequence[str], out: C.Output) -> int:
