@@ -21,11 +21,13 @@ estimator's own priors on them (``graph.model.prior_vectors`` of
 the table angle is taken as known, so the bound is one of a perfect encoder.
 
 ``theta_modes=K`` (for logs without an encoder) drops that knowledge: the table angle becomes
-``theta(t) + sum_k a_k sin(2 pi f_k t)``, ``f_k = k / (4 T)``, k = 1..K, with the amplitudes
-``a_k`` as nuisance parameters without a prior (zero at t = 0, where the heading of a log without
-an encoder is defined), so what is known of the angle comes from the gyros as in the estimator.
-The slow modes are what matters for the heading; faster angle errors average out. A restricted
-nuisance space: the result is still a lower bound, a tighter one.
+``(1 + k_s) theta(t) + k_d t + sum_k a_k sin(2 pi f_k t)``, ``f_k = k / (4 T)``, k = 1..K, with
+``k_s`` (``table_angle_scale``: the angle error a z-gyro scale error makes), ``k_d``
+(``table_angle_drift``: a z-gyro bias's) and the amplitudes ``a_k`` as nuisance parameters
+without a prior (all zero at t = 0, where the heading of a log without an encoder is defined), so
+what is known of the angle comes from the gyros as in the estimator. A restricted nuisance space
+(no fast angle errors, which average out of the heading): the result is still a lower bound, a
+tighter one.
 
 The closed-form gyrocompass bound for comparison: ``sigma_heading >= N / (OMEGA_IE cos(lat)
 sqrt(T))`` with ``N`` the gyro white-noise density [rad/sqrt(s)].
@@ -46,6 +48,7 @@ from northfinder.factors.earth import OMEGA_IE
 from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.units import ARCSEC, DPH, MM, PPM, UG
 from northfinder.graph import parameters as pt
+from northfinder.sim.profiles import Profile
 
 #: parameter names, in the order of the information matrix (graph.parameters)
 CRB_PARAMS: tuple[str, ...] = pt.NAMES
@@ -62,6 +65,9 @@ CRB_PARAMS_EXTENDED: tuple[str, ...] = CRB_PARAMS + EXT_IMU_PARAMS
 FD_STEPS_EXTENDED: tuple[float, ...] = FD_STEPS + (1e-5,) * len(EXT_IMU_PARAMS)
 #: finite-difference step of a table-angle mode amplitude [rad]
 THETA_MODE_STEP: float = 1e-5
+#: finite-difference steps of the table-angle drift [rad/s] and scale [ratio]
+THETA_DRIFT_STEP: float = 1e-8
+THETA_SCALE_STEP: float = 1e-5
 #: the bounds :func:`crb` computes
 CRB_MODELS: tuple[str, ...] = ("basic", "extended")
 
@@ -144,14 +150,32 @@ def theta_mode_frequencies(duration_s: float, n_modes: int) -> np.ndarray:
 
 
 def _with_theta_modes(sc, amplitudes: np.ndarray):
-    """``sc`` with ``sum_k a_k sin(2 pi f_k t)`` added to its table angle [rad]."""
-    from dataclasses import replace
+    """``sc`` with the table-angle errors ``[k_d, k_s, a_1..a_K]`` of the module docstring."""
+    from dataclasses import fields, replace
 
     if len(amplitudes) == 0:
         return sc
-    f = theta_mode_frequencies(sc.duration_s, len(amplitudes))
-    vib = tuple((float(a), float(fk), 0.0) for a, fk in zip(amplitudes, f, strict=True))
-    return replace(sc, profile=replace(sc.profile, vibration=sc.profile.vibration + vib))
+    f = theta_mode_frequencies(sc.duration_s, len(amplitudes) - 2)
+    vib = tuple((float(a), float(fk), 0.0) for a, fk in zip(amplitudes[2:], f, strict=True))
+    p = sc.profile
+    keys = {fl.name: getattr(p, fl.name) for fl in fields(p) if fl.init}
+    keys.update(vibration=p.vibration + vib, drift_radps=float(amplitudes[0]),
+                scale=float(amplitudes[1]))
+    return replace(sc, profile=_AngleErrorProfile(**keys))
+
+
+@dataclass(frozen=True)
+class _AngleErrorProfile(Profile):
+    """A profile whose angle is ``(1 + scale) theta(t) + drift_radps t`` [rad]."""
+
+    drift_radps: float = 0.0
+    scale: float = 0.0
+
+    def evaluate(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Angle, rate, acceleration of the base profile with the errors (shape of ``t``)."""
+        th, w, al = super().evaluate(t)
+        k = 1.0 + self.scale
+        return k * th + self.drift_radps * np.asarray(t, float), k * w + self.drift_radps, k * al
 
 
 def _outputs(sc, x: np.ndarray, block: int, n_modes: int = 0
@@ -300,7 +324,8 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
         Extended model: the estimator options whose priors are used.
     theta_modes : int
         Table-angle modes estimated with the parameters (0: the angle is known; see the module
-        docstring); they are appended to ``names`` as ``table_angle_mode_k``.
+        docstring); appended to ``names`` with the drift and scale: ``table_angle_drift``,
+        ``table_angle_scale``, ``table_angle_mode_1..K``.
     """
     if not isinstance(block, int) or block < 1:
         raise ValueError(f"block must be a positive integer, got {block!r}")
@@ -310,12 +335,16 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
     ext = model == "extended"
     if not isinstance(theta_modes, int) or theta_modes < 0:
         raise ValueError(f"theta_modes must be an integer >= 0, got {theta_modes!r}")
-    modes = tuple(f"table_angle_mode_{k}" for k in range(1, theta_modes + 1))
+    modes = (("table_angle_drift", "table_angle_scale")
+             + tuple(f"table_angle_mode_{k}" for k in range(1, theta_modes + 1))
+             if theta_modes else ())
     all_names = (CRB_PARAMS_EXTENDED if ext else CRB_PARAMS) + modes
-    x0 = np.concatenate([param_vector(sc, model), np.zeros(theta_modes)])
-    steps = (FD_STEPS_EXTENDED if ext else FD_STEPS) + (THETA_MODE_STEP,) * theta_modes
+    x0 = np.concatenate([param_vector(sc, model), np.zeros(len(modes))])
+    steps = (FD_STEPS_EXTENDED if ext else FD_STEPS) + (THETA_DRIFT_STEP, THETA_SCALE_STEP,
+                                                         THETA_MODE_STEP)[:len(modes)] \
+        + (THETA_MODE_STEP,) * max(theta_modes - 1, 0)
     idx = list(range(len(all_names))) if free is None else [all_names.index(n) for n in free]
-    J, t_b = _jacobian(sc, x0, steps, idx, block, theta_modes)
+    J, t_b = _jacobian(sc, x0, steps, idx, block, len(modes))
     dt = block / sc.rate_hz
     w = np.array([1.0 / noise.gyroscope_noise_density**2] * 3
                  + [1.0 / noise.accelerometer_noise_density**2] * 3) * dt
@@ -325,7 +354,7 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
     if priors:
         ps = np.concatenate([prior_sigmas_extended(noise, arm_prior_sigma_m, opts) if ext
                              else prior_sigmas(noise, arm_prior_sigma_m),
-                             np.full(theta_modes, math.inf)])[idx]
+                             np.full(len(modes), math.inf)])[idx]
         prior_inf = np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
     h0 = pt.index("heading")
     cov, t_out, h_t = _cumulative(Jw, t_b, prior_inf, idx.index(h0) if h0 in idx else None,
