@@ -219,14 +219,27 @@ def _twin_record(sc, noise, keyframe_s: float, base: dict[str, Any]) -> dict[str
     return rec
 
 
-def crb_task(profile: str, duration_s: float, scale: float, block: int = 4) -> dict[str, Any]:
-    """Heading CRB of the extended model (and of the basic one, for comparison) at the seed-0
-    truth of ``profile`` and ``scale`` [rad], with the estimators' priors."""
+#: table-angle modes of the bound for logs without an encoder (benchmarks.crb)
+NO_ENCODER_THETA_MODES: int = 4
+
+
+def crb_key(profile: str, scale: float, encoder: bool = True) -> str:
+    """Key of a bound: ``profile/1x`` (table angle known), ``profile/no-enc/1x`` (angle left to
+    the gyros)."""
+    return f"{profile}/{scale:g}x" if encoder else f"{profile}/no-enc/{scale:g}x"
+
+
+def crb_task(profile: str, duration_s: float, scale: float, block: int = 4,
+             encoder: bool = True) -> dict[str, Any]:
+    """Heading CRB of the extended model at the seed-0 truth of ``profile`` and ``scale``
+    [rad], with the estimators' priors; the table angle known (``encoder``) or left to the
+    gyros (:data:`NO_ENCODER_THETA_MODES` angle modes with the angle scale and drift)."""
     from northfinder.benchmarks.crb import crb
 
     sc, noise = make_scenario(profile, 0, duration_s, scale, True)
-    ext = crb(sc, noise, block=block, model="extended", n_times=2)
-    return {"profile": profile, "scale": float(scale), "block": block,
+    ext = crb(sc, noise, block=block, model="extended", n_times=2,
+              theta_modes=0 if encoder else NO_ENCODER_THETA_MODES)
+    return {"profile": profile, "scale": float(scale), "block": block, "encoder": encoder,
             "heading_ext": ext.get("heading"), "r1_ext": ext.get("r1"), "r2_ext": ext.get("r2"),
             "sigma_ext": dict(zip(ext.names, ext.sigma.tolist(), strict=True)),
             "runtime_s": ext.runtime_s}
@@ -259,7 +272,8 @@ def summarise(records: list[dict[str, Any]], crbs: dict[str, dict[str, Any]]
                                "fail_reasons": sorted({str(r["error"]) for r in rs
                                                        if not r["ok"]})}
         if ok:
-            row.update(_metrics(ok, crbs.get(f"{prof}/{scale:g}x", {})))
+            bound = crbs.get(crb_key(prof, scale, enc)) or crbs.get(crb_key(prof, scale), {})
+            row.update(_metrics(ok, bound), crb_angle_known=bool(bound.get("encoder", True)))
             twins = {r["seed"]: r for r in records if r["method"] == "fg-twin" and r["ok"]
                      and (r["profile"], r["encoder"], r["scale"]) == (prof, enc, scale)}
             if m == "fg-ext" and twins:
@@ -382,7 +396,10 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
     for c in cfgs:
         f, b = by.get((c, "fg-ext"), {}), by.get((c, "fg-basic"), {})
         kf = [by.get((c, m), {}).get("rmse_arcsec", math.nan) for m in KF_METHODS]
-        t1.append([c, f"{f.get('ok', 0)}/{f.get('runs', 0)}", _fmt(f.get("crb_arcsec", math.nan)),
+        crb = _fmt(f.get("crb_arcsec", math.nan)) + ("" if f.get("crb_angle_known", True)
+                                                      or not f else " (a)")
+        t1.append([c, f"{f.get('ok', 0)}/{f.get('runs', 0)}", crb,
+                   _fmt(f.get("mean_sigma_arcsec", math.nan)),
                    _fmt(f.get("rmse_arcsec", math.nan)), _fmt(f.get("rmse_over_crb", math.nan)),
                    _fmt(f.get("nees", math.nan)) + (" ok" if f.get("nees_ok") else " OUT"),
                    f"{_fmt(f.get('chi2_min', math.nan))}-{_fmt(f.get('chi2_max', math.nan))}",
@@ -392,10 +409,13 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
                    *[_fmt(v) for v in kf], _fmt(b.get("rmse_arcsec", math.nan)),
                    _fmt(b.get("nees", math.nan)), _fmt(b.get("chi2_max", math.nan)),
                    str(b.get("untrusted", "-"))])
-    md = C.md_table(["config", "ok", "CRB ext [\"]", "RMSE [\"]", "RMSE/CRB", "NEES",
+    md = C.md_table(["config", "ok", "CRB ext [\"]", "mean σ [\"]", "RMSE [\"]", "RMSE/CRB", "NEES",
                      "chi2/dof", "untrusted", "r1 nRMS", "r2 nRMS", "bias x/y/z nRMS",
                      "kf-none [\"]", "kf-comp [\"]", "kf-aug [\"]", "basic RMSE [\"]",
                      "basic NEES", "basic chi2 max", "basic untrusted"], t1)
+    md += ("\n\nCRB ext: the extended model's bound with the table angle known (a perfect "
+           "encoder); (a): with the angle left to the gyros (angle scale, drift and "
+           f"{NO_ENCODER_THETA_MODES} slow modes free), for logs without an encoder.")
     inst = [[c] + [_fmt(by[(c, "fg-ext")].get("instrument_nrms", {}).get(t, math.nan), ".2f")
                    for t in INSTRUMENT_TERMS] for c in cfgs if (c, "fg-ext") in by]
     md += ("\n\n### Extended terms: normalised RMS of (estimate - truth) / sigma (fg-ext; '-': "
@@ -431,7 +451,7 @@ def execute(jobs: list[tuple[str, tuple]], workers: int, on_done=None
 
     def done(kind: str, res: Any) -> None:
         if kind == "crb":
-            crbs[f"{res['profile']}/{res['scale']:g}x"] = res
+            crbs[crb_key(res["profile"], res["scale"], res.get("encoder", True))] = res
         else:
             records.extend(res)
         if on_done is not None:
@@ -521,9 +541,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(C.header("real_instruments", st, out.machine), flush=True)
     dur = st["minutes"] * 60.0
     known = _load_crbs(args.crb_from) if args.crb_from else {}
-    jobs: list[tuple[str, tuple]] = [("crb", (p, dur, s, st["crb_block"]))
-                                     for p in st["profiles"] for s in st["scales"]
-                                     if f"{p}/{s:g}x" not in known]
+    jobs: list[tuple[str, tuple]] = [("crb", (p, dur, s, st["crb_block"], e))
+                                     for e in st["encoder"] for p in st["profiles"]
+                                     for s in st["scales"] if crb_key(p, s, e) not in known]
     jobs += [("mc", (p, seed, dur, s, e, tuple(st["methods"]), st["keyframe_s"],
                      st["bias_instability"]))
              for seed in range(st["first_seed"], st["first_seed"] + st["seeds"])
