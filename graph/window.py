@@ -666,11 +666,20 @@ def _step(steps: tuple[int, int], k_done: int) -> int:
     return max(steps[0], min(steps[1], k_done))
 
 
+#: largest default update [s] (or the lag, if longer): each update iterates the lag plus the new
+#: keyframes to convergence, so its fixed cost is paid per update; measured on a 1 h log with a
+#: 60 s lag (in memory): updates growing to 60 s took 7.7 s, to 120 s 4.2 s, to 300 s 4.3 s, all
+#: within 2e-4 sigma of one another
+MAX_DEFAULT_UPDATE_S = 120.0
+
+
 def _update_steps(update_s: float | None, window_s: float, spacing_s: float) -> tuple[int, int]:
     """Keyframe intervals per update (min, max): ``update_s`` when given, else from 10 s
-    growing with the data added (10, 10, 20, 40, ... s) up to the lag."""
+    growing with the data added (10, 10, 20, 40, ... s) up to the lag or
+    :data:`MAX_DEFAULT_UPDATE_S`, whichever is longer."""
     lo = max(1, int(round((10.0 if update_s is None else update_s) / spacing_s)))
-    hi = lo if update_s is not None else max(lo, int(round(window_s / spacing_s)))
+    longest = max(window_s, MAX_DEFAULT_UPDATE_S)
+    hi = lo if update_s is not None else max(lo, int(round(longest / spacing_s)))
     return lo, hi
 
 
