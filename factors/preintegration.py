@@ -416,24 +416,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     b_g = np.asarray(b_g, dtype=float).reshape(3)
     ext = None if gyro_extra is None else np.asarray(gyro_extra, dtype=float).reshape(3)
     idx, mask = blocks.idx, blocks.mask
-    # only the blocks' samples and each one's predecessor (a chunk of a long log needs no
-    # pass over the whole log): the same numbers as sample_dt / corrected_rates of it all
-    prev = np.where(idx - 1 >= 0, idx - 1, 0)
-    sel = np.concatenate([idx.reshape(-1), prev.reshape(-1)])
-    dt_sel = _sample_dt_at(t, sel)
-    w_sel = (corrected_rates(omega_ib_b[sel], b_g, s_z) if ext is None
-             else extended_rates(omega_ib_b[sel], b_g, s_z, ext))
-    n_idx = idx.size
-    dt = np.where(mask, dt_sel[:n_idx].reshape(idx.shape), 0.0)      # (K, M)
-    w = w_sel[:n_idx].reshape(idx.shape + (3,))                       # (K, M, 3)
-    theta = w * dt[..., None]
-    # two-sample coning correction (previous sample may sit in the previous block)
-    theta_prev = (w_sel[n_idx:] * dt_sel[n_idx:, None]).reshape(idx.shape + (3,))
-    if not interval_mean:
-        phi = theta
-    else:
-        phi = theta + np.cross(theta_prev, theta) / 12.0
-    phi = np.where(mask[..., None], phi, 0.0)
+    dt, w, theta, phi = _increments(t, omega_ib_b, blocks, b_g, s_z, ext, interval_mean)
     q = so3.quat_exp(phi)
     P = so3.quat_cumprod(q)                                     # inclusive prefix (K, M, 4)
     Pm = so3.quat_to_matrix(P)                                 # (K, M, 3, 3)
@@ -466,10 +449,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     # "mid" attitude: the rotation whose first-order effect equals the interval mean of the
     # rotating frame, P_{j-1} Exp(theta_j / 2 - alpha_j dt^2 / 12) (the second-order part is
     # the accelerometer model's M = I + dt^2/24 [omega]x^2)
-    P_prev = np.concatenate([np.broadcast_to([1.0, 0, 0, 0], P[:, :1].shape), P[:, :-1]], axis=1)
-    half = 0.5 * theta - a * (dt[..., None] ** 2 / 12.0)
-    Qq = so3.quat_mul(P_prev, so3.quat_exp(half)) if interval_mean else P
-    Q = so3.quat_to_matrix(Qq)
+    Q = _mid_attitudes(P, theta, a, dt, interval_mean)
     Qt = np.swapaxes(Q, -1, -2)
     Pprev_m = np.concatenate([np.broadcast_to(np.eye(3), Pm[:, :1].shape), Pm[:, :-1]], axis=1)
     if ext is None:
@@ -491,6 +471,79 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
     tm = t[idx] - (0.5 * dt if interval_mean else 0.0)
     tau = np.where(mask, tm - tk[:, None], 0.0)
     return rot, SampleAttitudes(tau, dt, Q, Jg, Js, w, a, Jx)
+
+
+def _increments(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g: np.ndarray,
+                s_z: float, ext: np.ndarray | None, interval_mean: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-sample interval ``dt`` (K, M) [s], corrected rate ``w`` (K, M, 3) [rad/s], angle
+    increment ``theta = w dt`` and coning-corrected rotation vector ``phi`` (K, M, 3) [rad] of
+    ``blocks`` (zero on padding)."""
+    idx, mask = blocks.idx, blocks.mask
+    # only the blocks' samples and each one's predecessor (a chunk of a long log needs no
+    # pass over the whole log): the same numbers as sample_dt / corrected_rates of it all
+    prev = np.where(idx - 1 >= 0, idx - 1, 0)
+    sel = np.concatenate([idx.reshape(-1), prev.reshape(-1)])
+    dt_sel = _sample_dt_at(t, sel)
+    w_sel = (corrected_rates(omega_ib_b[sel], b_g, s_z) if ext is None
+             else extended_rates(omega_ib_b[sel], b_g, s_z, ext))
+    n_idx = idx.size
+    dt = np.where(mask, dt_sel[:n_idx].reshape(idx.shape), 0.0)      # (K, M)
+    w = w_sel[:n_idx].reshape(idx.shape + (3,))                       # (K, M, 3)
+    theta = w * dt[..., None]
+    # two-sample coning correction (previous sample may sit in the previous block)
+    theta_prev = (w_sel[n_idx:] * dt_sel[n_idx:, None]).reshape(idx.shape + (3,))
+    if not interval_mean:
+        phi = theta
+    else:
+        phi = theta + np.cross(theta_prev, theta) / 12.0
+    return dt, w, theta, np.where(mask[..., None], phi, 0.0)
+
+
+def _mid_attitudes(P: np.ndarray, theta: np.ndarray, a: np.ndarray, dt: np.ndarray,
+                   interval_mean: bool) -> np.ndarray:
+    """Attitude (K, M, 3, 3) at each sample's mid-time from the inclusive prefix quaternions
+    ``P`` (K, M, 4): ``P_{j-1} Exp(theta_j / 2 - alpha_j dt^2 / 12)`` (``P`` itself for
+    instantaneous samples)."""
+    P_prev = np.concatenate([np.broadcast_to([1.0, 0, 0, 0], P[:, :1].shape), P[:, :-1]], axis=1)
+    half = 0.5 * theta - a * (dt[..., None] ** 2 / 12.0)
+    Qq = so3.quat_mul(P_prev, so3.quat_exp(half)) if interval_mean else P
+    return so3.quat_to_matrix(Qq)
+
+
+def block_rotations(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex,
+                    alpha: np.ndarray, interval_mean: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The raw gyros' (zero bias, unit scale) ``DeltaR`` of each block and attitude at each
+    sample's mid-time, as :func:`preintegrate` gives them, without any Jacobian (the coarse
+    alignment's need).
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample stamps [s].
+    omega_ib_b : ndarray, shape (N, 3)
+        Gyro samples [rad/s].
+    blocks : BlockIndex
+        Keyframe intervals.
+    alpha : ndarray, shape (N, 3)
+        Angular acceleration of the raw rates [rad/s^2].
+    interval_mean : bool
+        Interval-mean (True) or instantaneous samples.
+
+    Returns
+    -------
+    dR : ndarray, shape (K, 3, 3)
+        Block rotations.
+    Q : ndarray, shape (K, M, 3, 3)
+        Mid-time attitude relative to the block's keyframe (padded as ``blocks``).
+    dt : ndarray, shape (K, M)
+        Sample intervals [s] (0 on padding).
+    """
+    dt, _, theta, phi = _increments(t, omega_ib_b, blocks, np.zeros(3), 0.0, None, interval_mean)
+    P = so3.quat_cumprod(so3.quat_exp(phi))
+    Q = _mid_attitudes(P, theta, alpha[blocks.idx].copy(), dt, interval_mean)
+    return so3.quat_to_matrix(P[:, -1]), Q, dt
 
 
 def _times_skew(P: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -19,8 +19,8 @@ from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.preintegration import (
     BlockIndex,
     angular_acceleration,
+    block_rotations,
     keyframe_indices,
-    preintegrate,
 )
 
 #: keyframe blocks preintegrated per numpy batch
@@ -46,16 +46,15 @@ def inertial_alignment(log: ImuLog, *, lat_rad: float | None = None, block_s: fl
     kf = keyframe_indices(log.t, min(block_s, max(log.duration_s / 4.0, 1e-3)))
     alpha = angular_acceleration(log.t, log.omega_ib_b, log.interval_mean)
     K = len(kf) - 1
-    u, dR, dt = np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(K)
+    u, dR = np.empty((K, 3)), np.empty((K, 3, 3))
     for c0 in range(0, K, CHUNK_BLOCKS):    # chunks stay in cache; blocks are independent
         c1 = min(c0 + CHUNK_BLOCKS, K)
         blocks = BlockIndex.from_keyframes(kf[c0:c1 + 1])
-        rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, np.zeros(3), 0.0, 1.0,
-                               alpha=alpha, interval_mean=log.interval_mean)
-        assert sa is not None  # with_samples defaults to True
+        dR[c0:c1], Q, dt_s = block_rotations(log.t, log.omega_ib_b, blocks, alpha,
+                                              log.interval_mean)
         f = np.where(blocks.mask[..., None], log.f_ib_b[blocks.idx], 0.0)
-        u[c0:c1] = np.einsum("kmij,kmj->ki", sa.Q, f * sa.dt[..., None])   # per block, in b_k
-        dR[c0:c1], dt[c0:c1] = rot.dR, rot.dt
+        u[c0:c1] = np.einsum("kmij,kmj->ki", Q, f * dt_s[..., None])   # per block, in b_k
+    dt = log.t[kf[1:]] - log.t[kf[:-1]]
     C = np.empty((K + 1, 3, 3))
     C[0] = np.eye(3)
     for k in range(K):                      # one step per block, not per sample
