@@ -18,6 +18,7 @@ import numpy as np
 
 from northfinder.graph import bulk
 from northfinder.graph import keys as K
+from northfinder.graph.lm import nothing_to_gain
 from northfinder.graph.stack import FactorStack
 
 
@@ -110,6 +111,8 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
                     converged = True
                 err = new_err
                 break
+            if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
+                break   # more damping only shortens the step: no decrease above tolerance left
             lam *= 10.0
         if not improved:
             converged = True  # no descent direction left: at a minimum within numerical precision

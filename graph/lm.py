@@ -2,7 +2,9 @@
 
 GTSAM's C++ optimisers copy the whole ``Values`` into Python for every CustomFactor callback
 (NOTES.md); linearising from Python passes the same object, so cost grows with the number of
-factors only. Damping ``lambda I`` is added as one prior-like JacobianFactor per key.
+factors only. Damping ``lambda I`` is added as one prior-like JacobianFactor per key. A rejected
+step whose predicted decrease on the linear system is below the stopping tolerance ends the run
+(:func:`nothing_to_gain`) instead of raising lambda to 1e12 on a converged state.
 """
 from __future__ import annotations
 
@@ -20,6 +22,17 @@ class LMResult:
     error: float
     iterations: int
     converged: bool
+
+
+def nothing_to_gain(lin: gtsam.GaussianFactorGraph, delta: gtsam.VectorValues,
+                     tol: float) -> bool:
+    """Whether the rejected damped step ``delta`` predicts, on the linear system ``lin``, a
+    decrease ``E_lin(0) - E_lin(delta)`` below ``tol`` (or 1e-12), LM's own stopping rule on an
+    accepted step: a larger damping predicts less still (the damped decrease falls with
+    lambda), so a later accepted step would stop LM at once with a decrease below tolerance
+    (on a converged state the trials up to lambda = 1e12 only repeat the same error)."""
+    pred = lin.error(gtsam.VectorValues.Zero(delta)) - lin.error(delta)
+    return bool(pred <= tol or pred < 1e-12)
 
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
@@ -61,6 +74,8 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                     converged = True
                 err = new_err
                 break
+            if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
+                break   # more damping only shortens the step: no decrease above tolerance left
             lam *= 10.0
         if not improved:
             converged = True  # no descent direction left: at a minimum within numerical precision

@@ -245,7 +245,8 @@ def bias_segments(t: np.ndarray, kf: np.ndarray, opts: ModelOptions) -> np.ndarr
 def bias_walk_rows(seg: np.ndarray, k0: int, k1: int, noise: ImuNoise,
                    opts: ModelOptions) -> BiasWalkRows | None:
     """Random-walk factors where the bias segment ``seg`` (K,) changes at an interval of
-    ``k0 .. k1 - 1`` (``b_j - b_j-1 ~ N(0, K^2 T + 2 floor^2)``: ImuNoise.bias_segment_sigmas); None with constant biases."""
+    ``k0 .. k1 - 1`` (``b_j - b_j-1 ~ N(0, K^2 T + 2 floor^2)``:
+    ImuNoise.bias_segment_sigmas); None with constant biases."""
     if opts.bias_segment_s is None:
         return None
     T = float(opts.bias_segment_s)

@@ -168,3 +168,34 @@ def test_one_elimination_equals_two(case):
         assert np.max(np.abs(got - ref) / scale) < 1e-9
     P, P_ref = covariance_of_information(full), covariance_of_information(full_ref)
     np.testing.assert_allclose(np.diag(P), np.diag(P_ref), rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("case", ["extended", "no_encoder", "imu_gap"])
+def test_lm_early_stop_same_answer_fewer_solves(case, monkeypatch):
+    """LM's stop on a rejected step that predicts no decrease above tolerance
+    (graph.lm.nothing_to_gain) gives the same values as the old lambda cascade to 1e12 within
+    1e-5 sigma (a step the cascade still accepts is inside LM's tolerance; measured 1.6e-6,
+    1.5e-8, 1.3e-11 sigma) and sigmas to 1e-8, with fewer trial errors (these 60-s cases:
+    19 -> 8, 19 -> 5, 30 -> 12; 10 min: 23 -> 4 extended, 12 -> 4 basic)."""
+    from northfinder.graph import bulk_lm
+
+    opts, encoder, gap, shock = CASES[case]
+    sc, log = _log(encoder, gap, shock)
+    calls: list[float] = []
+    real_error = bulk.error
+
+    def counted(*args, **kw):
+        calls.append(0.0)
+        return real_error(*args, **kw)
+
+    monkeypatch.setattr(bulk_lm.bulk, "error", counted)
+    new = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
+    n_new = len(calls)
+    monkeypatch.setattr(bulk_lm, "nothing_to_gain", lambda *a: False)
+    calls.clear()
+    old = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
+    assert n_new < len(calls)
+    np.testing.assert_allclose(new.sigmas, old.sigmas, rtol=1e-8, atol=0)
+    held = old.sigmas > 0
+    assert np.all(np.abs(new.values - old.values)[held] <= 1e-5 * old.sigmas[held])
+    assert new.extra["iterations"] == old.extra["iterations"]
