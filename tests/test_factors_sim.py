@@ -102,3 +102,24 @@ def test_zero_residual_test_can_fail():
     p[0] += 1e-3
     bad.update(K.P, p)
     assert np.abs(_whitened(acc, bad)).max() > 0.1
+
+
+@pytest.mark.parametrize("interval_mean", [True, False])
+def test_block_rotations_equal_preintegrate(interval_mean):
+    """The coarse alignment's Jacobian-free block_rotations give preintegrate's zero-bias
+    DeltaR, mid-time attitudes Q and sample intervals bit for bit."""
+    from northfinder.factors.preintegration import (
+        BlockIndex,
+        angular_acceleration,
+        block_rotations,
+        preintegrate,
+    )
+
+    _, log = simulate_case("reciprocate", 30.0, encoder=False)
+    blocks = BlockIndex.from_keyframes(keyframe_indices(log.t, 1.0))
+    alpha = angular_acceleration(log.t, log.omega_ib_b, interval_mean)
+    rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, np.zeros(3), 0.0, 1.0, alpha=alpha,
+                           interval_mean=interval_mean)
+    dR, Q, dt = block_rotations(log.t, log.omega_ib_b, blocks, alpha, interval_mean)
+    assert sa is not None
+    assert np.array_equal(dR, rot.dR) and np.array_equal(Q, sa.Q) and np.array_equal(dt, sa.dt)
