@@ -18,7 +18,7 @@ import numpy as np
 
 from northfinder.graph import bulk
 from northfinder.graph import keys as K
-from northfinder.graph.lm import nothing_to_gain
+from northfinder.graph.lm import accepted_step, nothing_to_gain
 from northfinder.graph.stack import FactorStack
 
 
@@ -102,13 +102,11 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
             dR, dC = bulk.split_step(delta, lay)
             cand = state.retract(dR, dC)
             new_err = bulk.error(stack, cand, lay)
-            if np.isfinite(new_err) and new_err <= err:
-                dec = err - new_err
+            step_max = max(float(np.max(np.abs(dR))), float(np.max(np.abs(dC))))
+            ok, converged = accepted_step(err, new_err, step_max, rel_tol, abs_tol)
+            if ok:
                 state, improved, at_state = cand, True, False
                 lam = max(lam / 10.0, 1e-12)
-                small_step = max(float(np.max(np.abs(dR))), float(np.max(np.abs(dC)))) < abs_tol
-                if dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or small_step:
-                    converged = True
                 err = new_err
                 break
             if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):

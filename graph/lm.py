@@ -39,6 +39,18 @@ def nothing_to_gain(lin: gtsam.GaussianFactorGraph, delta: gtsam.VectorValues,
     return bool(pred <= tol or pred < 1e-12)
 
 
+def accepted_step(err: float, new_err: float, step_max: float, rel_tol: float,
+                  abs_tol: float) -> tuple[bool, bool]:
+    """LM's rule on a trial step: ``(accept, converged)`` for the error ``err`` before and
+    ``new_err`` after a step whose largest component is ``step_max``; accepted when finite and
+    not worse, converged when the decrease is below ``rel_tol`` relative (or 1e-12) or the step
+    below ``abs_tol`` (one rule for graph.lm and graph.bulk_lm)."""
+    if not (np.isfinite(new_err) and new_err <= err):
+        return False, False
+    dec = err - new_err
+    return True, bool(dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or step_max < abs_tol)
+
+
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
                         max_iterations: int = 50, rel_tol: float = 1e-10, abs_tol: float = 1e-9,
                         lambda0: float = 1e-6) -> LMResult:
@@ -70,13 +82,11 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                 continue
             cand = values.retract(delta)
             new_err = graph.error(cand)
-            if np.isfinite(new_err) and new_err <= err:
-                dec = err - new_err
+            ok, converged = accepted_step(err, new_err, float(np.max(np.abs(delta.vector()))),
+                                          rel_tol, abs_tol)
+            if ok:
                 values, improved = cand, True
                 lam = max(lam / 10.0, 1e-12)
-                small_step = float(np.max(np.abs(delta.vector()))) < abs_tol
-                if dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or small_step:
-                    converged = True
                 err = new_err
                 break
             if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
