@@ -172,11 +172,12 @@ def test_folder_write_swaps_in_whole(tmp_path, umask):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_signal_during_simulate_leaves_no_part_file(tmp_path, sig):
-    """SIGTERM / SIGHUP to a running hour-long simulate: it stops like Ctrl-C (the samples so far
-    as a complete log, exit 128+signal) and leaves no .part file."""
+    """SIGTERM / SIGHUP to a running ten-hour simulate: it stops like Ctrl-C (the samples so far
+    as a complete log, exit 128+signal) and leaves no .part file. (Ten hours, not one: an hour
+    is written in ~3.6 s, and once, in CI, it had ended before the signal came, rc 0.)"""
     out = tmp_path / "x.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "northfinder.graph.cli.main", "simulate",
-                             "-o", str(out), "--duration", "3600", "--quiet"],
+                             "-o", str(out), "--duration", "36000", "--quiet"],
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     deadline = time.time() + 60
     while not list(tmp_path.glob(".*.part")) and time.time() < deadline:
