@@ -17,6 +17,7 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
+from northfinder.factors.accel_factor import one_blas_thread
 from northfinder.factors.attitude import Rz
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
@@ -155,7 +156,15 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           max_iterations: int = MAX_LM_ITERATIONS, bulk: bool = True) -> Solution:
     """Coarse-align (unless ``C0`` is given), then LM with re-linearisation. ``bulk=False``
     drives LM over the per-factor CustomFactor graph (the reference the bulk path is tested
-    against; same answer to round-off)."""
+    against; same answer to round-off). BLAS runs on one thread: the matrices are small, and
+    its idle threads would spin against the compression's (:func:`model.chunk_workers`)."""
+    with one_blas_thread():
+        return _solve(log, noise, opts, lat_rad, C0, max_outer, max_iterations, bulk)
+
+
+def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
+           C0: np.ndarray | None, max_outer: int, max_iterations: int, bulk: bool) -> Solution:
+    """:func:`solve`'s body."""
     timing = {"coarse": 0.0, "preintegrate": 0.0, "build": 0.0, "solve": 0.0}
     t0 = time.perf_counter()
     kf = keyframe_indices(log.t, opts.keyframe_s)
@@ -263,7 +272,8 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     # of the keyframe attitudes (robust where Cholesky-based gtsam.Marginals gives up)
     blocks = constant_blocks(opts)
     t0 = time.perf_counter()
-    info_full, info_data = solution_information(sol, noise, opts, att_key, blocks)
+    with one_blas_thread():
+        info_full, info_data = solution_information(sol, noise, opts, att_key, blocks)
     P_state = covariance_of_information(info_full)
     sol.timing_s["covariances"] = time.perf_counter() - t0
     C = v.atRot3(att_key).matrix()

@@ -17,7 +17,9 @@ extended table; without an encoder the encoder terms have their prior only).
 from __future__ import annotations
 
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import gtsam
@@ -38,6 +40,7 @@ from northfinder.factors.units import ARCMIN, ARCSEC, MS, PPM
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.calibration import ArmCalibration
+from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.stack import (
     AccelRows,
     AxisRows,
@@ -53,6 +56,8 @@ from northfinder.graph.stack import (
 )
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
+MAX_CHUNK_WORKERS = 4  #: threads over the chunks (see :func:`chunk_workers`)
+MIN_CHUNK_BLOCKS = 16  #: smallest chunk a short range is split into for the threads
 EDGE_SAMPLES = 3    #: accelerometer samples left out at each end of the log
 #: variance added to a calibration covariance on [r1, r2, d_x, d_y, s_z] [m^2, 1] so that an
 #: entry calibrated to zero variance stays invertible
@@ -478,35 +483,69 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                 x_lin: np.ndarray | None, parts: dict[str, list[np.ndarray]]
                 ) -> tuple[float, int, float]:
     """:func:`_interval_rows`' loop over chunks of :data:`CHUNK_BLOCKS` intervals: appends each
-    chunk's rows to ``parts``; returns the left-out chi2, its dof and the seconds spent in
-    preintegration."""
+    chunk's rows to ``parts`` (in order); returns the left-out chi2, its dof and the seconds
+    spent in preintegration (wall-clock share when the chunks run on :func:`chunk_workers`
+    threads: numpy releases the GIL in its array loops and LAPACK)."""
     w_ie = omega_ie_n(lat_rad)
     gn = g_n(lat_rad, log.height_m)
     gaps = gap_intervals(log.t, kf)
-    rest, dof, t_pre = 0.0, 0, 0.0
-    for c0 in range(k0, k1, CHUNK_BLOCKS):
-        c1 = min(c0 + CHUNK_BLOCKS, k1)
+
+    def one(c0: int) -> tuple[list[tuple[str, np.ndarray]], float, int, float, float]:
+        c1 = min(c0 + size, k1)
         t0 = time.perf_counter()
         blocks = BlockIndex.from_keyframes(kf[c0:c1 + 1])
         rot, sa = preintegrate(log.t, log.omega_ib_b, blocks, lin.b_g, lin.s_z,
                                noise.gyroscope_noise_density, alpha=alpha,
                                interval_mean=log.interval_mean, gyro_extra=x_lin)
         assert sa is not None  # with_samples defaults to True
-        t_pre += time.perf_counter() - t0
+        t1 = time.perf_counter()
         f = log.f_ib_b[blocks.idx]
         # the two first / last samples only have one-sided angular-acceleration stencils
         amask = blocks.mask & (blocks.idx >= EDGE_SAMPLES) & (blocks.idx < log.n - EDGE_SAMPLES)
         acc = compress_blocks(sa, f, amask, lin.R_kf[c0:c1], w_ie, gn,
                               noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z)
         keep = ~gaps[c0:c1]
-        rest += float(acc.rest_chi2[keep].sum())
-        dof += int(acc.rest_dof[keep].sum())
-        for name, arr in (("k", np.arange(c0, c1)), ("dR", rot.dR), ("J_g", rot.J_g),
-                          ("J_s", rot.J_s), ("E", so3.exp(-rot.dt[:, None] * w_ie)),
-                          ("sig", rot.sigma), ("J_x", rot.J_x), ("R_u", acc.R_u), ("c", acc.c)):
-            if arr is not None:
-                parts[name].append(arr[keep])
-    return rest, dof, t_pre
+        rows = [(name, arr[keep]) for name, arr in (
+            ("k", np.arange(c0, c1)), ("dR", rot.dR), ("J_g", rot.J_g), ("J_s", rot.J_s),
+            ("E", so3.exp(-rot.dt[:, None] * w_ie)), ("sig", rot.sigma), ("J_x", rot.J_x),
+            ("R_u", acc.R_u), ("c", acc.c)) if arr is not None]
+        return (rows, float(acc.rest_chi2[keep].sum()), int(acc.rest_dof[keep].sum()),
+                t1 - t0, time.perf_counter() - t0)
+
+    n_workers = chunk_workers()
+    # a window's update (a few minutes of log) is split between the threads too
+    size = max(MIN_CHUNK_BLOCKS, min(CHUNK_BLOCKS, -(-(k1 - k0) // n_workers)))
+    starts = range(k0, k1, size)
+    n_workers = min(n_workers, len(starts))
+    t_wall = time.perf_counter()
+    if n_workers > 1:
+        with ThreadPoolExecutor(n_workers) as pool:
+            results = list(pool.map(one, starts))
+    else:
+        results = [one(c0) for c0 in starts]
+    t_wall = time.perf_counter() - t_wall
+    rest, dof, t_pre, t_all = 0.0, 0, 0.0, 0.0
+    for rows, r, d, tp, ta in results:
+        for name, arr in rows:
+            parts[name].append(arr)
+        rest, dof, t_pre, t_all = rest + r, dof + d, t_pre + tp, t_all + ta
+    return rest, dof, t_pre * t_wall / max(t_all, 1e-12)
+
+
+def chunk_workers() -> int:
+    """Threads for the preintegration / compression chunks: ``NORTHFINDER_THREADS`` if set,
+    else the CPUs this process may use, at most :data:`MAX_CHUNK_WORKERS`."""
+    env = os.environ.get("NORTHFINDER_THREADS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise NorthfinderError(f"NORTHFINDER_THREADS={env!r} is not a whole number") from None
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:   # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, MAX_CHUNK_WORKERS))
 
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,

@@ -30,6 +30,7 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
+from northfinder.factors.accel_factor import one_blas_thread
 from northfinder.factors.attitude import Rz
 from northfinder.factors.earth import omega_ie_n
 from northfinder.factors.imu_log import ImuLog
@@ -756,8 +757,9 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     t_origin = float(first_log.t[0])
     bar = _progress_bar(progress)
     try:
-        t_end, interrupted = _drive(stream, smoother, _update_steps(update_s, window_s, sp),
-                                    margin_s, bar)
+        with one_blas_thread():   # small matrices only: BLAS threads would spin, not help
+            t_end, interrupted = _drive(stream, smoother, _update_steps(update_s, window_s, sp),
+                                        margin_s, bar)
         smoother.settle()
     finally:
         if bar is not None:
