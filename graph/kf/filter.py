@@ -46,8 +46,7 @@ from northfinder.factors.earth import g_n as gravity_n
 from northfinder.factors.earth import omega_ie_n as earth_rate_n
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
-from northfinder.factors.so3 import exp1 as _rot
-from northfinder.factors.so3 import log1 as _log_rot
+from northfinder.factors.so3 import log as log_batch
 from northfinder.factors.units import DEG
 from northfinder.graph import parameters as P
 from northfinder.graph.kf.arms import ArmSpec, parse_arms
@@ -66,10 +65,23 @@ from northfinder.graph.kf.passes import (
     PassOut,
     closed_loop_pass,
     open_loop_pass,
+    rot,
 )
 from northfinder.graph.kf.stream import Chunk, IntervalStream
 from northfinder.graph.results import Estimate
 from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
+
+
+def _rot(phi: np.ndarray) -> np.ndarray:
+    """``Exp(phi)`` (3, 3) of one rotation vector (3,) [rad], in numpy: the KF never imports
+    GTSAM (its import took 0.23-0.5 s of a 3.5 s run on a 1 h log)."""
+    return rot(*np.asarray(phi, dtype=float).tolist())
+
+
+def _log_rot(R: np.ndarray) -> np.ndarray:
+    """``Log`` (3,) [rad] of one rotation matrix (3, 3), GTSAM's formula in numpy."""
+    return log_batch(np.asarray(R, dtype=float)[None])[0]
+
 
 #: KF states of the parameter vector's constant blocks (graph.parameters); the attitude's state
 #: is XI (the IMU at t0) or PHI (the base, with an encoder)
