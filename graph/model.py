@@ -17,7 +17,6 @@ extended table; without an encoder the encoder terms have their prior only).
 from __future__ import annotations
 
 import math
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -40,7 +39,6 @@ from northfinder.factors.units import ARCMIN, ARCSEC, MS, PPM
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.calibration import ArmCalibration
-from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.stack import (
     AccelRows,
     AxisRows,
@@ -54,6 +52,7 @@ from northfinder.graph.stack import (
     huber_threshold,
     prior_factors,
 )
+from northfinder.graph.threads import worker_threads
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
 MAX_CHUNK_WORKERS = 4  #: threads over the chunks (see :func:`chunk_workers`)
@@ -534,18 +533,9 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
 
 def chunk_workers() -> int:
     """Threads for the preintegration / compression chunks: ``NORTHFINDER_THREADS`` if set,
-    else the CPUs this process may use, at most :data:`MAX_CHUNK_WORKERS`."""
-    env = os.environ.get("NORTHFINDER_THREADS", "").strip()
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise NorthfinderError(f"NORTHFINDER_THREADS={env!r} is not a whole number") from None
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:   # not on Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, MAX_CHUNK_WORKERS))
+    else the CPUs this process may use, at most :data:`MAX_CHUNK_WORKERS`
+    (:func:`graph.threads.worker_threads`, the rule the KF's producer thread follows too)."""
+    return worker_threads(MAX_CHUNK_WORKERS)
 
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,

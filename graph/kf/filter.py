@@ -67,8 +67,10 @@ from northfinder.graph.kf.passes import (
     open_loop_pass,
     rot,
 )
+from northfinder.graph.kf.pipeline import Producer
 from northfinder.graph.kf.stream import Chunk, IntervalStream
 from northfinder.graph.results import Estimate
+from northfinder.graph.threads import worker_threads
 from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
 
 
@@ -494,22 +496,82 @@ def _kept_bytes(c: Chunk) -> int:
     return sum(a.nbytes for a in arrays) + (ii.N.nbytes if ii.N is not None else 0)
 
 
-def _first_read(chunks: Iterable[Chunk], can_reread: bool,
-                s: IntervalStream) -> list[Chunk] | None:
-    """Consume the first read (the chunks of stream ``s``); its chunks, or None once they
-    exceed :data:`KEEP_BUDGET_MB` (only when the log can be read again: ``s`` then stops
-    keeping the table angle of every interval, the passes' own reads track theirs)."""
-    kept: list[Chunk] | None = []
-    size = 0
-    for c in chunks:
-        if kept is None:
-            continue
-        kept.append(c)
-        size += _kept_bytes(c)
-        if can_reread and size > KEEP_BUDGET_MB * 1e6:
-            kept = None                 # too long to keep: read the log again for each pass
-            s.theta_every = None
-    return kept
+class _Keeper:
+    """The first read's chunks (of stream ``s``) while they fit :data:`KEEP_BUDGET_MB`; beyond
+    it (only when the log can be read again) none: ``s`` then stops keeping the table angle of
+    every interval, the passes' own reads track theirs."""
+
+    def __init__(self, can_reread: bool, s: IntervalStream) -> None:
+        self.can_reread, self.s = can_reread, s
+        self.kept: list[Chunk] | None = []
+        self.size = 0
+
+    def take(self, chunks: Iterable[Chunk]) -> Iterator[Chunk | None]:
+        """Consume ``chunks``: each kept one, then one ``None`` when they stop being kept."""
+        for c in chunks:
+            if self.kept is None:
+                continue
+            self.kept.append(c)
+            self.size += _kept_bytes(c)
+            if self.can_reread and self.size > KEEP_BUDGET_MB * 1e6:
+                self.kept = None        # too long to keep: read the log again for each pass
+                self.s.theta_every = None
+                yield None
+            else:
+                yield c
+
+
+def _first_read(chunks: Iterable[Chunk], keeper: _Keeper) -> None:
+    """Consume the first read on this thread (``keeper.kept``: its chunks, or None once they
+    exceed the budget)."""
+    for _ in keeper.take(chunks):
+        pass
+
+
+def _overlapped_pass(chunks: Iterable[Chunk], keeper: _Keeper, s1: IntervalStream,
+                     model: Callable[[float], _Model], w_ie: np.ndarray, g: np.ndarray
+                     ) -> tuple[PassOut | None, _Model | None]:
+    """The first read on a producer thread (:mod:`.pipeline`) and the closed-loop pass on its
+    chunks as they come, with the model of the first chunk's median interval; (that pass and
+    model, or None, None when it was abandoned or failed: the caller then runs it after the
+    read). Returns once the read has ended; raises the read's exception as the sequential
+    read would."""
+    prod = Producer(keeper.take(chunks))
+    try:
+        out = _pass_on(prod.chunks(), s1, model, w_ie, g)
+        prod.finish()                   # the read's exception, if any, before anything else
+    finally:
+        prod.close()
+    return out
+
+
+def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float], _Model],
+             w_ie: np.ndarray, g: np.ndarray) -> tuple[PassOut | None, _Model | None]:
+    """The closed-loop pass on ``chunks`` as they come and its model (from the first chunk's
+    median interval), or (None, None) when it cannot stand for the sequential one: no chunk,
+    the read stopped keeping them (:class:`.pipeline.Abandoned`) or any failure (the read's
+    own error is raised by the caller; a failure of the pass recurs when it is run again)."""
+    try:
+        head = next(chunks, None)
+        if head is None or s1.C_coarse is None:
+            return None, None
+        m1 = model(float(np.median(head.ii.T)))
+        return closed_loop_pass(itertools.chain([head], chunks), s1.C_coarse, m1.P0,
+                                Noise(m1.Qc, m1.R), w_ie, g, NEVER), m1
+    except Exception:               # see the docstring
+        return None, None
+
+
+#: relative difference up to which the overlapped pass's model (from the first chunk's median
+#: interval) stands for the whole log's: on a regular log the two medians differ by round-off
+#: in the stamps (1.4e-14 relative on a 10-min log); beyond it the pass is run again
+MODEL_RTOL = 1e-9
+
+
+def _same_model(a: _Model | None, b: _Model) -> bool:
+    """The two models are the same numbers to :data:`MODEL_RTOL`."""
+    return a is not None and all(np.allclose(x, y, rtol=MODEL_RTOL, atol=0.0) for x, y in
+                                 ((a.P0, b.P0), (a.Qc, b.Qc), (a.R, b.R)))
 
 
 def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augment: bool,
@@ -535,17 +597,9 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
         assert reread is not None
         return clock.timed(s.chunks(_checked(clock.timed(reread(), "read"))), "chunks")
 
-    s1 = s2 = stream(1)
-    kept = _first_read(clock.timed(s1.chunks(_checked(itertools.chain([first], pieces))),
-                                   "chunks"), reread is not None, s1)
-    assert s1.C_coarse is not None
-    if s1.enc is not None and not np.isfinite(s1.theta_at(np.array([s1.last_j]))[0]):
-        raise ValueError(f"the encoder stopped before the log's end ({s1.last_t:.1f} s): "
-                         "the base heading needs it there; run with --no-encoder")
-    T_kf = s1.kf_interval_s()
-    m = _model(noise, spec, cfg, augment, T_kf)
-    series_dt = cfg.series_dt_s or max(1.0, s1.last_t / 1000.0)
-    rec_every = max(1, int(round(series_dt / T_kf)))
+    def model(T_kf: float) -> _Model:
+        return _model(noise, spec, cfg, augment, T_kf)
+
     timing: dict[str, float] = {}
     lap = [time.perf_counter(), clock.chunks]
 
@@ -554,8 +608,26 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
         timing[name] = now - lap[0] - (clock.chunks - lap[1])
         lap[:] = [now, clock.chunks]
 
-    first_pass = closed_loop_pass(kept if kept is not None else read_again(stream(None)),
-                                  s1.C_coarse, m.P0, Noise(m.Qc, m.R), w_ie, g, NEVER)
+    s1 = s2 = stream(1)
+    keeper = _Keeper(reread is not None, s1)
+    chunks1 = clock.timed(s1.chunks(_checked(itertools.chain([first], pieces))), "chunks")
+    if worker_threads(2) > 1:          # NORTHFINDER_THREADS=1: no producer thread
+        first_pass, m1 = _overlapped_pass(chunks1, keeper, s1, model, w_ie, g)
+    else:
+        first_pass, m1 = None, None
+        _first_read(chunks1, keeper)
+    kept = keeper.kept
+    assert s1.C_coarse is not None
+    if s1.enc is not None and not np.isfinite(s1.theta_at(np.array([s1.last_j]))[0]):
+        raise ValueError(f"the encoder stopped before the log's end ({s1.last_t:.1f} s): "
+                         "the base heading needs it there; run with --no-encoder")
+    T_kf = s1.kf_interval_s()
+    m = model(T_kf)
+    series_dt = cfg.series_dt_s or max(1.0, s1.last_t / 1000.0)
+    rec_every = max(1, int(round(series_dt / T_kf)))
+    if first_pass is None or kept is None or not _same_model(m1, m):
+        first_pass = closed_loop_pass(kept if kept is not None else read_again(stream(None)),
+                                      s1.C_coarse, m.P0, Noise(m.Qc, m.R), w_ie, g, NEVER)
     stage("pass1")
     if kept is None:
         s2 = stream(rec_every)

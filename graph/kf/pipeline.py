@@ -1,0 +1,102 @@
+"""The KF's first read on a producer thread, overlapped with the closed-loop pass::
+
+    wall(read + integrate ; pass 1) ~ max(read + integrate, pass 1) + (GIL both hold)
+
+The producer reads, validates and integrates the log (zstd, CRC and numpy on arrays of
+thousands of samples: much of it without the GIL) and hands each :class:`.stream.Chunk` to a
+queue; the main thread runs the closed-loop pass on the chunks as they arrive (a Python loop
+over the intervals: it holds the GIL). Everything the sequential run decides stays decided in
+the same order by the caller (:func:`.filter.run_kf`): it waits for the producer's end
+(:meth:`Producer.finish`, which raises the producer's exception, the one the sequential read
+would have raised first) before the checks that follow the first read, and discards the
+overlapped pass whenever it might differ from the sequential one (its model came from the
+first chunk's interval length and the log's median differs, the log is too long to keep, or
+the pass itself failed): the pass is then run again after the read, exactly as before.
+
+Threads: the producer is a daemon thread that stops at the next chunk once :meth:`close` is
+called (Ctrl-C / SIGTERM in the main thread: no hang, no output). Caveat: the reader collects
+its warnings with ``warnings.catch_warnings`` (process-wide state); the main thread's pass
+emits none, so none is lost or misattributed.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Iterable, Iterator
+
+from northfinder.graph.kf.stream import Chunk
+
+#: end of the producer's chunks
+_END = object()
+#: the producer's chunks stopped being kept (the log is too long): the overlap is abandoned
+OVER_BUDGET = None
+
+
+class Abandoned(Exception):
+    """The overlapped pass was given up: the log is too long to keep (it is read again)."""
+
+
+class Producer:
+    """Consume ``items`` (chunks, or :data:`OVER_BUDGET` once they are not kept) on a daemon
+    thread; :meth:`chunks` hands them to the main thread.
+
+    Parameters
+    ----------
+    items : iterable of Chunk or None
+        The first read (e.g. ``filter._Keeper.take`` of an ``IntervalStream``'s chunks); it is
+        consumed to its end on the producer thread.
+    """
+
+    def __init__(self, items: Iterable[Chunk | None]) -> None:
+        self._items = items
+        self._q: queue.SimpleQueue[object] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._forward = True            # False once the main thread stops taking chunks
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="northfinder-kf-read",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            for item in self._items:
+                if self._stop.is_set():
+                    return
+                if self._forward:
+                    self._q.put(item)
+        except BaseException as e:  # handed to the main thread as it is
+            self.error = e
+        finally:
+            self._q.put(_END)
+
+    def chunks(self) -> Iterator[Chunk]:
+        """The chunks in order, as they arrive; the producer's exception is raised here (after
+        the chunks before it); :class:`Abandoned` once the chunks are no longer kept."""
+        while True:
+            item = self._q.get()
+            if item is _END:
+                self._thread.join()
+                if self.error is not None:
+                    raise self.error
+                return
+            if item is OVER_BUDGET:
+                self._forward = False
+                raise Abandoned("the log is too long to keep its integrals")
+            assert isinstance(item, Chunk)
+            yield item
+
+    def finish(self) -> None:
+        """Wait for the producer's end (the chunks not taken are dropped); raise its exception
+        if it had one."""
+        self._forward = False
+        self._thread.join()
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        """Ask the producer to stop at its next chunk (it is a daemon: nothing waits for it)."""
+        self._stop.set()
+        self._forward = False
+
+
+__all__ = ["Abandoned", "OVER_BUDGET", "Producer"]
