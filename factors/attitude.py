@@ -6,6 +6,7 @@ SO(3) maps (``Exp``, ``Log``, ``[v]x``, quaternions) are in :mod:`northfinder.fa
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -58,6 +59,21 @@ def euler_from_C(C: np.ndarray) -> tuple[float, float, float]:
     return heading, pitch, roll
 
 
+@functools.lru_cache(maxsize=8)
+def _steps(h: float) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """``(Exp(h e_i), Exp(-h e_i))`` for i = x, y, z: the steps of :func:`euler_jacobian`,
+    computed once per step size (the KF's convergence series asks for 1000 Jacobians)."""
+    out = []
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        Rp, Rm = so3.exp(d), so3.exp(-d)
+        Rp.setflags(write=False)
+        Rm.setflags(write=False)
+        out.append((Rp, Rm))
+    return tuple(out)
+
+
 def euler_jacobian(C: np.ndarray, h: float = 1e-7, *, left: bool = False) -> np.ndarray:
     """``d(heading, pitch, roll) / d delta`` of :func:`euler_from_C`, shape (3, 3) [rad/rad].
 
@@ -66,10 +82,7 @@ def euler_jacobian(C: np.ndarray, h: float = 1e-7, *, left: bool = False) -> np.
     navigation-frame attitude error). ``C`` is a rotation matrix (3, 3).
     """
     J = np.zeros((3, 3))
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = h
-        Rp, Rm = so3.exp(d), so3.exp(-d)
+    for i, (Rp, Rm) in enumerate(_steps(h)):
         ep = np.array(euler_from_C(Rp @ C if left else C @ Rp))
         em = np.array(euler_from_C(Rm @ C if left else C @ Rm))
         J[:, i] = wrap_pi(ep - em) / (2 * h)
