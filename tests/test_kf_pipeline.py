@@ -4,6 +4,7 @@ turning the thread off, a fallback when the overlapped pass's model cannot stand
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from dataclasses import replace
@@ -81,7 +82,9 @@ def test_threads_on_and_off_give_the_same_answer(five_minutes, kw, passes, monke
         return orig_start(self)
 
     monkeypatch.setattr(threading.Thread, "start", start)
+    switch = sys.getswitchinterval()
     e = run_kf(iter_chunks(five_minutes, 60.0), NAVGRADE, arms, **kw)
+    assert sys.getswitchinterval() == switch          # restored after the overlap
     assert producers == [THREAD_NAME] and passes == ["MainThread"] * 2
     _same(e, ref, rtol=1e-9, sigma_rtol=1e-8)
     assert _no_producer_left()

@@ -142,13 +142,21 @@ class _Steps:
         return got
 
 
-def _maps(ii: IntervalIntegrals, aug: bool) -> np.ndarray:
-    """``[-Q M (N) W U]`` per interval, (J, 3, 11 or 15): one ``C_nb @`` gives the
-    ``Phi[dv, eps|nabla]`` block, ``C M`` (``-Phi[phi, eps]``), ``C N``, ``C W`` and ``C U``;
-    with ``y = [eps, nabla, (dp)]``, ``C u = C U - (C [-Q M N]) y``."""
-    parts = [-ii.Q, ii.M] + ([ii.N] if aug and ii.N is not None else []) + [ii.W[:, :, None],
-                                                                            ii.U[:, :, None]]
-    return np.concatenate(parts, axis=2)
+def _maps(ii: IntervalIntegrals, n: int) -> np.ndarray:
+    """``X_j`` (J, 3, n + 5) laid out on the KF state ``[phi dv eps nabla xi (dp)]`` and then
+    ``W U -M``: ``[0 0 -Q M 0 (N) W U -M]``. One ``C_nb @ X_j`` gives the ``Phi[dv, eps:]``
+    block (``Phi[dv, xi] = 0``), ``-C M`` (``Phi[phi, eps]``) and ``C W``, and with the
+    fed-back vector ``s`` of :class:`_State`, ``C u = C U - C [-Q M N] y = (C X_j) s``."""
+    J = len(ii.T)
+    X = np.zeros((J, 3, n + 5))
+    X[:, :, EPS] = -ii.Q
+    X[:, :, NAB] = ii.M
+    if n > 15 and ii.N is not None:
+        X[:, :, ARM] = ii.N
+    X[:, :, n] = ii.W
+    X[:, :, n + 1] = ii.U
+    X[:, :, n + 2:] = -ii.M
+    return X
 
 
 def _skew3(x: float, y: float, z: float) -> np.ndarray:
@@ -169,8 +177,9 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
     n = P0.shape[0]
     aug = n > 15
     steps = _Steps(w_ie, nz.Qc)
-    st = _State(np.array(C_nb0, dtype=float), np.zeros(3), P0.copy(),
-                np.zeros(10 if aug else 6), np.zeros(3))
+    s0 = np.zeros(n + 5)
+    s0[n + 1] = 1.0
+    st = _State(np.array(C_nb0, dtype=float), P0.copy(), s0)
     rec = _Recorder()
     j, t_j, k_end = -1, math.nan, -1
     for c in chunks:
@@ -182,20 +191,21 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
         raise ValueError("log gives no KF interval")
     P = 0.5 * (st.P + st.P.T)
     if not rec.j or rec.j[-1] != j:
-        rec.append(j, t_j, st.C, P, np.zeros(n), _split(st.y, st.xi), aug)
+        rec.append(j, t_j, st.C, P, np.zeros(n), _split(st.s, aug), aug)
     return rec.out(P, j + 1, k_end + 1)
 
 
 @dataclass
 class _State:
-    """A closed loop's fed-back state: attitude, velocity [m/s], covariance, ``y = [eps,
-    nabla, (dp)]`` and the t0 attitude correction ``xi``."""
+    """A closed loop's fed-back state: attitude, covariance and ``s`` (n + 5) on the KF state's
+    layout, ``s = [* v -eps -nabla -xi (-dp) 0 1 0 0 0]`` (velocity [m/s]; ``y = [eps, nabla,
+    (dp)]`` and the t0 attitude correction ``xi`` negated, so that one ``s[:n] -= x`` feeds a
+    whole correction back; ``*``: the attitude's corrections, unused, against zero columns of
+    :func:`_maps`; then the weights of ``W U -M``)."""
 
     C: np.ndarray
-    v: np.ndarray
     P: np.ndarray
-    y: np.ndarray
-    xi: np.ndarray
+    s: np.ndarray
 
 
 def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray, aug: bool,
@@ -203,11 +213,10 @@ def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray,
     """The intervals of chunk ``c``, fed back after every update."""
     ii = c.ii
     n = st.P.shape[0]
-    k = len(st.y)
     Om, R = steps.Om, nz.R
-    C, v, P, y, xi = st.C, st.v, st.P, st.y.copy(), st.xi.copy()
+    C, P, s = st.C, st.P, st.s.copy()
     Phi = np.eye(n)
-    X = _maps(ii, aug)
+    X = _maps(ii, n)
     Mm, C_end, T_prev = ii.M, ii.C_end, math.nan
     E_T = A_vv = QT = gT = np.eye(3)
     for jl, T in enumerate(ii.T.tolist()):
@@ -217,14 +226,12 @@ def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray,
             Phi[PHI, PHI] = A_pp
             Phi[DV, DV] = A_vv
         CX = C @ X[jl]
-        Cu = CX[:, -1] - CX[:, :k] @ y
-        v = A_vv @ v + (Cu - Om @ CX[:, -2]) + gT
-        C = E_T @ C @ rot(*(-(Mm[jl] @ y[:3])).tolist()) @ C_end[jl]
-        Phi[PHI, EPS] = -CX[:, 3:6]
+        Cu = CX @ s                            # C U - C [-Q M N] y
+        v = A_vv @ s[DV] + (Cu - Om @ CX[:, n]) + gT
+        C = E_T @ C @ rot(*(Mm[jl] @ s[EPS]).tolist()) @ C_end[jl]
+        Phi[PHI, EPS] = CX[:, n + 2:]
         Phi[DV, PHI] = _skew3(*Cu.tolist())
-        Phi[DV, 6:12] = CX[:, 0:6]
-        if aug:
-            Phi[DV, ARM] = CX[:, 6:10]
+        Phi[DV, EPS.start:] = CX[:, EPS.start:n]
         P = Phi @ P @ Phi.T + QT
         r = np.concatenate((P[DV], v[:, None]), axis=1)
         W = P[:, DV] @ (_inv3(r[:, DV] + R) @ r)
@@ -233,21 +240,17 @@ def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray,
         if not jl % SYM_EVERY:
             P = 0.5 * (P + P.T)
         C = rot(*xh[PHI].tolist()) @ C
-        v = v - xh[DV]
-        y[:6] += xh[6:12]
-        if aug:
-            y[6:] += xh[ARM]
-        xi += xh[XI]
+        s[DV] = v
+        s[:n] -= xh
         if (c.j0 + jl + 1) % rec_every == 0:
             rec.append(c.j0 + jl, float(c.t_end[jl]), C, 0.5 * (P + P.T), np.zeros(n),
-                       _split(y, xi), aug)
-    return _State(C, v, P, y, xi)
+                       _split(s, aug), aug)
+    return _State(C, P, s)
 
 
-def _split(y: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, ...]:
-    """``(eps, nabla, dp, xi)`` from the stacked fed-back estimates."""
-    return y[:3].copy(), y[3:6].copy(), (y[6:10].copy() if len(y) > 6 else np.zeros(4)), \
-        xi.copy()
+def _split(s: np.ndarray, aug: bool) -> tuple[np.ndarray, ...]:
+    """``(eps, nabla, dp, xi)`` from the fed-back vector ``s`` of :class:`_State`."""
+    return -s[EPS], -s[NAB], (-s[ARM] if aug else np.zeros(4)), -s[XI]
 
 
 def _prefix_matmul(D: np.ndarray) -> np.ndarray:

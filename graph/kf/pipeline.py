@@ -13,19 +13,28 @@ overlapped pass whenever it might differ from the sequential one (its model came
 first chunk's interval length and the log's median differs, the log is too long to keep, or
 the pass itself failed): the pass is then run again after the read, exactly as before.
 
-Threads: the producer is a daemon thread that stops at the next chunk once :meth:`close` is
-called (Ctrl-C / SIGTERM in the main thread: no hang, no output). Caveat: the reader collects
-its warnings with ``warnings.catch_warnings`` (process-wide state); the main thread's pass
-emits none, so none is lost or misattributed.
+Threads: while the producer runs, the interpreter's switch interval is
+:data:`SWITCH_INTERVAL_S` (process-wide: Python has no per-thread one). The producer is a
+daemon thread that stops at the next chunk once :meth:`Producer.close` is called (Ctrl-C /
+SIGTERM in the main thread: no hang, no output). Caveat: the reader collects its warnings with
+``warnings.catch_warnings`` (process-wide state); the main thread's pass emits none, so none
+is lost or misattributed.
 """
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 from collections.abc import Iterable, Iterator
 
 from northfinder.graph.kf.stream import Chunk
 
+#: the interpreter's thread switch interval [s] while a producer runs (restored by
+#: :meth:`Producer.close`): a thread waiting for the GIL gets it within this time. The producer
+#: gives the GIL up around every large numpy call, zstd decompression and CRC (py-spy --gil on
+#: h1: the first read holds the GIL ~27 % of its time), and at the default 5 ms each of those
+#: cost it up to 5 ms against the pass's Python loop: its read took 3-4x longer
+SWITCH_INTERVAL_S = 1e-4
 #: end of the producer's chunks
 _END = object()
 #: the producer's chunks stopped being kept (the log is too long): the overlap is abandoned
@@ -53,6 +62,8 @@ class Producer:
         self._stop = threading.Event()
         self._forward = True            # False once the main thread stops taking chunks
         self.error: BaseException | None = None
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch, SWITCH_INTERVAL_S))
         self._thread = threading.Thread(target=self._run, name="northfinder-kf-read",
                                         daemon=True)
         self._thread.start()
@@ -94,9 +105,11 @@ class Producer:
             raise self.error
 
     def close(self) -> None:
-        """Ask the producer to stop at its next chunk (it is a daemon: nothing waits for it)."""
+        """Ask the producer to stop at its next chunk (it is a daemon: nothing waits for it)
+        and restore the switch interval."""
         self._stop.set()
         self._forward = False
+        sys.setswitchinterval(self._switch)
 
 
 __all__ = ["Abandoned", "OVER_BUDGET", "Producer"]
