@@ -329,24 +329,24 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
         Cs, u, v = nom.chunk(ii)
         Phi = _phi_open(ii, Cs[:-1], u, steps, aug)
         PhiT = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
-        for jl in range(len(c.t_end)):
-            j = c.j0 + jl
-            QT = steps.at(float(ii.T[jl]))[3]
-            M = Phi[jl] @ M
-            M[:, :n] = M[:, :n] @ PhiT[jl] + QT
-            r = M[DV].copy()
-            r[:, n] -= v[jl]
+        Vz = np.zeros((len(ii.T), 3, n + 1))
+        Vz[:, :, n] = v                        # the residual rows [P_v: | x_v - v_j]
+        QTs = [steps.at(T)[3] for T in ii.T.tolist()]
+        for jl, (Phi_j, PhiT_j, V_j, QT) in enumerate(zip(Phi, PhiT, Vz, QTs, strict=True)):
+            M = Phi_j @ M
+            M[:, :n] = M[:, :n] @ PhiT_j + QT
+            r = M[DV] - V_j
             M -= M[:, DV] @ (_inv3(r[:, DV] + R) @ r)
             if not jl % SYM_EVERY:
                 Pm = M[:, :n]
                 M[:, :n] = 0.5 * (Pm + Pm.T)
-            if (j + 1) % rec_every == 0:
+            if (c.j0 + jl + 1) % rec_every == 0:
                 Pm = M[:, :n]
                 M[:, :n] = 0.5 * (Pm + Pm.T)
-                rec.append(j, float(c.t_end[jl]), Cs[jl + 1], M[:, :n],
+                rec.append(c.j0 + jl, float(c.t_end[jl]), Cs[jl + 1], M[:, :n],
                            M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)), aug)
         if len(c.t_end):
-            t_j, k_end = float(c.t_end[-1]), int(ii.k_end[-1])
+            j, t_j, k_end = c.j0 + len(c.t_end) - 1, float(c.t_end[-1]), int(ii.k_end[-1])
             C_last = Cs[-1]
     if j < 0:
         raise ValueError("log gives no KF interval")
