@@ -1,6 +1,7 @@
-"""The KF's first read on a producer thread (graph.kf.pipeline): the answer of the sequential
-run, the read's errors as before (in run_kf and as the CLI's one line), NORTHFINDER_THREADS=1
-turning the thread off, a fallback when the overlapped pass's model cannot stand, and Ctrl-C."""
+"""The KF's first read on a producer thread (graph.kf.pipeline, on with NORTHFINDER_THREADS >= 2):
+the answer of the sequential run, the read's errors as before (in run_kf and as the CLI's one
+line), no thread by default or with 1, a fallback when the overlapped pass's model cannot
+stand, and Ctrl-C."""
 from __future__ import annotations
 
 import signal
@@ -88,6 +89,26 @@ def test_threads_on_and_off_give_the_same_answer(five_minutes, kw, passes, monke
     assert producers == [THREAD_NAME] and passes == ["MainThread"] * 2
     _same(e, ref, rtol=1e-9, sigma_rtol=1e-8)
     assert _no_producer_left()
+
+
+@pytest.mark.parametrize("threads", [None, "1"])
+def test_no_producer_thread_unless_asked(five_minutes, passes, monkeypatch, threads):
+    """Without NORTHFINDER_THREADS (the default: the overlap was slower on the shared machine)
+    or with 1, the KF starts no thread: one closed-loop pass after the read."""
+    if threads is None:
+        monkeypatch.delenv("NORTHFINDER_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("NORTHFINDER_THREADS", threads)
+    started = []
+    orig_start = threading.Thread.start
+
+    def start(self):
+        started.append(self.name)
+        return orig_start(self)
+
+    monkeypatch.setattr(threading.Thread, "start", start)
+    run_kf(iter_chunks(five_minutes, 60.0), NAVGRADE, augment=True)
+    assert started == [] and passes == ["MainThread"]
 
 
 def test_a_first_chunk_model_that_differs_is_run_again(five_minutes, passes, monkeypatch):

@@ -70,7 +70,7 @@ from northfinder.graph.kf.passes import (
 from northfinder.graph.kf.pipeline import Producer
 from northfinder.graph.kf.stream import Chunk, IntervalStream
 from northfinder.graph.results import Estimate
-from northfinder.graph.threads import worker_threads
+from northfinder.graph.threads import requested_threads
 from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
 
 
@@ -562,6 +562,17 @@ def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float
         return None, None
 
 
+def _overlap() -> bool:
+    """Run the first read on a producer thread (:mod:`.pipeline`): only when
+    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: on the shared
+    2-vCPU machine of its measurement (load average 4-5) the overlapped run of the 1 h h1 log
+    took 7.3 s against 5.9 s sequential (min of 4 alternating in-process runs; the read slowed
+    from 1.4 to 4.5 s waiting for GIL hand-offs). The first read holds the GIL ~27 % of its
+    time (py-spy --gil), so with a CPU to spare the overlap may hide most of it behind pass 1:
+    not measured (no idle machine)."""
+    return (requested_threads() or 1) > 1
+
+
 #: relative difference up to which the overlapped pass's model (from the first chunk's median
 #: interval) stands for the whole log's: on a regular log the two medians differ by round-off
 #: in the stamps (1.4e-14 relative on a 10-min log); beyond it the pass is run again
@@ -611,7 +622,7 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
     s1 = s2 = stream(1)
     keeper = _Keeper(reread is not None, s1)
     chunks1 = clock.timed(s1.chunks(_checked(itertools.chain([first], pieces))), "chunks")
-    if worker_threads(2) > 1:          # NORTHFINDER_THREADS=1: no producer thread
+    if _overlap():
         first_pass, m1 = _overlapped_pass(chunks1, keeper, s1, model, w_ie, g)
     else:
         first_pass, m1 = None, None
