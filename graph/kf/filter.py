@@ -439,6 +439,9 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         ``reread`` is read again for each pass (three reads, nothing kept: memory then does
         not grow with the log). Measured on a 1 h 200 Hz log, the two extra reads (read,
         validate, integrate) took ~2/3 of the KF's time. Same answer either way (to 1e-12).
+        **Threads**: with ``NORTHFINDER_THREADS`` >= 2 the first read runs on a producer
+        thread and pass 1 on its chunks as they come (:mod:`.pipeline`; same answer to 1e-9,
+        sigmas 1e-8); by default, and with 1, everything runs on the calling thread.
 
     Returns
     -------
