@@ -25,6 +25,7 @@ from northfinder.factors.preintegration import (
     BlockIndex,
     keyframe_indices,
     preintegrate,
+    sample_dt,
     smoothed_angular_acceleration,
 )
 from northfinder.factors.units import DEG
@@ -46,6 +47,7 @@ from northfinder.graph.model import (
     calibration_information,
     encoder_at,
     encoder_covered,
+    gap_intervals,
     prior_information,
     prior_vectors,
 )
@@ -117,6 +119,37 @@ def encoder_start(log: ImuLog, kf: np.ndarray, C0: np.ndarray, lat_rad: float
     return T0, R_kf
 
 
+def encoder_scale_start(log: ImuLog, kf: np.ndarray) -> float:
+    """z-gyro scale factor ``s_z`` from the encoder alone, a linearisation start for the batch
+    (0.0 without an encoder, or where the fit is not usable).
+
+    Least squares over the keyframe intervals the encoder covers at both ends (IMU gaps left
+    out) of ``dtheta_gyro = (1 + s_z) dtheta_enc + c dt``: the raw z-gyro angle against the
+    encoder's, ``c`` the z bias plus the earth rate's vertical part. It ignores what the batch
+    adds (the x / y coupling, the encoder's own errors, the weights), so it is a start, not an
+    estimate: on navgrade logs it was within 3e-8 (1 h) and 2.3e-7 (10 min) of the batch's.
+    """
+    if not log.has_encoder or len(kf) < 4:
+        return 0.0
+    dt = sample_dt(log.t)
+    cum = np.concatenate([[0.0], np.cumsum(log.omega_ib_b[:, 2] * dt)])
+    dth_g = cum[kf[1:] + 1] - cum[kf[:-1] + 1]           # samples kf[k]+1 .. kf[k+1]
+    t_kf = log.t[kf]
+    covered = encoder_covered(log, t_kf)
+    ok = covered[:-1] & covered[1:] & ~gap_intervals(log.t, kf)
+    dth_e = np.diff(encoder_at(log, t_kf))
+    if ok.sum() < 3 or not np.all(np.isfinite(dth_e[ok])):
+        return 0.0
+    A = np.stack([dth_e[ok], np.diff(t_kf)[ok]], axis=1)
+    coef = np.linalg.lstsq(A, dth_g[ok] - dth_e[ok], rcond=None)[0]
+    s0 = float(coef[0])
+    return s0 if np.isfinite(s0) and abs(s0) < MAX_SCALE_START else 0.0
+
+
+#: a z scale start further than this from 1 is not used (a wrong encoder unit or joint)
+MAX_SCALE_START = 0.01
+
+
 def _kf_attitudes(values: gtsam.Values, n: int) -> np.ndarray:
     return np.array([values.atRot3(K.R(k)).matrix() for k in range(n)])
 
@@ -173,7 +206,9 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
         C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended)
-    lin = Linearization(np.zeros(3), 0.0, R_kf, np.zeros(3) if opts.extended else None)
+    s0 = encoder_scale_start(log, kf) if use_enc else 0.0
+    values.update(K.S, np.array([s0]))
+    lin = Linearization(np.zeros(3), s0, R_kf, np.zeros(3) if opts.extended else None)
     timing["coarse"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
@@ -225,7 +260,8 @@ def _moved(lin: Linearization, b_g: np.ndarray, s_z: float, R_new: np.ndarray,
              or abs(s_z - lin.s_z) > RELIN_SCALE or dtilt > 1e-3)
     if x_g is not None:
         x_lin = np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra
-        moved = moved or float(np.max(np.abs(x_g - x_lin))) > RELIN_SCALE
+        dx = np.abs(x_g - x_lin)
+        moved = moved or float(np.max(dx[:2])) > RELIN_MISALIGN or float(dx[2]) > RELIN_SCALE
     return bool(moved)
 
 
@@ -341,9 +377,15 @@ def constant_values(v: gtsam.Values, hpr: np.ndarray,
 
 #: first-order bias / scale correction [rad] above which the preintegration is re-linearised
 RELIN_RAD = 1e-6
-#: scale-factor change above which it is re-linearised: the lever terms use the linearisation
-#: point, and 30 ppm there shifts an arm by at most 2 x 30e-6 x rho (~2 um at 4 cm)
-RELIN_SCALE = 3e-5
+#: z scale (and z-scale asymmetry) change above which the blocks are re-linearised. The lever
+#: terms ``K rho`` use the linearisation point's rates, so a scale off by ``ds`` there shifts the
+#: arms by about ``2 ds rho``: measured on a 1 h navgrade log (3 cm arms), 3.2e-3 sigma of r1
+#: per 1e-6; 3e-7 keeps it under 1e-3 sigma (the start from the encoder,
+#: :func:`encoder_scale_start`, is usually that close already: one pass)
+RELIN_SCALE = 3e-7
+#: x / y gyro z-sensitivity change above which the blocks are re-linearised: the same lever
+#: term through ``m w_z`` in the x / y rates; measured 1.4e-3 sigma of accel_bias_z per 1e-6
+RELIN_MISALIGN = 7e-7
 
 #: whitened residual sum of squares per degree of freedom above which the base is declared
 #: not stationary (about 1 when the model holds; the Huber loss caps short shocks)

@@ -318,12 +318,16 @@ def test_extended_model_installed_seeds(seed):
 
 
 #: heading, its sigma [rad], arms and their sigmas [m] of two seeded 120 s logs, computed with the
-#: code before the extended model existed (commit e5dd4de)
+#: code before the extended model existed (commit e5dd4de). The encoder log's were recomputed
+#: when the batch began its z scale at the encoder fit and re-linearised down to 3e-7 (before:
+#: 3e-5): its one pass had been linearised 8e-6 from the fitted scale, which the lever terms
+#: carry into the arms; they moved by <= 0.008 sigma to the fixed point that
+#: tests/test_relinearisation.py checks (heading 1.3e-10 rad, sigmas 7e-6 relative)
 BASIC_BEFORE = {
-    "reciprocate": [0.5228617324211919, 0.0010586173344149874, 0.030034643278595924,
-                    0.03001598439067141, 0.0099478181221967, -0.008032318247172245,
-                    3.965617807238615e-05, 3.9656282670263005e-05, 2.6541456992152252e-05,
-                    2.6541556441595877e-05],
+    "reciprocate": [0.5228617325462234, 0.0010586173166827518, 0.030034956516297992,
+                    0.030016216907528936, 0.009947861024950213, -0.008032355153147645,
+                    3.96564434198585e-05, 3.965654801819329e-05, 2.6541577249784013e-05,
+                    2.654167669969851e-05],
     "oscillate": [0.5241103177265204, 0.001195729449908095, 0.029877386712086385,
                   0.03007722150931248, 0.0100825441469861, -0.008041719706882418,
                   0.00035924718109070925, 0.0003592007243554478, 0.0002352332934295471,
