@@ -38,6 +38,7 @@ from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.lm import levenberg_marquardt
 from northfinder.graph.model import (
+    Background,
     BuiltGraph,
     Linearization,
     ModelOptions,
@@ -199,6 +200,9 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
            C0: np.ndarray | None, max_outer: int, max_iterations: int, bulk: bool) -> Solution:
     """:func:`solve`'s body."""
     timing = {"coarse": 0.0, "preintegrate": 0.0, "build": 0.0, "solve": 0.0}
+    # the smoothed angular acceleration beside the coarse start (both numpy over the log)
+    alpha_job = Background(smoothed_angular_acceleration, log.t, log.omega_ib_b,
+                           log.interval_mean, opts.alpha_cutoff_hz, noise.gyroscope_noise_density)
     t0 = time.perf_counter()
     kf = keyframe_indices(log.t, opts.keyframe_s)
     use_enc = opts.use_encoder and log.has_encoder
@@ -211,9 +215,8 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     lin = Linearization(np.zeros(3), s0, R_kf, np.zeros(3) if opts.extended else None)
     timing["coarse"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
-                                          opts.alpha_cutoff_hz, noise.gyroscope_noise_density)
-    timing["preintegrate"] += time.perf_counter() - t0
+    alpha = alpha_job.result()
+    timing["preintegrate"] += time.perf_counter() - t0   # what the coarse start did not hide
     lay = Layout(len(kf), n_seg, opts.extended)
     state = BulkState.from_values(values, lay) if bulk else None
     its, graph, linear = 0, None, None

@@ -18,9 +18,12 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -530,6 +533,36 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
             parts[name].append(arr)
         rest, dof, t_pre, t_all = rest + r, dof + d, t_pre + tp, t_all + ta
     return rest, dof, t_pre * t_wall / max(t_all, 1e-12)
+
+
+class Background:
+    """``fn(*args)`` on a daemon thread when :func:`chunk_workers` allows more than one (else at
+    once); :meth:`result` returns its value or raises its exception. For numpy work that can
+    run beside other numpy work (both release the GIL in their array loops)."""
+
+    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        if chunk_workers() > 1:
+            self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
+            self._thread.start()
+        else:
+            self._run(fn, args)
+
+    def _run(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as e:  # noqa: BLE001 (re-raised in the caller's thread)
+            self._error = e
+
+    def result(self) -> Any:
+        """The value (waits for the thread)."""
+        if self._thread is not None:
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def chunk_workers() -> int:

@@ -59,3 +59,17 @@ def test_thread_count_setting(monkeypatch) -> None:
     monkeypatch.setenv("NORTHFINDER_THREADS", "two")
     with pytest.raises(NorthfinderError, match="NORTHFINDER_THREADS"):
         chunk_workers()
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_background_returns_and_raises(threads: str, monkeypatch) -> None:
+    """A Background job gives its function's value, and its exception in the caller's thread."""
+    monkeypatch.setenv("NORTHFINDER_THREADS", threads)
+    assert model.Background(np.add, 2, 3).result() == 5
+
+    def fail() -> None:
+        raise ValueError("bad piece")
+
+    job = model.Background(fail)
+    with pytest.raises(ValueError, match="bad piece"):
+        job.result()
