@@ -38,7 +38,6 @@ from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.lm import levenberg_marquardt
 from northfinder.graph.model import (
-    Background,
     BuiltGraph,
     Linearization,
     ModelOptions,
@@ -53,6 +52,7 @@ from northfinder.graph.model import (
     prior_vectors,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
+from northfinder.graph.threads import Background
 from northfinder.graph.verdict import MOUNT_TILT_INCLUDES, Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
 
@@ -191,7 +191,7 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
     """Coarse-align (unless ``C0`` is given), then LM with re-linearisation. ``bulk=False``
     drives LM over the per-factor CustomFactor graph (the reference the bulk path is tested
     against; same answer to round-off). BLAS runs on one thread: the matrices are small, and
-    its idle threads would spin against the compression's (:func:`model.chunk_workers`)."""
+    its idle threads would spin against the compression's (:func:`graph.threads.chunk_workers`)."""
     with one_blas_thread():
         return _solve(log, noise, opts, lat_rad, C0, max_outer, max_iterations, bulk)
 

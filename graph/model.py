@@ -17,13 +17,9 @@ extended table; without an encoder the encoder terms have their prior only).
 from __future__ import annotations
 
 import math
-import os
-import threading
 import time
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
 
 import gtsam
 import numpy as np
@@ -43,7 +39,6 @@ from northfinder.factors.units import ARCMIN, ARCSEC, MS, PPM
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.calibration import ArmCalibration
-from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.stack import (
     AccelRows,
     AxisRows,
@@ -57,9 +52,9 @@ from northfinder.graph.stack import (
     huber_threshold,
     prior_factors,
 )
+from northfinder.graph.threads import chunk_workers
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
-MAX_CHUNK_WORKERS = 4  #: threads over the chunks (see :func:`chunk_workers`)
 MIN_CHUNK_BLOCKS = 16  #: smallest chunk a short range is split into for the threads
 EDGE_SAMPLES = 3    #: accelerometer samples left out at each end of the log
 #: variance added to a calibration covariance on [r1, r2, d_x, d_y, s_z] [m^2, 1] so that an
@@ -533,52 +528,6 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
             parts[name].append(arr)
         rest, dof, t_pre, t_all = rest + r, dof + d, t_pre + tp, t_all + ta
     return rest, dof, t_pre * t_wall / max(t_all, 1e-12)
-
-
-class Background:
-    """``fn(*args)`` on a daemon thread when :func:`chunk_workers` allows more than one (else at
-    once); :meth:`result` returns its value or raises its exception. For numpy work that can
-    run beside other numpy work (both release the GIL in their array loops)."""
-
-    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
-        self._value: Any = None
-        self._error: BaseException | None = None
-        self._thread: threading.Thread | None = None
-        if chunk_workers() > 1:
-            self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
-            self._thread.start()
-        else:
-            self._run(fn, args)
-
-    def _run(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
-        try:
-            self._value = fn(*args)
-        except BaseException as e:  # noqa: BLE001 (re-raised in the caller's thread)
-            self._error = e
-
-    def result(self) -> Any:
-        """The value (waits for the thread)."""
-        if self._thread is not None:
-            self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._value
-
-
-def chunk_workers() -> int:
-    """Threads for the preintegration / compression chunks: ``NORTHFINDER_THREADS`` if set,
-    else the CPUs this process may use, at most :data:`MAX_CHUNK_WORKERS`."""
-    env = os.environ.get("NORTHFINDER_THREADS", "").strip()
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise NorthfinderError(f"NORTHFINDER_THREADS={env!r} is not a whole number") from None
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:   # not on Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, MAX_CHUNK_WORKERS))
 
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,

@@ -68,6 +68,7 @@ from northfinder.graph.model import (
     prior_vectors,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
+from northfinder.graph.threads import prefetched
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
 from northfinder.graph.window_bulk import BulkFit, add_bulk, values_of
@@ -615,12 +616,13 @@ def _progress_bar(progress: bool):
 
 def _chunks_of(source: ImuLog | Iterable[ImuLog], opts: ModelOptions,
                update_s: float) -> Iterator[ImuLog]:
-    """The source as consecutive slices."""
+    """The source as consecutive slices (a log being read: its next pieces read and checked on
+    a thread while the window works on the last ones)."""
     if isinstance(source, ImuLog):
         if source.duration_s < 2.0 * opts.keyframe_s:
             raise NorthfinderError(f"log of {source.duration_s:.2f} s is too short")
         return iter_chunks(source, max(update_s, 10.0))
-    return iter(source)
+    return prefetched(source)
 
 
 def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, int],

@@ -1,5 +1,6 @@
-"""The preintegration / compression chunks on worker threads (graph.model.chunk_workers): the
-same stacked factors bit for bit as on one thread, and NORTHFINDER_THREADS checked."""
+"""Threads (graph.threads): the preintegration / compression chunks give the same stacked factors
+bit for bit on one thread or several, NORTHFINDER_THREADS is checked, background jobs and
+prefetched sources give their values in order and their errors in place."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,10 +8,11 @@ import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.preintegration import keyframe_indices
-from northfinder.graph import model
+from northfinder.graph import model, threads
 from northfinder.graph.batch import initial_values
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.model import Linearization, ModelOptions, build_graph, chunk_workers
+from northfinder.graph.model import Linearization, ModelOptions, build_graph
+from northfinder.graph.threads import chunk_workers
 from northfinder.sim import ImuErrors
 from tests.sim_cases import simulate_case
 
@@ -55,21 +57,41 @@ def test_thread_count_setting(monkeypatch) -> None:
     monkeypatch.setenv("NORTHFINDER_THREADS", "0")
     assert chunk_workers() == 1
     monkeypatch.delenv("NORTHFINDER_THREADS")
-    assert 1 <= chunk_workers() <= model.MAX_CHUNK_WORKERS
+    assert 1 <= chunk_workers() <= threads.MAX_CHUNK_WORKERS
     monkeypatch.setenv("NORTHFINDER_THREADS", "two")
     with pytest.raises(NorthfinderError, match="NORTHFINDER_THREADS"):
         chunk_workers()
 
 
-@pytest.mark.parametrize("threads", ["1", "2"])
-def test_background_returns_and_raises(threads: str, monkeypatch) -> None:
+@pytest.mark.parametrize("n_threads", ["1", "2"])
+def test_background_returns_and_raises(n_threads: str, monkeypatch) -> None:
     """A Background job gives its function's value, and its exception in the caller's thread."""
-    monkeypatch.setenv("NORTHFINDER_THREADS", threads)
-    assert model.Background(np.add, 2, 3).result() == 5
+    monkeypatch.setenv("NORTHFINDER_THREADS", n_threads)
+    assert threads.Background(np.add, 2, 3).result() == 5
 
     def fail() -> None:
         raise ValueError("bad piece")
 
-    job = model.Background(fail)
+    job = threads.Background(fail)
     with pytest.raises(ValueError, match="bad piece"):
         job.result()
+
+
+@pytest.mark.parametrize("n_threads", ["1", "2"])
+def test_prefetched_keeps_order_and_raises_in_place(n_threads: str, monkeypatch) -> None:
+    """A prefetched source yields its items in order and raises its error after the items
+    before it, where the consumer would have met it; a consumer may stop early."""
+    monkeypatch.setenv("NORTHFINDER_THREADS", n_threads)
+    assert list(threads.prefetched(range(50), depth=3)) == list(range(50))
+
+    def source():
+        yield from range(5)
+        raise NorthfinderError("piece 5 is bad")
+
+    seen = []
+    with pytest.raises(NorthfinderError, match="piece 5"):
+        for x in threads.prefetched(source()):
+            seen.append(x)
+    assert seen == list(range(5))
+    it = threads.prefetched(iter(range(10**6)), depth=2)
+    assert [next(it) for _ in range(3)] == [0, 1, 2]    # the producer waits, two ahead

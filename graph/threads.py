@@ -1,0 +1,99 @@
+"""Threads for numpy work: ``T = min(CPUs, MAX_CHUNK_WORKERS)`` workers (``NORTHFINDER_THREADS``).
+
+numpy releases the GIL in its array loops, FFTs and LAPACK calls, so independent passes over
+large arrays (the preintegration / compression chunks, the angular-acceleration filter beside
+the coarse start, a log's next pieces being read and checked while the last ones are
+estimated) run side by side on a multi-core machine. The answers never depend on the thread
+count: work is split into the same pieces and put back in order.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+from northfinder.graph.errors import NorthfinderError
+
+MAX_CHUNK_WORKERS = 4  #: most threads :func:`chunk_workers` gives
+
+
+def chunk_workers() -> int:
+    """Threads for the numpy chunks: ``NORTHFINDER_THREADS`` if set (1: none besides the
+    caller), else the CPUs this process may use, at most :data:`MAX_CHUNK_WORKERS`."""
+    env = os.environ.get("NORTHFINDER_THREADS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise NorthfinderError(f"NORTHFINDER_THREADS={env!r} is not a whole number") from None
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:   # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, MAX_CHUNK_WORKERS))
+
+
+class Background:
+    """``fn(*args)`` on a daemon thread when :func:`chunk_workers` allows more than one (else at
+    once); :meth:`result` returns its value or raises its exception."""
+
+    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        if chunk_workers() > 1:
+            self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
+            self._thread.start()
+        else:
+            self._run(fn, args)
+
+    def _run(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as e:  # noqa: BLE001 (re-raised in the caller's thread)
+            self._error = e
+
+    def result(self) -> Any:
+        """The value (waits for the thread)."""
+        if self._thread is not None:
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+_DONE = object()
+
+
+def prefetched(items: Iterable[Any], depth: int = 2) -> Iterator[Any]:
+    """``items`` in order, produced up to ``depth`` ahead on a daemon thread (the source itself
+    when :func:`chunk_workers` is 1). An exception of the source is raised where the consumer
+    would have met it; a consumer that stops early (or is interrupted) leaves the thread
+    blocked at most ``depth`` items ahead, and it ends with the process."""
+    if chunk_workers() <= 1:
+        yield from items
+        return
+    q: queue.Queue[tuple[Any, BaseException | None]] = queue.Queue(maxsize=max(1, depth))
+
+    def produce() -> None:
+        try:
+            for it in items:
+                q.put((it, None))
+        except BaseException as e:  # noqa: BLE001 (handed to the consumer)
+            q.put((_DONE, e))
+            return
+        q.put((_DONE, None))
+
+    threading.Thread(target=produce, daemon=True).start()
+    while True:
+        it, err = q.get()
+        if it is _DONE:
+            if err is not None:
+                raise err
+            return
+        yield it
+
+
+__all__ = ["Background", "MAX_CHUNK_WORKERS", "chunk_workers", "prefetched"]
