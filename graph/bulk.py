@@ -24,7 +24,7 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.accel_factor import accel_block_error
+from northfinder.factors.accel_factor import SL_BA, SL_BG, SL_P, SL_S, SL_X, accel_block_error
 from northfinder.factors.axis_factor import axis_error, mounted_axis_error
 from northfinder.factors.encoder_factor import (
     encoder_error,
@@ -191,8 +191,11 @@ class Rows:
         Whitened residuals.
     huber : float or None
         Huber threshold on ``|e|`` per factor.
-    D_i, D_j, D_c : ndarray, shapes (n, d, 3), (n, d, 3) or None, (n, d, Layout.dim)
-        Whitened Jacobians in ``R(k)``, ``R(k + 1)`` and ``C``.
+    D_i, D_j : ndarray, shapes (n, d, 3), (n, d, 3) or None
+        Whitened Jacobians in ``R(k)`` and ``R(k + 1)``.
+    parts : list of (columns, block)
+        The whitened Jacobian in ``C`` by blocks: ``columns`` (n, w) or (w,) of ``C``, ``block``
+        (n, d, w); columns no block names are zero (:meth:`D_c` is the dense matrix).
     """
 
     k: np.ndarray
@@ -200,23 +203,38 @@ class Rows:
     huber: float | None = None
     D_i: np.ndarray | None = None
     D_j: np.ndarray | None = None
-    D_c: np.ndarray | None = None
+    parts: list[tuple[np.ndarray, np.ndarray]] | None = None
+
+    def D_c(self, dim: int) -> np.ndarray:
+        """Whitened Jacobian in ``C``, (n, d, dim)."""
+        assert self.parts is not None, "rows without Jacobians"
+        return _scatter(len(self.k), self.e.shape[-1], dim, self.parts)
 
 
 def _scatter(n: int, d: int, dim: int, parts: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Jacobian (n, d, dim) in ``C`` from ``(columns (n, w) or (w,), block (n, d, w))``;
-    columns shared by every row (1-D, consecutive) are a plain slice assignment."""
+    """Jacobian (n, d, dim) in ``C`` from ``(columns (n, w) or (w,), block (n, d, w))``."""
     out = np.zeros((n, d, dim))
+    _put(out, slice(None), slice(None), 0, parts)
+    return out
+
+
+def _put(A: np.ndarray, kk: slice | np.ndarray, sl: slice, c0: int,
+         parts: list[tuple[np.ndarray, np.ndarray]], w: np.ndarray | None = None) -> None:
+    """Add ``w`` x each block to ``A[kk, sl, c0 + columns]``; columns shared by every row
+    (1-D, consecutive) are a plain slice assignment, not fancy indexing."""
     for cols, block in parts:
+        blk = block if w is None else block * w
         cols = np.asarray(cols)
         if cols.ndim == 2 and np.all(cols == cols[:1]):
             cols = cols[0]
         if cols.ndim == 1 and np.all(np.diff(cols) == 1):
-            out[:, :, cols[0]:cols[-1] + 1] += block
+            A[kk, sl, c0 + cols[0]:c0 + cols[-1] + 1] += blk
             continue
-        cols = np.broadcast_to(cols, (n, block.shape[-1]))
-        out[np.arange(n)[:, None, None], np.arange(d)[None, :, None], cols[:, None, :]] += block
-    return out
+        n = blk.shape[0]
+        rows = np.arange(A.shape[0])[kk]
+        cols = np.broadcast_to(cols, (n, blk.shape[-1]))
+        idx = np.arange(A.shape[1])[sl]
+        A[rows[:, None, None], idx[None, :, None], c0 + cols[:, None, :]] += blk
 
 
 def rotation_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
@@ -232,12 +250,11 @@ def rotation_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows
     if not jac:
         return Rows(r.k, out * w)
     e, D_i, D_j, D_g, D_s = out[:5]
-    parts = [(lay.g(r.seg), D_g), (np.arange(3, 4), D_s)]
-    if ext:
-        parts.append((np.arange(lay.x.start, lay.x.stop), out[5]))
-    D_c = _scatter(len(r.k), 3, lay.dim, parts)
     ww = w[..., None]
-    return Rows(r.k, e * w, None, D_i * ww, D_j * ww, D_c * ww)
+    parts = [(lay.g(r.seg), D_g * ww), (np.arange(3, 4), D_s * ww)]
+    if ext:
+        parts.append((np.arange(lay.x.start, lay.x.stop), out[5] * ww))
+    return Rows(r.k, e * w, None, D_i * ww, D_j * ww, parts)
 
 
 def accel_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
@@ -250,12 +267,36 @@ def accel_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
     if not jac:
         return Rows(a.k, out, st.robust_acc)
     e, D_R, D_g, D_s, D_a, D_p = out[:6]
-    parts = [(lay.g(a.seg), D_g), (np.arange(3, 4), D_s), (lay.a(a.seg), D_a),
-             (np.arange(4, 8), D_p)]
+    parts = _accel_runs(a.R_u, a.seg, lay, ext)
+    if parts is None:
+        parts = [(lay.g(a.seg), D_g), (np.arange(3, 4), D_s), (lay.a(a.seg), D_a),
+                 (np.arange(4, 8), D_p)]
+        if ext:
+            parts.append((np.arange(lay.x.start, lay.x.stop), out[6]))
+    return Rows(a.k, e, st.robust_acc, D_R, None, parts)
+
+
+def _accel_runs(R_u: np.ndarray, seg: np.ndarray, lay: Layout, ext: bool
+                ) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The accelerometer blocks' Jacobian in ``C`` (columns of ``R_u``: factors.accel_factor)
+    as one block per run of consecutive layout columns, gathered in one ``take`` each (a few
+    wide copies instead of one narrow strided copy per parameter); None when the blocks span
+    several bias segments."""
+    if not len(seg) or np.any(seg != seg[0]):
+        return None
+    j = int(seg[0])
+    cols = [lay.g(j), np.arange(3, 4), lay.a(j), np.arange(4, 8)]
+    src = [np.arange(SL_BG.start, SL_BG.stop), np.arange(SL_S.start, SL_S.stop),
+           np.arange(SL_BA.start, SL_BA.stop), np.arange(SL_P.start, SL_P.stop)]
     if ext:
-        parts.append((np.arange(lay.x.start, lay.x.stop), out[6]))
-    return Rows(a.k, e, st.robust_acc, D_R, None,
-                _scatter(len(a.k), e.shape[-1], lay.dim, parts))
+        cols.append(np.arange(lay.x.start, lay.x.stop))
+        src.append(np.arange(SL_X.start, SL_X.stop))
+    c, sidx = np.concatenate(cols), np.concatenate(src)
+    order = np.argsort(c)
+    c, sidx = c[order], sidx[order]
+    cuts = np.nonzero(np.diff(c) != 1)[0] + 1
+    return [(cc, np.take(R_u, ss, axis=-1))
+            for cc, ss in zip(np.split(c, cuts), np.split(sidx, cuts), strict=True)]
 
 
 def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows]:
@@ -296,11 +337,10 @@ def _table(k: np.ndarray, res, w: np.ndarray, huber: float | None, lay: Layout, 
     if not jac:
         return Rows(k, res * w, huber)
     e, D_T, D_R, *rest = res
-    parts: list[tuple[np.ndarray, np.ndarray]] = [(np.arange(3), D_T)]
-    parts += [(c, D) for c, D in zip(cols, rest, strict=False) if c is not None]
     ww = np.broadcast_to(w, e.shape)[..., None]
-    D_c = _scatter(len(k), e.shape[-1], lay.dim, parts)
-    return Rows(k, e * w, huber, D_R * ww, None, D_c * ww)
+    parts: list[tuple[np.ndarray, np.ndarray]] = [(np.arange(3), D_T * ww)]
+    parts += [(c, D * ww) for c, D in zip(cols, rest, strict=False) if c is not None]
+    return Rows(k, e * w, huber, D_R * ww, None, parts)
 
 
 def constant_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
@@ -380,7 +420,7 @@ def linear_system(st: FactorStack, x: BulkState, lay: Layout
         w = (np.ones(len(r.k)) if r.huber is None
              else huber_sqrt_weight(np.linalg.norm(r.e, axis=-1), r.huber))[:, None]
         sl = slice(o, o + d)
-        assert r.D_i is not None and r.D_c is not None, "rows without Jacobians"
+        assert r.D_i is not None and r.parts is not None, "rows without Jacobians"
         # each kind has at most one factor per keyframe: its rows are assigned, not summed
         kk: slice | np.ndarray = r.k
         if len(r.k) and r.k[-1] - r.k[0] + 1 == len(r.k) and np.all(np.diff(r.k) == 1):
@@ -390,7 +430,7 @@ def linear_system(st: FactorStack, x: BulkState, lay: Layout
         if r.D_j is not None:
             A[kk, sl, 3:6] = r.D_j * w[..., None]
             has_j[kk] = True
-        A[kk, sl, 6:] = r.D_c * w[..., None]
+        _put(A, kk, sl, 6, r.parts, w[..., None])
         o += d
     e_c, D_c = constant_rows(st, x, lay)
     return A, b, has_j, D_c, -e_c
