@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import gtsam
@@ -52,7 +51,7 @@ from northfinder.graph.stack import (
     huber_threshold,
     prior_factors,
 )
-from northfinder.graph.threads import chunk_workers
+from northfinder.graph.threads import chunk_workers, map_ordered
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
 MIN_CHUNK_BLOCKS = 16  #: smallest chunk a short range is split into for the threads
@@ -514,13 +513,8 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     # a window's update (a few minutes of log) is split between the threads too
     size = max(MIN_CHUNK_BLOCKS, min(CHUNK_BLOCKS, -(-(k1 - k0) // n_workers)))
     starts = range(k0, k1, size)
-    n_workers = min(n_workers, len(starts))
     t_wall = time.perf_counter()
-    if n_workers > 1:
-        with ThreadPoolExecutor(n_workers) as pool:
-            results = list(pool.map(one, starts))
-    else:
-        results = [one(c0) for c0 in starts]
+    results = map_ordered(one, starts)
     t_wall = time.perf_counter() - t_wall
     rest, dof, t_pre, t_all = 0.0, 0, 0.0, 0.0
     for rows, r, d, tp, ta in results:

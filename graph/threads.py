@@ -11,7 +11,8 @@ from __future__ import annotations
 import os
 import queue
 import threading
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from northfinder.graph.errors import NorthfinderError
@@ -33,6 +34,50 @@ def chunk_workers() -> int:
     except AttributeError:   # not on Linux
         n = os.cpu_count() or 1
     return max(1, min(n, MAX_CHUNK_WORKERS))
+
+
+#: the persistent worker pool and its size (created on first use)
+_POOL: list[tuple[ThreadPoolExecutor, int]] = []
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    """A pool of at least ``n`` worker threads, kept for the process's life (no thread start
+    per call; idle workers cost nothing)."""
+    with _POOL_LOCK:
+        if not _POOL or _POOL[0][1] < n:
+            if _POOL:
+                _POOL.pop()[0].shutdown(wait=False)
+            _POOL.append((ThreadPoolExecutor(n, thread_name_prefix="northfinder"), n))
+        return _POOL[0][0]
+
+
+def map_ordered(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    """``[fn(x) for x in items]`` on :func:`chunk_workers` threads, the caller being one of
+    them (it takes items too instead of waiting); the results in order, the first exception
+    raised (the other threads finish the items they took)."""
+    n = min(chunk_workers(), len(items))
+    if n <= 1:
+        return [fn(x) for x in items]
+    results: list[Any] = [None] * len(items)
+    nxt = iter(range(len(items)))
+    lock = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with lock:
+                i = next(nxt, None)
+            if i is None:
+                return
+            results[i] = fn(items[i])
+
+    helpers = [_pool(n - 1).submit(work) for _ in range(n - 1)]
+    try:
+        work()
+    finally:
+        for f in helpers:
+            f.result()
+    return results
 
 
 class Background:
@@ -96,4 +141,4 @@ def prefetched(items: Iterable[Any], depth: int = 2) -> Iterator[Any]:
         yield it
 
 
-__all__ = ["Background", "MAX_CHUNK_WORKERS", "chunk_workers", "prefetched"]
+__all__ = ["Background", "MAX_CHUNK_WORKERS", "chunk_workers", "map_ordered", "prefetched"]

@@ -95,3 +95,18 @@ def test_prefetched_keeps_order_and_raises_in_place(n_threads: str, monkeypatch)
     assert seen == list(range(5))
     it = threads.prefetched(iter(range(10**6)), depth=2)
     assert [next(it) for _ in range(3)] == [0, 1, 2]    # the producer waits, two ahead
+
+
+@pytest.mark.parametrize("n_threads", ["1", "2", "4"])
+def test_map_ordered(n_threads: str, monkeypatch) -> None:
+    """map_ordered gives fn's results in order on any thread count and raises fn's error."""
+    monkeypatch.setenv("NORTHFINDER_THREADS", n_threads)
+    assert threads.map_ordered(lambda v: v * v, range(37)) == [v * v for v in range(37)]
+
+    def fn(v: int) -> int:
+        if v == 11:
+            raise ValueError("item 11")
+        return v
+
+    with pytest.raises(ValueError, match="item 11"):
+        threads.map_ordered(fn, list(range(20)))
