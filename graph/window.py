@@ -615,14 +615,13 @@ def _progress_bar(progress: bool):
 
 
 def _chunks_of(source: ImuLog | Iterable[ImuLog], opts: ModelOptions,
-               update_s: float) -> Iterator[ImuLog]:
-    """The source as consecutive slices (a log being read: its next pieces read and checked on
-    a thread while the window works on the last ones)."""
+               update_s: float, prefetch: bool = False) -> Iterator[ImuLog]:
+    """The source as consecutive slices (``prefetch``: the next ones produced on a thread)."""
     if isinstance(source, ImuLog):
         if source.duration_s < 2.0 * opts.keyframe_s:
             raise NorthfinderError(f"log of {source.duration_s:.2f} s is too short")
         return iter_chunks(source, max(update_s, 10.0))
-    return prefetched(source)
+    return prefetched(source) if prefetch else iter(source)
 
 
 def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, int],
@@ -706,7 +705,7 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
                   update_s: float | None = None, align_s: float = 60.0,
                   lat_rad: float | None = None,
                   progress: bool = False, method: str = "fg-window",
-                  margin_s: float = 1.0) -> WindowResult:
+                  margin_s: float = 1.0, prefetch: bool = False) -> WindowResult:
     """Fixed-lag smoothing with lag ``window_s`` [s], an update every ``update_s`` [s].
 
     Parameters
@@ -733,12 +732,18 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     margin_s : float
         Samples kept on both sides of the intervals being added [s], so that the angular
         acceleration there is computed as on the whole log.
+    prefetch : bool
+        Produce the source's next slices on a thread (:func:`graph.threads.prefetched`, two
+        ahead) while the window works: for a log being read from a file (the CLI), whose
+        reading and checking then run beside the estimation; peak memory grows by the
+        producer's working set (a generator that simulates is better left off).
     """
     t_start = time.perf_counter()
     if not (math.isfinite(window_s) and window_s >= 2 * opts.keyframe_s):
         raise NorthfinderError(f"--window {window_s} s must be at least two keyframe intervals")
     sp = opts.keyframe_s
-    stream = KeyframeStream(_chunks_of(source, opts, 10.0 if update_s is None else update_s),
+    stream = KeyframeStream(_chunks_of(source, opts, 10.0 if update_s is None else update_s,
+                                       prefetch),
                             sp)
     first_log = stream.read_at_least(max(align_s, 4 * sp))
     t_read = time.perf_counter() - t_start

@@ -144,6 +144,10 @@ def _with_model_uncertainty(args: argparse.Namespace, est: Any, log: Any, noise:
     return replace(est, extra={**est.extra, **part})
 
 
+#: the window reads and checks the file's next pieces on a thread while it estimates
+PREFETCH = True
+
+
 def _run_window_streaming(args: argparse.Namespace) -> int:
     """``--window``: stream the file slice by slice (memory bounded by the lag, not the log)."""
     from northfinder.graph.window import smooth_window
@@ -160,7 +164,7 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
         yield from pieces
 
     res = smooth_window(stream(), noise, opts, window_s=args.window, lat_rad=lat,
-                        progress=show_progress(args))
+                        progress=show_progress(args), prefetch=PREFETCH)
     for m in checked.warnings:
         warn(args, m)
     est = res.estimate
