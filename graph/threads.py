@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import queue
+import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -36,6 +37,19 @@ def chunk_workers() -> int:
     return max(1, min(n, MAX_CHUNK_WORKERS))
 
 
+#: the interpreter's thread switch interval [s] once threads are used (default 5e-3): a thread
+#: waiting for the GIL, which the others give up around every large numpy call, gets it within
+#: this time; measured on the 1 h batch solve (6 runs each): median 1.35 s at 5e-3, 1.29 s at
+#: 1e-4. A lone thread is never interrupted, so single-threaded code pays nothing.
+SWITCH_INTERVAL_S = 1e-4
+
+
+def _fast_switching() -> None:
+    """Lower the switch interval to :data:`SWITCH_INTERVAL_S` (never raise it)."""
+    if sys.getswitchinterval() > SWITCH_INTERVAL_S:
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+
+
 #: the persistent worker pool and its size (created on first use)
 _POOL: list[tuple[ThreadPoolExecutor, int]] = []
 _POOL_LOCK = threading.Lock()
@@ -44,6 +58,7 @@ _POOL_LOCK = threading.Lock()
 def _pool(n: int) -> ThreadPoolExecutor:
     """A pool of at least ``n`` worker threads, kept for the process's life (no thread start
     per call; idle workers cost nothing)."""
+    _fast_switching()
     with _POOL_LOCK:
         if not _POOL or _POOL[0][1] < n:
             if _POOL:
@@ -89,6 +104,7 @@ class Background:
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         if chunk_workers() > 1:
+            _fast_switching()
             self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
             self._thread.start()
         else:
@@ -120,6 +136,7 @@ def prefetched(items: Iterable[Any], depth: int = 2) -> Iterator[Any]:
     if chunk_workers() <= 1:
         yield from items
         return
+    _fast_switching()
     q: queue.Queue[tuple[Any, BaseException | None]] = queue.Queue(maxsize=max(1, depth))
 
     def produce() -> None:
