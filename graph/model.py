@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import gtsam
@@ -52,10 +51,9 @@ from northfinder.graph.stack import (
     huber_threshold,
     prior_factors,
 )
-from northfinder.graph.threads import worker_threads
+from northfinder.graph.threads import chunk_workers, map_ordered
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
-MAX_CHUNK_WORKERS = 4  #: threads over the chunks (see :func:`chunk_workers`)
 MIN_CHUNK_BLOCKS = 16  #: smallest chunk a short range is split into for the threads
 EDGE_SAMPLES = 3    #: accelerometer samples left out at each end of the log
 #: variance added to a calibration covariance on [r1, r2, d_x, d_y, s_z] [m^2, 1] so that an
@@ -515,13 +513,8 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     # a window's update (a few minutes of log) is split between the threads too
     size = max(MIN_CHUNK_BLOCKS, min(CHUNK_BLOCKS, -(-(k1 - k0) // n_workers)))
     starts = range(k0, k1, size)
-    n_workers = min(n_workers, len(starts))
     t_wall = time.perf_counter()
-    if n_workers > 1:
-        with ThreadPoolExecutor(n_workers) as pool:
-            results = list(pool.map(one, starts))
-    else:
-        results = [one(c0) for c0 in starts]
+    results = map_ordered(one, starts)
     t_wall = time.perf_counter() - t_wall
     rest, dof, t_pre, t_all = 0.0, 0, 0.0, 0.0
     for rows, r, d, tp, ta in results:
@@ -529,13 +522,6 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
             parts[name].append(arr)
         rest, dof, t_pre, t_all = rest + r, dof + d, t_pre + tp, t_all + ta
     return rest, dof, t_pre * t_wall / max(t_all, 1e-12)
-
-
-def chunk_workers() -> int:
-    """Threads for the preintegration / compression chunks: ``NORTHFINDER_THREADS`` if set,
-    else the CPUs this process may use, at most :data:`MAX_CHUNK_WORKERS`
-    (:func:`graph.threads.worker_threads`, the rule the KF's producer thread follows too)."""
-    return worker_threads(MAX_CHUNK_WORKERS)
 
 
 def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,

@@ -63,7 +63,9 @@ class Producer:
         self._forward = True            # False once the main thread stops taking chunks
         self.error: BaseException | None = None
         self._switch = sys.getswitchinterval()
-        sys.setswitchinterval(min(self._switch, SWITCH_INTERVAL_S))
+        self._lowered = self._switch > SWITCH_INTERVAL_S    # never raised (graph.threads)
+        if self._lowered:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._thread = threading.Thread(target=self._run, name="northfinder-kf-read",
                                         daemon=True)
         self._thread.start()
@@ -109,7 +111,9 @@ class Producer:
         and restore the switch interval."""
         self._stop.set()
         self._forward = False
-        sys.setswitchinterval(self._switch)
+        if self._lowered:         # (set only when lowered: it is stored in whole microseconds)
+            sys.setswitchinterval(self._switch)
+            self._lowered = False
 
 
 __all__ = ["Abandoned", "OVER_BUDGET", "Producer"]
