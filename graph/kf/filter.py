@@ -450,7 +450,9 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         ``augment``) and the z-gyro scale are the given values, sigma 0, not observable.
         ``extra["timing_s"]``: wall time per stage [s]: ``read`` (reading, decoding and
         validating the log's pieces, every read), ``integrate`` (interval integrals),
-        ``pass1``, ``pass2`` (the filter recursions), ``results`` (verdict, series), ``total``;
+        ``pass1``, ``pass2`` (the filter recursions), ``results`` (verdict, series), ``total``
+        (with the producer thread, ``read`` and ``integrate`` are its times, GIL waits
+        included, and ``pass1`` the wall time the overlap took beyond them);
         ``extra["kf_reads"]``: how often the log was read (1, or 3 beyond the budget).
     """
     with _one_blas_thread():
