@@ -115,7 +115,8 @@ class Background:
         self._thread: threading.Thread | None = None
         if chunk_workers() > 1:
             _fast_switching()
-            self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
+            self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True,
+                                            name=BACKGROUND_NAME)
             self._thread.start()
         else:
             self._run(fn, args)
@@ -136,6 +137,8 @@ class Background:
 
 
 _DONE = object()
+#: name of :class:`Background`'s threads
+BACKGROUND_NAME = "northfinder-background"
 
 
 def prefetched(items: Iterable[Any], depth: int = 2) -> Iterator[Any]:

@@ -22,11 +22,13 @@ from northfinder.factors.imu_log import ImuLog, gap_steps
 from northfinder.graph.kf.arms import ArmSpec, angular_acceleration, arm_regressor
 from northfinder.graph.kf.coarse import coarse_align
 from northfinder.graph.kf.mechanisation import (
+    BodyIncrements,
     IntervalIntegrals,
     body_increments,
     interval_integrals,
     interval_means,
 )
+from northfinder.graph.threads import Background
 from northfinder.graph.verdict import RATE_VARIATION, TURN_RANGE_RAD, Motion
 
 #: samples kept on both sides of a chunk beyond the derivative window
@@ -229,18 +231,31 @@ class IntervalStream:
         self.site: dict = {}
 
     def chunks(self, pieces: Iterable[ImuLog]) -> Iterator[Chunk]:
-        """Consume every piece, yielding the intervals as they are integrated."""
+        """Consume every piece, yielding the intervals as they are integrated.
+
+        After the first chunk (which fixes the coarse start and the chunk sizes), each chunk's
+        integrals are computed on a thread (graph.threads.Background: numpy on thousands of
+        samples) while the next pieces are read; the chunks come out in order, the same."""
         it: Iterator[ImuLog] = iter(pieces)
+        pending: _Pending | None = None
         for piece in it:
             if not piece.n:
                 continue
             self._add_piece(piece)
             if self.C_coarse is None and self.buf.t[-1] < self.first_chunk_s:
                 continue
-            yield from self._process(final=False)
+            for job in self._process(final=False):
+                done, pending = self._advance(pending, job)
+                if done is not None:
+                    yield done
         if self.buf.t0 is None:
             raise ValueError("log has no IMU samples")
-        yield from self._process(final=True)
+        for job in self._process(final=True):
+            done, pending = self._advance(pending, job)
+            if done is not None:
+                yield done
+        if pending is not None:
+            yield self._finish(pending[0], pending[1], pending[2].result())
         if self.last_j < 0:
             raise ValueError(f"log too short: {self.buf.end} samples give no KF interval "
                              f"of {self.step} samples")
@@ -285,8 +300,22 @@ class IntervalStream:
             self.enc.append(np.asarray(piece.t_encoder, float) - self.buf.t0,
                             np.asarray(piece.theta_encoder, float))
 
-    def _process(self, final: bool) -> Iterator[Chunk]:
-        """Integrate every complete KF interval whose samples (and margins) are buffered."""
+    def _advance(self, pending: _Pending | None, job: tuple[int, _Inputs]
+                 ) -> tuple[Chunk | None, _Pending | None]:
+        """Start ``job``'s integrals and finish the pending chunk (None: nothing finished);
+        the first chunk is integrated and finished at once."""
+        j0, inp = job
+        if self.C_coarse is None:
+            assert pending is None
+            return self._finish(j0, inp, self._compute(inp)), None
+        nxt = (j0, inp, Background(self._compute, inp))
+        if pending is None:
+            return None, nxt
+        return self._finish(pending[0], pending[1], pending[2].result()), nxt
+
+    def _process(self, final: bool) -> Iterator[tuple[int, _Inputs]]:
+        """The inputs of every complete KF interval whose samples (and margins) are buffered,
+        chunk by chunk (:meth:`_inputs`)."""
         step, buf = self.step, self.buf
         j_all = (buf.end - 1) // step                      # complete intervals so far
         j_ready = j_all if final else max((buf.end - 1 - self.pad) // step, 0)
@@ -296,7 +325,7 @@ class IntervalStream:
         while self.j_done < j_ready:
             j1 = min(self.j_done + (first if self.C_coarse is None else CHUNK_INTERVALS),
                      j_ready)
-            yield self._chunk(self.j_done, j1, final and j1 == j_all)
+            yield self.j_done, self._inputs(self.j_done, j1, final and j1 == j_all)
             self.j_done = j1
         buf.drop_before(self.j_done * step - 1 - self.pad)
 
@@ -306,16 +335,23 @@ class IntervalStream:
             self.theta_j.append(j)
             self.enc.request(t)
 
-    def _chunk(self, j0: int, j1: int, at_end: bool) -> Chunk:
-        """Integrals of intervals ``j0 .. j1 - 1`` (global sample indices ``j0 * step`` ..)."""
-        step, buf, spec = self.step, self.buf, self.spec
+    def _inputs(self, j0: int, j1: int, at_end: bool) -> _Inputs:
+        """The samples intervals ``j0 .. j1 - 1`` need (global sample indices ``j0 * step``
+        ..; the buffer's arrays are replaced, never written, so views stay valid)."""
+        step, buf = self.step, self.buf
         ks, ke = j0 * step, j1 * step
         a = max(0, ks - 1 - self.pad)
         b = buf.end if at_end else min(buf.end, ke + 1 + self.pad)
         la, lb = a - buf.off, b - buf.off
-        t = buf.t[la:lb]
-        omega = interval_means(t, buf.w[la:lb], self.interval_mean).copy()
-        f = interval_means(t, buf.f[la:lb], self.interval_mean).copy()
+        first = 0 if ks == 0 else 1                 # the sample before the interval start
+        s0, s1 = ks - first - a, (lb - la) if at_end else ke + 1 - a
+        return _Inputs(buf.t[la:lb], buf.w[la:lb], buf.f[la:lb], first, s0, s1, ks - first)
+
+    def _compute(self, inp: _Inputs) -> tuple[BodyIncrements, IntervalIntegrals]:
+        """The body increments and interval integrals of one chunk's samples (numpy only)."""
+        spec, t, (s0, s1) = self.spec, inp.t, (inp.s0, inp.s1)
+        omega = interval_means(t, inp.w, self.interval_mean).copy()
+        f = interval_means(t, inp.f, self.interval_mean).copy()
         if spec.gyro_z_scale != 0.0:
             omega[:, 2] /= 1.0 + spec.gyro_z_scale
         A = None
@@ -323,14 +359,19 @@ class IntervalStream:
             A = arm_regressor(omega, angular_acceleration(t, omega, self.dw_s))
             if not spec.is_zero:
                 f = f - np.einsum("kij,j->ki", A, spec.p_m)
-        first = 0 if ks == 0 else 1                 # the sample before the interval start
-        s0, s1 = ks - first - a, (lb - la) if at_end else ke + 1 - a
         inc = body_increments(t[s0:s1], omega[s0:s1], f[s0:s1])
+        ii = interval_integrals(inc, self.step, None if not self.augment or A is None
+                                else A[s0:s1], first=inp.first)
+        return inc, ii
+
+    def _finish(self, j0: int, inp: _Inputs, res: tuple[BodyIncrements, IntervalIntegrals]
+                ) -> Chunk:
+        """The chunk of intervals ``j0 ..`` from its integrals, with the stream's bookkeeping
+        (coarse start, interval lengths, encoder requests), in chunk order."""
+        inc, ii = res
         if self.C_coarse is None:
             self.C_coarse = coarse_align(inc, self.w_ie, self.g, self.coarse_s)
-        ii = interval_integrals(inc, step, None if not self.augment or A is None
-                                else A[s0:s1], first=first)
-        off = ks - first
+        off = inp.off
         t_end = inc.t[ii.k_end]
         js = np.arange(j0, j0 + len(t_end))
         self.T_counts.add(ii.T)
@@ -343,5 +384,21 @@ class IntervalStream:
         return Chunk(j0, IntervalIntegrals(ii.k_start + off, ii.k_end + off, ii.T, ii.U, ii.W,
                                            ii.M, ii.Q, ii.C_end, ii.N), t_end)
 
+
+@dataclass(frozen=True)
+class _Inputs:
+    """One chunk's buffered samples (views) and where its intervals start in them."""
+
+    t: np.ndarray
+    w: np.ndarray
+    f: np.ndarray
+    first: int     #: 1 when the sample before the first interval is included
+    s0: int        #: first sample of the integration in ``t``
+    s1: int        #: end of it
+    off: int       #: global index of ``t[s0]``
+
+
+#: a chunk whose integrals are being computed: its first interval, inputs and the job
+_Pending = tuple[int, _Inputs, Background]
 
 __all__ = ["CHUNK_INTERVALS", "Chunk", "IntervalStream"]
