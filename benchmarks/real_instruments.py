@@ -337,13 +337,64 @@ CHI2_RANGE: tuple[float, float] = (0.8, 1.3)
 MAX_RMSE_OVER_CRB: float = 1.1
 MAX_NRMS: float = 1.5
 KF_METHODS: tuple[str, ...] = ("kf-none", "kf-comp", "kf-aug")
+#: two-sided level of the sampling bands and of the paired tests
+LEVEL: float = 0.95
+
+
+def rmse_excess(ratio: float, n: int, limit: float = MAX_RMSE_OVER_CRB,
+                level: float = LEVEL) -> dict[str, Any]:
+    """Whether RMSE/CRB = ``ratio`` over ``n`` runs is compatible with an estimator whose RMSE
+    is ``limit`` x CRB: for zero-mean Gaussian errors ``n (ratio / limit)^2 ~ chi2(n)``, so the
+    ratio falls in ``limit * sqrt(chi2_{(1 -/+ level)/2}(n) / n)`` (``band_lo``, ``band_hi``)
+    with probability ``level``; ``p = P(chi2(n) >= n (ratio / limit)^2)`` (one-sided);
+    ``significant``: above the band."""
+    from scipy.stats import chi2
+
+    from northfinder.benchmarks.mc import rmse_ratio_band
+
+    lo, hi = rmse_ratio_band(n, level)
+    return {"n": int(n), "band_lo": limit * lo, "band_hi": limit * hi,
+            "p": float(chi2.sf(n * (ratio / limit) ** 2, n)),
+            "significant": bool(ratio > limit * hi)}
+
+
+def paired(a: dict[str, float], b: dict[str, float], level: float = LEVEL) -> dict[str, Any]:
+    """Paired comparison of two methods' heading errors on the seeds both have (``{seed:
+    error}``, any one unit): ``d_i = a_i^2 - b_i^2``, its mean ``mean_d`` [unit^2], the paired
+    t of ``d`` (positive: ``a`` worse), Student's two-sided ``level`` quantile ``t_crit`` for
+    ``n - 1`` degrees of freedom, ``a_better`` (seeds with ``|a| < |b|``) and ``significant``
+    (``|t| > t_crit``)."""
+    from scipy.stats import t as student
+
+    from northfinder.benchmarks.mc import paired_t
+
+    common = sorted(set(a) & set(b), key=str)
+    d = np.array([a[k] ** 2 - b[k] ** 2 for k in common], float)
+    t, n = paired_t(a, b)
+    crit = float(student.ppf(0.5 + level / 2.0, n - 1)) if n >= 2 else math.nan
+    return {"n": n, "mean_d": float(d.mean()) if n else math.nan, "t": t, "t_crit": crit,
+            "a_better": int(np.sum(d < 0)), "significant": bool(abs(t) > crit)}
+
+
+def paired_vs_kf(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[str, Any]]:
+    """:func:`paired` of ``method`` against each KF variant per configuration (errors in
+    arcsec, so ``mean_d`` in arcsec^2): ``{config, kf, rmse, rmse_kf, **paired}``."""
+    by = {(r["config"], r["method"]): r for r in rows}
+    out = []
+    for cfg in dict.fromkeys(r["config"] for r in rows):
+        f = by.get((cfg, method))
+        for m in KF_METHODS:
+            k = by.get((cfg, m))
+            if f and k and f.get("ok") and k.get("ok"):
+                out.append({"config": cfg, "kf": m, "rmse": f["rmse_arcsec"],
+                            "rmse_kf": k["rmse_arcsec"],
+                            **paired(f["err_by_seed"], k["err_by_seed"])})
+    return out
 
 
 def criteria(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[str, Any]]:
     """Issue #12's acceptance list per configuration for ``method``: each criterion as
     ``{config, criterion, met, value}`` (``value`` the numbers in words)."""
-    from northfinder.benchmarks.mc import paired_t, rmse_ratio_band
-
     by = {(r["config"], r["method"]): r for r in rows}
     out = []
     for cfg in dict.fromkeys(r["config"] for r in rows):
@@ -353,8 +404,9 @@ def criteria(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[st
                         "value": f"{method}: no successful run"})
             continue
 
-        def add(name: str, met: bool, value: str, cfg: str = cfg) -> None:
-            out.append({"config": cfg, "criterion": name, "met": bool(met), "value": value})
+        def add(name: str, met: bool, value: str, cfg: str = cfg, **kw: Any) -> None:
+            out.append({"config": cfg, "criterion": name, "met": bool(met), "value": value,
+                        **kw})
 
         lo, hi = CHI2_RANGE
         add("chi2/dof", lo <= f["chi2_min"] and f["chi2_max"] <= hi,
@@ -362,19 +414,24 @@ def criteria(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[st
         add("no untrusted note", f["untrusted"] == 0, f"{f['untrusted']} of {f['ok']}")
         add("NEES in 95 % band", f["nees_ok"],
             f"{f['nees']:.2f} in [{f['nees_lo']:.2f}, {f['nees_hi']:.2f}]")
-        blo, bhi = rmse_ratio_band(f["ok"])
         ratio = f["rmse_over_crb"]
+        ex = rmse_excess(ratio, f["ok"])
         add("RMSE <= 1.1 CRB", ratio <= MAX_RMSE_OVER_CRB,
             f"{ratio:.2f}" + ("" if ratio <= MAX_RMSE_OVER_CRB else
-                              f" (sampling band of n = {f['ok']}: [{blo:.2f}, {bhi:.2f}])"))
-        worse = []
+                              f" (band of an estimator at 1.1 CRB, n = {ex['n']}: "
+                              f"[{ex['band_lo']:.2f}, {ex['band_hi']:.2f}], p = {ex['p']:.3f})"),
+            significant=ex["significant"])
+        worse, sig = [], False
         for m in KF_METHODS:
             k = by.get((cfg, m))
             if k and k.get("ok") and k["rmse_arcsec"] <= f["rmse_arcsec"]:
-                t, n = paired_t(f["err_by_seed"], k["err_by_seed"])
-                worse.append(f"{m} {k['rmse_arcsec']:.1f}\" (paired t {t:+.1f}, n {n})")
+                pr = paired(f["err_by_seed"], k["err_by_seed"])
+                sig = sig or pr["significant"]
+                worse.append(f"{m} {k['rmse_arcsec']:.1f}\" (paired t {pr['t']:+.1f}, "
+                             f"n {pr['n']})")
         add("RMSE below every KF", not worse,
-            f"{f['rmse_arcsec']:.1f}\"" + (f" vs {', '.join(worse)}" if worse else ""))
+            f"{f['rmse_arcsec']:.1f}\"" + (f" vs {', '.join(worse)}" if worse else ""),
+            significant=sig)
         add("arms nRMS <= 1.5", max(f["r1_nrms"], f["r2_nrms"]) <= MAX_NRMS,
             f"r1 {f['r1_nrms']:.2f}, r2 {f['r2_nrms']:.2f}")
         add("accel bias nRMS <= 1.5", max(f["ba_nrms"]) <= MAX_NRMS,
@@ -428,13 +485,53 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
                "sigmas\n\n" + C.md_table(["config", *SHIFT_KEYS], sh))
     names = list(dict.fromkeys(c["criterion"] for c in checks))
     grid = {(c["config"], c["criterion"]): c for c in checks}
-    t3 = [[c] + [("met" if grid[(c, n)]["met"] else "MISSED") if (c, n) in grid else "-"
-                 for n in names] for c in cfgs]
+    t3 = [[c] + [_verdict(grid[(c, n)]) if (c, n) in grid else "-" for n in names]
+          for c in cfgs]
     md += "\n\n### Criteria of issue #12 (fg-ext)\n\n" + C.md_table(["config", *names], t3)
+    md += ("\n\nMISSED (n.s.): formally missed, but not significantly (the RMSE/CRB inside the "
+           f"{LEVEL:.0%} sampling band of an estimator at exactly 1.1 CRB; a KF's lower RMSE "
+           "with |paired t| below Student's quantile).")
     missed = [f"- {c['config']}: {c['criterion']} MISSED: {c['value']}" for c in checks
               if not c["met"]]
     md += "\n\n" + ("\n".join(missed) if missed else "Every criterion met on every configuration.")
-    return md + "\n"
+    return md + "\n\n" + significance_md(rows) + "\n"
+
+
+def _verdict(check: dict[str, Any]) -> str:
+    """Grid cell of one criterion: met, MISSED or MISSED (n.s.) (not significant)."""
+    if check["met"]:
+        return "met"
+    return "MISSED (n.s.)" if check.get("significant") is False else "MISSED"
+
+
+def significance_md(rows: list[dict[str, Any]], method: str = "fg-ext") -> str:
+    """Table of the sampling tests per configuration: RMSE/CRB against the band of an
+    estimator at 1.1 CRB (:func:`rmse_excess`) and ``method`` vs each KF (:func:`paired`)."""
+    by = {(r["config"], r["method"]): r for r in rows}
+    pv = {(q["config"], q["kf"]): q for q in paired_vs_kf(rows, method)}
+    table = []
+    for c in dict.fromkeys(r["config"] for r in rows):
+        f = by.get((c, method), {})
+        if not f.get("ok"):
+            continue
+        ex = rmse_excess(f["rmse_over_crb"], f["ok"])
+        cells = []
+        for m in KF_METHODS:
+            q = pv.get((c, m))
+            cells.append("-" if q is None else
+                         f"{q['mean_d']:+.3g} / {_fmt(q['t'], '+.1f')} / {q['a_better']}"
+                         f" of {q['n']}")
+        table.append([c, f["ok"], _fmt(f["rmse_over_crb"], ".3f"),
+                      f"[{ex['band_lo']:.2f}, {ex['band_hi']:.2f}]", _fmt(ex["p"], ".3f"),
+                      _fmt(f["nees"], ".2f"), *cells])
+    return (f"### Sampling tests ({method})\n\nRMSE/CRB band: where the ratio of an estimator "
+            "whose RMSE is exactly 1.1 CRB falls with probability "
+            f"{LEVEL:.0%} (1.1 sqrt(chi2(n)/n)); p: the chance that it shows this ratio or "
+            f"more. {method} vs KF: mean over the common seeds of e_{method}^2 - e_kf^2 "
+            "[arcsec^2] / paired t of those differences (positive: "
+            f"{method} worse) / seeds where {method}'s |error| is the smaller.\n\n"
+            + C.md_table(["config", "n", "RMSE/CRB", "band at 1.1", "p", "NEES",
+                          *[f"vs {m}" for m in KF_METHODS]], table))
 
 
 def _call(kind: str, args: tuple) -> tuple[str, Any]:
@@ -527,7 +624,8 @@ def report(out: C.Output, settings: dict[str, Any], records: list[dict[str, Any]
     checks = criteria(rows)
     md = markdown(rows, checks)
     out.write(settings, md, {"crb": crbs, "summary": rows, "criteria": checks,
-                             "records": records, "wall_s": wall_s})
+                             "paired_vs_kf": paired_vs_kf(rows), "records": records,
+                             "wall_s": wall_s})
     return md
 
 

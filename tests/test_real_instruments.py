@@ -151,3 +151,77 @@ def test_crb_without_encoder_adds_table_angle_modes():
     assert f == pytest.approx([1 / 240, 2 / 240, 3 / 240])
     with pytest.raises(ValueError, match="theta_modes"):
         CRB.crb(sc, noise, theta_modes=-1)
+
+
+def test_rmse_excess_holds_its_level_and_finds_a_real_excess():
+    """An estimator whose RMSE is exactly 1.1 CRB is called significantly above 1.1 in ~2.5 %
+    of 20-seed sets (seeded, 4000 sets); one at 1.8 CRB in more than 80 % of them."""
+    rng = np.random.default_rng(12)
+    n = 20
+    for true_ratio, lo, hi in ((1.1, 0.012, 0.040), (1.8, 0.80, 1.0)):
+        e = true_ratio * rng.standard_normal((4000, n))
+        ratios = np.sqrt(np.mean(e**2, axis=1))
+        frac = np.mean([RI.rmse_excess(float(r), n)["significant"] for r in ratios])
+        assert lo < frac <= hi, (true_ratio, frac)
+    ex = RI.rmse_excess(1.1, n)
+    assert ex["band_lo"] < 1.1 < ex["band_hi"] and 0.4 < ex["p"] < 0.6
+
+
+def test_paired_uses_the_common_seeds_and_signs_the_worse_method():
+    """paired() compares only the seeds both methods have; t > 0 when the first is worse."""
+    a = {str(i): 1.0 + 0.1 * i for i in range(10)}
+    b = {str(i): 2.0 + 0.1 * (i % 3) for i in range(5, 15)}
+    ab, ba = RI.paired(a, b), RI.paired(b, a)
+    assert ab["n"] == ba["n"] == 5 and ab["a_better"] == 5 and ba["a_better"] == 0
+    assert ab["t"] < -ab["t_crit"] and ab["significant"] and ba["t"] == pytest.approx(-ab["t"])
+    d = [a[k] ** 2 - b[k] ** 2 for k in map(str, range(5, 10))]
+    assert ab["mean_d"] == pytest.approx(np.mean(d))
+
+
+def test_criteria_tell_a_significant_miss_from_sampling():
+    """RMSE/CRB 1.15 over 8 seeds is MISSED (n.s.); 1.8 over 20 is MISSED; a KF lower on
+    every seed by a margin makes 'below every KF' a significant miss, one lower on half not."""
+    def verdicts(rows):
+        return {c["criterion"]: RI._verdict(c) for c in RI.criteria(rows)}
+
+    assert verdicts([_row(rmse_over_crb=1.15)])["RMSE <= 1.1 CRB"] == "MISSED (n.s.)"
+    assert verdicts([_row(rmse_over_crb=1.8, ok=20)])["RMSE <= 1.1 CRB"] == "MISSED"
+    low = {"config": "c", "method": "kf-comp", "ok": 8, "rmse_arcsec": 40.0,
+           "err_by_seed": {str(i): 40.0 + i for i in range(8)}}
+    assert verdicts([_row(), low])["RMSE below every KF"] == "MISSED"
+    mixed = {**low, "rmse_arcsec": 49.0,
+             "err_by_seed": {str(i): (30.0, 61.0)[i % 2] for i in range(8)}}
+    assert verdicts([_row(), mixed])["RMSE below every KF"] == "MISSED (n.s.)"
+
+
+def _record(seed: int, method: str, err_arcsec: float) -> dict:
+    """A minimal successful record of real_instruments.run_task (reciprocating/enc/1x)."""
+    return {"profile": "reciprocating", "encoder": True, "scale": 1.0, "seed": seed,
+            "method": method, "ok": True, "error": None, "bias_instability": False,
+            "heading_err_rad": err_arcsec * ARCSEC, "heading_sigma_rad": 70.0 * ARCSEC,
+            "chi2_per_dof": 1.0, "untrusted": False, "notes": [], "r1_err_m": 0.0,
+            "r2_err_m": 0.0, "r1_z": 0.0, "r2_z": 0.0, "accel_bias_err_mps2": [0.0] * 3,
+            "accel_bias_z": [0.0] * 3, "r1_sigma_m": 1e-4, "r2_sigma_m": 1e-4,
+            "accel_bias_sigma_mps2": [1e-5] * 3, "runtime_s": 1.0}
+
+
+def test_summarise_merges_more_than_two_files(tmp_path):
+    """--summarise of three runs' JSON: every seed counted once, a later file's record of a
+    seed replaces an earlier one, the paired comparison uses all seeds."""
+    import json
+
+    files = []
+    for i, seeds in enumerate(((0, 1), (2, 3), (3, 4))):
+        recs = [_record(s, m, (10.0 * (s + 1) + 100.0 * i) * (1 if m == "fg-ext" else 2))
+                for s in seeds for m in ("fg-ext", "kf-aug")]
+        files.append(tmp_path / f"run{i}.json")
+        files[-1].write_text(json.dumps({"settings": {}, "crb": {"reciprocating/1x": {
+            "heading_ext": 70.0 * ARCSEC}}, "records": recs}))
+    assert RI.main(["--summarise", *map(str, files), "--out", str(tmp_path / "sum")]) == 0
+    d = json.loads((tmp_path / "sum" / "real_instruments.json").read_text())
+    assert d["settings"]["seeds_present"] == 5 and len(d["records"]) == 10
+    fg = next(r for r in d["summary"] if r["method"] == "fg-ext")
+    assert fg["ok"] == 5 and fg["err_by_seed"]["3"] == pytest.approx(240.0)
+    pv = [q for q in d["paired_vs_kf"] if q["kf"] == "kf-aug"]
+    assert len(pv) == 1 and pv[0]["n"] == 5 and pv[0]["a_better"] == 5
+    assert "Sampling tests" in (tmp_path / "sum" / "real_instruments.md").read_text()
