@@ -26,8 +26,22 @@ the table angle is taken as known, so the bound is one of a perfect encoder.
 (``table_angle_drift``: a z-gyro bias's) and the amplitudes ``a_k`` as nuisance parameters
 without a prior (all zero at t = 0, where the heading of a log without an encoder is defined), so
 what is known of the angle comes from the gyros as in the estimator. A restricted nuisance space
-(no fast angle errors, which average out of the heading): the result is still a lower bound, a
-tighter one.
+with no fast angle errors: it assumes the estimator knows that the table follows its command but
+for slow errors, which an estimator without an encoder cannot know, and so it is **optimistic**
+wherever a parameter's signature in the z gyro has fast parts the angle could equally have. The
+z-scale asymmetry is such a parameter: its angle error ``a * integral |w| dt`` bends at every
+reversal, which the slow modes cannot draw, so they see the asymmetry to ~2 ppm from the z gyro
+alone, while a free angle absorbs it and leaves it to gyrocompassing (~40 ppm on a 3-min
+reciprocating log), and its angle drift ``a * mean |w|`` then costs heading: extended bound 132.5"
+with 4-64 slow modes, 145.6" with a free angle, fg-ext's sigma 145.7" (3-min reciprocating,
+nav-fog, seed-0 instrument of benchmarks.real_instruments).
+
+``theta_knot_s=h`` (for logs without an encoder) leaves the angle free: a cubic B-spline with
+knots every ``h`` seconds on top of the motion, its coefficients eliminated
+(:mod:`benchmarks.crb_angle`), the angle kept at ``t = 0``. The bound grows as ``h`` shrinks and
+settles once the knots resolve the motion's ramps (3-min reciprocating, extended: 130.5" at
+2 s, 143.4" at 1 s, 144.7" at 0.5 s, 145.60" at 0.25 s, 145.61" at 0.125 and 0.0625 s); this
+is the bound an estimator that does not know the table's motion can reach.
 
 The closed-form gyrocompass bound for comparison: ``sigma_heading >= N / (OMEGA_IE cos(lat)
 sqrt(T))`` with ``N`` the gyro white-noise density [rad/sqrt(s)].
@@ -300,7 +314,8 @@ def _jacobian(sc, x0: np.ndarray, steps: Sequence[float], idx: Sequence[int], bl
 
 def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_sigma_m: float = 0.1,
         n_times: int = 40, free: Sequence[str] | None = None, model: str = "basic",
-        opts: Any = None, theta_modes: int = 0) -> CrbResult:
+        opts: Any = None, theta_modes: int = 0, theta_knot_s: float | None = None
+        ) -> CrbResult:
     """Cramer-Rao bound of scenario ``sc`` with white-noise densities of ``noise``.
 
     Parameters
@@ -325,7 +340,13 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
     theta_modes : int
         Table-angle modes estimated with the parameters (0: the angle is known; see the module
         docstring); appended to ``names`` with the drift and scale: ``table_angle_drift``,
-        ``table_angle_scale``, ``table_angle_mode_1..K``.
+        ``table_angle_scale``, ``table_angle_mode_1..K``. Slow modes only: optimistic for a
+        log without an encoder (module docstring); use ``theta_knot_s``.
+    theta_knot_s : float, optional
+        Logs without an encoder: the table angle is a free function, a cubic B-spline with knots
+        every ``theta_knot_s`` seconds (the estimator's keyframe spacing) whose coefficients are
+        eliminated (benchmarks.crb_angle); not with ``theta_modes``. Only the whole log's
+        bound is computed (``t_s`` and ``heading_sigma_t`` have one point).
     """
     if not isinstance(block, int) or block < 1:
         raise ValueError(f"block must be a positive integer, got {block!r}")
@@ -335,6 +356,8 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
     ext = model == "extended"
     if not isinstance(theta_modes, int) or theta_modes < 0:
         raise ValueError(f"theta_modes must be an integer >= 0, got {theta_modes!r}")
+    if theta_knot_s is not None and theta_modes:
+        raise ValueError("theta_knot_s and theta_modes are alternatives: give one")
     modes = (("table_angle_drift", "table_angle_scale")
              + tuple(f"table_angle_mode_{k}" for k in range(1, theta_modes + 1))
              if theta_modes else ())
@@ -357,8 +380,12 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
                              np.full(len(modes), math.inf)])[idx]
         prior_inf = np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
     h0 = pt.index("heading")
-    cov, t_out, h_t = _cumulative(Jw, t_b, prior_inf, idx.index(h0) if h0 in idx else None,
-                                  n_times)
+    if theta_knot_s is not None:
+        cov, t_out, h_t = _free_angle(sc, x0, block, float(theta_knot_s), Jw, t_b, w, prior_inf,
+                                      idx.index(h0) if h0 in idx else None)
+    else:
+        cov, t_out, h_t = _cumulative(Jw, t_b, prior_inf, idx.index(h0) if h0 in idx else None,
+                                      n_times)
     names = tuple(all_names[i] for i in idx)
     return CrbResult(names, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, t_out, h_t,
                      gyrocompass_bound(noise.gyroscope_noise_density, sc.latitude_rad,
@@ -366,6 +393,20 @@ def crb(sc, noise: ImuNoise, *, block: int = 1, priors: bool = True, arm_prior_s
                      time.perf_counter() - t_wall,
                      prior_inf if priors and free is None and not ext and not modes
                      else None)
+
+
+def _free_angle(sc, x0: np.ndarray, block: int, knot_s: float, Jw: np.ndarray, t_b: np.ndarray,
+                w: np.ndarray, prior_inf: np.ndarray, hi: int | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Covariance of the parameters with the table angle a free spline (benchmarks.crb_angle),
+    and the whole log's heading bound (entry ``hi``) at the last block time ``t_b[-1]``."""
+    from northfinder.benchmarks import crb_angle
+
+    kc = crb_angle.knot_columns(sc, lambda s: _outputs(s, x0, block), knot_s,
+                                block / sc.rate_hz, np.sqrt(w))
+    cov = crb_angle.free_angle_covariance(Jw, kc, prior_inf)
+    h = [math.sqrt(max(cov[hi, hi], 0.0))] if hi is not None else []
+    return cov, np.array([float(t_b[-1])] if hi is not None else []), np.array(h)
 
 
 def _cumulative(Jw: np.ndarray, t_b: np.ndarray, prior_inf: np.ndarray, hi: int | None,
