@@ -18,8 +18,9 @@ misalignment, K2) are off here: their effect is ``plan --budget``'s. The estimat
 instrument's noise model with the z-scale prior sigma at the size of the draw's limit (40 ppm x
 ``scale``, a datasheet figure) and the extended model's default priors (graph.model).
 
-The bound: ``benchmarks.crb.crb(model="extended")`` at each profile and size's seed-0 truth
-(table angle known: the same bound serves the logs with and without an encoder).
+The bound: ``benchmarks.crb.crb(model="extended")`` at each profile and size's seed-0 truth,
+with the table angle known (logs with an encoder) or a free function of time (without:
+``theta_knot_s`` = :data:`NO_ENCODER_KNOT_S`).
 
 Run: ``python -m northfinder.benchmarks.real_instruments [--seeds 8] [--minutes 10]
 [--workers 2] [--profiles ...] [--scales 1,2] [--encoder both|yes|no]``.
@@ -219,27 +220,29 @@ def _twin_record(sc, noise, keyframe_s: float, base: dict[str, Any]) -> dict[str
     return rec
 
 
-#: table-angle modes of the bound for logs without an encoder (benchmarks.crb)
-NO_ENCODER_THETA_MODES: int = 4
+#: knot spacing [s] of the free table angle of the bound for logs without an encoder
+#: (benchmarks.crb's ``theta_knot_s``; converged there to 0.01 % from 0.25 s down)
+NO_ENCODER_KNOT_S: float = 0.25
 
 
 def crb_key(profile: str, scale: float, encoder: bool = True) -> str:
-    """Key of a bound: ``profile/1x`` (table angle known), ``profile/no-enc/1x`` (angle left to
-    the gyros)."""
-    return f"{profile}/{scale:g}x" if encoder else f"{profile}/no-enc/{scale:g}x"
+    """Key of a bound: ``profile/1x`` (table angle known), ``profile/free-angle/1x`` (angle a
+    free function, for logs without an encoder)."""
+    return f"{profile}/{scale:g}x" if encoder else f"{profile}/free-angle/{scale:g}x"
 
 
 def crb_task(profile: str, duration_s: float, scale: float, block: int = 4,
              encoder: bool = True) -> dict[str, Any]:
     """Heading CRB of the extended model at the seed-0 truth of ``profile`` and ``scale``
-    [rad], with the estimators' priors; the table angle known (``encoder``) or left to the
-    gyros (:data:`NO_ENCODER_THETA_MODES` angle modes with the angle scale and drift)."""
+    [rad], with the estimators' priors; the table angle known (``encoder``) or a free function
+    of time (a spline with knots every :data:`NO_ENCODER_KNOT_S` seconds)."""
     from northfinder.benchmarks.crb import crb
 
     sc, noise = make_scenario(profile, 0, duration_s, scale, True)
     ext = crb(sc, noise, block=block, model="extended", n_times=2,
-              theta_modes=0 if encoder else NO_ENCODER_THETA_MODES)
+              theta_knot_s=None if encoder else NO_ENCODER_KNOT_S)
     return {"profile": profile, "scale": float(scale), "block": block, "encoder": encoder,
+            "theta_knot_s": None if encoder else NO_ENCODER_KNOT_S,
             "heading_ext": ext.get("heading"), "r1_ext": ext.get("r1"), "r2_ext": ext.get("r2"),
             "sigma_ext": dict(zip(ext.names, ext.sigma.tolist(), strict=True)),
             "runtime_s": ext.runtime_s}
@@ -414,8 +417,8 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
                      "kf-none [\"]", "kf-comp [\"]", "kf-aug [\"]", "basic RMSE [\"]",
                      "basic NEES", "basic chi2 max", "basic untrusted"], t1)
     md += ("\n\nCRB ext: the extended model's bound with the table angle known (a perfect "
-           "encoder); (a): with the angle left to the gyros (angle scale, drift and "
-           f"{NO_ENCODER_THETA_MODES} slow modes free), for logs without an encoder.")
+           "encoder); (a): with the angle a free function of time (a cubic spline with knots "
+           f"every {NO_ENCODER_KNOT_S:g} s), for logs without an encoder.")
     inst = [[c] + [_fmt(by[(c, "fg-ext")].get("instrument_nrms", {}).get(t, math.nan), ".2f")
                    for t in INSTRUMENT_TERMS] for c in cfgs if (c, "fg-ext") in by]
     md += ("\n\n### Extended terms: normalised RMS of (estimate - truth) / sigma (fg-ext; '-': "

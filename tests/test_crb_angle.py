@@ -7,6 +7,10 @@ import pytest
 from northfinder.benchmarks import crb as CRB
 from northfinder.benchmarks import crb_angle as CA
 from northfinder.benchmarks import real_instruments as RI
+from northfinder.factors.units import PPM
+from northfinder.graph.batch import smooth_batch
+from northfinder.graph.model import ModelOptions
+from northfinder.sim import simulate
 
 
 def test_bspline_sums_to_one_and_its_derivatives_are_its_slopes():
@@ -81,3 +85,19 @@ def test_free_angle_bound_refuses_modes_too_and_knots_below_a_block():
         CRB.crb(sc, noise, theta_modes=2, theta_knot_s=1.0)
     with pytest.raises(ValueError, match="exceed one block"):
         CRB.crb(sc, noise, block=100, theta_knot_s=0.25)
+
+
+def test_no_encoder_bound_is_the_extended_estimators_sigma():
+    """Without an encoder the benchmark's bound (table angle a free function) equals fg-ext's
+    heading sigma to 1 % on a 2-min reciprocating log (measured 173.5" vs 173.6"; the slow
+    angle modes gave 161.9", 7 % below), and so does the asymmetry's (the term that needs the
+    fast angle freedom) to 3 %: the bound's Fisher matrix and the estimator's information model
+    the same thing."""
+    sc, noise = RI.make_scenario("reciprocating", 0, 120.0, 1.0, False)
+    est = smooth_batch(simulate(sc), noise, ModelOptions(instrument_model="extended"))
+    bound = RI.crb_task("reciprocating", 120.0, 1.0, encoder=False)
+    assert bound["heading_ext"] == pytest.approx(est.sigmas[0], rel=0.01)
+    a_est = est.extra["instrument"]["gyro_z_scale_asymmetry"]["sigma"]
+    a_crb = bound["sigma_ext"]["gyro_z_scale_asymmetry"]
+    assert a_crb == pytest.approx(a_est, rel=0.03)
+    assert 20 * PPM < a_crb < 90 * PPM      # far from both its 100 ppm prior and ~2 ppm
