@@ -122,11 +122,26 @@ def _tail(log: ImuLog, i0: int) -> ImuLog:
 
 
 def iter_chunks(log: ImuLog, chunk_s: float) -> Iterator[ImuLog]:
-    """Consecutive time slices of an in-memory log (the shape a streaming reader delivers)."""
+    """Consecutive time slices of an in-memory log (the shape a streaming reader delivers):
+    ``log.slice_time`` of each span, found by bisection on sorted stamps (a mask per slice
+    made this quadratic in the log's length: 4 h in 10-s slices, ~4 s of masks)."""
     t0 = float(log.t[0])
     n = int(math.ceil((float(log.t[-1]) - t0) / chunk_s + 1e-9)) + 1
+    te = log.t_encoder
+    ordered = bool(np.all(np.diff(log.t) >= 0)) and (te is None or bool(np.all(np.diff(te) >= 0)))
     for i in range(n):
-        piece = log.slice_time(t0 + i * chunk_s, t0 + (i + 1) * chunk_s)
+        a, b = t0 + i * chunk_s, t0 + (i + 1) * chunk_s
+        if not ordered:
+            piece = log.slice_time(a, b)
+        else:
+            i0, i1 = np.searchsorted(log.t, [a, b], side="left")
+            enc: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+            if te is not None and log.theta_encoder is not None:
+                e0, e1 = np.searchsorted(te, [a - 1.0, b + 1.0], side="left")
+                enc = (te[e0:e1].copy(), log.theta_encoder[e0:e1].copy())
+            piece = ImuLog(log.t[i0:i1].copy(), log.omega_ib_b[i0:i1].copy(),
+                           log.f_ib_b[i0:i1].copy(), *enc, log.interval_mean, log.site,
+                           log.truth, log.t0_ns)
         if piece.n:
             yield piece
 

@@ -268,3 +268,22 @@ def test_cli_window_refuses_a_late_encoder(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("northfinder: error: the encoder starts at 130.0")
     assert main(["smooth", str(dst), "--window", "60", "--quiet", "--no-encoder"]) == 0
+
+
+def test_iter_chunks_equals_slice_time():
+    """iter_chunks (bisection) gives exactly the pieces slice_time gives, encoder included."""
+    import math
+
+    from northfinder.graph.window import iter_chunks
+    from northfinder.sim import ImuErrors
+    from tests.sim_cases import simulate_case
+
+    _, log = simulate_case("reciprocate", 45.0, ImuErrors.preset("navgrade", seed=1), seed=1)
+    t0 = float(log.t[0])
+    n = int(math.ceil((float(log.t[-1]) - t0) / 7.0 + 1e-9)) + 1
+    ref = [p for p in (log.slice_time(t0 + i * 7.0, t0 + (i + 1) * 7.0) for i in range(n)) if p.n]
+    got = list(iter_chunks(log, 7.0))
+    assert len(got) == len(ref) > 5
+    for a, b in zip(got, ref, strict=True):
+        for name in ("t", "omega_ib_b", "f_ib_b", "t_encoder", "theta_encoder"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
