@@ -91,9 +91,12 @@ def _estimators(noise: Any) -> dict[str, Callable[[Any], Any]]:
 
 
 def stage_rows(path: Path, minutes: float, truth_rad: float, tmpdir: Path,
-               names: Sequence[str]) -> list[dict[str, Any]]:
+               names: Sequence[str], repeat: int = 1) -> list[dict[str, Any]]:
     """Read, validate and run each estimator of ``names`` in this process: one row each, the
-    stages in seconds (NaN: not reported) and as ratios to the read."""
+    stages in seconds (NaN: not reported) and as ratios to the read; each estimator runs
+    ``repeat`` times and its fastest run is reported (the first call of a process also pays
+    lazy imports and thread start-up, which a per-hour comparison should not charge to the
+    shortest log)."""
     from northfinder.graph.io import read_log
     from northfinder.graph.io.atomic import write_json
     from northfinder.graph.io.validate import check_log
@@ -111,6 +114,10 @@ def stage_rows(path: Path, minutes: float, truth_rad: float, tmpdir: Path,
         if name not in names:
             continue
         est, wall, err = _timed(lambda fn=fn: fn(log))
+        for _ in range(repeat - 1):
+            again = _timed(lambda fn=fn: fn(log))
+            if again[0] is not None and again[1] < wall:
+                est, wall, err = again
         stages: dict[str, float] = {}
         other = ""
         if est is not None:
@@ -381,7 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"  {m:g} min: log {path.stat().st_size / 1e6:.1f} MB written in "
                   f"{t_sim:.1f} s", flush=True)
             cmds += command_rows(path, m, tmpdir, args.repeat, commands)
-            stages += stage_rows(path, m, sc.heading_rad, tmpdir, names)
+            stages += stage_rows(path, m, sc.heading_rad, tmpdir, names, args.repeat)
             if args.gtsam:
                 gtsam += _gtsam_rows(path, m, sc.heading_rad)
             path.unlink()
