@@ -126,7 +126,11 @@ def _peak_mib(duration_s: float) -> float:
 
 
 @pytest.mark.slow
-def test_memory_does_not_grow_with_the_log(no_budget):
+def test_memory_does_not_grow_with_the_log(no_budget, monkeypatch):
     """Tripling a re-read log (4 -> 12 min) adds less than 0.5 MiB of peak memory (keeping the
-    interval integrals, 360 B per KF interval, would add 1.7 MiB), series spacing fixed."""
+    interval integrals, 360 B per KF interval, would add 1.7 MiB), series spacing fixed. On one
+    thread: with the chunk integrals on a thread (graph.threads) one chunk's work may overlap
+    the simulating reader's, a bounded extra whose chance of peaking grows with the number of
+    chunks (CI once saw +0.84 MiB), which is not what this measures."""
+    monkeypatch.setenv("NORTHFINDER_THREADS", "1")
     assert _peak_mib(720.0) - _peak_mib(240.0) < 0.5
