@@ -12,38 +12,26 @@ from northfinder.factors.so3 import exp1 as _rot
 from northfinder.factors.so3 import skew
 from northfinder.factors.so3 import skew1 as _skew3
 from northfinder.graph.kf.mechanisation import IntervalIntegrals
+from northfinder.graph.kf.passes import (
+    ARM,
+    DV,
+    EPS,
+    NAB,
+    PHI,
+    REC_DP,
+    REC_EPS,
+    REC_NAB,
+    REC_XI,
+    XI,
+    PassOut,
+)
 from northfinder.graph.kf.stream import Chunk
-
-PHI, DV, EPS, NAB, XI, ARM = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
-                              slice(12, 15), slice(15, 19))
-REC_EPS, REC_NAB, REC_DP, REC_XI = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
-
-
-@dataclass
-class _PassOut:
-    """Estimates at the end of a pass and at the recorded epochs (interval ``rec_j`` ending at
-    ``rec_t`` [s]; ``rec_x``: ``[eps (3), nabla (3), dp (4), xi (3)]``, attitude ``rec_C``);
-    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw."""
-
-    C_end: np.ndarray
-    P_end: np.ndarray
-    eps: np.ndarray
-    nab: np.ndarray
-    dp: np.ndarray
-    xi: np.ndarray
-    rec_j: list[int]
-    rec_t: list[float]
-    rec_C: list[np.ndarray]
-    rec_P: list[np.ndarray]
-    rec_x: list[np.ndarray]
-    intervals: int
-    samples: int
 
 
 def _filter_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, Qc: np.ndarray,
                  R: np.ndarray, w_ie: np.ndarray, g: np.ndarray, rec_every: int, *,
                  closed_loop: bool = True, nominal: tuple[np.ndarray, ...] | None = None,
-                 x0: np.ndarray | None = None) -> _PassOut:
+                 x0: np.ndarray | None = None) -> PassOut:
     """One pass over all KF intervals, chunk by chunk (the only per-interval Python loop);
     records every ``rec_every``-th interval and the last.
 
@@ -124,7 +112,7 @@ def _filter_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, Qc:
     if not rec.j or rec.j[-1] != j:
         rec.append(j, t_j, C, P, xh, (eps, nab, dp, xi), aug)
     x = rec.x[-1]
-    return _PassOut(rec.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], rec.j, rec.t,
+    return PassOut(rec.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], rec.j, rec.t,
                     rec.C, rec.P, rec.x, j + 1, k_end + 1)
 
 
@@ -137,7 +125,7 @@ def _intervals(chunks: Iterable[Chunk]) -> Iterator[tuple[int, IntervalIntegrals
 
 @dataclass
 class _Recorder:
-    """Estimates at the recorded epochs (lists of :class:`_PassOut`)."""
+    """Estimates at the recorded epochs (lists of :class:`PassOut`)."""
 
     j: list[int] = field(default_factory=list)
     t: list[float] = field(default_factory=list)
