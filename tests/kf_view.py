@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
 from northfinder.graph.results import Estimate
 
 
@@ -28,3 +29,15 @@ class JsonView:
 def run_kf_view(run_kf, *a: Any, **k: Any) -> JsonView:
     """``run_kf(*a, **k)`` seen through its JSON."""
     return JsonView(run_kf(*a, **k))
+
+
+def assert_same_estimate(e: Estimate, ref: Estimate, rtol: float = 1e-12,
+                         sigma_rtol: float = 1e-12) -> None:
+    """Two KF estimates agree: values to ``rtol``, sigmas and the series to ``sigma_rtol``,
+    and the same notes, flags, samples, duration and heading reference."""
+    np.testing.assert_allclose(e.values, ref.values, rtol=rtol, atol=1e-15)
+    np.testing.assert_allclose(e.sigmas, ref.sigmas, rtol=sigma_rtol, atol=1e-18)
+    for k in ref.series:
+        np.testing.assert_allclose(e.series[k], ref.series[k], rtol=sigma_rtol, atol=1e-15)
+    assert (e.notes, e.observable, e.at_prior, e.samples, e.duration_s, e.heading_of) == \
+        (ref.notes, ref.observable, ref.at_prior, ref.samples, ref.duration_s, ref.heading_of)

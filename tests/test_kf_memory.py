@@ -16,6 +16,7 @@ from northfinder.graph.kf import filter as F
 from northfinder.graph.kf.stream import _DistinctCounts
 from northfinder.graph.window import iter_chunks
 from northfinder.sim import ImuErrors, simulate_chunks
+from tests.kf_view import assert_same_estimate
 from tests.sim_cases import scenario, simulate_case
 
 
@@ -29,15 +30,6 @@ def ten_minutes():
 def no_budget(monkeypatch):
     """Nothing may be kept: every re-readable log is read again for each pass."""
     monkeypatch.setattr(F, "KEEP_BUDGET_MB", 0.0)
-
-
-def _same(e, ref, rtol=1e-12, sigma_rtol=1e-12):
-    np.testing.assert_allclose(e.values, ref.values, rtol=rtol, atol=1e-15)
-    np.testing.assert_allclose(e.sigmas, ref.sigmas, rtol=sigma_rtol, atol=1e-18)
-    for k in ref.series:
-        np.testing.assert_allclose(e.series[k], ref.series[k], rtol=sigma_rtol, atol=1e-15)
-    assert (e.duration_s, e.samples, e.notes, e.heading_of) == \
-        (ref.duration_s, ref.samples, ref.notes, ref.heading_of)
 
 
 @pytest.mark.parametrize("kw", [dict(augment=True), dict(arms=(0.03, 0.03)), dict()],
@@ -56,8 +48,8 @@ def test_reread_gives_the_one_read_answer(ten_minutes, kw, no_budget):
 
     e = run_kf(iter_chunks(ten_minutes, 60.0), NAVGRADE, arms, reread=again, **kw)
     assert len(reads) == 2
-    _same(e, run_kf(iter_chunks(ten_minutes, 60.0), NAVGRADE, arms, **kw))
-    _same(e, run_kf(ten_minutes, NAVGRADE, arms, **kw), rtol=1e-9, sigma_rtol=1e-8)
+    assert_same_estimate(e, run_kf(iter_chunks(ten_minutes, 60.0), NAVGRADE, arms, **kw))
+    assert_same_estimate(e, run_kf(ten_minutes, NAVGRADE, arms, **kw), rtol=1e-9, sigma_rtol=1e-8)
 
 
 def test_reread_without_encoder(ten_minutes, no_budget):
@@ -67,7 +59,7 @@ def test_reread_without_encoder(ten_minutes, no_budget):
     e = run_kf(iter_chunks(log, 45.0), NAVGRADE, augment=True,
                reread=lambda: iter_chunks(log, 45.0))
     assert e.heading_of == "imu_t0"
-    _same(e, ref)
+    assert_same_estimate(e, ref)
 
 
 def test_a_log_that_changes_between_reads_is_refused(ten_minutes, no_budget):
@@ -95,7 +87,7 @@ def test_a_log_within_the_budget_is_read_once(ten_minutes, monkeypatch):
     monkeypatch.setattr(F, "KEEP_BUDGET_MB", 0.0)
     three = run_kf(iter_chunks(ten_minutes, 60.0), NAVGRADE, augment=True, reread=again)
     assert len(calls) == 2 and three.extra["kf_reads"] == 3
-    _same(e, three)
+    assert_same_estimate(e, three)
 
 
 def test_distinct_counts_median_is_numpys():

@@ -20,6 +20,7 @@ from northfinder.graph.kf import run_kf
 from northfinder.graph.threads import BACKGROUND_NAME, _fast_switching
 from northfinder.graph.window import iter_chunks
 from northfinder.sim import ImuErrors
+from tests.kf_view import assert_same_estimate
 from tests.sim_cases import simulate_case
 
 THREAD_NAME = "northfinder-kf-read"
@@ -44,15 +45,6 @@ def passes(monkeypatch):
 
     monkeypatch.setattr(F, "closed_loop_pass", counted)
     return calls
-
-
-def _same(e, ref, rtol, sigma_rtol):
-    np.testing.assert_allclose(e.values, ref.values, rtol=rtol, atol=1e-15)
-    np.testing.assert_allclose(e.sigmas, ref.sigmas, rtol=sigma_rtol, atol=1e-18)
-    for k in ref.series:
-        np.testing.assert_allclose(e.series[k], ref.series[k], rtol=sigma_rtol, atol=1e-15)
-    assert (e.notes, e.observable, e.at_prior, e.samples) == \
-        (ref.notes, ref.observable, ref.at_prior, ref.samples)
 
 
 def _no_producer_left(timeout_s: float = 5.0) -> bool:
@@ -90,7 +82,7 @@ def test_threads_on_and_off_give_the_same_answer(five_minutes, kw, passes, monke
     assert sys.getswitchinterval() == switch          # restored after the overlap
     producers = [n for n in producers if n != BACKGROUND_NAME]   # the chunks' integrals
     assert producers == [THREAD_NAME] and passes == ["MainThread"] * 2
-    _same(e, ref, rtol=1e-9, sigma_rtol=1e-8)
+    assert_same_estimate(e, ref, rtol=1e-9, sigma_rtol=1e-8)
     assert _no_producer_left()
 
 
@@ -128,7 +120,7 @@ def test_a_first_chunk_model_that_differs_is_run_again(five_minutes, passes, mon
     monkeypatch.setenv("NORTHFINDER_THREADS", "2")
     e = run_kf(iter_chunks(log, 60.0), NAVGRADE, augment=True)
     assert passes == ["MainThread"] * 3
-    _same(e, ref, rtol=1e-12, sigma_rtol=1e-12)
+    assert_same_estimate(e, ref, rtol=1e-12, sigma_rtol=1e-12)
 
 
 @pytest.mark.parametrize("threads", ["1", "2"])
