@@ -56,6 +56,20 @@ def _no_producer_left(timeout_s: float = 5.0) -> bool:
     return True
 
 
+def _record_thread_starts(monkeypatch) -> list[str]:
+    """The names of the threads started from now on (the package's Background threads, named
+    BACKGROUND_NAME, compute chunk integrals; the KF's producer is THREAD_NAME)."""
+    names: list[str] = []
+    orig_start = threading.Thread.start
+
+    def start(self):
+        names.append(self.name)
+        return orig_start(self)
+
+    monkeypatch.setattr(threading.Thread, "start", start)
+    return names
+
+
 @pytest.mark.parametrize("kw", [dict(augment=True), dict(arms=(0.03, 0.03, 0.01, -0.008))],
                          ids=["augment", "compensate"])
 def test_threads_on_and_off_give_the_same_answer(five_minutes, kw, passes, monkeypatch):
@@ -68,20 +82,13 @@ def test_threads_on_and_off_give_the_same_answer(five_minutes, kw, passes, monke
     ref = run_kf(iter_chunks(five_minutes, 60.0), NAVGRADE, arms, **kw)
     assert passes == ["MainThread"]
     monkeypatch.setenv("NORTHFINDER_THREADS", "2")
-    producers = []
-    orig_start = threading.Thread.start
-
-    def start(self):
-        producers.append(self.name)
-        return orig_start(self)
-
-    monkeypatch.setattr(threading.Thread, "start", start)
+    producers = _record_thread_starts(monkeypatch)
     _fast_switching()             # what any threaded run of the package leaves (graph.threads)
     switch = sys.getswitchinterval()
     e = run_kf(iter_chunks(five_minutes, 60.0), NAVGRADE, arms, **kw)
     assert sys.getswitchinterval() == switch          # restored after the overlap
-    producers = [n for n in producers if n != BACKGROUND_NAME]   # the chunks' integrals
-    assert producers == [THREAD_NAME] and passes == ["MainThread"] * 2
+    assert [n for n in producers if n != BACKGROUND_NAME] == [THREAD_NAME]
+    assert passes == ["MainThread"] * 2
     assert_same_estimate(e, ref, rtol=1e-9, sigma_rtol=1e-8)
     assert _no_producer_left()
 
@@ -94,17 +101,9 @@ def test_no_producer_thread_unless_asked(five_minutes, passes, monkeypatch, thre
         monkeypatch.delenv("NORTHFINDER_THREADS", raising=False)
     else:
         monkeypatch.setenv("NORTHFINDER_THREADS", threads)
-    started = []
-    orig_start = threading.Thread.start
-
-    def start(self):
-        started.append(self.name)
-        return orig_start(self)
-
-    monkeypatch.setattr(threading.Thread, "start", start)
+    started = _record_thread_starts(monkeypatch)
     run_kf(iter_chunks(five_minutes, 60.0), NAVGRADE, augment=True)
-    started = [n for n in started if n != BACKGROUND_NAME]     # the chunks' integrals
-    assert started == [] and passes == ["MainThread"]
+    assert [n for n in started if n != BACKGROUND_NAME] == [] and passes == ["MainThread"]
 
 
 def test_a_first_chunk_model_that_differs_is_run_again(five_minutes, passes, monkeypatch):
