@@ -24,14 +24,13 @@ columns for ``x - x_ = [m_x, m_y, a] - x_`` follow (:data:`N_Z_EXTENDED` = 23).
 """
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import cast
 
 import gtsam
 import numpy as np
 
+from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.lever_arm import arm_jacobian, lever_matrix
 from northfinder.factors.preintegration import SampleAttitudes
 from northfinder.factors.so3 import skew
@@ -203,27 +202,6 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     rank = np.sum(np.abs(np.diagonal(R_u, axis1=-2, axis2=-1)) > 1e-9 * np.abs(R_u).max(), axis=-1)
     dof = 3 * mask.sum(axis=1) - rank
     return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin))
-
-
-_BLAS_DEPTH = [0]   #: open :func:`one_blas_thread` contexts (this thread's code only)
-
-
-@contextmanager
-def one_blas_thread() -> Iterator[None]:
-    """Context limiting BLAS to one thread (threadpoolctl, a dependency); re-entrant, and only
-    the outermost one pays threadpoolctl's ~1 ms library scan (wrap a loop of many
-    :func:`compress_blocks` calls in one)."""
-    if _BLAS_DEPTH[0]:
-        yield
-        return
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="blas"):
-        _BLAS_DEPTH[0] += 1
-        try:
-            yield
-        finally:
-            _BLAS_DEPTH[0] -= 1
 
 
 _SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],

@@ -24,7 +24,8 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks, one_blas_thread
+from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks
+from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.encoder_factor import encoder_sigmas
 from northfinder.factors.imu_log import MAX_BRIDGE_SAMPLES, ImuLog, gap_steps

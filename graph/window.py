@@ -30,8 +30,8 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
-from northfinder.factors.accel_factor import one_blas_thread
 from northfinder.factors.attitude import Rz
+from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.earth import omega_ie_n
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise

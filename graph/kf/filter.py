@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from northfinder.factors.attitude import Rz, euler_from_C, euler_jacobian
+from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.earth import g_n as gravity_n
 from northfinder.factors.earth import omega_ie_n as earth_rate_n
 from northfinder.factors.imu_log import ImuLog
@@ -455,17 +456,9 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         included, and ``pass1`` the wall time the overlap took beyond them);
         ``extra["kf_reads"]``: how often the log was read (1, or 3 beyond the budget).
     """
-    with _one_blas_thread():
+    with one_blas_thread():
         return _run(source, noise, parse_arms(arms), augment, kf_rate_hz, latitude_deg,
                     config or KfConfig(), reread)
-
-
-def _one_blas_thread() -> Any:
-    """One BLAS thread: on a shared machine OpenBLAS's threads turned a 3x3 or 11 000-sample
-    product into a 15 ms wait (measured: ``np.dot`` of 11 000 numbers 15.8 ms vs 4.5 us)."""
-    from threadpoolctl import threadpool_limits
-
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 #: the interval integrals of a log are kept (one read) while they take at most this [MB]
