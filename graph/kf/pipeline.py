@@ -14,11 +14,11 @@ first chunk's interval length and the log's median differs, the log is too long 
 the pass itself failed): the pass is then run again after the read, exactly as before.
 
 Threads: while the producer runs, the interpreter's switch interval is
-:data:`SWITCH_INTERVAL_S` (process-wide: Python has no per-thread one). The producer is a
-daemon thread that stops at the next chunk once :meth:`Producer.close` is called (Ctrl-C /
-SIGTERM in the main thread: no hang, no output). Caveat: the reader collects its warnings with
-``warnings.catch_warnings`` (process-wide state); the main thread's pass emits none, so none
-is lost or misattributed.
+:data:`graph.threads.SWITCH_INTERVAL_S` (process-wide: Python has no per-thread one). The
+producer is a daemon thread that stops at the next chunk once :meth:`Producer.close` is called
+(Ctrl-C / SIGTERM in the main thread: no hang, no output). Caveat: the reader collects its
+warnings with ``warnings.catch_warnings`` (process-wide state); the main thread's pass emits
+none, so none is lost or misattributed.
 """
 from __future__ import annotations
 
@@ -28,13 +28,13 @@ import threading
 from collections.abc import Iterable, Iterator
 
 from northfinder.graph.kf.stream import Chunk
+from northfinder.graph.threads import SWITCH_INTERVAL_S
 
-#: the interpreter's thread switch interval [s] while a producer runs (restored by
-#: :meth:`Producer.close`): a thread waiting for the GIL gets it within this time. The producer
-#: gives the GIL up around every large numpy call, zstd decompression and CRC (py-spy --gil on
-#: h1: the first read holds the GIL ~27 % of its time), and at the default 5 ms each of those
-#: cost it up to 5 ms against the pass's Python loop: its read took 3-4x longer
-SWITCH_INTERVAL_S = 1e-4
+# While a producer runs the switch interval is graph.threads.SWITCH_INTERVAL_S (restored by
+# Producer.close): the producer gives the GIL up around every large numpy call, zstd
+# decompression and CRC (py-spy --gil on h1: the first read holds the GIL ~27 % of its time),
+# and at the default 5 ms each of those cost it up to 5 ms against the pass's Python loop: its
+# read took 3-4x longer.
 #: end of the producer's chunks
 _END = object()
 #: the producer's chunks stopped being kept (the log is too long): the overlap is abandoned
