@@ -195,7 +195,7 @@ class Rows:
         Whitened Jacobians in ``R(k)`` and ``R(k + 1)``.
     parts : list of (columns, block)
         The whitened Jacobian in ``C`` by blocks: ``columns`` (n, w) or (w,) of ``C``, ``block``
-        (n, d, w); columns no block names are zero (:meth:`D_c` is the dense matrix).
+        (n, d, w); columns no block names are zero.
     """
 
     k: np.ndarray
@@ -205,25 +205,13 @@ class Rows:
     D_j: np.ndarray | None = None
     parts: list[tuple[np.ndarray, np.ndarray]] | None = None
 
-    def D_c(self, dim: int) -> np.ndarray:
-        """Whitened Jacobian in ``C``, (n, d, dim)."""
-        assert self.parts is not None, "rows without Jacobians"
-        return _scatter(len(self.k), self.e.shape[-1], dim, self.parts)
-
-
-def _scatter(n: int, d: int, dim: int, parts: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Jacobian (n, d, dim) in ``C`` from ``(columns (n, w) or (w,), block (n, d, w))``."""
-    out = np.zeros((n, d, dim))
-    _put(out, slice(None), slice(None), 0, parts)
-    return out
-
 
 def _put(A: np.ndarray, kk: slice | np.ndarray, sl: slice, c0: int,
-         parts: list[tuple[np.ndarray, np.ndarray]], w: np.ndarray | None = None) -> None:
+         parts: list[tuple[np.ndarray, np.ndarray]], w: np.ndarray) -> None:
     """Add ``w`` x each block to ``A[kk, sl, c0 + columns]``; columns shared by every row
     (1-D, consecutive) are a plain slice assignment, not fancy indexing."""
     for cols, block in parts:
-        blk = block if w is None else block * w
+        blk = block * w
         cols = np.asarray(cols)
         if cols.ndim == 2 and np.all(cols == cols[:1]):
             cols = cols[0]
