@@ -32,6 +32,7 @@ import numpy as np
 
 from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.lever_arm import arm_jacobian, lever_matrix
+from northfinder.factors.lever_shift import shift_moments
 from northfinder.factors.preintegration import SampleAttitudes
 from northfinder.factors.so3 import skew
 
@@ -150,6 +151,8 @@ class AccelBlocks:
         Its degrees of freedom (rows minus rank).
     b_g_lin, s_lin
         Linearisation point of the gyro bias [rad/s] and scale factor.
+    B : ndarray, shape (K, n, 5 J), optional
+        The lever terms' moments of :mod:`.lever_shift` (J = 1, or 4 extended), when asked for.
     """
 
     R_u: np.ndarray
@@ -158,11 +161,14 @@ class AccelBlocks:
     rest_dof: np.ndarray
     b_g_lin: np.ndarray
     s_lin: float
+    B: np.ndarray | None = None
 
 
 def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R_hat: np.ndarray,
                     omega_ie_n: np.ndarray, g_n: np.ndarray, accel_noise_density: float,
-                    geom: ArmGeometry, b_g_lin: np.ndarray, s_lin: float) -> AccelBlocks:
+                    geom: ArmGeometry, b_g_lin: np.ndarray, s_lin: float,
+                    lever_moments: bool = False, x_lin: np.ndarray | None = None
+                    ) -> AccelBlocks:
     """Whiten and QR-compress a set of blocks (see module docstring).
 
     Parameters
@@ -183,6 +189,11 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
         Fixed proof-mass coordinates.
     b_g_lin, s_lin
         Linearisation point used by the preintegration.
+    lever_moments : bool
+        Also take the moments ``B`` of :mod:`.lever_shift` (the lever terms' first-order
+        dependence on the z scale and, extended, on ``x = [m_x, m_y, a]``).
+    x_lin : ndarray, shape (3,), optional
+        The extended model's linearisation point of ``x`` (with ``lever_moments``).
     """
     Hy, _ = block_design(sa, f_ib_b, R_hat, omega_ie_n, g_n, geom)
     n_z = Hy.shape[-1] - 1
@@ -190,6 +201,10 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     Kb, Mb = mask.shape
     Hy *= wgt[..., None, None]
     aug = Hy.reshape(Kb, Mb * 3, n_z + 1)
+    B = None
+    if lever_moments:
+        B = shift_moments(sa.omega, sa.alpha, s_lin, x_lin if sa.Jx is not None else None,
+                          Hy[..., :n_z], wgt, geom.z_x, geom.z_y, geom.rho_z_offset_b)
     # QR of [W H | W y]: R_aug = [[R_u, Q^T W y], [0, rho]], rho^2 the left-out residual; the
     # triangle alone is computed (no Q), one LAPACK call per block on one thread (many small
     # problems: BLAS threads only contend)
@@ -201,7 +216,8 @@ def compress_blocks(sa: SampleAttitudes, f_ib_b: np.ndarray, mask: np.ndarray, R
     rest = R_aug[:, n_z, n_z] ** 2 if R_aug.shape[1] > n_z else np.zeros(Kb)
     rank = np.sum(np.abs(np.diagonal(R_u, axis1=-2, axis2=-1)) > 1e-9 * np.abs(R_u).max(), axis=-1)
     dof = 3 * mask.sum(axis=1) - rank
-    return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin))
+    return AccelBlocks(R_u, c, np.maximum(rest, 0.0), dof, np.asarray(b_g_lin, float), float(s_lin),
+                       B)
 
 
 _SKEW_E = np.array([[[0.0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],

@@ -9,6 +9,7 @@ factors (exact); a parameter it rejects is reported at its prior, with the reaso
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,6 +22,7 @@ from northfinder.factors.attitude import Rz
 from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
+from northfinder.factors.mount import mount_rotation
 from northfinder.factors.preintegration import (
     BlockIndex,
     keyframe_indices,
@@ -36,6 +38,7 @@ from northfinder.graph.bulk_info import bulk_schur_information
 from northfinder.graph.bulk_lm import LM_GROUP, levenberg_marquardt_bulk
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.lever import MAX_SHIFTS, LeverShift
 from northfinder.graph.lm import levenberg_marquardt
 from northfinder.graph.model import (
     BuiltGraph,
@@ -58,13 +61,15 @@ from northfinder.graph.verdict import notes as verdict_notes
 
 
 def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.ndarray,
-                        s_z: float, lat_rad: float) -> np.ndarray:
-    """Keyframe attitudes ``C_nb(t_k)``, shape (K+1, 3, 3), by gyro propagation from ``C0``."""
+                        s_z: float, lat_rad: float, gyro_extra: np.ndarray | None = None
+                        ) -> np.ndarray:
+    """Keyframe attitudes ``C_nb(t_k)``, shape (K+1, 3, 3), by gyro propagation from ``C0``
+    (``gyro_extra``: the extended model's ``[m_x, m_y, a]``)."""
     from northfinder.factors.earth import omega_ie_n
 
     blocks = BlockIndex.from_keyframes(kf)
     rot, _ = preintegrate(log.t, log.omega_ib_b, blocks, b_g, s_z, 1.0, with_samples=False,
-                          interval_mean=log.interval_mean)
+                          interval_mean=log.interval_mean, gyro_extra=gyro_extra)
     E = so3.exp(-rot.dt[:, None] * omega_ie_n(lat_rad))
     out = np.empty((len(kf), 3, 3))
     out[0] = C0
@@ -99,11 +104,13 @@ def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: boo
     return v, R_kf
 
 
-def encoder_start(log: ImuLog, kf: np.ndarray, C0: np.ndarray, lat_rad: float
+def encoder_start(log: ImuLog, kf: np.ndarray, C0: np.ndarray, lat_rad: float,
+                  T: np.ndarray | None = None, mount_tilt: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Start base attitude ``C_nt`` (3, 3) and keyframe attitudes (K+1, 3, 3) with an encoder:
-    ``C_nt Rz(theta)`` where the encoder covers a keyframe (graph.model.encoder_covered), gyro
-    propagation from ``C0`` elsewhere; ``C_nt`` from the first covered keyframe."""
+    ``C_nt Rz(theta) [C_rb(mount_tilt)]`` where the encoder covers a keyframe
+    (graph.model.encoder_covered), gyro propagation from ``C0`` elsewhere; ``C_nt`` is ``T``
+    when given, else from the first covered keyframe."""
     th = encoder_at(log, log.t[kf])
     covered = encoder_covered(log, log.t[kf])
     if not covered.any():
@@ -111,10 +118,11 @@ def encoder_start(log: ImuLog, kf: np.ndarray, C0: np.ndarray, lat_rad: float
     first = int(np.argmax(covered))
     R_gyro = propagate_attitudes(log, kf, C0, np.zeros(3), 0.0, lat_rad) if first or \
         not covered.all() else None
-    T0 = (C0 if R_gyro is None else R_gyro[first]) @ Rz(th[first]).T
+    T0 = (C0 if R_gyro is None else R_gyro[first]) @ Rz(th[first]).T if T is None else T
     U, _, Vt = np.linalg.svd(T0)   # project to the nearest rotation (numerical hygiene)
     T0 = U @ Vt
-    R_kf = np.array([T0 @ Rz(a) for a in th])
+    C_rb = np.eye(3) if mount_tilt is None else mount_rotation(mount_tilt)
+    R_kf = np.array([T0 @ Rz(a) @ C_rb for a in th])
     if R_gyro is not None:
         R_kf[~covered] = R_gyro[~covered]
     return T0, R_kf
@@ -197,8 +205,9 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
 
 
 def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
-           C0: np.ndarray | None, max_outer: int, max_iterations: int, bulk: bool) -> Solution:
-    """:func:`solve`'s body."""
+           C0: np.ndarray | None, max_outer: int, max_iterations: int, bulk: bool,
+           lever: bool = True) -> Solution:
+    """:func:`solve`'s body (``lever``: shift the lever terms, graph.lever)."""
     timing = {"coarse": 0.0, "preintegrate": 0.0, "build": 0.0, "solve": 0.0}
     # the smoothed angular acceleration beside the coarse start (both numpy over the log)
     alpha_job = Background(smoothed_angular_acceleration, log.t, log.omega_ib_b,
@@ -212,7 +221,11 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended)
     s0 = encoder_scale_start(log, kf) if use_enc else 0.0
     values.update(K.S, np.array([s0]))
-    lin = Linearization(np.zeros(3), s0, R_kf, np.zeros(3) if opts.extended else None)
+    b0, x0 = np.zeros(3), (np.zeros(3) if opts.extended else None)
+    if _wants_prepass(log, opts, use_enc):
+        pre = _prepass(log, noise, opts, lat_rad, C0, max_iterations, bulk)
+        b0, s0, R_kf, x0 = _start_from(pre, values, log, kf, C0, lat_rad, use_enc, opts)
+    lin = Linearization(b0, s0, R_kf, x0)
     timing["coarse"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     alpha = alpha_job.result()
@@ -222,25 +235,22 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     its, graph, linear = 0, None, None
     for outer in range(1, max_outer + 1):  # noqa: B007 (the pass count, read after the loop)
         built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=bulk,
-                            alpha=alpha, timing=timing)
-        t0 = time.perf_counter()
-        if state is not None:
-            bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations)
-            state, its, err, conv = bres.state, its + bres.iterations, bres.error, bres.converged
-            linear = bres.linear if bres.linear_at_state else None
-            b_g, s_z = state.get(lay.g(0)), float(state.get(slice(3, 4))[0])
-            R_new = state.R
-            x_g = state.get(lay.x).copy() if opts.extended else None
-        else:
-            graph = gtsam.NonlinearFactorGraph()
-            graph.push_back(built.graph)
-            add_priors(graph, noise, opts)
-            res = levenberg_marquardt(graph, values, max_iterations=max_iterations)
-            values, its, err, conv = res.values, its + res.iterations, res.error, res.converged
-            b_g, s_z = values.atVector(K.G), float(values.atVector(K.S)[0])
-            R_new = _kf_attitudes(values, len(kf))
-            x_g = values.atVector(K.X) if opts.extended else None
-        timing["solve"] += time.perf_counter() - t0
+                            alpha=alpha, timing=timing, lever_moments=lever)
+        shift = LeverShift(built.stack) if lever else None
+        for n_shift in range(MAX_SHIFTS + 1):
+            t0 = time.perf_counter()
+            run = _lm(built, state, values, noise, opts, lay, max_iterations)
+            state, values, graph = run.state, run.values, run.graph
+            its, err, conv, linear = its + run.iterations, run.error, run.converged, run.linear
+            b_g, s_z, R_new, x_g = run.b_g, run.s_z, run.R_kf, run.x_g
+            timing["solve"] += time.perf_counter() - t0
+            if shift is None:
+                break
+            d = shift.delta(s_z, x_g)
+            if n_shift == MAX_SHIFTS or not shift.due(d):
+                break
+            # the lever terms to the new gyro estimate, without a new preintegration
+            built = dataclasses.replace(built, stack=shift.shifted(d, run.arms), _graph=None)
         moved = _moved(lin, b_g, s_z, R_new, x_g, opts)
         lin = Linearization(b_g.copy(), s_z, R_new, x_g)
         if not moved:
@@ -250,12 +260,109 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     return Solution(built, graph, values, err, its, outer, conv, state, linear, timing)
 
 
+@dataclass
+class _LMRun:
+    """One Levenberg-Marquardt run of :func:`_solve` and what its outer loop reads."""
+
+    state: BulkState | None
+    values: gtsam.Values
+    graph: gtsam.NonlinearFactorGraph | None
+    iterations: int
+    error: float
+    converged: bool
+    linear: gtsam.GaussianFactorGraph | None
+    b_g: np.ndarray
+    s_z: float
+    R_kf: np.ndarray
+    arms: np.ndarray
+    x_g: np.ndarray | None
+
+
+def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise: ImuNoise,
+        opts: ModelOptions, lay: Layout, max_iterations: int) -> _LMRun:
+    """LM over ``built`` from ``state`` (bulk path) or ``values`` (the CustomFactor graph with
+    the priors)."""
+    if state is not None:
+        bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations)
+        st = bres.state
+        return _LMRun(st, values, None, bres.iterations, bres.error, bres.converged,
+                      bres.linear if bres.linear_at_state else None, st.get(lay.g(0)),
+                      float(st.get(slice(3, 4))[0]), st.R, st.get(slice(4, 8)),
+                      st.get(lay.x).copy() if opts.extended else None)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.push_back(built.graph)
+    add_priors(graph, noise, opts)
+    res = levenberg_marquardt(graph, values, max_iterations=max_iterations)
+    v = res.values
+    return _LMRun(None, v, graph, res.iterations, res.error, res.converged, None,
+                  v.atVector(K.G), float(v.atVector(K.S)[0]), _kf_attitudes(v, built.stack.n_kf),
+                  v.atVector(K.P), v.atVector(K.X) if opts.extended else None)
+
+
+def _wants_prepass(log: ImuLog, opts: ModelOptions, use_enc: bool) -> bool:
+    """A pre-pass is worth its cost: the gyro terms start far from their estimate (extended
+    model, or no encoder for the z scale) and the log is long enough for
+    :data:`PREPASS_S` to be a small part of it."""
+    return (opts.extended or not use_enc) and log.duration_s >= PREPASS_MIN_RATIO * PREPASS_S
+
+
+def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C0: np.ndarray,
+             max_iterations: int, bulk: bool) -> gtsam.Values:
+    """The graph's values (gyro bias, z scale, extended ``[m_x, m_y, a]``, ...) on the first
+    :data:`PREPASS_S` of the log (:data:`PREPASS_OUTER` linearisations), the whole log's
+    linearisation point. On a 1 h installed nav-FOG log (mount tilt, 25" x / y z-sensitivity,
+    30 ppm asymmetry) the whole log's ``m`` was 1.1e-5 rad from the pre-pass's (5.9e-6 with
+    600 s), inside :data:`RELIN_MISALIGN`, so it took one linearisation instead of three."""
+    sub = log.slice_time(float(log.t[0]), float(log.t[0]) + PREPASS_S)
+    return _solve(sub, noise, opts, lat_rad, C0, PREPASS_OUTER, max_iterations, bulk,
+                  lever=False).values
+
+
+def _start_from(pre: gtsam.Values, values: gtsam.Values, log: ImuLog, kf: np.ndarray,
+                C0: np.ndarray, lat_rad: float, use_enc: bool, opts: ModelOptions
+                ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray | None]:
+    """The whole log's start from the pre-pass ``pre``: its constants into ``values`` (every
+    bias segment from the first), the keyframe attitudes from its base attitude and mount tilt
+    (encoder) or by gyro propagation with its gyro terms from its first attitude; returns the
+    linearisation point ``(b_g, s_z, R_kf, x)``."""
+    b0, s0 = pre.atVector(K.G).copy(), float(pre.atVector(K.S)[0])
+    x0 = pre.atVector(K.X).copy() if opts.extended else None
+    for key in (K.S, K.P, K.M, K.X, K.E):
+        if pre.exists(key) and values.exists(key):
+            values.update(key, pre.atVector(key))
+    j = 0
+    while values.exists(K.gyro_bias_segment(j)):
+        values.update(K.gyro_bias_segment(j), b0)
+        values.update(K.accel_bias_segment(j), pre.atVector(K.accel_bias_segment(0)))
+        j += 1
+    if use_enc:
+        mount = pre.atVector(K.M) if opts.extended else None
+        T0, R_kf = encoder_start(log, kf, C0, lat_rad, pre.atRot3(K.T).matrix(), mount)
+        values.update(K.T, gtsam.Rot3(T0))
+    else:
+        R0 = pre.atRot3(K.R(0)).matrix()
+        R_kf = propagate_attitudes(log, kf, R0, b0, s0, lat_rad, x0)
+        values.update(K.T, gtsam.Rot3(R0))
+    for k, Rk in enumerate(R_kf):
+        values.update(K.R(k), gtsam.Rot3(Rk))
+    return b0, s0, R_kf, x0
+
+
+#: seconds of the log's start that give the linearisation point of a long log's gyro terms
+PREPASS_S = 300.0
+#: the pre-pass runs on logs at least this many times :data:`PREPASS_S` long
+PREPASS_MIN_RATIO = 2.5
+#: linearisations of the pre-pass (its own start is the coarse one)
+PREPASS_OUTER = 2
+
+
 def _moved(lin: Linearization, b_g: np.ndarray, s_z: float, R_new: np.ndarray,
            x_g: np.ndarray | None, opts: ModelOptions) -> bool:
     """Re-linearise when the first-order bias / scale corrections are large enough for their
     second-order remainder (~ |J d|^2 / 2) to matter (|J d| > 1e-6 rad), or the tilt moved
-    (heading does not enter the blocks' gyro columns), or the extended gyro terms moved (they
-    act like the scale factor)."""
+    (heading does not enter the blocks' gyro columns), or the z scale or the extended gyro terms
+    moved beyond what the lever shift (graph.lever) leaves exact: :data:`RELIN_SCALE`,
+    :data:`RELIN_MISALIGN`."""
     z_old = lin.R_kf[:, 2, :]            # the n-frame up axis seen in b, per keyframe
     z_new = R_new[:, 2, :]
     dtilt = float(np.max(np.linalg.norm(z_new - z_old, axis=-1)))
@@ -380,15 +487,15 @@ def constant_values(v: gtsam.Values, hpr: np.ndarray,
 
 #: first-order bias / scale correction [rad] above which the preintegration is re-linearised
 RELIN_RAD = 1e-6
-#: z scale (and z-scale asymmetry) change above which the blocks are re-linearised. The lever
-#: terms ``K rho`` use the linearisation point's rates, so a scale off by ``ds`` there shifts the
-#: arms by about ``2 ds rho``: measured on a 1 h navgrade log (3 cm arms), 3.2e-3 sigma of r1
-#: per 1e-6; 3e-7 keeps it under 1e-3 sigma (the start from the encoder,
-#: :func:`encoder_scale_start`, is usually that close already: one pass)
-RELIN_SCALE = 3e-7
-#: x / y gyro z-sensitivity change above which the blocks are re-linearised: the same lever
-#: term through ``m w_z`` in the x / y rates; measured 1.4e-3 sigma of accel_bias_z per 1e-6
-RELIN_MISALIGN = 7e-7
+#: z scale (and z-scale asymmetry) change above which the blocks are re-linearised. Their lever
+#: terms follow smaller moves without it (graph.lever, ``SHIFT_SCALE``); what is left is the
+#: preintegration's second-order remainder ~ |J_x d|^2 / 2: on a 40-min installed nav-FOG log a
+#: move of 1.4e-5 rad of ``m`` with the lever shift alone left every parameter within 9e-5
+#: sigma of three forced re-linearisations (quadratic: ~4e-4 sigma at 3e-5)
+RELIN_SCALE = 3e-5
+#: x / y gyro z-sensitivity change [rad] above which the blocks are re-linearised (as
+#: :data:`RELIN_SCALE`)
+RELIN_MISALIGN = 3e-5
 
 #: whitened residual sum of squares per degree of freedom above which the base is declared
 #: not stationary (about 1 when the model holds; the Huber loss caps short shocks)

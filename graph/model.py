@@ -30,6 +30,7 @@ from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.encoder_factor import encoder_sigmas
 from northfinder.factors.imu_log import MAX_BRIDGE_SAMPLES, ImuLog, gap_steps
 from northfinder.factors.imu_noise import ImuNoise
+from northfinder.factors.lever_shift import COLS_PER_PARAM
 from northfinder.factors.preintegration import (
     BlockIndex,
     preintegrate,
@@ -447,25 +448,27 @@ def table_rows(log: ImuLog, opts: ModelOptions, kf: np.ndarray, k0: int, k1: int
 
 def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
                    lin: Linearization, lat_rad: float, k0: int, k1: int, alpha: np.ndarray,
-                   timing: dict[str, float] | None = None, segments: np.ndarray | None = None
-                   ) -> tuple[RotationRows, AccelRows, float, int]:
+                   timing: dict[str, float] | None = None, segments: np.ndarray | None = None,
+                   lever_moments: bool = False) -> tuple[RotationRows, AccelRows, float, int]:
     """Preintegrated rotation and compressed accelerometer rows of the intervals
     ``k0 .. k1 - 1`` that span no IMU gap (in chunks: memory stays bounded), with the
     compression's left-out chi2 and its degrees of freedom (``segments`` as
-    :func:`build_graph`'s)."""
+    :func:`build_graph`'s; ``lever_moments`` as its)."""
     seg = bias_segments(log.t, kf, opts) if segments is None else segments
     x_lin = (np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra) if opts.extended else None
     parts: dict[str, list[np.ndarray]] = {n: [] for n in
-                                          ("k", "dR", "J_g", "J_s", "E", "sig", "J_x", "R_u", "c")}
+                                          ("k", "dR", "J_g", "J_s", "E", "sig", "J_x", "R_u", "c",
+                                           "B")}
     t_start = time.perf_counter()
     with one_blas_thread():   # many small QRs: BLAS threads only contend
         rest, dof, t_pre = _chunk_rows(log, noise, opts, kf, lin, lat_rad, k0, k1, alpha, x_lin,
-                                       parts)
+                                       parts, lever_moments)
     n_z = N_Z if x_lin is None else N_Z + 3
     empty: dict[str, np.ndarray] = {"k": np.zeros(0, dtype=np.int64), "dR": np.zeros((0, 3, 3)),
              "J_g": np.zeros((0, 3, 3)), "J_s": np.zeros((0, 3)), "E": np.zeros((0, 3, 3)),
              "sig": np.zeros(0), "J_x": np.zeros((0, 3, 3)), "R_u": np.zeros((0, n_z, n_z)),
-             "c": np.zeros((0, n_z))}
+             "c": np.zeros((0, n_z)),
+             "B": np.zeros((0, n_z, COLS_PER_PARAM * (1 if x_lin is None else 4)))}
     cat = {n: (np.concatenate(v) if v else empty[n]) for n, v in parts.items()}
     k = cat["k"].astype(np.int64)
     if timing is not None:
@@ -473,13 +476,14 @@ def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndar
         timing["build"] = timing.get("build", 0.0) + time.perf_counter() - t_start - t_pre
     rot_rows = RotationRows(k, seg[k], cat["dR"], cat["J_g"], cat["J_s"], cat["E"], cat["sig"],
                             cat["J_x"] if opts.extended else None)
-    return rot_rows, AccelRows(k, seg[k], cat["R_u"], cat["c"]), rest, dof
+    return (rot_rows, AccelRows(k, seg[k], cat["R_u"], cat["c"],
+                                cat["B"] if lever_moments else None), rest, dof)
 
 
 def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray,
                 lin: Linearization, lat_rad: float, k0: int, k1: int, alpha: np.ndarray,
-                x_lin: np.ndarray | None, parts: dict[str, list[np.ndarray]]
-                ) -> tuple[float, int, float]:
+                x_lin: np.ndarray | None, parts: dict[str, list[np.ndarray]],
+                lever_moments: bool = False) -> tuple[float, int, float]:
     """:func:`_interval_rows`' loop over chunks of :data:`CHUNK_BLOCKS` intervals: appends each
     chunk's rows to ``parts`` (in order); returns the left-out chi2, its dof and the seconds
     spent in preintegration (wall-clock share when the chunks run on :func:`chunk_workers`
@@ -501,12 +505,13 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
         # the two first / last samples only have one-sided angular-acceleration stencils
         amask = blocks.mask & (blocks.idx >= EDGE_SAMPLES) & (blocks.idx < log.n - EDGE_SAMPLES)
         acc = compress_blocks(sa, f, amask, lin.R_kf[c0:c1], w_ie, gn,
-                              noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z)
+                              noise.accelerometer_noise_density, opts.geometry, lin.b_g, lin.s_z,
+                              lever_moments, x_lin)
         keep = ~gaps[c0:c1]
         rows = [(name, arr[keep]) for name, arr in (
             ("k", np.arange(c0, c1)), ("dR", rot.dR), ("J_g", rot.J_g), ("J_s", rot.J_s),
             ("E", so3.exp(-rot.dt[:, None] * w_ie)), ("sig", rot.sigma), ("J_x", rot.J_x),
-            ("R_u", acc.R_u), ("c", acc.c)) if arr is not None]
+            ("R_u", acc.R_u), ("c", acc.c), ("B", acc.B)) if arr is not None]
         return (rows, float(acc.rest_chi2[keep].sum()), int(acc.rest_dof[keep].sum()),
                 t1 - t0, time.perf_counter() - t0)
 
@@ -530,7 +535,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                 block_range: tuple[int, int] | None = None,
                 alpha: np.ndarray | None = None,
                 timing: dict[str, float] | None = None,
-                segments: np.ndarray | None = None) -> BuiltGraph:
+                segments: np.ndarray | None = None, lever_moments: bool = False) -> BuiltGraph:
     """All data factors (and priors) of the keyframe intervals in ``block_range``, as stacked
     arrays (graph.stack; ``.graph`` gives their CustomFactor graph).
 
@@ -558,6 +563,10 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     segments : ndarray of int, shape (K,), optional
         Bias segment of each keyframe interval (default :func:`bias_segments` of ``log``; a
         window of a longer log passes the segments counted from the whole log's start).
+    lever_moments : bool
+        Also keep the accelerometer blocks' lever moments (``AccelRows.B``,
+        factors.lever_shift): the batch moves the lever terms with the z scale and the extended
+        gyro terms without re-linearising.
     """
     if alpha is None:
         alpha = smoothed_angular_acceleration(log.t, log.omega_ib_b, log.interval_mean,
@@ -568,7 +577,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
     seg = bias_segments(log.t, kf, opts) if segments is None else segments
     gaps = gap_intervals(log.t, kf)
     rot, acc, rest, dof = _interval_rows(log, noise, opts, kf, lin, lat_rad, k0, k1, alpha,
-                                         timing, segments)
+                                         timing, segments, lever_moments)
     n_z = N_Z + 3 if opts.extended else N_Z
     enc, axis, gauge = table_rows(log, opts, kf, k0, k1, gaps, alpha)
     n_enc = len(enc.k) if enc is not None else (len(axis.k) if axis is not None else 0)

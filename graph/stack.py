@@ -53,12 +53,15 @@ class RotationRows:
 @dataclass(frozen=True)
 class AccelRows:
     """Compressed accelerometer blocks of intervals ``k`` (keys ``R(k), G(seg), S, A(seg), P
-    [, X]``); ``R_u`` (n, nz, nz) and ``c`` (n, nz) as factors.accel_factor.AccelBlocks."""
+    [, X]``); ``R_u`` (n, nz, nz) and ``c`` (n, nz) as factors.accel_factor.AccelBlocks, and,
+    when they were taken, the lever terms' moments ``B`` (n, nz, 5 J) of
+    factors.lever_shift."""
 
     k: np.ndarray
     seg: np.ndarray
     R_u: np.ndarray
     c: np.ndarray
+    B: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -175,8 +175,10 @@ def test_lm_early_stop_same_answer_fewer_solves(case, monkeypatch):
     """LM's stop on a rejected step that predicts no decrease above tolerance
     (graph.lm.nothing_to_gain) gives the same values as the old lambda cascade to 1e12 within
     1e-5 sigma (a step the cascade still accepts is inside LM's tolerance; measured 1.6e-6,
-    1.5e-8, 1.3e-11 sigma) and sigmas to 1e-8, with fewer trial errors (these 60-s cases:
-    19 -> 8, 19 -> 5, 30 -> 12; 10 min: 23 -> 4 extended, 12 -> 4 basic)."""
+    1.5e-8, 1.3e-11 sigma) and sigmas to 1e-8, with fewer trial errors where a step is
+    rejected (these 60-s cases: 31 -> 11, 22 -> 5; the gap case, whose runs after the lever
+    shift (graph.lever) start at their minimum, 12 -> 12; 10 min: 23 -> 4 extended, 12 -> 4
+    basic)."""
     from northfinder.graph import bulk_lm
 
     opts, encoder, gap, shock = CASES[case]
@@ -194,7 +196,7 @@ def test_lm_early_stop_same_answer_fewer_solves(case, monkeypatch):
     monkeypatch.setattr(bulk_lm, "nothing_to_gain", lambda *a: False)
     calls.clear()
     old = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
-    assert n_new < len(calls)
+    assert n_new < len(calls) if case != "imu_gap" else n_new <= len(calls)
     np.testing.assert_allclose(new.sigmas, old.sigmas, rtol=1e-8, atol=0)
     held = old.sigmas > 0
     assert np.all(np.abs(new.values - old.values)[held] <= 1e-5 * old.sigmas[held])

@@ -1,0 +1,71 @@
+"""The batch's lever shift: the accelerometer blocks' lever terms moved to the current gyro
+estimate without re-linearising (factors.lever_shift)::
+
+    R_u^T (c(d) - c_0) = -B [d_j (p, 1)]_j,   d = theta - theta_lin,
+
+``theta = [s]`` (basic) or ``[s, m_x, m_y, a]`` (extended), ``p`` the current arms. The lever
+terms ``K rho`` use the linearisation point's rates, so a z scale off by ``ds`` there shifts the
+arms by about ``2 ds rho`` (1 h navgrade log, 3 cm arms: 3.2e-3 sigma of r1 per 1e-6 of ``ds``,
+1.4e-3 sigma of accel_bias_z per 1e-6 of ``m``); before the shift every such move cost a new
+preintegration and compression of the whole log.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from northfinder.factors.lever_shift import compressed_shift
+from northfinder.graph.stack import FactorStack
+
+#: z scale (and z-scale asymmetry) change [1] above which the blocks' lever terms are shifted
+#: again: 3e-7 keeps r1 within 1e-3 sigma of the fixed point (module docstring)
+SHIFT_SCALE = 3e-7
+#: x / y gyro z-sensitivity change [rad] above which they are shifted again (1e-3 sigma of
+#: accel_bias_z)
+SHIFT_MISALIGN = 7e-7
+#: most shifts per linearisation (each is one Levenberg-Marquardt run; two were measured to
+#: reach the fixed point from a zero start of 40 ppm and 40 arcsec)
+MAX_SHIFTS = 4
+
+
+class LeverShift:
+    """The lever shift of one built stack (its ``acc.B`` moments and data ``c_0``)."""
+
+    def __init__(self, stack: FactorStack) -> None:
+        if stack.acc.B is None:
+            raise ValueError("the stack was built without lever moments")
+        self.stack0 = stack
+        self.B = stack.acc.B
+        self.c0 = stack.acc.c
+        self.extended = stack.extended
+        self.applied = np.zeros(4 if stack.extended else 1)
+
+    def delta(self, s_z: float, x: np.ndarray | None) -> np.ndarray:
+        """``d = theta - theta_lin`` (J,) of the estimate's z scale ``s_z`` (and, extended,
+        ``x = [m_x, m_y, a]``)."""
+        ds = float(s_z) - self.stack0.s_lin
+        if not self.extended:
+            return np.array([ds])
+        x_lin = self.stack0.x_lin if self.stack0.x_lin is not None else np.zeros(3)
+        return np.concatenate([[ds], np.asarray(x, dtype=float) - x_lin])
+
+    def due(self, d: np.ndarray) -> bool:
+        """The lever terms lag ``d`` by more than :data:`SHIFT_SCALE` /
+        :data:`SHIFT_MISALIGN`."""
+        lag = np.abs(np.asarray(d, dtype=float) - self.applied)
+        if float(lag[0]) > SHIFT_SCALE:
+            return True
+        return bool(self.extended and (float(max(lag[1], lag[2])) > SHIFT_MISALIGN
+                                       or float(lag[3]) > SHIFT_SCALE))
+
+    def shifted(self, d: np.ndarray, p: np.ndarray) -> FactorStack:
+        """The stack with its blocks' lever terms at ``theta_lin + d`` and the arms ``p``
+        (4,) [m]; remembers ``d`` as applied."""
+        dc = compressed_shift(self.B, self.stack0.acc.R_u, d, p)
+        self.applied = np.asarray(d, dtype=float).copy()
+        acc = dataclasses.replace(self.stack0.acc, c=self.c0 + dc)
+        return dataclasses.replace(self.stack0, acc=acc)
+
+
+__all__ = ["LeverShift", "SHIFT_SCALE", "SHIFT_MISALIGN", "MAX_SHIFTS"]
