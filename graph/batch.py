@@ -38,7 +38,7 @@ from northfinder.graph.bulk_info import bulk_schur_information
 from northfinder.graph.bulk_lm import LM_GROUP, levenberg_marquardt_bulk
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.lever import MAX_SHIFTS, LeverShift
+from northfinder.graph.lever import MAX_SHIFTS, SHIFT_MISALIGN, SHIFT_SCALE, LeverShift
 from northfinder.graph.lm import levenberg_marquardt
 from northfinder.graph.model import (
     BuiltGraph,
@@ -79,28 +79,38 @@ def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.nda
 
 
 def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: bool,
-                   lat_rad: float, n_segments: int = 1, extended: bool = False
-                   ) -> tuple[gtsam.Values, np.ndarray]:
+                   lat_rad: float, n_segments: int = 1, extended: bool = False,
+                   pre: gtsam.Values | None = None) -> tuple[gtsam.Values, np.ndarray]:
     """Values at a coarse start: attitudes from ``C0`` (IMU at t0), zero biases and arms (and,
-    ``extended``, zero mount tilt and extended gyro terms)."""
+    ``extended``, zero mount tilt and extended gyro terms); or, from a pre-pass ``pre`` on the
+    log's start (:func:`_prepass`), its constants (every bias segment from its first) and the
+    keyframe attitudes from its base attitude and mount tilt (encoder) or by gyro propagation
+    with its gyro terms from its first attitude."""
     v = gtsam.Values()
+    zero = {K.S: np.zeros(1), K.P: np.zeros(4)}
+    if extended:
+        zero.update({K.M: np.zeros(2), K.X: np.zeros(3), K.E: np.zeros(5)})
+    if pre is not None:
+        zero = {key: pre.atVector(key) for key in zero}
+    b0 = np.zeros(3) if pre is None else pre.atVector(K.G)
+    a0 = np.zeros(3) if pre is None else pre.atVector(K.accel_bias_segment(0))
     if use_encoder:
-        T0, R_kf = encoder_start(log, kf, C0, lat_rad)
+        T, mount = (None, None) if pre is None else (
+            pre.atRot3(K.T).matrix(), zero[K.M] if extended else None)
+        T0, R_kf = encoder_start(log, kf, C0, lat_rad, T, mount)
         v.insert(K.T, gtsam.Rot3(T0))
     else:
-        R_kf = propagate_attitudes(log, kf, C0, np.zeros(3), 0.0, lat_rad)
-        v.insert(K.T, gtsam.Rot3(C0))
+        R0 = C0 if pre is None else pre.atRot3(K.R(0)).matrix()
+        R_kf = propagate_attitudes(log, kf, R0, b0, float(zero[K.S][0]), lat_rad,
+                                   zero[K.X] if extended and pre is not None else None)
+        v.insert(K.T, gtsam.Rot3(R0))
     for k, Rk in enumerate(R_kf):
         v.insert(K.R(k), gtsam.Rot3(Rk))
     for j in range(n_segments):
-        v.insert(K.gyro_bias_segment(j), np.zeros(3))
-        v.insert(K.accel_bias_segment(j), np.zeros(3))
-    v.insert(K.S, np.zeros(1))
-    v.insert(K.P, np.zeros(4))
-    if extended:
-        v.insert(K.M, np.zeros(2))
-        v.insert(K.X, np.zeros(3))
-        v.insert(K.E, np.zeros(5))
+        v.insert(K.gyro_bias_segment(j), b0)
+        v.insert(K.accel_bias_segment(j), a0)
+    for key, val in zero.items():
+        v.insert(key, val)
     return v, R_kf
 
 
@@ -218,14 +228,13 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
         C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
-    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended)
-    s0 = encoder_scale_start(log, kf) if use_enc else 0.0
-    values.update(K.S, np.array([s0]))
-    b0, x0 = np.zeros(3), (np.zeros(3) if opts.extended else None)
-    if _wants_prepass(log, opts, use_enc):
-        pre = _prepass(log, noise, opts, lat_rad, C0, max_iterations, bulk)
-        b0, s0, R_kf, x0 = _start_from(pre, values, log, kf, C0, lat_rad, use_enc, opts)
-    lin = Linearization(b0, s0, R_kf, x0)
+    pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, bulk)
+           if _wants_prepass(log, opts, use_enc) else None)
+    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre)
+    if pre is None:
+        values.update(K.S, np.array([encoder_scale_start(log, kf) if use_enc else 0.0]))
+    lin = Linearization(values.atVector(K.G).copy(), float(values.atVector(K.S)[0]), R_kf,
+                        values.atVector(K.X).copy() if opts.extended else None)
     timing["coarse"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     alpha = alpha_job.result()
@@ -233,6 +242,9 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     lay = Layout(len(kf), n_seg, opts.extended)
     state = BulkState.from_values(values, lay) if bulk else None
     its, graph, linear = 0, None, None
+    # the basic model with an encoder starts its z scale from it (encoder_scale_start): its
+    # blocks' lever terms have nothing to follow, and the moments would cost ~6 % of the run
+    lever = lever and (opts.extended or not use_enc)
     for outer in range(1, max_outer + 1):  # noqa: B007 (the pass count, read after the loop)
         built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=bulk,
                             alpha=alpha, timing=timing, lever_moments=lever)
@@ -251,7 +263,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
                 break
             # the lever terms to the new gyro estimate, without a new preintegration
             built = dataclasses.replace(built, stack=shift.shifted(d, run.arms), _graph=None)
-        moved = _moved(lin, b_g, s_z, R_new, x_g, opts)
+        moved = _moved(lin, b_g, s_z, R_new, x_g, opts, shifted=lever)
         lin = Linearization(b_g.copy(), s_z, R_new, x_g)
         if not moved:
             break
@@ -318,36 +330,6 @@ def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C
                   lever=False).values
 
 
-def _start_from(pre: gtsam.Values, values: gtsam.Values, log: ImuLog, kf: np.ndarray,
-                C0: np.ndarray, lat_rad: float, use_enc: bool, opts: ModelOptions
-                ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray | None]:
-    """The whole log's start from the pre-pass ``pre``: its constants into ``values`` (every
-    bias segment from the first), the keyframe attitudes from its base attitude and mount tilt
-    (encoder) or by gyro propagation with its gyro terms from its first attitude; returns the
-    linearisation point ``(b_g, s_z, R_kf, x)``."""
-    b0, s0 = pre.atVector(K.G).copy(), float(pre.atVector(K.S)[0])
-    x0 = pre.atVector(K.X).copy() if opts.extended else None
-    for key in (K.S, K.P, K.M, K.X, K.E):
-        if pre.exists(key) and values.exists(key):
-            values.update(key, pre.atVector(key))
-    j = 0
-    while values.exists(K.gyro_bias_segment(j)):
-        values.update(K.gyro_bias_segment(j), b0)
-        values.update(K.accel_bias_segment(j), pre.atVector(K.accel_bias_segment(0)))
-        j += 1
-    if use_enc:
-        mount = pre.atVector(K.M) if opts.extended else None
-        T0, R_kf = encoder_start(log, kf, C0, lat_rad, pre.atRot3(K.T).matrix(), mount)
-        values.update(K.T, gtsam.Rot3(T0))
-    else:
-        R0 = pre.atRot3(K.R(0)).matrix()
-        R_kf = propagate_attitudes(log, kf, R0, b0, s0, lat_rad, x0)
-        values.update(K.T, gtsam.Rot3(R0))
-    for k, Rk in enumerate(R_kf):
-        values.update(K.R(k), gtsam.Rot3(Rk))
-    return b0, s0, R_kf, x0
-
-
 #: seconds of the log's start that give the linearisation point of a long log's gyro terms
 PREPASS_S = 300.0
 #: the pre-pass runs on logs at least this many times :data:`PREPASS_S` long
@@ -357,21 +339,24 @@ PREPASS_OUTER = 2
 
 
 def _moved(lin: Linearization, b_g: np.ndarray, s_z: float, R_new: np.ndarray,
-           x_g: np.ndarray | None, opts: ModelOptions) -> bool:
+           x_g: np.ndarray | None, opts: ModelOptions, shifted: bool = True) -> bool:
     """Re-linearise when the first-order bias / scale corrections are large enough for their
     second-order remainder (~ |J d|^2 / 2) to matter (|J d| > 1e-6 rad), or the tilt moved
     (heading does not enter the blocks' gyro columns), or the z scale or the extended gyro terms
     moved beyond what the lever shift (graph.lever) leaves exact: :data:`RELIN_SCALE`,
-    :data:`RELIN_MISALIGN`."""
+    :data:`RELIN_MISALIGN` (without the shift, ``shifted`` False, beyond what the lever terms
+    at the linearisation point allow: graph.lever's ``SHIFT_SCALE``, ``SHIFT_MISALIGN``)."""
+    relin_scale = RELIN_SCALE if shifted else SHIFT_SCALE
+    relin_misalign = RELIN_MISALIGN if shifted else SHIFT_MISALIGN
     z_old = lin.R_kf[:, 2, :]            # the n-frame up axis seen in b, per keyframe
     z_new = R_new[:, 2, :]
     dtilt = float(np.max(np.linalg.norm(z_new - z_old, axis=-1)))
     moved = (np.max(np.abs(b_g - lin.b_g)) * opts.keyframe_s > RELIN_RAD
-             or abs(s_z - lin.s_z) > RELIN_SCALE or dtilt > 1e-3)
+             or abs(s_z - lin.s_z) > relin_scale or dtilt > 1e-3)
     if x_g is not None:
         x_lin = np.zeros(3) if lin.gyro_extra is None else lin.gyro_extra
         dx = np.abs(x_g - x_lin)
-        moved = moved or float(np.max(dx[:2])) > RELIN_MISALIGN or float(dx[2]) > RELIN_SCALE
+        moved = moved or float(np.max(dx[:2])) > relin_misalign or float(dx[2]) > relin_scale
     return bool(moved)
 
 

@@ -105,9 +105,9 @@ def _estimate(log, opts, *, forced: int | None = None, shifts: bool = True, once
     orig = batch._moved, batch.MAX_SHIFTS
     try:
         if forced is not None:
-            batch._moved = lambda *a: True
+            batch._moved = lambda *a, **k: True
         if once:
-            batch._moved = lambda *a: False
+            batch._moved = lambda *a, **k: False
         if not shifts:
             batch.MAX_SHIFTS = 0
         sol = batch.solve(log, NAVGRADE, opts, lat_rad=log.latitude_rad,

@@ -35,7 +35,7 @@ def _solve(log, opts, force_passes: int | None = None):
         sol = batch.solve(log, NAVGRADE, opts, lat_rad=log.latitude_rad)
     else:
         orig = batch._moved
-        batch._moved = lambda *a: True
+        batch._moved = lambda *a, **k: True
         try:
             sol = batch.solve(log, NAVGRADE, opts, lat_rad=log.latitude_rad,
                               max_outer=force_passes)
