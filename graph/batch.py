@@ -4,8 +4,11 @@ marginal covariances and an observability verdict::
 
     x* = argmin_x sum |e_i(x)|^2,   P = (J^T J)^-1 at x*  (QR Schur complement)
 
-The observability verdict is graph.verdict's rule, fed with the Schur complement of the data
-factors (exact); a parameter it rejects is reported at its prior, with the reason in words.
+Between re-linearisations the accelerometer blocks' lever terms follow the z scale (and the
+extended gyro terms) by graph.lever's shift; a long log's extended-model (or encoder-less) start
+comes from a pre-pass on its first :data:`PREPASS_S`. The observability verdict is
+graph.verdict's rule, fed with the Schur complement of the data factors (exact); a parameter it
+rejects is reported at its prior, with the reason in words.
 """
 from __future__ import annotations
 
