@@ -12,8 +12,9 @@ For a navgrade reciprocating log (200 Hz, with encoder) of each size it measures
 * **end to end**: ``northfinder info``, ``smooth``, ``smooth --window 60`` and ``kf`` as
   subprocesses (wall time from fork to exit, the peak RSS of that process from ``os.wait4``), the
   minimum over ``--repeat`` runs, as ratios to ``info``.
-* **linearity**: seconds per hour of log at each size, worst / best: each command end to end
-  and each estimator's call in process (without the interpreter's fixed start).
+* **linearity**: seconds per hour of log at each size, worst / best, and the fit
+  ``wall = fixed + marginal x hours`` with its largest deviation: each command end to end and
+  each estimator's call in process (without the interpreter's fixed start).
 
 ``--memory`` instead runs ``smooth --window 60`` on a 24 h log and ``smooth`` on a 4 h log
 and prints their peak RSS against issue #13's targets (300 MB, 2 GB). ``--gtsam`` adds the
@@ -34,6 +35,8 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from northfinder.benchmarks import common as C
 from northfinder.factors.units import ARCSEC
@@ -217,22 +220,43 @@ def command_table(rows: Sequence[dict[str, Any]]) -> str:
                        "real-time factor", "all runs [s]"], out)
 
 
+def affine_fit(minutes: Sequence[float], wall_s: Sequence[float]) -> tuple[float, float, float]:
+    """``wall = a + b T`` fitted to the sizes ``T`` (weighted by ``1 / wall``: every size counts
+    alike): ``a`` [s] the fixed cost (interpreter start, imports, the coarse alignment's fixed
+    10 min), ``b`` [s per hour of log] the marginal cost, and the largest relative deviation of
+    a size from the fit. NaN with fewer than three sizes (two always fit)."""
+    T = np.asarray(minutes, dtype=float) / 60.0
+    w = np.asarray(wall_s, dtype=float)
+    if len(T) < 3 or np.any(w <= 0):
+        return math.nan, math.nan, math.nan
+    A = np.stack([np.ones_like(T), T], axis=1) / w[:, None]
+    a, b = np.linalg.lstsq(A, np.ones_like(w), rcond=None)[0]
+    return float(a), float(b), float(np.max(np.abs((a + b * T) / w - 1.0)))
+
+
 def linearity(rows: Sequence[dict[str, Any]],
-              stages: Sequence[dict[str, Any]] = ()) -> tuple[str, dict[str, float]]:
-    """Seconds per hour of log at each size and worst / best: each command end to end (with
-    the interpreter's start, a fixed cost), and each estimator's call in process (``total``)."""
+              stages: Sequence[dict[str, Any]] = ()
+              ) -> tuple[str, dict[str, float], dict[str, dict[str, float]]]:
+    """Seconds per hour of log at each size and worst / best, and the affine fit
+    (:func:`affine_fit`): each command end to end (with the interpreter's start, a fixed cost),
+    and each estimator's call in process (``total``)."""
     walls = [(r["command"], r["minutes"], r["wall_s"]) for r in rows]
     walls += [(f"{r['estimator']} (in process)", r["minutes"], r["stages_s"]["total"])
               for r in stages if "total" in r["stages_s"]]
     sizes = sorted({m for _, m, _ in walls})
-    out, spread = [], {}
+    out, spread, affine = [], {}, {}
     for c in dict.fromkeys(name for name, _, _ in walls):
         per_h = {m: w / (m / 60.0) for name, m, w in walls if name == c}
         vals = [per_h[m] for m in sizes if m in per_h]
         spread[c] = max(vals) / min(vals) if vals and min(vals) > 0 else math.nan
-        out.append([c, *[per_h.get(m, math.nan) for m in sizes], spread[c]])
-    return C.md_table(["run", *[f"s per h at {m:g} min" for m in sizes], "worst / best"],
-                      out), spread
+        mins = [m for m in sizes if m in per_h]
+        a, b, dev = affine_fit(mins, [per_h[m] * m / 60.0 for m in mins])
+        affine[c] = {"fixed_s": a, "s_per_h": b, "max_deviation": dev}
+        out.append([c, *[per_h.get(m, math.nan) for m in sizes], spread[c], a, b,
+                    f"{100 * dev:.1f} %" if math.isfinite(dev) else "-"])
+    return C.md_table(["run", *[f"s per h at {m:g} min" for m in sizes], "worst / best",
+                       "fit: fixed [s]", "fit: s per h", "max deviation from fit"],
+                      out), spread, affine
 
 
 def _machine_line() -> str:
@@ -334,19 +358,23 @@ def memory_mode(out: Any, tmpdir: Path, settings: dict[str, Any]) -> int:
 
 
 def _body(stages: list[dict[str, Any]], cmds: list[dict[str, Any]],
-          gtsam: list[list[Any]]) -> tuple[str, dict[str, float]]:
-    lin, spread = linearity(cmds, stages)
+          gtsam: list[list[Any]]) -> tuple[str, dict[str, Any]]:
+    """The report's markdown and the linearity figures (``spread``, ``affine``)."""
+    lin, spread, affine = linearity(cmds, stages)
     md = ("## Stages in process (ratio to read of the same log, this run)\n\n"
           + stage_table(stages)
           + "\n\n\"-\": the estimator does not report that stage (Estimate.extra[\"timing_s\"])."
             " total: the estimator's call, without read and validate.\n\n"
           "## End to end (subprocesses, ratio to `northfinder info` of the same log)\n\n"
-          + command_table(cmds) + "\n\n## Linearity (seconds per hour of log)\n\n" + lin + "\n")
+          + command_table(cmds) + "\n\n## Linearity (seconds per hour of log)\n\n" + lin
+          + "\n\nfit: ``wall = fixed + (s per h) x hours`` over the sizes (three or more), each"
+            " size weighted alike; its largest deviation says how far the cost is from linear"
+            " once the fixed start is counted.\n")
     if gtsam:
         md += ("\n## gtsam ImuFactor chain (cross-check; rectangle rule, no arm terms)\n\n"
                + C.md_table(["log [min]", "wall [s]", "heading err [\"]", "σ [\"]", "note"],
                             gtsam) + "\n")
-    return md, spread
+    return md, {"spread": spread, "affine": affine}
 
 
 def _plot(out: Any, cmds: Sequence[dict[str, Any]]) -> None:
@@ -392,10 +420,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.gtsam:
                 gtsam += _gtsam_rows(path, m, sc.heading_rad)
             path.unlink()
-    md, spread = _body(stages, cmds, gtsam)
+    md, lin = _body(stages, cmds, gtsam)
     _plot(out, cmds)
-    out.write(settings, md, {"stages": stages, "commands": cmds, "linearity": spread,
-                             "gtsam": gtsam})
+    out.write(settings, md, {"stages": stages, "commands": cmds, "linearity": lin["spread"],
+                             "linearity_fit": lin["affine"], "gtsam": gtsam})
     print(md)
     return 0
 

@@ -36,6 +36,8 @@ def test_quick_run_writes_stages_commands_and_linearity(tmp_path):
     assert all(r["wall_s"] > 0 and 20.0 < r["peak_rss_mb"] < 2000.0 for r in cmds)
     assert set(d["linearity"]) == {"info", "kf", "batch (in process)",
                                    "window (60 s) (in process)", "kf (in process)"}
+    assert set(d["linearity_fit"]) == set(d["linearity"])   # two sizes: no fit (NaN)
+    assert all(math.isnan(f["max_deviation"]) for f in d["linearity_fit"].values())
     assert (out / "speed.png").stat().st_size > 1000
 
 
@@ -58,3 +60,18 @@ def test_run_command_reports_the_childs_own_peak_rss(tmp_path):
     assert wall > 0 and 5.0 < rss < 150.0
     with pytest.raises(ValueError, match="northfinder info /nonexistent.mcap failed"):
         speed.run_command(["info", "/nonexistent.mcap"], tmp_path)
+
+
+def test_affine_fit_recovers_a_fixed_start():
+    """The fit of ``wall = a + b T`` recovers a 0.4 s start and 2 s per hour to 1e-9 with zero
+    deviation, and reports the deviation of a size that is 10 % off; NaN on two sizes."""
+    from northfinder.benchmarks.speed import affine_fit
+
+    mins = [10.0, 60.0, 240.0]
+    a, b, dev = affine_fit(mins, [0.4 + 2.0 * m / 60.0 for m in mins])
+    assert a == pytest.approx(0.4, abs=1e-9) and b == pytest.approx(2.0, abs=1e-9)
+    assert dev < 1e-9
+    walls = [0.4 + 2.0 * m / 60.0 for m in mins]
+    walls[1] *= 1.1
+    assert 0.02 < affine_fit(mins, walls)[2] < 0.1
+    assert math.isnan(affine_fit(mins[:2], walls[:2])[0])
