@@ -326,8 +326,9 @@ def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C
     """The graph's values (gyro bias, z scale, extended ``[m_x, m_y, a]``, ...) on the first
     :data:`PREPASS_S` of the log (:data:`PREPASS_OUTER` linearisations), the whole log's
     linearisation point. On a 1 h installed nav-FOG log (mount tilt, 25" x / y z-sensitivity,
-    30 ppm asymmetry) the whole log's ``m`` was 1.1e-5 rad from the pre-pass's (5.9e-6 with
-    600 s), inside :data:`RELIN_MISALIGN`, so it took one linearisation instead of three."""
+    30 ppm asymmetry) the whole log's ``m`` was 1.2e-5 rad from the pre-pass's (2.5e-5 on the
+    1 h navgrade log), inside :data:`RELIN_MISALIGN`, so it took one linearisation instead of
+    three (two)."""
     sub = log.slice_time(float(log.t[0]), float(log.t[0]) + PREPASS_S)
     return _solve(sub, noise, opts, lat_rad, C0, PREPASS_OUTER, max_iterations, bulk,
                   lever=False).values
@@ -337,8 +338,9 @@ def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C
 PREPASS_S = 300.0
 #: the pre-pass runs on logs at least this many times :data:`PREPASS_S` long
 PREPASS_MIN_RATIO = 2.5
-#: linearisations of the pre-pass (its own start is the coarse one)
-PREPASS_OUTER = 2
+#: linearisations of the pre-pass: one (its gyro terms then stood 1.2e-5 / 2.5e-5 rad from the
+#: whole log's on the installed / navgrade 1 h logs, as with two; a second cost ~0.15 s)
+PREPASS_OUTER = 1
 
 
 def _moved(lin: Linearization, b_g: np.ndarray, s_z: float, R_new: np.ndarray,

@@ -88,7 +88,7 @@ SMALL_Z_SENS = (2.0 * ARCSEC, -1.5 * ARCSEC)
 SMALL_ASYM = 8 * PPM
 
 
-def _small_installed():
+def _small_installed(encoder: bool = True):
     from northfinder.sim import simulate
     from northfinder.sim.sensor_errors import SensorErrors
 
@@ -96,7 +96,7 @@ def _small_installed():
     G[0, 2], G[1, 2] = SMALL_Z_SENS
     imu = ImuErrors(NAVGRADE, np.array([1.0, -2.0, 0.5]) * 0.01 * DPH,
                     np.array([50.0, -40.0, 30.0]) * UG, 25e-6)
-    sc = replace(scenario("reciprocate", 180.0, imu, seed=6),
+    sc = replace(scenario("reciprocate", 180.0, imu, seed=6, encoder=encoder),
                  sensor=SensorErrors(gyro_matrix_error=G, gyro_z_asymmetry=SMALL_ASYM))
     return simulate(sc)
 
@@ -134,3 +134,27 @@ def test_shift_reaches_the_relinearised_answer() -> None:
     assert d < 1e-3, d
     assert d_one < 5e-3, d_one
     assert d_bare > 10.0 * d_one, (d_bare, d_one)
+
+
+@pytest.mark.parametrize("case", ["extended", "no_encoder"])
+def test_prepass_start_reaches_the_relinearised_answer(case: str, monkeypatch) -> None:
+    """A log long enough for the pre-pass (here 60 s of a 180 s log, the sizes scaled down):
+    the pre-pass runs once, the whole log then takes one linearisation, and the answer equals
+    three forced re-linearisations from the coarse start within 1e-3 sigma (extended model with
+    2" z-sensitivity; basic model without an encoder, its z scale from zero)."""
+    log = _small_installed(encoder=case != "no_encoder")
+    opts = ModelOptions(instrument_model="extended" if case == "extended" else "basic")
+    _, ref = _estimate(log, opts, forced=3)
+    calls = []
+    real = batch._prepass
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(batch, "PREPASS_S", 60.0)
+    monkeypatch.setattr(batch, "_prepass", counted)
+    sol, est = _estimate(log, opts)
+    assert len(calls) == 1 and sol.outer == 1
+    d = np.max(np.abs(est.values - ref.values) / ref.sigmas)
+    assert d < 1e-3, d
