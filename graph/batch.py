@@ -58,6 +58,7 @@ from northfinder.graph.model import (
     prior_vectors,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
+from northfinder.graph.stack import FactorStack
 from northfinder.graph.threads import Background
 from northfinder.graph.verdict import MOUNT_TILT_INCLUDES, Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
@@ -252,20 +253,13 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
         built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=bulk,
                             alpha=alpha, timing=timing, lever_moments=lever)
         shift = LeverShift(built.stack) if lever else None
-        for n_shift in range(MAX_SHIFTS + 1):
-            t0 = time.perf_counter()
-            run = _lm(built, state, values, noise, opts, lay, max_iterations)
-            state, values, graph = run.state, run.values, run.graph
-            its, err, conv, linear = its + run.iterations, run.error, run.converged, run.linear
-            b_g, s_z, R_new, x_g = run.b_g, run.s_z, run.R_kf, run.x_g
-            timing["solve"] += time.perf_counter() - t0
-            if shift is None:
-                break
-            d = shift.delta(s_z, x_g)
-            if n_shift == MAX_SHIFTS or not shift.due(d):
-                break
-            # the lever terms to the new gyro estimate, without a new preintegration
-            built = dataclasses.replace(built, stack=shift.shifted(d, run.arms), _graph=None)
+        t0 = time.perf_counter()
+        run = _lm(built, state, values, noise, opts, lay, max_iterations, shift)
+        timing["solve"] += time.perf_counter() - t0
+        built = run.built
+        state, values, graph = run.state, run.values, run.graph
+        its, err, conv, linear = its + run.iterations, run.error, run.converged, run.linear
+        b_g, s_z, R_new, x_g = run.b_g, run.s_z, run.R_kf, run.x_g
         moved = _moved(lin, b_g, s_z, R_new, x_g, opts, shifted=lever)
         lin = Linearization(b_g.copy(), s_z, R_new, x_g)
         if not moved:
@@ -277,8 +271,10 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
 
 @dataclass
 class _LMRun:
-    """One Levenberg-Marquardt run of :func:`_solve` and what its outer loop reads."""
+    """One Levenberg-Marquardt run of :func:`_solve` and what its outer loop reads (``built``:
+    the graph as LM left it, its blocks' lever terms shifted)."""
 
+    built: BuiltGraph
     state: BulkState | None
     values: gtsam.Values
     graph: gtsam.NonlinearFactorGraph | None
@@ -289,29 +285,57 @@ class _LMRun:
     b_g: np.ndarray
     s_z: float
     R_kf: np.ndarray
-    arms: np.ndarray
     x_g: np.ndarray | None
 
 
 def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise: ImuNoise,
-        opts: ModelOptions, lay: Layout, max_iterations: int) -> _LMRun:
+        opts: ModelOptions, lay: Layout, max_iterations: int, shift: LeverShift | None
+        ) -> _LMRun:
     """LM over ``built`` from ``state`` (bulk path) or ``values`` (the CustomFactor graph with
-    the priors)."""
+    the priors), the blocks' lever terms shifted to the estimate after every accepted step
+    where ``shift`` says they are due (at most :data:`MAX_SHIFTS` times)."""
+    current = [built]
+
+    def shifted(s_z: float, x: np.ndarray | None, arms: np.ndarray) -> BuiltGraph | None:
+        if shift is None or shift.count >= MAX_SHIFTS:
+            return None
+        d = shift.delta(s_z, x)
+        if not shift.due(d):
+            return None
+        current[0] = dataclasses.replace(current[0], stack=shift.shifted(d, arms), _graph=None)
+        return current[0]
+
     if state is not None:
-        bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations)
+        def refresh_bulk(st: BulkState) -> FactorStack | None:
+            new = shifted(float(st.get(slice(3, 4))[0]),
+                          st.get(lay.x) if opts.extended else None, st.get(slice(4, 8)))
+            return None if new is None else new.stack
+
+        bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations,
+                                        refresh=refresh_bulk)
         st = bres.state
-        return _LMRun(st, values, None, bres.iterations, bres.error, bres.converged,
+        return _LMRun(current[0], st, values, None, bres.iterations, bres.error, bres.converged,
                       bres.linear if bres.linear_at_state else None, st.get(lay.g(0)),
-                      float(st.get(slice(3, 4))[0]), st.R, st.get(slice(4, 8)),
+                      float(st.get(slice(3, 4))[0]), st.R,
                       st.get(lay.x).copy() if opts.extended else None)
-    graph = gtsam.NonlinearFactorGraph()
-    graph.push_back(built.graph)
-    add_priors(graph, noise, opts)
-    res = levenberg_marquardt(graph, values, max_iterations=max_iterations)
+
+    def with_priors(b: BuiltGraph) -> gtsam.NonlinearFactorGraph:
+        graph = gtsam.NonlinearFactorGraph()
+        graph.push_back(b.graph)
+        add_priors(graph, noise, opts)
+        return graph
+
+    def refresh_custom(v: gtsam.Values) -> gtsam.NonlinearFactorGraph | None:
+        new = shifted(float(v.atVector(K.S)[0]), v.atVector(K.X) if opts.extended else None,
+                      v.atVector(K.P))
+        return None if new is None else with_priors(new)
+
+    res = levenberg_marquardt(with_priors(built), values, max_iterations=max_iterations,
+                              refresh=refresh_custom)
     v = res.values
-    return _LMRun(None, v, graph, res.iterations, res.error, res.converged, None,
-                  v.atVector(K.G), float(v.atVector(K.S)[0]), _kf_attitudes(v, built.stack.n_kf),
-                  v.atVector(K.P), v.atVector(K.X) if opts.extended else None)
+    return _LMRun(current[0], None, v, with_priors(current[0]), res.iterations, res.error,
+                  res.converged, None, v.atVector(K.G), float(v.atVector(K.S)[0]),
+                  _kf_attitudes(v, built.stack.n_kf), v.atVector(K.X) if opts.extended else None)
 
 
 def _wants_prepass(log: ImuLog, opts: ModelOptions, use_enc: bool) -> bool:

@@ -11,6 +11,7 @@ the same iteration, damping, acceptance and stopping rules as graph.lm's
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gtsam
@@ -71,9 +72,13 @@ LM_GROUP = 4
 def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
                              max_iterations: int = 50, rel_tol: float = 1e-10,
                              abs_tol: float = 1e-9, lambda0: float = 1e-6,
-                             group: int = LM_GROUP) -> BulkLMResult:
+                             group: int = LM_GROUP,
+                             refresh: Callable[[bulk.BulkState], FactorStack | None] | None = None
+                             ) -> BulkLMResult:
     """Minimise :func:`bulk.error` from ``state``; returns the best state found (``group``
-    keyframes per linear variable)."""
+    keyframes per linear variable). ``refresh``, called after every accepted step, may return
+    a new stack of the same layout (the batch's lever shift, graph.lever): LM goes on with it
+    from the same state and does not stop on that step (as graph.lm's ``refresh``)."""
     lay = bulk.Layout.of(stack, group)
     order = chain_ordering(lay)
     lam = lambda0
@@ -108,6 +113,9 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
                 state, improved, at_state = cand, True, False
                 lam = max(lam / 10.0, 1e-12)
                 err = new_err
+                new_stack = refresh(state) if refresh is not None else None
+                if new_stack is not None:
+                    stack, err, converged = new_stack, bulk.error(new_stack, state, lay), False
                 break
             if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
                 break   # more damping only shortens the step: no decrease above tolerance left

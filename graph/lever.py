@@ -24,9 +24,10 @@ SHIFT_SCALE = 3e-7
 #: x / y gyro z-sensitivity change [rad] above which they are shifted again (1e-3 sigma of
 #: accel_bias_z)
 SHIFT_MISALIGN = 7e-7
-#: most shifts per linearisation (each is one Levenberg-Marquardt run; two were measured to
-#: reach the fixed point from a zero start of 40 ppm and 40 arcsec)
-MAX_SHIFTS = 4
+#: most shifts per linearisation: one may follow every accepted LM step (a forward substitution,
+#: ~10 ms per hour of log), so far from the optimum they track it; near it one or two remain.
+#: The cap only stops a shift that never settles
+MAX_SHIFTS = 50
 
 
 class LeverShift:
@@ -40,6 +41,7 @@ class LeverShift:
         self.c0 = stack.acc.c
         self.extended = stack.extended
         self.applied = np.zeros(4 if stack.extended else 1)
+        self.count = 0   #: shifts applied
 
     def delta(self, s_z: float, x: np.ndarray | None) -> np.ndarray:
         """``d = theta - theta_lin`` (J,) of the estimate's z scale ``s_z`` (and, extended,
@@ -64,6 +66,7 @@ class LeverShift:
         (4,) [m]; remembers ``d`` as applied."""
         dc = compressed_shift(self.B, self.stack0.acc.R_u, d, p)
         self.applied = np.asarray(d, dtype=float).copy()
+        self.count += 1
         acc = dataclasses.replace(self.stack0.acc, c=self.c0 + dc)
         return dataclasses.replace(self.stack0, acc=acc)
 

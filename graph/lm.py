@@ -8,6 +8,7 @@ step whose predicted decrease on the linear system is below the stopping toleran
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gtsam
@@ -53,8 +54,13 @@ def accepted_step(err: float, new_err: float, step_max: float, rel_tol: float,
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
                         max_iterations: int = 50, rel_tol: float = 1e-10, abs_tol: float = 1e-9,
-                        lambda0: float = 1e-6) -> LMResult:
-    """Minimise ``graph.error`` from ``values``; returns the best values found."""
+                        lambda0: float = 1e-6,
+                        refresh: Callable[[gtsam.Values], gtsam.NonlinearFactorGraph | None]
+                        | None = None) -> LMResult:
+    """Minimise ``graph.error`` from ``values``; returns the best values found. ``refresh``,
+    called after every accepted step, may return a new graph on the same keys (the batch's
+    lever shift): LM goes on with it from the same values, and an accepted step that changed
+    the graph never ends the run (the decrease it measured was the old graph's)."""
     keys = list(values.keys())
     zero = values.zeroVectors()
     dims = {k: len(zero.at(k)) for k in keys}
@@ -88,6 +94,9 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                 values, improved = cand, True
                 lam = max(lam / 10.0, 1e-12)
                 err = new_err
+                new_graph = refresh(values) if refresh is not None else None
+                if new_graph is not None:
+                    graph, err, converged = new_graph, new_graph.error(values), False
                 break
             if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
                 break   # more damping only shortens the step: no decrease above tolerance left

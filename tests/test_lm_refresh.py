@@ -1,0 +1,37 @@
+"""graph.lm's ``refresh`` hook (the batch's lever shift inside one LM run): a graph handed back
+after an accepted step is the one LM goes on minimising, and a step that changed it never ends
+the run."""
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from northfinder.graph.lm import levenberg_marquardt
+
+KEY = gtsam.symbol("q", 0)
+
+
+def _graph(mean: np.ndarray) -> gtsam.NonlinearFactorGraph:
+    g = gtsam.NonlinearFactorGraph()
+    g.add(gtsam.PriorFactorVector(KEY, mean, gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    return g
+
+
+def test_refreshed_graph_is_minimised() -> None:
+    """A prior whose mean moves once after the first accepted step: LM ends at the new mean
+    (to 1e-9), with the refreshed graph's error, after more iterations than without it."""
+    v0 = gtsam.Values()
+    v0.insert(KEY, np.zeros(3))
+    first, moved = np.array([1.0, -2.0, 0.5]), np.array([1.1, -1.9, 0.4])
+    calls: list[int] = []
+
+    def refresh(values: gtsam.Values) -> gtsam.NonlinearFactorGraph | None:
+        calls.append(1)
+        return _graph(moved) if len(calls) == 1 else None
+
+    plain = levenberg_marquardt(_graph(first), v0)
+    res = levenberg_marquardt(_graph(first), v0, refresh=refresh)
+    np.testing.assert_allclose(plain.values.atVector(KEY), first, atol=1e-9)
+    np.testing.assert_allclose(res.values.atVector(KEY), moved, atol=1e-9)
+    assert res.error < 1e-12 and res.converged
+    assert res.iterations > plain.iterations and len(calls) >= 2
