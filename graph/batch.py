@@ -232,7 +232,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
         C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
-    pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, bulk)
+    pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, bulk, use_enc)
            if _wants_prepass(log, opts, use_enc) else None)
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre)
     if pre is None:
@@ -346,14 +346,17 @@ def _wants_prepass(log: ImuLog, opts: ModelOptions, use_enc: bool) -> bool:
 
 
 def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C0: np.ndarray,
-             max_iterations: int, bulk: bool) -> gtsam.Values:
+             max_iterations: int, bulk: bool, use_enc: bool) -> gtsam.Values | None:
     """The graph's values (gyro bias, z scale, extended ``[m_x, m_y, a]``, ...) on the first
     :data:`PREPASS_S` of the log (:data:`PREPASS_OUTER` linearisations), the whole log's
-    linearisation point. On a 1 h installed nav-FOG log (mount tilt, 25" x / y z-sensitivity,
-    30 ppm asymmetry) the whole log's ``m`` was 1.2e-5 rad from the pre-pass's (2.5e-5 on the
-    1 h navgrade log), inside :data:`RELIN_MISALIGN`, so it took one linearisation instead of
-    three (two)."""
+    linearisation point; None where the encoder does not reach into that span. On a 1 h
+    installed nav-FOG log (mount tilt, 25" x / y z-sensitivity, 30 ppm asymmetry) the whole
+    log's ``m`` was 1.2e-5 rad from the pre-pass's (2.5e-5 on the 1 h navgrade log), inside
+    :data:`RELIN_MISALIGN`, so it took one linearisation instead of three (two)."""
     sub = log.slice_time(float(log.t[0]), float(log.t[0]) + PREPASS_S)
+    if use_enc and not (sub.has_encoder and encoder_covered(
+            sub, sub.t[keyframe_indices(sub.t, opts.keyframe_s)]).any()):
+        return None     # the encoder starts later: the whole log's start is the coarse one
     return _solve(sub, noise, opts, lat_rad, C0, PREPASS_OUTER, max_iterations, bulk,
                   lever=False).values
 

@@ -158,3 +158,19 @@ def test_prepass_start_reaches_the_relinearised_answer(case: str, monkeypatch) -
     assert len(calls) == 1 and sol.outer == 1
     d = np.max(np.abs(est.values - ref.values) / ref.sigmas)
     assert d < 1e-3, d
+
+
+def test_prepass_skipped_where_the_encoder_starts_later(monkeypatch) -> None:
+    """An encoder that starts after the pre-pass's span (here 80 s into a 180 s log, the
+    pre-pass scaled to 60 s): the batch starts as without a pre-pass, with the same answer."""
+    log = _small_installed()
+    late = log.t_encoder >= 80.0
+    log = replace(log, t_encoder=log.t_encoder[late], theta_encoder=log.theta_encoder[late])
+    opts = ModelOptions(instrument_model="extended")
+    monkeypatch.setattr(batch, "PREPASS_MIN_RATIO", 1e9)
+    _, ref = _estimate(log, opts)
+    monkeypatch.setattr(batch, "PREPASS_S", 60.0)
+    monkeypatch.setattr(batch, "PREPASS_MIN_RATIO", 2.5)
+    _, est = _estimate(log, opts)
+    np.testing.assert_array_equal(est.values, ref.values)
+    np.testing.assert_array_equal(est.sigmas, ref.sigmas)
