@@ -15,7 +15,7 @@ import dataclasses
 
 import numpy as np
 
-from northfinder.factors.lever_shift import compressed_shift
+from northfinder.factors.lever_shift import BASIC_PARAMS, EXTENDED_PARAMS, compressed_shift
 from northfinder.graph.stack import FactorStack
 
 #: z scale (and z-scale asymmetry) change [1] above which the blocks' lever terms are shifted
@@ -40,7 +40,7 @@ class LeverShift:
         self.B = stack.acc.B
         self.c0 = stack.acc.c
         self.extended = stack.extended
-        self.applied = np.zeros(4 if stack.extended else 1)
+        self.applied = np.zeros(len(EXTENDED_PARAMS if stack.extended else BASIC_PARAMS))
         self.count = 0   #: shifts applied
 
     def delta(self, s_z: float, x: np.ndarray | None) -> np.ndarray:

@@ -30,7 +30,7 @@ from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.encoder_factor import encoder_sigmas
 from northfinder.factors.imu_log import MAX_BRIDGE_SAMPLES, ImuLog, gap_steps
 from northfinder.factors.imu_noise import ImuNoise
-from northfinder.factors.lever_shift import COLS_PER_PARAM
+from northfinder.factors.lever_shift import BASIC_PARAMS, COLS_PER_PARAM, EXTENDED_PARAMS
 from northfinder.factors.preintegration import (
     BlockIndex,
     preintegrate,
@@ -468,7 +468,8 @@ def _interval_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndar
              "J_g": np.zeros((0, 3, 3)), "J_s": np.zeros((0, 3)), "E": np.zeros((0, 3, 3)),
              "sig": np.zeros(0), "J_x": np.zeros((0, 3, 3)), "R_u": np.zeros((0, n_z, n_z)),
              "c": np.zeros((0, n_z)),
-             "B": np.zeros((0, n_z, COLS_PER_PARAM * (1 if x_lin is None else 4)))}
+             "B": np.zeros((0, n_z, COLS_PER_PARAM * len(BASIC_PARAMS if x_lin is None
+                                                           else EXTENDED_PARAMS)))}
     cat = {n: (np.concatenate(v) if v else empty[n]) for n, v in parts.items()}
     k = cat["k"].astype(np.int64)
     if timing is not None:
