@@ -33,51 +33,40 @@ BASIC_PARAMS = ("s",)
 EXTENDED_PARAMS = ("s", "m_x", "m_y", "a")
 
 
-def rate_directions(s_lin: float, x_lin: np.ndarray | None, omega: np.ndarray,
-                    alpha: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def rate_fields(s_lin: float, x_lin: np.ndarray | None, omega: np.ndarray, alpha: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
     """``d omega / d theta_j = f_j d_j`` and ``d alpha / d theta_j = g_j d_j`` of the corrected
     rate and angular acceleration (:func:`.preintegration.extended_rates`; the basic model:
-    ``x_lin`` None, ``theta = [s]``) at the linearisation point: for each ``j`` the constant
-    direction ``d_j`` (3,) and the per-sample factors ``f_j``, ``g_j`` (K, M), from the
-    corrected ``omega``, ``alpha`` (K, M, 3)."""
-    ext = np.zeros(3) if x_lin is None else np.asarray(x_lin, dtype=float).reshape(3)
+    ``x_lin`` None, ``theta = [s]``) at the linearisation point, from the corrected ``omega``,
+    ``alpha`` (K, M, 3): ``f_j = F a_j`` and ``g_j = G b_j`` on a few per-sample fields shared by
+    every ``j``, the z rate and angular acceleration split by the z rate's sign (the asymmetry's
+    scale depends on it).
+
+    Returns
+    -------
+    F : ndarray, shape (K, M, nF)
+        Rate fields [rad/s]: ``w_z`` (basic), or ``w_z`` where ``w_z > 0`` and where ``< 0``.
+    G : ndarray, shape (K, M, nG)
+        Angular-acceleration fields [rad/s^2]: ``alpha_z``, or split by ``sgn w_z`` (+, -, 0).
+    dirs : list of (d (3,), a (nF,), b (nG,))
+        Per parameter ``j`` its constant direction ``d_j`` and coefficients.
+    """
     wz, az = omega[..., 2], alpha[..., 2]
-    sgn = np.sign(wz)
-    scale = 1.0 + s_lin + 0.5 * ext[2] * sgn
-    u = np.array([-ext[0], -ext[1], 1.0])          # d omega / d omega_z of the x / y rows
-    f_s, g_s = -wz / scale, -az / scale
-    out = [(u, f_s, g_s)]
-    if x_lin is not None:
-        e_x, e_y = np.eye(3)[0], np.eye(3)[1]
-        out += [(e_x, -wz, -az), (e_y, -wz, -az), (u, 0.5 * sgn * f_s, 0.5 * sgn * g_s)]
-    return out
-
-
-def _put_lever_derivative(out: np.ndarray, omega: np.ndarray, d: np.ndarray, f: np.ndarray,
-                          g: np.ndarray) -> None:
-    """Write ``dK`` (module docstring) of the direction ``(d_omega, d_alpha) = (f d, g d)`` at
-    ``omega`` (K, M, 3), ``g [d]x + f (d omega^T + omega d^T - 2 (omega . d) I)``, into ``out``
-    (K, 3 rows, M, 3 columns), entry by entry (the zero entries of an axis direction skipped).
-    The ``dt^2 / 12`` term of ``K`` is left out: its derivative is ``|alpha| dt^2 / 12 /
-    |omega|`` ~ 1e-6 of the rest at 200 Hz."""
-    od = omega @ d
-    for r in range(3):
-        for c in range(3):
-            coef = d[r] * omega[..., c] + omega[..., r] * d[c] if (d[r] or d[c]) else None
-            if r == c:
-                coef = -2.0 * od if coef is None else coef - 2.0 * od
-            sk = _SKEW_SIGN[r][c] * d[_SKEW_AXIS[r][c]] if r != c else 0.0
-            if coef is None:
-                out[:, r, :, c] = sk * g if sk else 0.0
-            elif sk:
-                out[:, r, :, c] = f * coef + sk * g
-            else:
-                out[:, r, :, c] = f * coef
-
-
-#: ``[d]x[r][c] = _SKEW_SIGN[r][c] * d[_SKEW_AXIS[r][c]]`` off the diagonal
-_SKEW_SIGN = ((0.0, -1.0, 1.0), (1.0, 0.0, -1.0), (-1.0, 1.0, 0.0))
-_SKEW_AXIS = ((0, 2, 1), (2, 0, 0), (1, 0, 0))
+    if x_lin is None:
+        c = 1.0 / (1.0 + s_lin)
+        return (wz[..., None], az[..., None],
+                [(np.array([0.0, 0.0, 1.0]), np.array([-c]), np.array([-c]))])
+    m_x, m_y, a = np.asarray(x_lin, dtype=float).reshape(3)
+    pos, neg = wz > 0, wz < 0
+    F = np.stack([np.where(pos, wz, 0.0), np.where(neg, wz, 0.0)], axis=-1)
+    G = np.stack([np.where(pos, az, 0.0), np.where(neg, az, 0.0),
+                  np.where(pos | neg, 0.0, az)], axis=-1)
+    cp, cn, c0 = 1.0 / (1.0 + s_lin + 0.5 * a), 1.0 / (1.0 + s_lin - 0.5 * a), 1.0 / (1.0 + s_lin)
+    u = np.array([-m_x, -m_y, 1.0])          # d omega / d omega_z of the x / y rows
+    one = -np.ones(3)
+    return F, G, [(u, np.array([-cp, -cn]), np.array([-cp, -cn, -c0])),            # s
+                  (np.eye(3)[0], one[:2], one), (np.eye(3)[1], one[:2], one),      # m_x, m_y
+                  (u, np.array([-0.5 * cp, 0.5 * cn]), np.array([-0.5 * cp, 0.5 * cn, 0.0]))]
 
 
 def shift_moments(omega: np.ndarray, alpha: np.ndarray, s_lin: float, x_lin: np.ndarray | None,
@@ -100,30 +89,50 @@ def shift_moments(omega: np.ndarray, alpha: np.ndarray, s_lin: float, x_lin: np.
 
     Notes
     -----
-    Only the rows' own entries of ``dK`` meet ``H_w``: with ``Bx = H_x^T w dK[0, :]`` (the x
-    rows), ``By``, ``Bz`` likewise, the columns are ``r1: Bx0``, ``r2: By1``, ``d_x: Bx0 + By0
-    + Bz0``, ``d_y: Bx1 + By1 + Bz1`` and the offsets' ``z_x Bx2 + z_y By2 + e_x Bz0 + e_y Bz1
-    + z_z Bz2`` (:func:`.lever_arm.arm_jacobian`; the offsets as
-    :func:`.accel_factor.block_design` moves them into ``y``).
+    ``dK_j = g_j [d_j]x + f_j (d_j omega^T + omega d_j^T - 2 (omega . d_j) I)`` (the ``dt^2/12``
+    term of ``K`` left out: ~1e-6 of it at 200 Hz) is linear in the fields of
+    :func:`rate_fields` times ``omega``, so one product of each row's design with those few
+    columns, ``Y_r[k] = H_r^T w F omega_k`` and ``Z_r = H_r^T w G``, gives every
+    ``B_j[r, c] = H_r^T w dK_j[r, c] = d_r Y_r[c] + d_c Y_r[r] - 2 delta_rc Y_r d + [d]x_rc Z_r``
+    (``Y``, ``Z`` combined by ``a_j``, ``b_j``). Only the rows' own entries of ``dK`` meet
+    ``H_w``: the columns are ``r1: B00``, ``r2: B11``, ``d_x: B00 + B10 + B20``, ``d_y: B01 +
+    B11 + B21`` and the offsets' ``z_x B02 + z_y B12 + e_x B20 + e_y B21 + z_z B22``
+    (:func:`.lever_arm.arm_jacobian`; the offsets as :func:`.accel_factor.block_design` moves
+    them into ``y``).
     """
-    dirs = rate_directions(s_lin, x_lin, omega, alpha)
-    Kb, Mb = wgt.shape
-    J = len(dirs)
-    dK = np.empty((Kb, 3, Mb, 3 * J))                # (block, row, sample, 3 j + column)
-    for j, (d, f, g) in enumerate(dirs):
-        _put_lever_derivative(dK[..., 3 * j:3 * j + 3], omega, d, f * wgt, g * wgt)
-    Bm = np.matmul(np.ascontiguousarray(np.moveaxis(H_w, 1, -1)), dK)   # (K, 3, n, 3 J)
-    Bm = Bm.reshape(Bm.shape[:3] + (J, 3))
-    Bx, By, Bz = Bm[:, 0], Bm[:, 1], Bm[:, 2]                           # (K, n, J, 3)
+    F, G, dirs = rate_fields(s_lin, x_lin, omega, alpha)
+    Kb, Mb, _, n = H_w.shape
+    nF, nG = F.shape[-1], G.shape[-1]
+    rhs = np.empty((Kb, Mb, 3 * nF + nG))
+    np.multiply((F * wgt[..., None])[..., :, None], omega[..., None, :],
+                out=rhs[..., :3 * nF].reshape(Kb, Mb, nF, 3))
+    np.multiply(G, wgt[..., None], out=rhs[..., 3 * nF:])
+    mom = np.matmul(np.swapaxes(H_w.reshape(Kb, Mb, 3 * n), 1, 2), rhs).reshape(Kb, 3, n, -1)
+    YF = mom[..., :3 * nF].reshape(Kb, 3, n, nF, 3)      # (block, row r, n, field, k)
+    ZG = mom[..., 3 * nF:]                               # (block, row r, n, field)
+    eye = np.eye(3)
     ex, ey, zz = rho_z_offset_b
-    B = np.empty(Bx.shape[:2] + (J, COLS_PER_PARAM))
-    B[..., 0] = Bx[..., 0]
-    B[..., 1] = By[..., 1]
-    B[..., 2] = Bx[..., 0] + By[..., 0] + Bz[..., 0]
-    B[..., 3] = Bx[..., 1] + By[..., 1] + Bz[..., 1]
-    B[..., 4] = (z_x * Bx[..., 2] + z_y * By[..., 2] + ex * Bz[..., 0] + ey * Bz[..., 1]
-                 + zz * Bz[..., 2])
-    return B.reshape(Bx.shape[:2] + (J * COLS_PER_PARAM,))
+    B = np.empty((Kb, n, len(dirs), COLS_PER_PARAM))
+    for j, (d, a_j, b_j) in enumerate(dirs):
+        Y = np.einsum("brniq,i->brqn", YF, a_j)          # (block, r, k, n)
+        Z = np.einsum("brni,i->brn", ZG, b_j)
+        Yd = np.einsum("brqn,q->brn", Y, d)
+        Yrr = Y[:, np.arange(3), np.arange(3)]           # Y_r[r]
+        Brc = (d[None, :, None, None] * Y + d[None, None, :, None] * Yrr[:, :, None, :]
+               - 2.0 * eye[None, :, :, None] * Yd[:, :, None, :]
+               + _skew(d)[None, :, :, None] * Z[:, :, None, :])  # (block, r, c, n)
+        B[:, :, j, 0] = Brc[:, 0, 0]
+        B[:, :, j, 1] = Brc[:, 1, 1]
+        B[:, :, j, 2] = Brc[:, 0, 0] + Brc[:, 1, 0] + Brc[:, 2, 0]
+        B[:, :, j, 3] = Brc[:, 0, 1] + Brc[:, 1, 1] + Brc[:, 2, 1]
+        B[:, :, j, 4] = (z_x * Brc[:, 0, 2] + z_y * Brc[:, 1, 2] + ex * Brc[:, 2, 0]
+                         + ey * Brc[:, 2, 1] + zz * Brc[:, 2, 2])
+    return B.reshape(Kb, n, len(dirs) * COLS_PER_PARAM)
+
+
+def _skew(d: np.ndarray) -> np.ndarray:
+    """``[d]x`` (3, 3)."""
+    return np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
 
 
 def shift_vector(d: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -157,6 +166,6 @@ def compressed_shift(B: np.ndarray, R_u: np.ndarray, d: np.ndarray, p: np.ndarra
     return row_space_solve(R_u, -(B @ shift_vector(d, p)))
 
 
-__all__ = ["BASIC_PARAMS", "EXTENDED_PARAMS", "COLS_PER_PARAM", "rate_directions",
+__all__ = ["BASIC_PARAMS", "EXTENDED_PARAMS", "COLS_PER_PARAM", "rate_fields",
            "shift_moments", "shift_vector", "row_space_solve",
            "compressed_shift"]
