@@ -91,29 +91,29 @@ def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: boo
     keyframe attitudes from its base attitude and mount tilt (encoder) or by gyro propagation
     with its gyro terms from its first attitude."""
     v = gtsam.Values()
-    zero = {K.S: np.zeros(1), K.P: np.zeros(4)}
+    start = {K.S: np.zeros(1), K.P: np.zeros(4)}
     if extended:
-        zero.update({K.M: np.zeros(2), K.X: np.zeros(3), K.E: np.zeros(5)})
+        start.update({K.M: np.zeros(2), K.X: np.zeros(3), K.E: np.zeros(5)})
     if pre is not None:
-        zero = {key: pre.atVector(key) for key in zero}
+        start = {key: pre.atVector(key) for key in start}
     b0 = np.zeros(3) if pre is None else pre.atVector(K.G)
     a0 = np.zeros(3) if pre is None else pre.atVector(K.accel_bias_segment(0))
     if use_encoder:
         T, mount = (None, None) if pre is None else (
-            pre.atRot3(K.T).matrix(), zero[K.M] if extended else None)
+            pre.atRot3(K.T).matrix(), start[K.M] if extended else None)
         T0, R_kf = encoder_start(log, kf, C0, lat_rad, T, mount)
         v.insert(K.T, gtsam.Rot3(T0))
     else:
         R0 = C0 if pre is None else pre.atRot3(K.R(0)).matrix()
-        R_kf = propagate_attitudes(log, kf, R0, b0, float(zero[K.S][0]), lat_rad,
-                                   zero[K.X] if extended and pre is not None else None)
+        R_kf = propagate_attitudes(log, kf, R0, b0, float(start[K.S][0]), lat_rad,
+                                   start[K.X] if extended and pre is not None else None)
         v.insert(K.T, gtsam.Rot3(R0))
     for k, Rk in enumerate(R_kf):
         v.insert(K.R(k), gtsam.Rot3(Rk))
     for j in range(n_segments):
         v.insert(K.gyro_bias_segment(j), b0)
         v.insert(K.accel_bias_segment(j), a0)
-    for key, val in zero.items():
+    for key, val in start.items():
         v.insert(key, val)
     return v, R_kf
 
@@ -294,16 +294,17 @@ def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise:
     """LM over ``built`` from ``state`` (bulk path) or ``values`` (the CustomFactor graph with
     the priors), the blocks' lever terms shifted to the estimate after every accepted step
     where ``shift`` says they are due (at most :data:`MAX_SHIFTS` times)."""
-    current = [built]
+    current = built
 
     def shifted(s_z: float, x: np.ndarray | None, arms: np.ndarray) -> BuiltGraph | None:
+        nonlocal current
         if shift is None or shift.count >= MAX_SHIFTS:
             return None
         d = shift.delta(s_z, x)
         if not shift.due(d):
             return None
-        current[0] = dataclasses.replace(current[0], stack=shift.shifted(d, arms), _graph=None)
-        return current[0]
+        current = dataclasses.replace(current, stack=shift.shifted(d, arms), _graph=None)
+        return current
 
     if state is not None:
         def refresh_bulk(st: BulkState) -> FactorStack | None:
@@ -314,7 +315,7 @@ def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise:
         bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations,
                                         refresh=refresh_bulk)
         st = bres.state
-        return _LMRun(current[0], st, values, None, bres.iterations, bres.error, bres.converged,
+        return _LMRun(current, st, values, None, bres.iterations, bres.error, bres.converged,
                       bres.linear if bres.linear_at_state else None, st.get(lay.g(0)),
                       float(st.get(slice(3, 4))[0]), st.R,
                       st.get(lay.x).copy() if opts.extended else None)
@@ -333,7 +334,7 @@ def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise:
     res = levenberg_marquardt(with_priors(built), values, max_iterations=max_iterations,
                               refresh=refresh_custom)
     v = res.values
-    return _LMRun(current[0], None, v, with_priors(current[0]), res.iterations, res.error,
+    return _LMRun(current, None, v, with_priors(current), res.iterations, res.error,
                   res.converged, None, v.atVector(K.G), float(v.atVector(K.S)[0]),
                   _kf_attitudes(v, built.stack.n_kf), v.atVector(K.X) if opts.extended else None)
 

@@ -31,14 +31,12 @@ MAX_SHIFTS = 50
 
 
 class LeverShift:
-    """The lever shift of one built stack (its ``acc.B`` moments and data ``c_0``)."""
+    """The lever shift of one built stack ``stack0`` (its ``acc.B`` moments and data ``c_0``)."""
 
     def __init__(self, stack: FactorStack) -> None:
         if stack.acc.B is None:
             raise ValueError("the stack was built without lever moments")
         self.stack0 = stack
-        self.B = stack.acc.B
-        self.c0 = stack.acc.c
         self.extended = stack.extended
         self.applied = np.zeros(len(EXTENDED_PARAMS if stack.extended else BASIC_PARAMS))
         self.count = 0   #: shifts applied
@@ -64,10 +62,12 @@ class LeverShift:
     def shifted(self, d: np.ndarray, p: np.ndarray) -> FactorStack:
         """The stack with its blocks' lever terms at ``theta_lin + d`` and the arms ``p``
         (4,) [m]; remembers ``d`` as applied."""
-        dc = compressed_shift(self.B, self.stack0.acc.R_u, d, p)
+        acc0 = self.stack0.acc
+        assert acc0.B is not None       # checked in __init__
+        dc = compressed_shift(acc0.B, acc0.R_u, d, p)
         self.applied = np.asarray(d, dtype=float).copy()
         self.count += 1
-        acc = dataclasses.replace(self.stack0.acc, c=self.c0 + dc)
+        acc = dataclasses.replace(acc0, c=acc0.c + dc)
         return dataclasses.replace(self.stack0, acc=acc)
 
 
