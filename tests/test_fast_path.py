@@ -47,18 +47,24 @@ def test_fft_lowpass_is_sosfiltfilt(cutoff_hz):
     assert np.abs(zero_phase_lowpass(tone, cutoff_hz / rate, padlen)[inner]).max() < 1e-6
 
 
-@pytest.mark.parametrize("command", ["smooth", "info"])
-def test_no_scipy_signal_or_matplotlib_on_the_path(command, tmp_path):
-    """Running ``northfinder smooth`` / ``info`` on a log imports neither scipy.signal nor
-    matplotlib (they cost seconds to import); checked in a fresh interpreter."""
+@pytest.mark.parametrize("command,banned", [
+    ("smooth", ("scipy.signal", "matplotlib", "numba")),
+    ("info", ("scipy.signal", "matplotlib", "numba", "gtsam")),
+    ("kf", ("scipy.signal", "matplotlib", "gtsam"))])
+def test_no_scipy_signal_or_matplotlib_on_the_path(command, banned, tmp_path):
+    """Running ``northfinder smooth`` / ``info`` / ``kf`` on a log imports neither scipy.signal
+    nor matplotlib (they cost seconds to import); only the KF imports numba (for its compiled
+    recursion) and it never imports GTSAM, nor does ``info``; checked in a fresh
+    interpreter."""
     from northfinder.graph.cli.main import main
 
     log = tmp_path / "s.mcap"
     assert main(["simulate", "-o", str(log), "--duration", "60", "--quiet"]) == 0
-    args = [command, str(log)] + (["--quiet"] if command == "smooth" else [])
+    args = [command, str(log)] + (["--quiet"] if command in ("smooth", "kf") else [])
     code = ("import sys\nfrom northfinder.graph.cli.main import main\n"
             f"rc = main({args!r})\n"
-            "bad = sorted(m for m in sys.modules if m.startswith(('scipy.signal', 'matplotlib')))\n"
+            f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {banned!r}\n"
+            f"             or m.startswith({banned!r}))\n"
             "print(rc, bad)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=300).stdout.strip().splitlines()[-1]

@@ -67,11 +67,12 @@ from northfinder.graph.kf.passes import (
     closed_loop_pass,
     open_loop_pass,
     rot,
+    warm_kernels,
 )
 from northfinder.graph.kf.pipeline import Producer
 from northfinder.graph.kf.stream import Chunk, IntervalStream
 from northfinder.graph.results import Estimate
-from northfinder.graph.threads import requested_threads
+from northfinder.graph.threads import Background, requested_threads
 from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
 
 
@@ -442,7 +443,10 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         validate, integrate) took ~2/3 of the KF's time. Same answer either way (to 1e-12).
         **Threads**: with ``NORTHFINDER_THREADS`` >= 2 the first read runs on a producer
         thread and pass 1 on its chunks as they come (:mod:`.pipeline`; same answer to 1e-9,
-        sigmas 1e-8); by default, and with 1, everything runs on the calling thread.
+        sigmas 1e-8); by default, and with 1, everything runs on the calling thread, except
+        the import of numba and the loading of the compiled recursion (:mod:`.kernels`,
+        ~1 s), which run on a daemon thread beside the first read whenever the process may
+        use two CPUs (``graph.threads.Background``).
 
     Returns
     -------
@@ -588,6 +592,7 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
          reread: Callable[[], Iterable[ImuLog]] | None) -> Estimate:
     """:func:`run_kf` with the arms parsed."""
     clock = _Clock()
+    warm = Background(warm_kernels, 19 if augment else 15)   # numba's import beside the read
     if kf_rate_hz != cfg.kf_rate_hz:
         cfg = KfConfig(**{**cfg.__dict__, "kf_rate_hz": float(kf_rate_hz)})
     pieces = clock.timed([source] if isinstance(source, ImuLog) else source, "read")
@@ -634,6 +639,7 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
     m = model(T_kf)
     series_dt = cfg.series_dt_s or max(1.0, s1.last_t / 1000.0)
     rec_every = max(1, int(round(series_dt / T_kf)))
+    warm.result()
     if first_pass is None or kept is None or not _same_model(m1, m):
         first_pass = closed_loop_pass(kept if kept is not None else read_again(stream(None)),
                                       s1.C_coarse, m.P0, Noise(m.Qc, m.R), w_ie, g, NEVER)

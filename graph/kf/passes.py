@@ -17,12 +17,16 @@ depend on the filter's state is computed per chunk in bulk (the ``Phi_j`` of an 
 entirely, its nominal attitudes by a prefix product and its velocities by an affine prefix
 scan; in a closed-loop pass the stacked ``[-Q M N W]`` maps), the mean and covariance of the
 open loop travel as one ``[P | x]`` matrix, and the small rotations are Rodrigues in floats.
+The per-interval loops themselves run compiled (:mod:`.kernels`, one call per chunk; the
+numpy loops here are the reference and the fallback): on a 1 h, 200 Hz log the two passes
+took 4.7-5.4 s in numpy and take 0.3 s compiled.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -164,11 +168,38 @@ def _skew3(x: float, y: float, z: float) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+def _compiled(compiled: bool) -> Any:
+    """The compiled recursion (:mod:`.kernels`) when asked for and numba imports, else None."""
+    if not compiled:
+        return None
+    try:
+        from northfinder.graph.kf import kernels
+    except ImportError:                   # numba missing or broken: the numpy recursion
+        return None
+    return kernels
+
+
+def warm_kernels(n: int) -> None:
+    """Import numba and load (or compile) the kernels for an ``n``-state filter, so that a
+    caller can have it done on a thread while it reads the log (:func:`.filter.run_kf`)."""
+    kern = _compiled(True)
+    if kern is not None:
+        kern.warm((n,))
+
+
+def _records(j0: int, J: int, rec_every: int) -> int:
+    """How many of the global intervals ``j0 .. j0 + J - 1`` are recorded (``(j + 1) %
+    rec_every == 0``)."""
+    return (j0 + J) // rec_every - j0 // rec_every
+
+
 def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, nz: Noise,
-                     w_ie: np.ndarray, g: np.ndarray, rec_every: int) -> PassOut:
+                     w_ie: np.ndarray, g: np.ndarray, rec_every: int,
+                     compiled: bool = True) -> PassOut:
     """One closed-loop pass from ``C_nb0`` (the estimates fed back into the mechanisation
     after every update, prior mean zero); records every ``rec_every``-th interval and the
-    last.
+    last. ``compiled``: the recursion of :mod:`.kernels` (False: the numpy loop, the
+    reference; the two agree to round-off).
 
     (Feeding back only every 20-100 intervals, each block open loop about its start, was
     measured 1.6x faster per interval but moved the reported answer of the arms-ignored KF,
@@ -181,11 +212,15 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
     s0[n + 1] = 1.0
     st = _State(np.array(C_nb0, dtype=float), P0.copy(), s0)
     rec = _Recorder()
+    kern = _compiled(compiled)
     j, t_j, k_end = -1, math.nan, -1
     for c in chunks:
         J = len(c.t_end)
-        if J:
+        if J and kern is not None:
+            st = _per_interval_compiled(kern, c, st, steps, nz, g, aug, rec, rec_every)
+        elif J:
             st = _per_interval(c, st, steps, nz, g, aug, rec, rec_every)
+        if J:
             j, t_j, k_end = c.j0 + J - 1, float(c.t_end[-1]), int(c.ii.k_end[-1])
     if j < 0:
         raise ValueError("log gives no KF interval")
@@ -245,6 +280,28 @@ def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray,
         if (c.j0 + jl + 1) % rec_every == 0:
             rec.append(c.j0 + jl, float(c.t_end[jl]), C, 0.5 * (P + P.T), np.zeros(n),
                        _split(s, aug), aug)
+    return _State(C, P, s)
+
+
+def _per_interval_compiled(kern: Any, c: Chunk, st: _State, steps: _Steps, nz: Noise,
+                           g: np.ndarray, aug: bool, rec: _Recorder, rec_every: int) -> _State:
+    """:func:`_per_interval` by the compiled recursion (:func:`.kernels.closed_loop`)."""
+    ii = c.ii
+    n, J = st.P.shape[0], len(ii.T)
+    C, P, s = (np.array(a, dtype=float, order="C") for a in (st.C, st.P, st.s))
+    k = _records(c.j0, J, rec_every)
+    rec_jl = np.zeros(k, dtype=np.int64)
+    rec_C, rec_P, rec_s = np.zeros((k, 3, 3)), np.zeros((k, n, n)), np.zeros((k, n + 5))
+    got = kern.closed_loop(_maps(ii, n), np.ascontiguousarray(ii.M, dtype=float),
+                           np.ascontiguousarray(ii.C_end, dtype=float),
+                           np.ascontiguousarray(ii.T, dtype=float), C, P, s,
+                           np.asarray(steps.w_ie, dtype=float), steps.Om, nz.Qc, nz.R,
+                           np.asarray(g, dtype=float), c.j0, rec_every, SYM_EVERY,
+                           rec_jl, rec_C, rec_P, rec_s)
+    for i in range(got):
+        jl = int(rec_jl[i])
+        rec.append(c.j0 + jl, float(c.t_end[jl]), rec_C[i], rec_P[i], np.zeros(n),
+                   _split(rec_s[i], aug), aug)
     return _State(C, P, s)
 
 
@@ -311,40 +368,30 @@ class _Nominal:
 
 def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, nz: Noise,
                    w_ie: np.ndarray, g: np.ndarray, rec_every: int,
-                   nominal: tuple[np.ndarray, ...], x0: np.ndarray) -> PassOut:
+                   nominal: tuple[np.ndarray, ...], x0: np.ndarray,
+                   compiled: bool = True) -> PassOut:
     """One open-loop pass: the mechanisation runs with the fixed ``nominal = (eps, nabla,
     dp)`` from ``C_nb0`` and the filter estimates the deviation of the truth from that nominal
     trajectory, from the prior mean ``x0`` relative to it; records every ``rec_every``-th
-    interval and the last."""
+    interval and the last. ``compiled``: the recursion of :mod:`.kernels.open_loop` (False:
+    the numpy loop, the reference)."""
     n = P0.shape[0]
     aug = n > 15
     steps = _Steps(w_ie, nz.Qc)
     nom = _Nominal(C_nb0, nominal, w_ie, g, aug)
     M = np.concatenate([P0, np.asarray(x0, float)[:, None]], axis=1)    # [P | x]
-    R = nz.R
     rec = _Recorder()
+    kern = _compiled(compiled)
     j, t_j, k_end, C_last = -1, math.nan, -1, np.array(C_nb0, dtype=float)
     for c in chunks:
         ii = c.ii
         Cs, u, v = nom.chunk(ii)
-        Phi = _phi_open(ii, Cs[:-1], u, steps, aug)
-        PhiT = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
-        Vz = np.zeros((len(ii.T), 3, n + 1))
-        Vz[:, :, n] = v                        # the residual rows [P_v: | x_v - v_j]
-        QTs = [steps.at(T)[3] for T in ii.T.tolist()]
-        for jl, (Phi_j, PhiT_j, V_j, QT) in enumerate(zip(Phi, PhiT, Vz, QTs, strict=True)):
-            M = Phi_j @ M
-            M[:, :n] = M[:, :n] @ PhiT_j + QT
-            r = M[DV] - V_j
-            M -= M[:, DV] @ (_inv3(r[:, DV] + R) @ r)
-            if not jl % SYM_EVERY:
-                Pm = M[:, :n]
-                M[:, :n] = 0.5 * (Pm + Pm.T)
-            if (c.j0 + jl + 1) % rec_every == 0:
-                Pm = M[:, :n]
-                M[:, :n] = 0.5 * (Pm + Pm.T)
-                rec.append(c.j0 + jl, float(c.t_end[jl]), Cs[jl + 1], M[:, :n],
-                           M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)), aug)
+        if kern is not None:
+            _open_compiled(kern, c, Cs, _phi_rows(ii, Cs[:-1], u, steps, aug), v, M, nz, rec,
+                           rec_every, nom, aug)
+        else:
+            M = _open_numpy(c, Cs, _phi_open(ii, Cs[:-1], u, steps, aug), v, M, steps, nz,
+                            rec, rec_every, nom, aug)
         if len(c.t_end):
             j, t_j, k_end = c.j0 + len(c.t_end) - 1, float(c.t_end[-1]), int(ii.k_end[-1])
             C_last = Cs[-1]
@@ -358,23 +405,77 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
     return rec.out(np.array(M[:, :n]), j + 1, k_end + 1)
 
 
-def _phi_open(ii: IntervalIntegrals, Cj: np.ndarray, u: np.ndarray, steps: _Steps,
+def _open_compiled(kern: Any, c: Chunk, Cs: np.ndarray, A6: np.ndarray, v: np.ndarray,
+                   M: np.ndarray, nz: Noise, rec: _Recorder, rec_every: int, nom: _Nominal,
+                   aug: bool) -> None:
+    """One chunk of the open loop by :func:`.kernels.open_loop`, in place on ``M``."""
+    n = M.shape[0]
+    J = len(c.ii.T)
+    k = _records(c.j0, J, rec_every)
+    rec_jl, rec_M = np.zeros(k, dtype=np.int64), np.zeros((k, n, n + 1))
+    got = kern.open_loop(A6, np.ascontiguousarray(v, dtype=float),
+                         np.ascontiguousarray(c.ii.T, dtype=float), M, nz.Qc, nz.R, c.j0,
+                         rec_every, SYM_EVERY, rec_jl, rec_M)
+    for i in range(got):
+        jl = int(rec_jl[i])
+        rec.append(c.j0 + jl, float(c.t_end[jl]), Cs[jl + 1], rec_M[i, :, :n], rec_M[i, :, n],
+                   (nom.eps, nom.nab, nom.dp, np.zeros(3)), aug)
+
+
+def _open_numpy(c: Chunk, Cs: np.ndarray, Phi: np.ndarray, v: np.ndarray, M: np.ndarray,
+                steps: _Steps, nz: Noise, rec: _Recorder, rec_every: int, nom: _Nominal,
+                aug: bool) -> np.ndarray:
+    """One chunk of the open loop by the numpy recursion (the reference); the new ``M``."""
+    ii, R = c.ii, nz.R
+    n = M.shape[0]
+    PhiT = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
+    Vz = np.zeros((len(ii.T), 3, n + 1))
+    Vz[:, :, n] = v                        # the residual rows [P_v: | x_v - v_j]
+    QTs = [steps.at(T)[3] for T in ii.T.tolist()]
+    for jl, (Phi_j, PhiT_j, V_j, QT) in enumerate(zip(Phi, PhiT, Vz, QTs, strict=True)):
+        M = Phi_j @ M
+        M[:, :n] = M[:, :n] @ PhiT_j + QT
+        r = M[DV] - V_j
+        M -= M[:, DV] @ (_inv3(r[:, DV] + R) @ r)
+        if not jl % SYM_EVERY:
+            Pm = M[:, :n]
+            M[:, :n] = 0.5 * (Pm + Pm.T)
+        if (c.j0 + jl + 1) % rec_every == 0:
+            Pm = M[:, :n]
+            M[:, :n] = 0.5 * (Pm + Pm.T)
+            rec.append(c.j0 + jl, float(c.t_end[jl]), Cs[jl + 1], M[:, :n],
+                       M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)), aug)
+    return M
+
+
+def _phi_rows(ii: IntervalIntegrals, Cj: np.ndarray, u: np.ndarray, steps: _Steps,
               aug: bool) -> np.ndarray:
-    """``Phi_j`` (J, n, n) of an open-loop chunk (the nominal fixes every entry)."""
+    """The rows ``Phi_j[:6]`` (J, 6, n) of an open-loop chunk's transitions (the nominal fixes
+    every entry; the rows below are the identity)."""
     J = len(ii.T)
     n = 19 if aug else 15
-    Phi = np.broadcast_to(np.eye(n), (J, n, n)).copy()
+    A = np.zeros((J, 6, n))
     Om, T = steps.Om, ii.T[:, None, None]
     CM = Cj @ ii.M
-    Phi[:, PHI, PHI] = np.eye(3) - Om * T
-    Phi[:, PHI, EPS] = -CM
-    Phi[:, DV, PHI] = skew(np.einsum("jab,jb->ja", Cj, u))
-    Phi[:, DV, DV] = np.eye(3) - 2.0 * Om * T
-    Phi[:, DV, EPS] = -(Cj @ ii.Q)
-    Phi[:, DV, NAB] = CM
+    A[:, PHI, PHI] = np.eye(3) - Om * T
+    A[:, PHI, EPS] = -CM
+    A[:, DV, PHI] = skew(np.einsum("jab,jb->ja", Cj, u))
+    A[:, DV, DV] = np.eye(3) - 2.0 * Om * T
+    A[:, DV, EPS] = -(Cj @ ii.Q)
+    A[:, DV, NAB] = CM
     if aug and ii.N is not None:
-        Phi[:, DV, ARM] = Cj @ ii.N
+        A[:, DV, ARM] = Cj @ ii.N
+    return A
+
+
+def _phi_open(ii: IntervalIntegrals, Cj: np.ndarray, u: np.ndarray, steps: _Steps,
+              aug: bool) -> np.ndarray:
+    """``Phi_j`` (J, n, n) of an open-loop chunk: :func:`_phi_rows` over the identity."""
+    A = _phi_rows(ii, Cj, u, steps, aug)
+    n = A.shape[2]
+    Phi = np.broadcast_to(np.eye(n), (len(A), n, n)).copy()
+    Phi[:, :6] = A
     return Phi
 
 
-__all__ = ["Noise", "PassOut", "closed_loop_pass", "open_loop_pass", "rot"]
+__all__ = ["Noise", "PassOut", "closed_loop_pass", "open_loop_pass", "rot", "warm_kernels"]

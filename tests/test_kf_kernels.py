@@ -1,0 +1,105 @@
+"""The compiled KF recursion (graph/kf/kernels.py) gives the numpy recursion's answer
+(graph/kf/passes.py with ``compiled=False``) to round-off: closed and open loop, with and
+without the arm states, with records across chunk boundaries and changing interval lengths;
+and run_kf end to end gives the same estimate either way."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from northfinder.factors.earth import g_n, omega_ie_n
+from northfinder.factors.imu_noise import NAVGRADE
+from northfinder.graph.kf import filter as F
+from northfinder.graph.kf import passes
+from northfinder.graph.kf.arms import parse_arms
+from northfinder.graph.kf.stream import IntervalStream
+from northfinder.sim import ImuErrors
+from tests.sim_cases import simulate_case
+
+
+@pytest.fixture(scope="module")
+def log():
+    """A 4-min navigation-grade reciprocating log with an encoder (2400 KF intervals, four
+    chunks)."""
+    return simulate_case("reciprocate", 240.0, ImuErrors.preset("navgrade", seed=76), seed=76)[1]
+
+
+def _setup(log, augment, uneven):
+    cfg = F.KfConfig(coarse_s=60.0)
+    spec = parse_arms((0.03, 0.03) if not augment else "none")
+    w_ie, g = omega_ie_n(log.latitude_rad), g_n(log.latitude_rad, log.height_m)
+    s = IntervalStream(spec, augment, F._samples_per_interval(log, cfg), cfg.coarse_s,
+                       cfg.domega_window_s, log.rate_hz, w_ie, g, True, 1)
+    chunks = list(s.chunks([log]))
+    if uneven:      # every 97th interval 3 % longer: the length-dependent matrices change
+        out = []
+        for c in chunks:
+            T = c.ii.T.copy()
+            T[(c.j0 + np.arange(len(T))) % 97 == 0] *= 1.03
+            out.append(dataclasses.replace(c, ii=dataclasses.replace(c.ii, T=T)))
+        chunks = out
+    m = F._model(NAVGRADE, spec, cfg, augment, s.kf_interval_s())
+    return chunks, s.C_coarse, m, w_ie, g
+
+
+def _close(a, b):
+    """The two passes agree to round-off: covariances to 1e-8 of sqrt(P_ii P_kk), estimates to
+    1e-7 sigma, attitudes to 1e-4 of the tilt sigma (the closed loop's 2400 fed-back
+    rotations: 1.2e-5 measured, as between the numpy passes and tests/kf_reference.py), the
+    same records."""
+    sd = np.sqrt(np.diag(b.P_end))
+    assert (np.abs(a.P_end - b.P_end) / np.outer(sd, sd)).max() < 1e-8
+    for x, y, s in ((a.eps, b.eps, sd[6:9]), (a.nab, b.nab, sd[9:12]), (a.xi, b.xi, sd[12:15])):
+        assert np.all(np.abs(x - y) < 1e-7 * s)
+    assert np.abs(a.C_end - b.C_end).max() < 1e-4 * sd[:3].min()
+    assert a.rec_j == b.rec_j and a.rec_t == b.rec_t and a.intervals == b.intervals
+    for Pa, Pb, xa, xb in zip(a.rec_P, b.rec_P, a.rec_x, b.rec_x, strict=True):
+        s = np.sqrt(np.diag(Pb))
+        assert (np.abs(Pa - Pb) / np.outer(s, s)).max() < 1e-8
+        assert np.all(np.abs(xa - xb)[:6] < 1e-7 * s[6:12])
+
+
+@pytest.mark.parametrize("uneven", [False, True], ids=["even", "uneven"])
+@pytest.mark.parametrize("augment", [True, False], ids=["augment", "compensate"])
+def test_compiled_passes_equal_the_numpy_passes(log, augment, uneven):
+    """Closed loop from the coarse attitude and open loop about its result, recorded every 7th
+    interval (records in every chunk, across the 600-interval chunk boundaries): compiled and
+    numpy agree to round-off (measured ~1e-10 of the covariances' scale)."""
+    chunks, C_coarse, m, w_ie, g = _setup(log, augment, uneven)
+    nz = passes.Noise(m.Qc, m.R)
+    a1, b1 = (passes.closed_loop_pass(chunks, C_coarse, m.P0, nz, w_ie, g, 7, compiled=c)
+              for c in (True, False))
+    assert len(a1.rec_j) == 2400 // 7 + 1
+    _close(a1, b1)
+    n = m.P0.shape[0]
+    x0 = np.zeros(n)
+    C0 = passes.rot(*b1.xi.tolist()) @ C_coarse
+    x0[passes.PHI] = x0[passes.XI] = F._log_rot(C_coarse @ C0.T)
+    x0[passes.EPS], x0[passes.NAB] = -b1.eps, -b1.nab
+    a2, b2 = (passes.open_loop_pass(chunks, C0, m.P0, nz, w_ie, g, 7, nominal=(b1.eps, b1.nab,
+                                    b1.dp), x0=x0, compiled=c) for c in (True, False))
+    _close(a2, b2)
+    # and the passes did estimate: the heading sigma fell from its 10-deg prior
+    assert np.sqrt(a2.P_end[2, 2]) < 1e-2 * np.sqrt(m.P0[2, 2])
+
+
+@pytest.mark.parametrize("arms,augment", [("none", False), ((0.03, 0.03), False), ("none", True)],
+                         ids=["kf-none", "kf-comp", "kf-aug"])
+def test_run_kf_gives_the_same_estimate_compiled_or_not(log, monkeypatch, arms, augment):
+    """run_kf with the compiled recursion and with the numpy one: the same parameters within
+    1e-6 sigma, the same sigmas to 1e-7 relative (4e-9 measured), the same convergence
+    series."""
+    est = F.run_kf(log, NAVGRADE, arms=arms, augment=augment, latitude_deg=log.site.get(
+        "latitude_deg"))
+    monkeypatch.setattr(passes, "_compiled", lambda compiled: None)
+    ref = F.run_kf(log, NAVGRADE, arms=arms, augment=augment, latitude_deg=log.site.get(
+        "latitude_deg"))
+    ok = ref.sigmas > 0
+    assert np.all(np.abs(est.values - ref.values)[ok] < 1e-6 * ref.sigmas[ok])
+    np.testing.assert_allclose(est.sigmas, ref.sigmas, rtol=1e-7, atol=0.0)
+    assert est.series is not None and ref.series is not None
+    assert est.series["t_s"] == ref.series["t_s"]
+    np.testing.assert_allclose(est.series["heading_deg"], ref.series["heading_deg"],
+                               rtol=0.0, atol=1e-6 * min(ref.series["heading_sigma_deg"]))
