@@ -50,12 +50,12 @@ def test_fft_lowpass_is_sosfiltfilt(cutoff_hz):
 @pytest.mark.parametrize("command,banned", [
     ("smooth", ("scipy.signal", "matplotlib", "numba")),
     ("info", ("scipy.signal", "matplotlib", "numba", "gtsam")),
-    ("kf", ("scipy.signal", "matplotlib", "gtsam"))])
+    ("kf", ("scipy.signal", "matplotlib", "gtsam", "numba"))])
 def test_no_scipy_signal_or_matplotlib_on_the_path(command, banned, tmp_path):
     """Running ``northfinder smooth`` / ``info`` / ``kf`` on a log imports neither scipy.signal
-    nor matplotlib (they cost seconds to import); only the KF imports numba (for its compiled
-    recursion) and it never imports GTSAM, nor does ``info``; checked in a fresh
-    interpreter."""
+    nor matplotlib (they cost seconds to import); the KF never imports GTSAM, nor does ``info``,
+    and numba only on logs long enough for its compiled recursion to pay (this one is 60 s);
+    checked in a fresh interpreter."""
     from northfinder.graph.cli.main import main
 
     log = tmp_path / "s.mcap"

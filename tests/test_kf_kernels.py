@@ -88,14 +88,32 @@ def test_compiled_passes_equal_the_numpy_passes(log, augment, uneven):
 @pytest.mark.parametrize("arms,augment", [("none", False), ((0.03, 0.03), False), ("none", True)],
                          ids=["kf-none", "kf-comp", "kf-aug"])
 def test_run_kf_gives_the_same_estimate_compiled_or_not(log, monkeypatch, arms, augment):
-    """run_kf with the compiled recursion and with the numpy one: the same parameters within
-    1e-6 sigma, the same sigmas to 1e-7 relative (4e-9 measured), the same convergence
-    series."""
-    est = F.run_kf(log, NAVGRADE, arms=arms, augment=augment, latitude_deg=log.site.get(
-        "latitude_deg"))
-    monkeypatch.setattr(passes, "_compiled", lambda compiled: None)
-    ref = F.run_kf(log, NAVGRADE, arms=arms, augment=augment, latitude_deg=log.site.get(
-        "latitude_deg"))
+    """run_kf with the compiled recursion (forced on this 2400-interval log) and with the numpy
+    one (what a log this short runs by default): the same parameters within 1e-6 sigma, the
+    same sigmas to 1e-7 relative (4e-9 measured), the same convergence series; and each run
+    took the path it was meant to."""
+    calls = {"compiled": 0, "numpy": 0}
+
+    def counted(f, key):
+        def wrapped(*a, **k):
+            calls[key] += 1
+            return f(*a, **k)
+        return wrapped
+
+    for name, key in (("_per_interval_compiled", "compiled"), ("_open_compiled", "compiled"),
+                      ("_per_interval", "numpy"), ("_open_numpy", "numpy")):
+        monkeypatch.setattr(passes, name, counted(getattr(passes, name), key))
+
+    def run(min_intervals):
+        monkeypatch.setattr(F, "COMPILED_MIN_INTERVALS", min_intervals)
+        return F.run_kf(log, NAVGRADE, arms=arms, augment=augment,
+                        latitude_deg=log.site.get("latitude_deg"))
+
+    default = F.COMPILED_MIN_INTERVALS
+    est = run(0)
+    assert calls == {"compiled": 8, "numpy": 0}      # 2 passes x 4 chunks
+    ref = run(default)                                # the default: 2400 < 9000 intervals
+    assert calls == {"compiled": 8, "numpy": 8}
     ok = ref.sigmas > 0
     assert np.all(np.abs(est.values - ref.values)[ok] < 1e-6 * ref.sigmas[ok])
     np.testing.assert_allclose(est.sigmas, ref.sigmas, rtol=1e-7, atol=0.0)

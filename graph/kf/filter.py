@@ -237,12 +237,13 @@ NEVER = 2**62
 
 def _final_pass(first: PassOut, chunks: Iterable[Chunk], C_coarse: np.ndarray,
                 w_ie: np.ndarray, g: np.ndarray, m: _Model, cfg: KfConfig,
-                rec_every: int) -> tuple[PassOut, np.ndarray]:
+                rec_every: int, compiled: bool) -> tuple[PassOut, np.ndarray]:
     """The reported pass over ``chunks`` (the log again) after the closed-loop ``first`` from the
-    coarse attitude; (that pass, its t0 attitude ``C0``)."""
+    coarse attitude; (that pass, its t0 attitude ``C0``). ``compiled``: :mod:`.kernels`."""
     nz = Noise(m.Qc, m.R)
     if cfg.passes == 1:
-        return closed_loop_pass(chunks, C_coarse, m.P0, nz, w_ie, g, rec_every), C_coarse
+        return closed_loop_pass(chunks, C_coarse, m.P0, nz, w_ie, g, rec_every,
+                                compiled), C_coarse
     # pass 1 (closed loop) gives a nominal trajectory close to the truth; pass 2 is the KF
     # linearised about it (open loop), with pass 1's priors: its early null-direction
     # wander (tilt vs bias before the table has turned) is never fed back, so the
@@ -256,7 +257,7 @@ def _final_pass(first: PassOut, chunks: Iterable[Chunk], C_coarse: np.ndarray,
     if n > 15:
         x0[ARM] = -first.dp
     out = open_loop_pass(chunks, C0, m.P0, nz, w_ie, g, rec_every,
-                         nominal=(first.eps, first.nab, first.dp), x0=x0)
+                         nominal=(first.eps, first.nab, first.dp), x0=x0, compiled=compiled)
     return out, C0
 
 
@@ -447,6 +448,9 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         the import of numba and the loading of the compiled recursion (:mod:`.kernels`,
         ~1 s), which run on a daemon thread beside the first read whenever the process may
         use two CPUs (``graph.threads.Background``).
+        **Compiled passes**: logs of :data:`COMPILED_MIN_INTERVALS` KF intervals or more run
+        both passes compiled (:mod:`.kernels`), shorter ones in numpy (numba's fixed cost
+        would exceed the recursion's); the two agree to round-off.
 
     Returns
     -------
@@ -498,19 +502,33 @@ def _kept_bytes(c: Chunk) -> int:
     return sum(a.nbytes for a in arrays) + (ii.N.nbytes if ii.N is not None else 0)
 
 
+#: KF intervals from which the passes run compiled (:mod:`.kernels`): below, numba's import
+#: and first load (~1.1 s of a 2-vCPU VM, GIL-bound) cost more than the numpy recursion
+#: (~150 us per interval for both passes on that machine: 9 000 intervals, 15 min at 10 Hz,
+#: take ~1.3 s); both scale alike with the machine's speed
+COMPILED_MIN_INTERVALS = 9000
+
+
 class _Keeper:
     """The first read's chunks (of stream ``s``) while they fit :data:`KEEP_BUDGET_MB`; beyond
     it (only when the log can be read again) none: ``s`` then stops keeping the table angle of
-    every interval, the passes' own reads track theirs."""
+    every interval, the passes' own reads track theirs. Once the read passes
+    :data:`COMPILED_MIN_INTERVALS`, numba's import and the kernels' load start on a daemon
+    thread beside the rest of the read (``warm``)."""
 
-    def __init__(self, can_reread: bool, s: IntervalStream) -> None:
-        self.can_reread, self.s = can_reread, s
+    def __init__(self, can_reread: bool, s: IntervalStream, n_states: int) -> None:
+        self.can_reread, self.s, self.n_states = can_reread, s, n_states
         self.kept: list[Chunk] | None = []
         self.size = 0
+        self.intervals = 0
+        self.warm: Background | None = None
 
     def take(self, chunks: Iterable[Chunk]) -> Iterator[Chunk | None]:
         """Consume ``chunks``: each kept one, then one ``None`` when they stop being kept."""
         for c in chunks:
+            self.intervals += len(c.t_end)
+            if self.warm is None and self.intervals >= COMPILED_MIN_INTERVALS:
+                self.warm = Background(warm_kernels, self.n_states)
             if self.kept is None:
                 continue
             self.kept.append(c)
@@ -559,7 +577,7 @@ def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float
             return None, None
         m1 = model(float(np.median(head.ii.T)))
         return closed_loop_pass(itertools.chain([head], chunks), s1.C_coarse, m1.P0,
-                                Noise(m1.Qc, m1.R), w_ie, g, NEVER), m1
+                                Noise(m1.Qc, m1.R), w_ie, g, NEVER, compiled=False), m1
     except Exception:               # see the docstring
         return None, None
 
@@ -592,7 +610,6 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
          reread: Callable[[], Iterable[ImuLog]] | None) -> Estimate:
     """:func:`run_kf` with the arms parsed."""
     clock = _Clock()
-    warm = Background(warm_kernels, 19 if augment else 15)   # numba's import beside the read
     if kf_rate_hz != cfg.kf_rate_hz:
         cfg = KfConfig(**{**cfg.__dict__, "kf_rate_hz": float(kf_rate_hz)})
     pieces = clock.timed([source] if isinstance(source, ImuLog) else source, "read")
@@ -623,7 +640,7 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
         lap[:] = [now, clock.chunks]
 
     s1 = s2 = stream(1)
-    keeper = _Keeper(reread is not None, s1)
+    keeper = _Keeper(reread is not None, s1, 19 if augment else 15)
     chunks1 = clock.timed(s1.chunks(_checked(itertools.chain([first], pieces))), "chunks")
     if _overlap():
         first_pass, m1 = _overlapped_pass(chunks1, keeper, s1, model, w_ie, g)
@@ -639,15 +656,20 @@ def _run(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, spec: ArmSpec, augm
     m = model(T_kf)
     series_dt = cfg.series_dt_s or max(1.0, s1.last_t / 1000.0)
     rec_every = max(1, int(round(series_dt / T_kf)))
-    warm.result()
+    compiled = s1.intervals >= COMPILED_MIN_INTERVALS
+    if compiled:
+        if keeper.warm is not None:
+            keeper.warm.result()
+        first_pass = None           # the overlapped pass (numpy) stands only for a numpy run
     if first_pass is None or kept is None or not _same_model(m1, m):
         first_pass = closed_loop_pass(kept if kept is not None else read_again(stream(None)),
-                                      s1.C_coarse, m.P0, Noise(m.Qc, m.R), w_ie, g, NEVER)
+                                      s1.C_coarse, m.P0, Noise(m.Qc, m.R), w_ie, g, NEVER,
+                                      compiled)
     stage("pass1")
     if kept is None:
         s2 = stream(rec_every)
     out, C0 = _final_pass(first_pass, kept if kept is not None else read_again(s2),
-                          s1.C_coarse, w_ie, g, m, cfg, rec_every)
+                          s1.C_coarse, w_ie, g, m, cfg, rec_every, compiled)
     stage("pass2")
     if not (first_pass.intervals == out.intervals == s1.intervals
             and first_pass.samples == out.samples):
