@@ -11,6 +11,7 @@ the same iteration, damping, acceptance and stopping rules as graph.lm's
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -48,8 +49,11 @@ def chain_ordering(lay: bulk.Layout) -> gtsam.Ordering:
     return order
 
 
-def _damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
-    """``sqrt(lambda) I`` on every variable."""
+@functools.lru_cache(maxsize=64)
+def damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
+    """``sqrt(lambda) I`` on every variable of ``lay``, built once per (layout, lambda) and
+    shared (LM only reads it; lambda takes few values and a window's layouts repeat: building
+    it per trial step cost ~5 % of a 1 h sliding-window run)."""
     g = gtsam.GaussianFactorGraph()
     sq = float(np.sqrt(lam))
     units: dict[int, gtsam.noiseModel.Diagonal] = {}
@@ -87,7 +91,6 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
     converged = False
     lin = None
     at_state = False
-    damping: dict[float, gtsam.GaussianFactorGraph] = {}   # lambda takes few values: reuse
     while it < max_iterations:
         it += 1
         lin = bulk.linearize(stack, state, lay)
@@ -96,9 +99,7 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
         while lam < 1e12:
             damped = gtsam.GaussianFactorGraph()
             damped.push_back(lin)
-            if lam not in damping:
-                damping[lam] = _damping(lay, lam)
-            damped.push_back(damping[lam])
+            damped.push_back(damping(lay, lam))
             try:
                 delta = damped.optimize(order)
             except RuntimeError:  # numerically indeterminate at this damping: damp more

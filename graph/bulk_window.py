@@ -23,7 +23,7 @@ import numpy as np
 from northfinder.factors import so3
 from northfinder.graph import bulk
 from northfinder.graph import keys as K
-from northfinder.graph.bulk_lm import chain_ordering
+from northfinder.graph.bulk_lm import chain_ordering, damping
 from northfinder.graph.stack import FactorStack, PriorRows
 
 #: per-row fields of each row kind of a FactorStack (the rest are per kind)
@@ -196,7 +196,7 @@ class BulkWindow:
             while lam < 1e12:
                 damped = gtsam.GaussianFactorGraph()
                 damped.push_back(lin)
-                damped.push_back(_damping(lay, lam))
+                damped.push_back(damping(lay, lam))
                 try:
                     delta = damped.optimize(order)
                 except RuntimeError:
@@ -276,18 +276,6 @@ class BulkWindow:
             return 0.0
         e, _ = self._prior_rows(self.x, self.layout)
         return float(e @ e)
-
-
-def _damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
-    """``sqrt(lambda) I`` on every variable (as graph.bulk_lm's)."""
-    g = gtsam.GaussianFactorGraph()
-    sq = float(np.sqrt(lam))
-    unit3 = gtsam.noiseModel.Unit.Create(3)
-    for k in range(lay.n_kf):
-        g.add(gtsam.JacobianFactor(K.R(k), sq * np.eye(3), np.zeros(3), unit3))
-    g.add(gtsam.JacobianFactor(K.C, sq * np.eye(lay.dim), np.zeros(lay.dim),
-                               gtsam.noiseModel.Unit.Create(lay.dim)))
-    return g
 
 
 __all__ = ["BulkWindow", "LinearPrior", "restack"]
