@@ -24,6 +24,7 @@ from northfinder.factors import so3
 from northfinder.graph import bulk
 from northfinder.graph import keys as K
 from northfinder.graph.bulk_lm import chain_ordering, damping
+from northfinder.graph.lm import accepted_step, nothing_to_gain
 from northfinder.graph.stack import FactorStack, PriorRows
 
 #: per-row fields of each row kind of a FactorStack (the rest are per kind)
@@ -182,8 +183,9 @@ class BulkWindow:
 
     def optimise(self, max_iterations: int, rel_tol: float = 1e-10, abs_tol: float = 1e-9
                  ) -> tuple[int, bool]:
-        """Levenberg-Marquardt (graph.lm's rules) from the current state; (iterations,
-        converged)."""
+        """Levenberg-Marquardt from the current state, on graph.lm's rules (``accepted_step``,
+        and ``nothing_to_gain`` ending the damping loop on a rejected step whose predicted
+        decrease is below tolerance); (iterations, converged)."""
         assert self.x is not None
         lay = self.layout
         order = chain_ordering(lay)
@@ -205,14 +207,15 @@ class BulkWindow:
                 dR, dC = bulk.split_step(delta, lay)
                 cand = x.retract(dR, dC)
                 new_err = self.error(cand)
-                if np.isfinite(new_err) and new_err <= err:
-                    dec = err - new_err
+                step_max = max(float(np.max(np.abs(dR))), float(np.max(np.abs(dC))))
+                ok, converged = accepted_step(err, new_err, step_max, rel_tol, abs_tol)
+                if ok:
                     x, improved = cand, True
                     lam = max(lam / 10.0, 1e-12)
-                    small = max(float(np.max(np.abs(dR))), float(np.max(np.abs(dC)))) < abs_tol
-                    converged = dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or small
                     err = new_err
                     break
+                if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
+                    break   # more damping only shortens the step: no decrease above tolerance
                 lam *= 10.0
             if not improved or converged:
                 converged = True
