@@ -35,11 +35,7 @@ from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.earth import omega_ie_n
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
-from northfinder.factors.preintegration import (
-    BlockIndex,
-    preintegrate,
-    smoothed_angular_acceleration,
-)
+from northfinder.factors.preintegration import BlockIndex, preintegrate
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
@@ -72,7 +68,7 @@ from northfinder.graph.model import (
     prior_vectors,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
-from northfinder.graph.threads import Background, prefetched
+from northfinder.graph.threads import prefetched
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
 from northfinder.graph.window_bulk import BulkFit, add_bulk, values_of
@@ -324,18 +320,10 @@ class WindowSmoother:
             R_kf[i + 1] = E[i] @ R_kf[i] @ rot.dR[i]
         return R_kf
 
-    def alpha_of(self, sub: ImuLog) -> np.ndarray:
-        """The smoothed angular acceleration (N, 3) [rad/s^2] of ``sub``'s samples, as
-        :func:`graph.model.build_graph` takes it when it is not given."""
-        return smoothed_angular_acceleration(sub.t, sub.omega_ib_b, sub.interval_mean,
-                                             self.opts.alpha_cutoff_hz,
-                                             self.noise.gyroscope_noise_density)
-
-    def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int,
-            alpha: np.ndarray | None = None) -> float:
-        """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``; ``alpha``:
-        :meth:`alpha_of` ``sub`` if already computed), iterate the window to convergence and
-        marginalise what left the lag; returns the time [s] of the last keyframe added."""
+    def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> float:
+        """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``), iterate
+        the window to convergence and marginalise what left the lag; returns the time [s] of
+        the last keyframe added."""
         tic = time.perf_counter()
         if self.first:
             self.t_first = float(sub.t[kf_loc[k0]])
@@ -351,7 +339,7 @@ class WindowSmoother:
         tm: dict[str, float] = {}
         built = build_graph(sub, self.noise, self.opts, kf_loc, lin, lat_rad=self.lat_rad,
                             with_priors=self.first, block_range=(k0, k1), segments=segs,
-                            timing=tm, alpha=alpha)
+                            timing=tm)
         self.timing["preintegrate"] += tm.get("preintegrate", 0.0)
         tic += tm.get("preintegrate", 0.0)   # "build": the rest of this stage
         t_now = float(sub.t[kf_loc[k1]])
@@ -665,18 +653,11 @@ def _drive(stream: KeyframeStream, smoother: WindowSmoother, steps: tuple[int, i
                 while ready > k_done and stream.kf[ready] + margin > stream.off + stream.log.n - 1:
                     ready -= 1
             # the update sizes depend on k_done alone, not on how the stream is sliced
-            nxt: tuple[int, Background] | None = None   # the next update's alpha, on a thread
             while ready - k_done >= (_step(steps, k_done) if not stream.ended else 1):
                 k1 = min(k_done + _step(steps, k_done), ready)
                 sub, kf_loc = stream.slice_for(k_done, k1, margin)
-                alpha = nxt[1].result() if nxt is not None and nxt[0] == k1 else None
-                nxt = None
-                if ready - k1 >= (_step(steps, k1) if not stream.ended else 1):
-                    k2 = min(k1 + _step(steps, k1), ready)   # the next update, runnable now:
-                    nxt = (k2, Background(smoother.alpha_of,  # the same slice it will take
-                                          stream.slice_for(k1, k2, margin)[0]))
                 t_prev = float(sub.t[kf_loc[k_done]])
-                t_last = smoother.add(sub, kf_loc, k_done, k1, alpha)
+                t_last = smoother.add(sub, kf_loc, k_done, k1)
                 if bar is not None:
                     bar.update(t_last - t_prev)
                 k_done = k1
