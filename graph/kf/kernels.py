@@ -167,6 +167,27 @@ def _steps(T: float, w_ie: np.ndarray, Om: np.ndarray, Qc: np.ndarray, E_T: np.n
 
 
 @_jit
+def _closed_rows(CX: np.ndarray, Cu: np.ndarray, A_pp: np.ndarray, A_vv: np.ndarray,
+                 A: np.ndarray) -> None:
+    """The closed loop's ``Phi[:6]`` into ``A`` (6, n): ``[A_pp 0 -C M 0 ..]`` and
+    ``[[C u]x A_vv C X_j[:, 6:n]]`` (:func:`.passes._per_interval`)."""
+    n = A.shape[1]
+    for a in range(6):
+        for k in range(n):
+            A[a, k] = 0.0
+    for a in range(3):
+        for k in range(3):
+            A[a, k] = A_pp[a, k]
+            A[a, 6 + k] = CX[a, n + 2 + k]
+            A[3 + a, 3 + k] = A_vv[a, k]
+        for k in range(6, n):
+            A[3 + a, k] = CX[a, k]
+    A[3, 1], A[3, 2] = -Cu[2], Cu[1]
+    A[4, 0], A[4, 2] = Cu[2], -Cu[0]
+    A[5, 0], A[5, 1] = -Cu[1], Cu[0]
+
+
+@_jit
 def closed_loop(X: np.ndarray, Mm: np.ndarray, C_end: np.ndarray, T: np.ndarray,
                 C: np.ndarray, P: np.ndarray, s: np.ndarray, w_ie: np.ndarray, Om: np.ndarray,
                 Qc: np.ndarray, R: np.ndarray, g: np.ndarray, j0: int, rec_every: int,
@@ -212,20 +233,7 @@ def closed_loop(X: np.ndarray, Mm: np.ndarray, C_end: np.ndarray, T: np.ndarray,
         _mm3(E_T, C, T1)
         _mm3(T1, R3, T2)
         _mm3(T2, C_end[jl], C)
-        # Phi's rows 0..5
-        for a in range(6):
-            for k in range(n):
-                A[a, k] = 0.0
-        for a in range(3):
-            for k in range(3):
-                A[a, k] = A_pp[a, k]
-                A[a, 6 + k] = CX[a, n + 2 + k]
-                A[3 + a, 3 + k] = A_vv[a, k]
-            for k in range(6, n):
-                A[3 + a, k] = CX[a, k]
-        A[3, 1], A[3, 2] = -Cu[2], Cu[1]
-        A[4, 0], A[4, 2] = Cu[2], -Cu[0]
-        A[5, 0], A[5, 1] = -Cu[1], Cu[0]
+        _closed_rows(CX, Cu, A_pp, A_vv, A)
         _predict(A, P, QT, AP, PA)
         for k in range(n):
             xh[k] = 0.0               # x = 0 before the update (fed back)
