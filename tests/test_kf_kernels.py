@@ -121,3 +121,25 @@ def test_run_kf_gives_the_same_estimate_compiled_or_not(log, monkeypatch, arms, 
     assert est.series["t_s"] == ref.series["t_s"]
     np.testing.assert_allclose(est.series["heading_deg"], ref.series["heading_deg"],
                                rtol=0.0, atol=1e-6 * min(ref.series["heading_sigma_deg"]))
+
+
+def test_a_numba_that_cannot_compile_leaves_the_numpy_recursion(log, monkeypatch):
+    """When loading the kernels fails (a numba that cannot compile here), run_kf warns once and
+    runs the numpy recursion: the same estimate as the numpy run, no exception."""
+    from northfinder.graph.kf import kernels
+
+    def broken(n_states=(15, 19)):
+        raise RuntimeError("no LLVM target here")
+
+    monkeypatch.setattr(kernels, "warm", broken)
+    monkeypatch.setattr(passes, "_UNUSABLE", [])
+    monkeypatch.setattr(F, "COMPILED_MIN_INTERVALS", 0)
+    used = []
+    orig = passes._per_interval
+    monkeypatch.setattr(passes, "_per_interval", lambda *a, **k: used.append(1) or orig(*a, **k))
+    with pytest.warns(RuntimeWarning, match="compiled recursion could not be loaded"):
+        est = F.run_kf(log, NAVGRADE, latitude_deg=log.site.get("latitude_deg"))
+    assert used and passes._UNUSABLE == ["RuntimeError: no LLVM target here"]
+    monkeypatch.setattr(F, "COMPILED_MIN_INTERVALS", 10**9)
+    ref = F.run_kf(log, NAVGRADE, latitude_deg=log.site.get("latitude_deg"))
+    np.testing.assert_array_equal(est.values, ref.values)

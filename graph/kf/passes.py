@@ -24,6 +24,7 @@ took 4.7-5.4 s in numpy and take 0.3 s compiled.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -168,9 +169,14 @@ def _skew3(x: float, y: float, z: float) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+#: why the compiled recursion failed to load in this process (then the numpy one runs)
+_UNUSABLE: list[str] = []
+
+
 def _compiled(compiled: bool) -> Any:
-    """The compiled recursion (:mod:`.kernels`) when asked for and numba imports, else None."""
-    if not compiled:
+    """The compiled recursion (:mod:`.kernels`) when asked for, numba imports and the kernels
+    loaded, else None (the numpy recursion: the same answers to round-off)."""
+    if not compiled or _UNUSABLE:
         return None
     try:
         from northfinder.graph.kf import kernels
@@ -181,10 +187,18 @@ def _compiled(compiled: bool) -> Any:
 
 def warm_kernels(n: int) -> None:
     """Import numba and load (or compile) the kernels for an ``n``-state filter, so that a
-    caller can have it done on a thread while it reads the log (:func:`.filter.run_kf`)."""
+    caller can have it done on a thread while it reads the log (:func:`.filter.run_kf`). A
+    numba that cannot compile them here leaves the numpy recursion in use, with a warning."""
     kern = _compiled(True)
-    if kern is not None:
+    if kern is None:
+        return
+    try:
         kern.warm((n,))
+    except Exception as e:  # numba's errors share no base class; any of them: the reference
+        _UNUSABLE.append(f"{type(e).__name__}: {e}")
+        warnings.warn("the KF's compiled recursion could not be loaded "
+                      f"({type(e).__name__}); running the numpy one (same answers, slower)",
+                      RuntimeWarning, stacklevel=2)
 
 
 def _records(j0: int, J: int, rec_every: int) -> int:
