@@ -73,13 +73,9 @@ def test_compiled_passes_equal_the_numpy_passes(log, augment, uneven):
               for c in (True, False))
     assert len(a1.rec_j) == 2400 // 7 + 1
     _close(a1, b1)
-    n = m.P0.shape[0]
-    x0 = np.zeros(n)
-    C0 = passes.rot(*b1.xi.tolist()) @ C_coarse
-    x0[passes.PHI] = x0[passes.XI] = F._log_rot(C_coarse @ C0.T)
-    x0[passes.EPS], x0[passes.NAB] = -b1.eps, -b1.nab
-    a2, b2 = (passes.open_loop_pass(chunks, C0, m.P0, nz, w_ie, g, 7, nominal=(b1.eps, b1.nab,
-                                    b1.dp), x0=x0, compiled=c) for c in (True, False))
+    cfg = F.KfConfig(coarse_s=60.0)      # two passes: the open loop about b1's result
+    (a2, _), (b2, _) = (F._final_pass(b1, chunks, C_coarse, w_ie, g, m, cfg, 7, compiled=c)
+                        for c in (True, False))
     _close(a2, b2)
     # and the passes did estimate: the heading sigma fell from its 10-deg prior
     assert np.sqrt(a2.P_end[2, 2]) < 1e-2 * np.sqrt(m.P0[2, 2])
