@@ -520,14 +520,12 @@ class _Keeper:
         self.can_reread, self.s, self.n_states = can_reread, s, n_states
         self.kept: list[Chunk] | None = []
         self.size = 0
-        self.intervals = 0
         self.warm: Background | None = None
 
     def take(self, chunks: Iterable[Chunk]) -> Iterator[Chunk | None]:
         """Consume ``chunks``: each kept one, then one ``None`` when they stop being kept."""
         for c in chunks:
-            self.intervals += len(c.t_end)
-            if self.warm is None and self.intervals >= COMPILED_MIN_INTERVALS:
+            if self.warm is None and self.s.intervals >= COMPILED_MIN_INTERVALS:
                 self.warm = Background(warm_kernels, self.n_states)
             if self.kept is None:
                 continue

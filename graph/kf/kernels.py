@@ -160,10 +160,22 @@ def _steps(T: float, w_ie: np.ndarray, Om: np.ndarray, Qc: np.ndarray, E_T: np.n
             e = 1.0 if i == k else 0.0
             A_pp[i, k] = e - Om[i, k] * T
             A_vv[i, k] = e - 2.0 * Om[i, k] * T
+    _process_noise(Qc, T, QT)
+
+
+@_jit
+def _process_noise(Qc: np.ndarray, T: float, QT: np.ndarray) -> None:
+    """``QT = Qc T`` (n, n): the process noise of an interval of length ``T`` [s]."""
     n = Qc.shape[0]
     for i in range(n):
         for k in range(n):
             QT[i, k] = Qc[i, k] * T
+
+
+@_jit
+def _update_work(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The work arrays ``S, Si`` (3, 3), ``G`` (3, n + 1), ``K`` (n, 3) of :func:`_update`."""
+    return np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, n + 1)), np.zeros((n, 3))
 
 
 @_jit
@@ -205,7 +217,7 @@ def closed_loop(X: np.ndarray, Mm: np.ndarray, C_end: np.ndarray, T: np.ndarray,
     CX = np.zeros((3, n + 5))
     Cu, v, xh, resid, y = np.zeros(3), np.zeros(3), np.zeros(n), np.zeros(3), np.zeros(3)
     R3, T1, T2 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
-    S, Si, G, K = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, n + 1)), np.zeros((n, 3))
+    S, Si, G, K = _update_work(n)
     T_prev = math.nan
     nrec = 0
     for jl in range(J):
@@ -280,15 +292,13 @@ def open_loop(A6: np.ndarray, v_nom: np.ndarray, T: np.ndarray, M: np.ndarray,
     QT = np.zeros((n, n))
     AP, PA = np.zeros((6, n)), np.zeros((n, 6))
     x6, resid = np.zeros(6), np.zeros(3)
-    S, Si, G, K = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, n + 1)), np.zeros((n, 3))
+    S, Si, G, K = _update_work(n)
     T_prev = math.nan
     nrec = 0
     for jl in range(J):
         Tj = T[jl]
         if Tj != T_prev:
-            for i in range(n):
-                for k in range(n):
-                    QT[i, k] = Qc[i, k] * Tj
+            _process_noise(Qc, Tj, QT)
             T_prev = Tj
         A = A6[jl]
         for i in range(6):
