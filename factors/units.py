@@ -11,6 +11,7 @@ ARCSEC: float = DEG / 3600.0                     #: arcsecond -> rad
 ARCMIN: float = DEG / 60.0                       #: arcminute -> rad
 DPH: float = DEG / 3600.0                        #: deg/h -> rad/s
 DPSH: float = DEG / 60.0                         #: deg/sqrt(h) -> rad/sqrt(s)
+ARCSEC_PER_SQRT_H: float = ARCSEC / 60.0          #: arcsec/sqrt(h) -> rad/sqrt(s)
 G0: float = 9.80665                              #: standard gravity [m/s^2], defines "g" and "ug"
 UG: float = 1e-6 * G0                            #: micro-g -> m/s^2
 MG: float = 1e-3 * G0                            #: milli-g -> m/s^2
