@@ -35,16 +35,20 @@ tilt's and encoder errors') at ``(I, R')`` are those at ``(T, R)`` exactly (``T 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import gtsam
 import numpy as np
 
 from northfinder.factors import so3
 from northfinder.factors.axis_factor import axis_error, mounted_axis_error
-from northfinder.factors.encoder_factor import (encoder_error, encoder_model_error,
-                                                mounted_encoder_error)
+from northfinder.factors.encoder_factor import (
+    encoder_error,
+    encoder_model_error,
+    mounted_encoder_error,
+)
 from northfinder.factors.units import ARCSEC, ARCSEC_PER_SQRT_H
 
 #: default knot spacing [s]: resolves tilt motion on time scales of minutes (settling, thermal
@@ -106,7 +110,7 @@ class BaseMotion:
                        DEFAULT_TILT_RANDOM_WALK_ARCSEC_PER_SQRT_H,
                        yaw_random_walk_arcsec_per_sqrt_h: float | None = None,
                        gauge_sigma_arcsec: float = DEFAULT_GAUGE_SIGMA_RAD / ARCSEC
-                       ) -> "BaseMotion":
+                       ) -> BaseMotion:
         """From installation-description units: knot spacing [s], random-walk densities
         [arcsec/sqrt(h)], gauge sigma [arcsec]."""
         yaw = yaw_random_walk_arcsec_per_sqrt_h
@@ -130,7 +134,7 @@ class BaseMotion:
                                            else [self.yaw_random_walk])
         return np.array(q) * math.sqrt(self.knot_s)
 
-    def layout(self, t_start: float, t_end: float) -> "KnotLayout":
+    def layout(self, t_start: float, t_end: float) -> KnotLayout:
         """The knot layout of a log spanning ``[t_start, t_end]`` [s]."""
         t_start, t_end = float(t_start), float(t_end)
         if not (math.isfinite(t_start) and math.isfinite(t_end)) or t_end < t_start:
@@ -436,7 +440,7 @@ def make_tilt_prior_factors(coef_keys: list[int], motion: BaseMotion) -> list[gt
         if H is not None:
             for j in range(3):
                 H[j] = _B_AT_0[j] * eye
-        return sum(_B_AT_0[j] * v.atVector(ks[j]) for j in range(3))
+        return _B_AT_0[:3] @ np.stack([v.atVector(k) for k in ks])
 
     step_noise = gtsam.noiseModel.Diagonal.Sigmas(motion.step_sigma)
     out = [gtsam.CustomFactor(step_noise, [coef_keys[i], coef_keys[i + 1]], step)

@@ -249,7 +249,7 @@ def test_encoder_custom_factor_jacobians(extra, dim):
                                        k["rate"][n], k["accel"][n])
         e, H, num = check_callback(f, list(keys), _values(k, n, idx), 3)
         np.testing.assert_allclose(e, vec[n], atol=1e-13)
-        for a, b in zip(H, num):
+        for a, b in zip(H, num, strict=True):
             np.testing.assert_allclose(a, b, atol=1e-7)
 
 
@@ -268,7 +268,7 @@ def test_axis_custom_factor_jacobians(extra, dim):
         f = bm.moving_axis_callback(keys, k["t"][n], k["layout"])
         e, H, num = check_callback(f, list(keys), _values(k, n, idx), 2)
         np.testing.assert_allclose(e, vec[n], atol=1e-13)
-        for a, b in zip(H, num):
+        for a, b in zip(H, num, strict=True):
             np.testing.assert_allclose(a, b, atol=1e-7)
 
 
@@ -299,7 +299,7 @@ def _truth(sc: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     """(delta (N, 3) with C_nt(t) = C_nt0 Exp(delta), C_nt(t), C_nb(t)) of the simulator's base
     drift D(t) = Rx(dx) Ry(dy), profile angle and mount (sim.installation's chain)."""
     (dx, _, _), (dy, _, _) = sc.installation.base_tilt(t)
-    D = np.array([Rx(a) @ Ry(b) for a, b in zip(dx, dy)])
+    D = np.array([Rx(a) @ Ry(b) for a, b in zip(dx, dy, strict=True)])
     C_nt = sc.C_nt @ D
     theta = np.asarray(sc.profile.evaluate(t)[0], float)
     C_nb = C_nt @ Rz_batch(theta) @ sc.installation.C_rb
