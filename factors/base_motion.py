@@ -263,8 +263,9 @@ def _coeffs(coeffs: np.ndarray, layout: KnotLayout) -> np.ndarray:
 
 
 def _delta(c4: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``delta`` (N, 3) of the four coefficients ``c4`` (N, 4, dim) with weights ``w`` (N, 4)."""
-    d = np.einsum("nj,njk->nk", w, c4)
+    """``delta`` (..., 3) of the four coefficients ``c4`` (..., 4, dim) with weights ``w``
+    (..., 4)."""
+    d = np.einsum("...j,...jk->...k", w, c4)
     if d.shape[-1] == 2:
         d = np.concatenate([d, np.zeros(d.shape[:-1] + (1,))], axis=-1)
     return d
@@ -283,24 +284,29 @@ def base_chain(D_err_T: np.ndarray, delta: np.ndarray, w: np.ndarray, dim: int
 
     Parameters
     ----------
-    D_err_T : ndarray, shape (N, m, 3)
+    D_err_T : ndarray, shape (N, m, 3) or (m, 3)
         Jacobian of a residual in the base attitude ``C_nt`` (right perturbation).
-    delta : ndarray, shape (N, 3)
+    delta : ndarray, shape (N, 3) or (3,)
         ``delta(t)`` [rad].
-    w : ndarray, shape (N, 4)
+    w : ndarray, shape (N, 4) or (4,)
         Weights of the four coefficients acting at each time.
     dim : int
         Components per coefficient (2 or 3).
 
     Returns
     -------
-    D_err_T0 : ndarray, shape (N, m, 3)
-    D_err_c : ndarray, shape (N, m, 4, dim)
+    D_err_T0 : ndarray, shape (N, m, 3) or (m, 3)
+    D_err_c : ndarray, shape (N, m, 4, dim) or (m, 4, dim)
         Jacobian in each of the four coefficients.
     """
-    D_T0 = D_err_T @ so3.T(so3.exp(delta))
-    D_d = (D_err_T @ so3.right_jacobian(delta))[..., :dim]             # (N, m, dim)
-    return D_T0, D_d[:, :, None, :] * w[:, None, :, None]
+    D_T0 = D_err_T @ so3.T(_exp(delta))
+    D_d = (D_err_T @ so3.right_jacobian(delta))[..., :dim]             # (..., m, dim)
+    return D_T0, D_d[..., :, None, :] * w[..., None, :, None]
+
+
+def _exp(delta: np.ndarray) -> np.ndarray:
+    """``Exp`` of rotation vectors (..., 3); one vector through GTSAM's (a factor callback)."""
+    return so3.exp1(delta) if delta.ndim == 1 else so3.exp(delta)
 
 
 def _moving(fn: Callable[..., Any], T0: np.ndarray, c4: np.ndarray, w: np.ndarray,
@@ -308,7 +314,7 @@ def _moving(fn: Callable[..., Any], T0: np.ndarray, c4: np.ndarray, w: np.ndarra
     """Residual ``fn(C_nt(t), R, *args)`` through ``fn(I, C_nt(t)^T R, *args)`` (module
     docstring) with its Jacobians ``D_err_T`` swapped for ``D_err_T0`` and ``D_err_c`` appended."""
     delta = _delta(c4, w)
-    C_nt = np.asarray(T0, dtype=float) @ so3.exp(delta)
+    C_nt = np.asarray(T0, dtype=float) @ _exp(delta)
     Rrel = so3.T(C_nt) @ np.asarray(R, dtype=float)
     if not jacobians:
         return fn(np.eye(3), Rrel, *args)
@@ -459,23 +465,23 @@ def _callback(fn: Callable[..., Any], keys: tuple[int, ...], n_extra: int, t: fl
     if len(keys) != 6 + n_extra:
         raise ValueError(f"a moving-base factor needs {6 + n_extra} keys (T0, R, the 4 "
                          f"coefficients, {n_extra} more), got {len(keys)}")
-    _, w = layout.basis(np.array([float(t)]))
+    _, w = layout.basis(float(t))
     kT0, kR, kc, ke = keys[0], keys[1], keys[2:6], keys[6:]
 
     def f(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
         T0, R = v.atRot3(kT0).matrix(), v.atRot3(kR).matrix()
-        c4 = np.stack([v.atVector(k) for k in kc])[None]
+        c4 = np.stack([v.atVector(k) for k in kc])
         extra = tuple(v.atVector(k) for k in ke)
-        out = _moving(fn, T0, c4, w, R[None], args + extra, H is not None)
+        out = _moving(fn, T0, c4, w, R, args + extra, H is not None)
         if H is None:
-            return out[0]
+            return out
         e, D_T0, D_R, *D_extra, D_c = out
-        H[0], H[1] = D_T0[0], D_R[0]
+        H[0], H[1] = D_T0, D_R
         for j in range(4):
-            H[2 + j] = D_c[0, :, j, :]
+            H[2 + j] = D_c[:, j, :]
         for j, D in enumerate(D_extra):
-            H[6 + j] = D[0]
-        return e[0]
+            H[6 + j] = D
+        return e
 
     return f
 
@@ -487,21 +493,14 @@ def moving_encoder_callback(keys: tuple[int, ...], theta: float, t: float, layou
     (T0: Rot3, C_nb: Rot3, c_s .. c_{s+3}: Vector dim[, mount tilt: Vector2[, encoder errors:
     Vector5]]); the encoder errors need the table ``rate`` [rad/s] and ``accel`` [rad/s^2]."""
     n_extra = len(keys) - 6
-    th = np.array([float(theta)])
+    th = float(theta)
     if n_extra == 2:
         if rate is None:
             raise ValueError("the encoder errors need the table rate at the reading")
-        return _callback(_encoder_model_fn, keys, 2, t, layout,
-                         (th, np.array([float(rate)]), np.array([float(accel)])))
+        return _callback(encoder_model_error, keys, 2, t, layout, (th, float(rate), float(accel)))
     if n_extra == 1:
         return _callback(mounted_encoder_error, keys, 1, t, layout, (th,))
     return _callback(encoder_error, keys, 0, t, layout, (th,))
-
-
-def _encoder_model_fn(T: np.ndarray, R: np.ndarray, theta: np.ndarray, rate: np.ndarray,
-                      accel: np.ndarray, mount_tilt: np.ndarray, enc_errors: np.ndarray,
-                      jacobians: bool = False) -> Any:
-    return encoder_model_error(T, R, theta, rate, accel, mount_tilt, enc_errors, jacobians)
 
 
 def moving_axis_callback(keys: tuple[int, ...], t: float, layout: KnotLayout
