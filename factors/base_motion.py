@@ -174,6 +174,12 @@ class KnotLayout:
         all lie at or after ``t`` can marginalise them)."""
         return self.basis(t)[0][..., 0]
 
+    def active(self, t_lo: float, t_hi: float) -> range:
+        """Indices of the coefficients acting anywhere in ``[t_lo, t_hi]`` [s] (a window's
+        coefficient keys)."""
+        lo, hi = self.first_support(np.array([float(t_lo), float(t_hi)]))
+        return range(int(lo), int(hi) + 4)
+
     def support_interval(self, i: int) -> tuple[float, float]:
         """Times ``[lo, hi]`` [s] where coefficient ``i`` has a nonzero weight, within the
         span."""
@@ -388,7 +394,10 @@ def tilt_prior_rows(n_coef: int, motion: BaseMotion) -> tuple[np.ndarray, np.nda
     ``x`` stacks the coefficients ``[c_0, c_1, ...]`` (n_coef * dim,); rows ``dim * i + k``
     (``i < n_coef - 1``) are ``c_{i+1, k} - c_{i, k}`` with sigma ``q_k sqrt(h)``, the last
     ``dim`` rows the gauge ``tilt(t_start) = (c_0 + 4 c_1 + c_2) / 6 = 0`` with sigma
-    ``gauge_sigma``.
+    ``gauge_sigma``. The gauge is on the tilt at the start rather than on ``c_0`` so that ``T0``
+    is the base attitude at ``t_start`` itself (with ``c_0 = 0``, ``T0`` would be that attitude
+    turned by ``-(4 c_1 + c_2) / 6``); a prior row rather than a reparametrisation keeps every
+    segment's four coefficient keys alike.
 
     Returns
     -------

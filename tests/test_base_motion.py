@@ -107,6 +107,9 @@ def test_layout_and_local_support():
     first = L.first_support(t)
     for k in range(0, len(t), 97):
         assert not np.any(dense[k:, :first[k]])
+        window = L.active(t[k], t[min(k + 300, len(t) - 1)])
+        used = np.flatnonzero(np.any(dense[k:k + 301] > 0, axis=0))
+        assert set(used) <= set(window) and len(window) <= len(used) + 2
     with pytest.raises(ValueError, match="span"):
         L.basis(np.array([L.t_end + 1.0]))
 
