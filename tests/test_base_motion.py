@@ -14,12 +14,14 @@ from northfinder.factors import base_motion as bm
 from northfinder.factors import so3
 from northfinder.factors.attitude import Rx, Ry, Rz_batch
 from northfinder.factors.axis_factor import axis_error
+from northfinder.factors.earth import omega_ie_n
 from northfinder.factors.encoder_factor import encoder_error, encoder_sigmas
 from northfinder.factors.mount import mount_rotation
 from northfinder.factors.units import ARCSEC, DEG
 from northfinder.sim import Scenario, simulate
 from northfinder.sim.installation import Installation
 from northfinder.sim.scenario import EncoderModel
+from northfinder.sim.simulator import instantaneous_truth
 from tests.factor_check import check_callback
 from tests.sim_cases import PROFILES, RHO, errors_all_on
 
@@ -307,6 +309,23 @@ def _truth(sc: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     theta = np.asarray(sc.profile.evaluate(t)[0], float)
     C_nb = C_nt @ Rz_batch(theta) @ sc.installation.C_rb
     return so3.log(D), C_nt, C_nb
+
+
+def test_truth_attitude_turns_at_the_simulators_gyro_rate():
+    """The truth C_nb(t) these tests compose (base drift, rotor angle, mount) turns at the
+    simulator's own error-free gyro rate minus the earth rate, tilt rate included."""
+    sc = _tilting_scenario(EncoderModel(resolution_rad=0.0, noise_rad=0.0))
+    t = np.linspace(1.0, 230.0, 57)
+    dt = 1e-4
+    C_m, C_p = _truth(sc, t - dt)[2], _truth(sc, t + dt)[2]
+    C_nb = _truth(sc, t)[2]
+    W = so3.T(C_nb) @ (C_p - C_m) / (2 * dt)
+    omega_nb_b = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=1)
+    om = instantaneous_truth(sc, t)[0]
+    want = om - (so3.T(C_nb) @ omega_ie_n(sc.latitude_rad)[:, None])[..., 0]
+    np.testing.assert_allclose(omega_nb_b, want, atol=1e-9)
+    (dx_rate, _), (dy_rate, _) = [x[1:] for x in sc.installation.base_tilt(t)]
+    assert np.abs(np.stack([dx_rate, dy_rate])).max() > 1e-5       # the tilt rate is in it
 
 
 def test_zero_residual_at_truth_on_a_tilting_base():
