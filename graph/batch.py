@@ -38,11 +38,15 @@ from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.bulk import BulkState, Layout, linearize
 from northfinder.graph.bulk_info import bulk_schur_information
-from northfinder.graph.bulk_lm import LM_GROUP, levenberg_marquardt_bulk
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.lever import MAX_SHIFTS, SHIFT_MISALIGN, SHIFT_SCALE, LeverShift
-from northfinder.graph.lm import levenberg_marquardt
+from northfinder.graph.lm import (
+    LM_GROUP,
+    GraphProblem,
+    levenberg_marquardt,
+    levenberg_marquardt_bulk,
+)
 from northfinder.graph.model import (
     BuiltGraph,
     Linearization,
@@ -331,9 +335,13 @@ def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise:
                       v.atVector(K.P))
         return None if new is None else with_priors(new)
 
-    res = levenberg_marquardt(with_priors(built), values, max_iterations=max_iterations,
-                              refresh=refresh_custom)
-    v = res.values
+    def refresh_problem(v: gtsam.Values) -> GraphProblem | None:
+        g = refresh_custom(v)
+        return None if g is None else GraphProblem.of(g, v)
+
+    res = levenberg_marquardt(GraphProblem.of(with_priors(built), values), values,
+                              max_iterations=max_iterations, refresh=refresh_problem)
+    v = res.state
     return _LMRun(current, None, v, with_priors(current), res.iterations, res.error,
                   res.converged, None, v.atVector(K.G), float(v.atVector(K.S)[0]),
                   _kf_attitudes(v, built.stack.n_kf), v.atVector(K.X) if opts.extended else None)

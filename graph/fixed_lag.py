@@ -1,136 +1,440 @@
-"""A fixed-lag nonlinear least-squares window with a linear prior for its marginalised past::
+"""The fixed-lag window on bulk (vectorised) factors (graph.bulk)::
 
-    min_x  sum_{i in window} |e_i(x)|^2  +  |A (x [-] x_lin) - b|^2
-    marginalise keys older than the lag:  [A_m A_s] -> QR -> A_s' on the separator s
+    min_x  sum_{stacks in window} E_s(x)  +  |e_c(x)|^2 / 2  +  |A (x [-] x_lin) - b|^2 / 2,
+    x = (R(0 .. n-1) keyframe attitudes of the window, C every constant),
 
-Each update adds factors, iterates the window to convergence (Levenberg-Marquardt, graph.lm), and
-folds every factor that touches a key leaving the window into one linear Gaussian factor on what
-remains, by a QR partial elimination of the leaving keys at their current estimate. The result is
-kept as a ``gtsam.LinearContainerFactor``: linearised once, its error evaluated in the tangent
-space at its fixed linearisation point (``x [-] x_lin``), so nothing that has left is ever
-re-linearised, and the window's cost per update is bounded by the lag, not by the log.
+the window's factors kept as stacked arrays (one :class:`~northfinder.graph.stack.FactorStack`
+per update, keyframes renumbered from the window's first, bias segments from the window's
+slots), linearised in one numpy pass per factor kind and minimised by graph.lm's
+Levenberg-Marquardt. ``e_c`` are the factors on constants only (the bias random walks and, until
+the first marginalisation, the priors). The marginalised past is one linear factor on the
+attitudes it touches and ``C``, its error evaluated in the tangent space at its fixed
+linearisation point ``x_lin`` (as ``gtsam.LinearContainerFactor``). Keyframes leaving the lag are
+eliminated by QR (``eliminatePartialMultifrontal``), then the bias segments no row refers to any
+more (one numpy QR of the remainder: their factors left, what stays of them is linear); their
+rows leave the stacks.
+
+Without an encoder the reported attitude is the IMU's at the first keyframe: that keyframe
+(``anchor``) never leaves; it stays as the window's ``R(0)``, tied to the rest by the linear
+prior. The first bias segment (the one reported) never leaves either.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import gtsam
 import numpy as np
 
-from northfinder.graph.lm import LMResult, levenberg_marquardt
+from northfinder.factors import so3
+from northfinder.graph import bulk
+from northfinder.graph import keys as K
+from northfinder.graph.lm import LayoutProblem, levenberg_marquardt
+from northfinder.graph.stack import BiasWalkRows, FactorStack, PriorRows
 
-#: the symbol character of the keyframe attitudes (graph.keys.R): eliminated in time order
-_KEYFRAME_CHR = ord("r")
-
-
-def _time_order(keys: list[int]) -> gtsam.Ordering:
-    """``keys`` as an elimination order: keyframe attitudes in time order (a chain) first."""
-    def rank(key: int) -> tuple[int, int]:
-        s = gtsam.Symbol(key)
-        return (0, s.index()) if s.chr() == _KEYFRAME_CHR else (1, key)
-
-    order = gtsam.Ordering()
-    for key in sorted(keys, key=rank):
-        order.push_back(key)
-    return order
+#: per-row fields of each row kind of a FactorStack (the rest are per kind)
+_ROW_FIELDS = {"rot": ("k", "seg", "dR", "J_g", "J_s", "E_ie", "sigma", "J_x"),
+               "acc": ("k", "seg", "R_u", "c"), "enc": ("k", "theta", "rate", "accel"),
+               "axis": ("k",), "gauge": ("k", "sigmas")}
 
 
-@dataclass
-class Marginalised:
-    """What one marginalisation removed: the keys and their estimates at that moment."""
+def _select(rows, names: tuple[str, ...], keep: np.ndarray, shift: int, required: bool):
+    """``rows`` with only the rows ``keep`` (bool), keyframes shifted down by ``shift``; None
+    when none is left, unless ``required`` (the rotation and accelerometer rows: then empty)."""
+    if rows is None or not (keep.any() or required):
+        return None
+    upd = {n: getattr(rows, n)[keep] for n in names if getattr(rows, n) is not None}
+    upd["k"] = upd["k"] - shift
+    return replace(rows, **upd)
 
-    keys: tuple[int, ...]
-    values: gtsam.Values
+
+def restack(st: FactorStack, n_kf: int, shift: int = 0, k_min: int = 0,
+            k_max: int | None = None) -> FactorStack | None:
+    """The rows of ``st`` at keyframes ``k_min <= k < k_max``, renumbered ``k - shift``, in a
+    key range of ``n_kf`` keyframes (None when no interval or keyframe row is left)."""
+    hi = np.iinfo(np.int64).max if k_max is None else k_max
+    parts: dict[str, Any] = {}
+    for name, names in _ROW_FIELDS.items():
+        rows = getattr(st, name)
+        parts[name] = None if rows is None else _select(
+            rows, names, (rows.k >= k_min) & (rows.k < hi), shift, name in ("rot", "acc"))
+    if not len(parts["rot"].k) and not len(parts["acc"].k) and all(
+            parts[n] is None for n in ("enc", "axis", "gauge")):
+        return None
+    return replace(st, n_kf=n_kf, **parts)
 
 
-class FixedLagGraph:
-    """The window's variables (``values``), its factors and the time stamp of every variable
-    [s]; a variable stamped before the cut of :meth:`marginalise_older_than` leaves the window.
-    """
+def _reslot(st: FactorStack, slot: dict[int, int], n_seg: int) -> FactorStack:
+    """``st`` with its rows' bias segments renumbered by ``slot`` (old -> new)."""
+    def m(seg: np.ndarray) -> np.ndarray:
+        return np.array([slot[int(j)] for j in seg], dtype=np.int64)
 
-    def __init__(self) -> None:
-        self.values = gtsam.Values()
-        self.factors: list[gtsam.NonlinearFactor] = []
-        self.stamps: dict[int, float] = {}
-        #: the last optimisation's final linearisation (one linear factor per factor, in
-        #: order) and where it was taken; None once the factors changed
-        self.linear: gtsam.GaussianFactorGraph | None = None
-        self.linear_at: gtsam.Values | None = None
+    return replace(st, n_seg=n_seg, rot=replace(st.rot, seg=m(st.rot.seg)),
+                   acc=replace(st.acc, seg=m(st.acc.seg)))
 
-    def add(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-            stamps: dict[int, float]) -> None:
-        """Add factors, new variables (start values) and (re-)stamp variables [s]."""
-        self.values.insert(values)
-        for i in range(graph.size()):
-            f = graph.at(i)
-            if f is not None:
-                self.factors.append(f)
-        self.stamps.update(stamps)
-        self.linear = self.linear_at = None
 
-    def graph(self) -> gtsam.NonlinearFactorGraph:
-        """Every factor of the window (its linear prior included), as a new graph."""
-        g = gtsam.NonlinearFactorGraph()
-        for f in self.factors:
-            g.add(f)
+def _row_keyframes(st: FactorStack) -> np.ndarray:
+    """The keyframes that carry rows of ``st`` (interval or keyframe rows), ascending."""
+    ks = [st.rot.k, st.acc.k] + [r.k for r in (st.enc, st.axis, st.gauge) if r is not None]
+    return np.unique(np.concatenate(ks).astype(np.int64))
+
+
+def linearize_stack(st: FactorStack, x: bulk.BulkState, lay: bulk.Layout
+                    ) -> gtsam.GaussianFactorGraph:
+    """:func:`graph.bulk.linearize` of the rows of ``st`` (no walk or prior rows) over the
+    keyframes they span only: one ``JacobianFactor`` per keyframe that carries rows (on
+    ``R(k)[, R(k+1)], C``), with the window's keys ``R(k)``."""
+    g = gtsam.GaussianFactorGraph()
+    ks = _row_keyframes(st)
+    if not len(ks):
         return g
-
-    def optimise(self, max_iterations: int) -> LMResult:
-        """Iterate the window to convergence from its current values (kept in ``values``)."""
-        res = levenberg_marquardt(self.graph(), self.values, max_iterations=max_iterations)
-        self.values = res.values
-        self.linear, self.linear_at = res.linear, res.linear_at
-        return res
-
-    def linearised(self) -> tuple[gtsam.GaussianFactorGraph, gtsam.Values]:
-        """The window's factors linearised (the last optimisation's final linearisation, taken
-        before its last, converged step, when the factors have not changed since) and where."""
-        if self.linear is None or self.linear_at is None:
-            self.linear, self.linear_at = self.graph().linearize(self.values), self.values
-        return self.linear, self.linear_at
-
-    def leaving(self, t_cut: float) -> list[int]:
-        """Keys stamped before ``t_cut`` [s]."""
-        return [k for k, t in self.stamps.items() if t < t_cut]
-
-    def marginalise_older_than(self, t_cut: float) -> Marginalised:
-        """Fold every factor touching a key stamped before ``t_cut`` [s] into a linear Gaussian
-        factor on the keys that stay (QR partial elimination at the current estimate)."""
-        out = self.leaving(t_cut)
-        gone = gtsam.Values()
-        if not out:
-            return Marginalised((), gone)
-        leave = set(out)
-        lin_all, at = self.linearised()
-        touching = gtsam.GaussianFactorGraph()
-        staying: list[gtsam.NonlinearFactor] = []
-        for i, f in enumerate(self.factors):
-            if leave.intersection(f.keys()):
-                touching.push_back(lin_all.at(i))
-            else:
-                staying.append(f)
-        _, rem = touching.eliminatePartialMultifrontal(_time_order(out), gtsam.EliminateQR)
-        prior = gtsam.LinearContainerFactor.ConvertLinearGraph(rem, at)
-        for i in range(prior.size()):
-            staying.append(prior.at(i))
-        self.factors = staying
-        self.linear = self.linear_at = None
-        gone = _extract(self.values, out)
-        for key in out:
-            self.values.erase(key)
-            del self.stamps[key]
-        return Marginalised(tuple(out), gone)
+    lo, hi = int(ks[0]), int(ks[-1]) + 1          # R(hi): the last interval's end
+    n = min(hi, len(x.R) - 1) - lo + 1
+    local = restack(st, n, shift=lo)
+    assert local is not None
+    A, b, has_j, _, _ = bulk.linear_system(local, bulk.BulkState(x.R[lo:lo + n], x.T, x.v),
+                                           replace(lay, n_kf=n))
+    unit = gtsam.noiseModel.Unit.Create(A.shape[1])
+    for k in ks - lo:
+        if has_j[k] and k + 1 < n:
+            g.add(gtsam.JacobianFactor(K.R(lo + k), A[k, :, 0:3], K.R(lo + k + 1), A[k, :, 3:6],
+                                       K.C, A[k, :, 6:], b[k], unit))
+        else:
+            g.add(gtsam.JacobianFactor(K.R(lo + k), A[k, :, 0:3], K.C, A[k, :, 6:], b[k], unit))
+    return g
 
 
-def _extract(values: gtsam.Values, keys: list[int]) -> gtsam.Values:
-    """A copy of ``values`` restricted to ``keys`` (Rot3 or vector variables)."""
-    out = gtsam.Values()
-    for key in keys:
-        try:
-            out.insert(key, values.atRot3(key))
-        except RuntimeError:
-            out.insert(key, np.asarray(values.atVector(key)))
+def column_labels(lay: bulk.Layout, segs: tuple[int, ...]) -> list[tuple[str, int, int]]:
+    """A name ``(block, bias segment, component)`` per column of ``C`` (bias segment slots
+    ``segs``: slot -> segment number), to carry columns across layouts."""
+    out = [("T", 0, i) for i in range(3)] + [("S", 0, 0)] + [("P", 0, i) for i in range(4)]
+    for blk in ("G", "A"):
+        out += [(blk, j, i) for j in segs for i in range(3)]
+    if lay.extended:
+        out += [(blk, 0, i) for blk, d in (("M", 2), ("X", 3), ("E", 5)) for i in range(d)]
     return out
 
 
-__all__ = ["FixedLagGraph", "Marginalised"]
+def _carry(A: np.ndarray, old: list, new: list) -> np.ndarray:
+    """Columns of ``A`` (.., len(old)) placed at the same labels in ``new``; new labels zero."""
+    at = {lab: i for i, lab in enumerate(new)}
+    out = np.zeros(A.shape[:-1] + (len(new),))
+    src = [i for i, lab in enumerate(old) if lab in at]
+    out[..., [at[old[i]] for i in src]] = A[..., src]
+    return out
+
+
+@dataclass
+class LinearPrior:
+    """``|A [dR_att; dC] - b|^2 / 2`` with ``dR_i = Log(R_lin_i^T R(att_i))``,
+    ``dC = (Log(T_lin^T T), v - v_lin)``: the marginalised past, linearised once."""
+
+    A: np.ndarray       #: (m, 3 len(att) + dim)
+    b: np.ndarray       #: (m,)
+    att: tuple[int, ...]   #: the window's keyframes it touches
+    R_lin: np.ndarray   #: (len(att), 3, 3)
+    T_lin: np.ndarray   #: (3, 3)
+    v_lin: np.ndarray   #: (dim - 3,)
+
+    def residual(self, x: bulk.BulkState) -> np.ndarray:
+        """Whitened residual (m,) at ``x``."""
+        d = [so3.log1(R.T @ x.R[k]) for R, k in zip(self.R_lin, self.att, strict=True)]
+        return self.A @ np.concatenate(d + [so3.log1(self.T_lin.T @ x.T), x.v - self.v_lin]) \
+            - self.b
+
+    def factor(self, x: bulk.BulkState) -> gtsam.JacobianFactor:
+        """The factor on ``R(att), C`` at ``x`` (the step from ``x``)."""
+        parts: list[Any] = []
+        for i, k in enumerate(self.att):
+            parts += [K.R(k), self.A[:, 3 * i:3 * i + 3]]
+        parts += [K.C, self.A[:, 3 * len(self.att):], -self.residual(x),
+                  gtsam.noiseModel.Unit.Create(len(self.b))]
+        return gtsam.JacobianFactor(*parts)
+
+    def carried(self, old: list, new: list) -> LinearPrior:
+        """The same prior over the columns ``new`` of ``C`` (added columns zero)."""
+        n_att = 3 * len(self.att)
+        return replace(self, A=np.hstack([self.A[:, :n_att], _carry(self.A[:, n_att:], old, new)]),
+                       v_lin=_carry(self.v_lin, old[3:], new[3:]))
+
+
+def _walk_slots(walk: BiasWalkRows | None, slot: dict[int, int]) -> BiasWalkRows | None:
+    """``walk`` with its segments renumbered by ``slot`` (rows on a segment not in it left)."""
+    if walk is None:
+        return None
+    keep = np.array([int(j) in slot and int(j) - 1 in slot for j in walk.j], dtype=bool)
+    if not keep.any():
+        return None
+    return BiasWalkRows(np.array([slot[int(j)] for j in walk.j[keep]], dtype=np.int64),
+                        walk.sigma_g[keep], walk.sigma_a[keep])
+
+
+def _join(a: BiasWalkRows | None, b: BiasWalkRows | None) -> BiasWalkRows | None:
+    if a is None or b is None:
+        return a if b is None else b
+    return BiasWalkRows(np.concatenate([a.j, b.j]), np.concatenate([a.sigma_g, b.sigma_g]),
+                        np.concatenate([a.sigma_a, b.sigma_a]))
+
+
+@dataclass
+class FixedLagWindow(LayoutProblem):
+    """The window: keyframes ``w0 ..`` (global numbers) as ``R(a) ..`` (``a`` = 1 once the
+    ``anchor``, the first keyframe, is kept apart as ``R(0)``), the constants ``C`` with bias
+    segments ``segs`` (slot -> segment), one stack per update (local numbering), the walk rows
+    between slots, the priors until they join the linear prior of what left.
+
+    A :class:`graph.lm.Problem` over its state (``error``, ``linearize``, ``retract``)."""
+
+    extended: bool
+    anchor: bool = False
+    x: bulk.BulkState | None = None
+    w0: int = 0
+    a: int = 0
+    segs: tuple[int, ...] = (0,)
+    stacks: tuple[FactorStack, ...] = ()
+    walk: BiasWalkRows | None = None
+    prior: LinearPrior | None = None
+    priors: PriorRows | None = None   #: the constants' priors (kept for the misfit)
+    #: a stack without rows, whose walk and priors carry the constant-only rows
+    template: FactorStack | None = None
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))   #: keyframe times [s] (n,)
+    #: each bias segment that left: its (gyro, accel) biases then
+    left: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def lay(self) -> bulk.Layout:   # type: ignore[override]
+        """The variables of the window."""
+        assert self.x is not None
+        return bulk.Layout(len(self.x.R), len(self.segs), self.extended)
+
+    def local(self, k: int) -> int:
+        """Window keyframe of global keyframe ``k`` (>= ``w0``)."""
+        return k - self.w0 + self.a
+
+    def slot(self, j: int) -> int:
+        """Slot of bias segment ``j``."""
+        return self.segs.index(j)
+
+    def add(self, st: FactorStack, k0: int, R_new: np.ndarray, t_new: np.ndarray,
+            T: np.ndarray | None = None) -> None:
+        """Add the stack of keyframe intervals ``k0 ..`` (global numbers; ``R_new`` (m, 3, 3)
+        and ``t_new`` (m,) [s] the start attitudes and times of keyframes ``k0 ..``, the first
+        one already in the window unless it is the first update); ``T`` the base attitude when
+        it enters now (the first update: its start, or a placeholder no row touches yet)."""
+        if self.x is None:
+            lay = bulk.Layout(len(R_new), 1, self.extended)
+            T0 = np.array(R_new[0]) if T is None else np.array(T)
+            self.x = bulk.BulkState(np.array(R_new), T0, np.zeros(lay.dim - 3))
+            self.w0, self.t = k0, np.array(t_new, dtype=float)
+            self.priors = st.priors
+            self.template = replace(st, walk=None, priors=None, enc=None, axis=None, gauge=None,
+                                    **{n: _select(getattr(st, n), _ROW_FIELDS[n],
+                                                  np.zeros(len(getattr(st, n).k), bool), 0,
+                                                  True) for n in ("rot", "acc")})
+        else:
+            self.x = bulk.BulkState(np.concatenate([self.x.R, R_new[1:]]),
+                                    self.x.T if T is None else np.array(T), self.x.v)
+            self.t = np.concatenate([self.t, t_new[1:]])
+        seen = {int(j) for j in st.rot.seg} | (
+            set() if st.walk is None else {int(j) for j in st.walk.j})
+        new_segs = sorted(seen - set(self.segs))
+        if new_segs:
+            self._open_segments(new_segs)
+        n, slot = len(self.x.R), {j: i for i, j in enumerate(self.segs)}
+        new = restack(replace(st, walk=None, priors=None), n, shift=self.w0 - self.a)
+        self.stacks = tuple(replace(s, n_kf=n) for s in self.stacks) + (
+            (_reslot(new, slot, len(self.segs)),) if new is not None else ())
+        self.walk = _join(self.walk, _walk_slots(st.walk, slot))
+
+    def _open_segments(self, new: list[int]) -> None:
+        """Slots for bias segments ``new``, at the last segment's biases."""
+        assert self.x is not None
+        lay, old = self.lay, column_labels(self.lay, self.segs)
+        g, a = self.x.get(lay.g(len(self.segs) - 1)), self.x.get(lay.a(len(self.segs) - 1))
+        self.segs = self.segs + tuple(new)
+        labels = column_labels(self.lay, self.segs)
+        v = _carry(self.x.v, old[3:], labels[3:])
+        self.x = bulk.BulkState(self.x.R, self.x.T, v)
+        lay = self.lay
+        for i in range(len(self.segs) - len(new), len(self.segs)):
+            v[lay.g(i) - 3], v[lay.a(i) - 3] = g, a
+        if self.prior is not None:
+            self.prior = self.prior.carried(old, labels)
+
+    def _constant_stack(self, with_priors: bool) -> FactorStack | None:
+        """A stack of the constant-only rows (walks, and the priors if ``with_priors``)."""
+        priors = self.priors if with_priors else None
+        if self.template is None or (self.walk is None and priors is None):
+            return None
+        return replace(self.template, walk=self.walk, priors=priors)
+
+    def rows_error(self, x: bulk.BulkState) -> float:
+        """Error of the window's factors at ``x`` (the linear prior left out; the priors in
+        until they joined it)."""
+        lay = self.lay
+        e = sum(bulk.error(s, x, lay) for s in self.stacks)
+        c = self._constant_stack(self.prior is None)
+        if c is not None:
+            e_c, _ = bulk.constant_rows(c, x, lay)
+            e += 0.5 * float(e_c @ e_c)
+        return float(e)
+
+    def error(self, x: bulk.BulkState) -> float:
+        """Total error at ``x``."""
+        e = self.rows_error(x)
+        if self.prior is not None:
+            r = self.prior.residual(x)
+            e += 0.5 * float(r @ r)
+        return float(e)
+
+    def linearize(self, x: bulk.BulkState) -> gtsam.GaussianFactorGraph:
+        """The window's linear system at ``x`` (keys ``R(k)`` local, ``C``)."""
+        lay = self.lay
+        g = gtsam.GaussianFactorGraph()
+        for s in self.stacks:
+            g.push_back(linearize_stack(s, x, lay))
+        c = self._constant_stack(self.prior is None)
+        if c is not None:
+            e_c, D_c = bulk.constant_rows(c, x, lay)
+            g.add(gtsam.JacobianFactor(K.C, D_c, -e_c, gtsam.noiseModel.Unit.Create(len(e_c))))
+        if self.prior is not None:
+            g.add(self.prior.factor(x))
+        return g
+
+    def optimise(self, max_iterations: int, rel_tol: float = 1e-10, abs_tol: float = 1e-9
+                 ) -> tuple[int, bool]:
+        """graph.lm's Levenberg-Marquardt from the current state; (iterations, converged)."""
+        assert self.x is not None
+        res = levenberg_marquardt(self, self.x, max_iterations=max_iterations, rel_tol=rel_tol,
+                                  abs_tol=abs_tol)
+        self.x = res.state
+        return res.iterations, res.converged
+
+    def leaving(self, t_cut: float) -> int:
+        """Window keyframes (the anchor not counted) older than ``t_cut`` [s], the last one
+        always kept."""
+        return min(int(np.sum(self.t[self.a:] < t_cut)), len(self.t) - self.a - 1)
+
+    def marginalise(self, c: int) -> float:
+        """Eliminate the first ``c`` window keyframes (QR at the current state) and the bias
+        segments no row refers to any more into the linear prior; returns the chi2 (2 x error)
+        of the rows that left, at the current state."""
+        assert self.x is not None and 0 < c < len(self.x.R) - self.a
+        x, lay = self.x, self.lay
+        stop = self.a + c                     # the first window keyframe that stays
+        first_out = 1 if self.anchor else 0   # the anchor is never eliminated
+        touching = gtsam.GaussianFactorGraph()
+        gone, staying = 0.0, []
+        for s in self.stacks:            # the rows at keyframes < stop (factor k: interval k
+            part = restack(s, lay.n_kf, 0, 0, stop)   # and keyframe k's rows)
+            if part is not None:
+                touching.push_back(linearize_stack(part, x, lay))
+                gone += 2.0 * bulk.error(part, x, lay)
+            rest = restack(s, lay.n_kf, 0, stop)
+            if rest is not None:
+                staying.append(rest)
+        used = {int(j) for s in staying for j in np.concatenate([s.rot.seg, s.acc.seg])}
+        out = [i for i in range(1, len(self.segs) - 1) if i not in used]
+        walk_out, walk_in = self._split_walk(out)
+        const = replace(self.template, walk=walk_out,
+                        priors=self.priors if self.prior is None else None) \
+            if self.template is not None else None
+        if const is not None and (const.walk is not None or const.priors is not None):
+            e_c, D_c = bulk.constant_rows(const, x, lay)
+            touching.add(gtsam.JacobianFactor(K.C, D_c, -e_c,
+                                              gtsam.noiseModel.Unit.Create(len(e_c))))
+            if walk_out is not None:
+                e_w, _ = bulk.constant_rows(replace(const, priors=None), x, lay)
+                gone += float(e_w @ e_w)
+        if self.prior is not None:
+            touching.add(self.prior.factor(x))
+        att = ([0] if self.anchor else []) + [stop]
+        A, b = _eliminate(touching, list(range(first_out, stop)), att, lay, out)
+        self.left = {**self.left, **{self.segs[i]: (x.get(lay.g(i)).copy(),
+                                                   x.get(lay.a(i)).copy()) for i in out}}
+        self._drop(stop, staying, out, walk_in, A, b)
+        return gone
+
+    def _split_walk(self, out: list[int]) -> tuple[BiasWalkRows | None, BiasWalkRows | None]:
+        """The walk rows touching the slots ``out`` and the others."""
+        w = self.walk
+        if w is None or not out:
+            return None, w
+        hit = np.isin(w.j, out) | np.isin(w.j - 1, out)
+
+        def pick(m: np.ndarray) -> BiasWalkRows | None:
+            return BiasWalkRows(w.j[m], w.sigma_g[m], w.sigma_a[m]) if m.any() else None
+
+        return pick(hit), pick(~hit)
+
+    def _drop(self, stop: int, staying: list[FactorStack], out: list[int],
+              walk: BiasWalkRows | None, A: np.ndarray, b: np.ndarray) -> None:
+        """The window after the keyframes before ``stop`` and the slots ``out`` left, with the
+        linear prior ``A, b`` (attitude columns, then the remaining ``C``)."""
+        assert self.x is not None
+        x, old_lay = self.x, self.lay
+        keep_R = ([0] if self.anchor else []) + list(range(stop, len(x.R)))
+        a_new = 1 if self.anchor else 0
+        old_labels = column_labels(old_lay, self.segs)
+        segs = tuple(j for i, j in enumerate(self.segs) if i not in out)
+        slot = {i: segs.index(j) for i, j in enumerate(self.segs) if j in segs}
+        lay = bulk.Layout(len(keep_R), len(segs), self.extended)
+        labels = column_labels(lay, segs)
+        v = _carry(x.v, old_labels[3:], labels[3:])
+        n_att = 3 * (1 + a_new)
+        self.prior = LinearPrior(A, b, tuple(range(1 + a_new)), x.R[keep_R[:1 + a_new]].copy(),
+                                 x.T.copy(), v.copy())
+        assert A.shape[1] == n_att + lay.dim
+        shift = stop - a_new
+        moved = [restack(s, lay.n_kf, shift) for s in staying]
+        self.stacks = tuple(_reslot(s, slot, len(segs)) for s in moved if s is not None)
+        self.walk = _walk_slots(walk, slot)
+        self.segs, self.x = segs, bulk.BulkState(x.R[keep_R], x.T, v)
+        self.w0 += stop - self.a
+        self.a = a_new
+        self.t = self.t[keep_R]
+
+    def prior_chi2(self) -> float:
+        """2 x the error of the constants' priors at the current state (part of the linear
+        prior once keyframes left; the misfit counts them at the final estimate)."""
+        if self.priors is None or self.x is None or self.template is None:
+            return 0.0
+        e, _ = bulk.constant_rows(replace(self.template, walk=None, priors=self.priors), self.x,
+                                  self.lay)
+        return float(e @ e)
+
+
+def _eliminate(touching: gtsam.GaussianFactorGraph, elim: list[int], att: list[int],
+               lay: bulk.Layout, out: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """``touching`` with the keyframes ``elim`` and then the bias slots ``out`` eliminated
+    (QR): the rows ``A [dR_att; dC'] = b`` on the attitudes ``att`` and the remaining columns
+    ``C'`` of ``C``, at most as many rows as columns."""
+    rem = touching
+    if elim:
+        order = gtsam.Ordering()
+        for k in elim:
+            order.push_back(K.R(k))
+        _, rem = touching.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
+    keys = set(rem.keys())
+    keep = gtsam.Ordering()
+    present = [k for k in att if K.R(k) in keys]
+    for k in present:
+        keep.push_back(K.R(k))
+    keep.push_back(K.C)
+    A0, b = rem.jacobian(keep)
+    A = np.zeros((A0.shape[0], 3 * len(att) + lay.dim))   # an attitude the rows miss: zero
+    for i, k in enumerate(present):                       # (an IMU gap cut the chain there)
+        j = att.index(k)
+        A[:, 3 * j:3 * j + 3] = A0[:, 3 * i:3 * i + 3]
+    A[:, 3 * len(att):] = A0[:, 3 * len(present):]
+    gone = np.concatenate([3 * len(att) + np.concatenate([lay.g(i), lay.a(i)]) for i in out]) \
+        if out else np.zeros(0, dtype=np.int64)
+    stay = np.setdiff1d(np.arange(A.shape[1]), gone)
+    aug = np.hstack([A[:, gone], A[:, stay], b[:, None]])
+    R = np.linalg.qr(aug, mode="r")
+    n_g, n_s = len(gone), len(stay)
+    R = R[n_g:n_g + n_s, n_g:]
+    return R[:, :-1], R[:, -1]
+
+
+__all__ = ["FixedLagWindow", "LinearPrior", "restack", "linearize_stack", "column_labels"]

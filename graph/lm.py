@@ -1,32 +1,66 @@
-"""Levenberg-Marquardt driven from Python over ``graph.linearize(values)``.
+"""Levenberg-Marquardt over a problem that gives its error, its linear system and a retraction::
 
-GTSAM's C++ optimisers copy the whole ``Values`` into Python for every CustomFactor callback
-(NOTES.md); linearising from Python passes the same object, so cost grows with the number of
-factors only. Damping ``lambda I`` is added as one prior-like JacobianFactor per key. A rejected
-step whose predicted decrease on the linear system is below the stopping tolerance ends the run
-(:func:`nothing_to_gain`) instead of raising lambda to 1e12 on a converged state.
+    (J^T J + lambda I) dx = -J^T e,   x <- x (+) dx  if E(x (+) dx) <= E(x),
+
+one loop for every solver of the library: the batch (:func:`levenberg_marquardt_bulk`, a
+:class:`~northfinder.graph.stack.FactorStack`), the fixed-lag window (graph.fixed_lag), or any
+``gtsam.NonlinearFactorGraph`` (:class:`GraphProblem`). Damping ``lambda I`` is one prior-like
+JacobianFactor per variable. A rejected step whose predicted decrease on the linear system is
+below the stopping tolerance ends the run (:func:`nothing_to_gain`) instead of raising lambda to
+1e12 on a converged state.
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import gtsam
 import numpy as np
 
+from northfinder.graph import bulk
+from northfinder.graph import keys as K
+from northfinder.graph.stack import FactorStack
+
+
+class Problem(Protocol):
+    """What :func:`levenberg_marquardt` needs of a least-squares problem over states ``x``."""
+
+    def error(self, x: Any) -> float:
+        """``sum rho(|e(x)|)`` (GTSAM's ``NonlinearFactorGraph.error``)."""
+
+    def linearize(self, x: Any) -> gtsam.GaussianFactorGraph:
+        """The whitened linear system at ``x``."""
+
+    def retract(self, x: Any, delta: gtsam.VectorValues) -> tuple[Any, float]:
+        """``x (+) delta`` and the largest component of ``delta``."""
+
+    def damping(self, lam: float) -> gtsam.GaussianFactorGraph:
+        """``sqrt(lam) I`` on every variable."""
+
+    def ordering(self) -> gtsam.Ordering | None:
+        """Elimination order of the linear system (None: GTSAM's default)."""
+
 
 @dataclass(frozen=True)
 class LMResult:
-    """Outcome of :func:`levenberg_marquardt`."""
+    """Outcome of :func:`levenberg_marquardt`.
 
-    values: gtsam.Values
+    ``linear`` is the last linear system and ``linear_at_state`` says whether it was taken at
+    ``state`` (its last step was rejected), so a caller may reuse it for covariances.
+    """
+
+    state: Any
     error: float
     iterations: int
     converged: bool
-    #: the last linearisation (``graph.linearize(linear_at)``, one linear factor per factor of
-    #: the graph, in its order) and where it was taken: the values before the last step
     linear: gtsam.GaussianFactorGraph | None = None
-    linear_at: gtsam.Values | None = None
+    linear_at_state: bool = False
+
+
+#: the result of :func:`levenberg_marquardt_bulk` (``state`` a graph.bulk.BulkState)
+BulkLMResult = LMResult
 
 
 def nothing_to_gain(lin: gtsam.GaussianFactorGraph, delta: gtsam.VectorValues,
@@ -45,58 +79,51 @@ def accepted_step(err: float, new_err: float, step_max: float, rel_tol: float,
     """LM's rule on a trial step: ``(accept, converged)`` for the error ``err`` before and
     ``new_err`` after a step whose largest component is ``step_max``; accepted when finite and
     not worse, converged when the decrease is below ``rel_tol`` relative (or 1e-12) or the step
-    below ``abs_tol`` (one rule for graph.lm and graph.bulk_lm)."""
+    below ``abs_tol``."""
     if not (np.isfinite(new_err) and new_err <= err):
         return False, False
     dec = err - new_err
     return True, bool(dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or step_max < abs_tol)
 
 
-def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
-                        max_iterations: int = 50, rel_tol: float = 1e-10, abs_tol: float = 1e-9,
-                        lambda0: float = 1e-6,
-                        refresh: Callable[[gtsam.Values], gtsam.NonlinearFactorGraph | None]
-                        | None = None) -> LMResult:
-    """Minimise ``graph.error`` from ``values``; returns the best values found. ``refresh``,
-    called after every accepted step, may return a new graph on the same keys (the batch's
-    lever shift): LM goes on with it from the same values, and an accepted step that changed
-    the graph never ends the run (the decrease it measured was the old graph's)."""
-    keys = list(values.keys())
-    zero = values.zeroVectors()
-    dims = {k: len(zero.at(k)) for k in keys}
+def levenberg_marquardt(problem: Problem, x: Any, *, max_iterations: int = 50,
+                        rel_tol: float = 1e-10, abs_tol: float = 1e-9, lambda0: float = 1e-6,
+                        refresh: Callable[[Any], Problem | None] | None = None) -> LMResult:
+    """Minimise ``problem.error`` from ``x``; returns the best state found. ``refresh``,
+    called after every accepted step, may return a new problem on the same variables (the
+    batch's lever shift): LM goes on with it from the same state, and an accepted step that
+    changed the problem never ends the run (the decrease it measured was the old one's)."""
+    order = problem.ordering()
     lam = lambda0
-    err = graph.error(values)
+    err = problem.error(x)
     it = 0
     converged = False
-    lin, lin_at = None, values
+    lin = None
+    at_state = False
     while it < max_iterations:
         it += 1
-        lin, lin_at = graph.linearize(values), values
+        lin = problem.linearize(x)
+        at_state = True
         improved = False
         while lam < 1e12:
             damped = gtsam.GaussianFactorGraph()
             damped.push_back(lin)
-            sq = np.sqrt(lam)
-            for k in keys:
-                d = dims[k]
-                damped.add(gtsam.JacobianFactor(k, sq * np.eye(d), np.zeros(d),
-                                                gtsam.noiseModel.Unit.Create(d)))
+            damped.push_back(problem.damping(lam))
             try:
-                delta = damped.optimize()
+                delta = damped.optimize() if order is None else damped.optimize(order)
             except RuntimeError:  # numerically indeterminate at this damping: damp more
                 lam *= 10.0
                 continue
-            cand = values.retract(delta)
-            new_err = graph.error(cand)
-            ok, converged = accepted_step(err, new_err, float(np.max(np.abs(delta.vector()))),
-                                          rel_tol, abs_tol)
+            cand, step_max = problem.retract(x, delta)
+            new_err = problem.error(cand)
+            ok, converged = accepted_step(err, new_err, step_max, rel_tol, abs_tol)
             if ok:
-                values, improved = cand, True
+                x, improved, at_state = cand, True, False
                 lam = max(lam / 10.0, 1e-12)
                 err = new_err
-                new_graph = refresh(values) if refresh is not None else None
-                if new_graph is not None:
-                    graph, err, converged = new_graph, new_graph.error(values), False
+                new_problem = refresh(x) if refresh is not None else None
+                if new_problem is not None:
+                    problem, err, converged = new_problem, new_problem.error(x), False
                 break
             if nothing_to_gain(lin, delta, rel_tol * max(err, 1e-300)):
                 break   # more damping only shortens the step: no decrease above tolerance left
@@ -106,4 +133,144 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
             break
         if converged:
             break
-    return LMResult(values, float(err), it, converged, lin, lin_at)
+    return LMResult(x, float(err), it, converged, lin, at_state)
+
+
+def chain_ordering(lay: bulk.Layout) -> gtsam.Ordering:
+    """Keyframe attitudes in time order, then the constants (a chain: no fill beyond ``C``)."""
+    order = gtsam.Ordering()
+    for j in range(lay.n_var):
+        order.push_back(lay.var_key(j))
+    order.push_back(K.C)
+    return order
+
+
+@functools.lru_cache(maxsize=64)
+def damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
+    """``sqrt(lambda) I`` on every variable of ``lay``, built once per (layout, lambda) and
+    shared (LM only reads it; lambda takes few values and a window's layouts repeat: building
+    it per trial step cost ~5 % of a 1 h sliding-window run)."""
+    g = gtsam.GaussianFactorGraph()
+    sq = float(np.sqrt(lam))
+    units: dict[int, gtsam.noiseModel.Diagonal] = {}
+    for j in range(lay.n_var):
+        d = lay.var_dim(j)
+        if d not in units:
+            units[d] = gtsam.noiseModel.Unit.Create(d)
+        g.add(gtsam.JacobianFactor(lay.var_key(j), sq * np.eye(d), np.zeros(d), units[d]))
+    g.add(gtsam.JacobianFactor(K.C, sq * np.eye(lay.dim), np.zeros(lay.dim),
+                               gtsam.noiseModel.Unit.Create(lay.dim)))
+    return g
+
+
+class LayoutProblem:
+    """The retraction, damping and ordering of a problem over a graph.bulk state of layout
+    ``lay`` (keyframe variables in time order, then ``C``); a subclass gives its error and
+    linear system."""
+
+    lay: bulk.Layout
+
+    def retract(self, x: bulk.BulkState, delta: gtsam.VectorValues
+                ) -> tuple[bulk.BulkState, float]:
+        """:meth:`graph.bulk.BulkState.retract` of :func:`graph.bulk.split_step`."""
+        dR, dC = bulk.split_step(delta, self.lay)
+        return x.retract(dR, dC), max(float(np.max(np.abs(dR), initial=0.0)),
+                                      float(np.max(np.abs(dC))))
+
+    def damping(self, lam: float) -> gtsam.GaussianFactorGraph:
+        """:func:`damping` of the layout."""
+        return damping(self.lay, lam)
+
+    def ordering(self) -> gtsam.Ordering:
+        """:func:`chain_ordering` of the layout."""
+        return chain_ordering(self.lay)
+
+
+@dataclass
+class StackProblem(LayoutProblem):
+    """The factors of a :class:`FactorStack` over a graph.bulk state (graph.bulk's error and
+    linear system)."""
+
+    stack: FactorStack
+    lay: bulk.Layout
+
+    def error(self, x: bulk.BulkState) -> float:
+        """:func:`graph.bulk.error`."""
+        return bulk.error(self.stack, x, self.lay)
+
+    def linearize(self, x: bulk.BulkState) -> gtsam.GaussianFactorGraph:
+        """:func:`graph.bulk.linearize`."""
+        return bulk.linearize(self.stack, x, self.lay)
+
+
+#: keyframe attitudes per linear variable in the batch's LM (graph.bulk.Layout.group): the same
+#: system in 4x fewer cliques; measured on 1 h, LM from a perturbed start (min of 3, shared
+#: machine): 1.09 s ungrouped, 0.81 s at 4, 1.12 s at 8, 2.09 s at 16 (dense cliques grow)
+LM_GROUP = 4
+
+
+def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
+                             max_iterations: int = 50, rel_tol: float = 1e-10,
+                             abs_tol: float = 1e-9, lambda0: float = 1e-6,
+                             group: int = LM_GROUP,
+                             refresh: Callable[[bulk.BulkState], FactorStack | None] | None = None
+                             ) -> LMResult:
+    """Minimise :func:`graph.bulk.error` of ``stack`` from ``state`` (``group`` keyframes per
+    linear variable). ``refresh``, called after every accepted step, may return a new stack of
+    the same layout (the batch's lever shift, graph.lever): LM goes on with it from the same
+    state and does not stop on that step."""
+    lay = bulk.Layout.of(stack, group)
+
+    def renewed(x: bulk.BulkState) -> StackProblem | None:
+        new = refresh(x) if refresh is not None else None
+        return None if new is None else StackProblem(new, lay)
+
+    return levenberg_marquardt(StackProblem(stack, lay), state, max_iterations=max_iterations,
+                               rel_tol=rel_tol, abs_tol=abs_tol, lambda0=lambda0,
+                               refresh=renewed if refresh is not None else None)
+
+
+@dataclass
+class GraphProblem:
+    """A ``gtsam.NonlinearFactorGraph`` over ``gtsam.Values`` as a :class:`Problem` (a user's
+    own graph, or the CustomFactor graph of graph.stack.custom_graph); ``dims`` the tangent
+    dimension of every variable (:meth:`of`)."""
+
+    graph: gtsam.NonlinearFactorGraph
+    dims: dict[int, int]
+
+    @classmethod
+    def of(cls, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> GraphProblem:
+        """The problem of ``graph`` over the variables of ``values``."""
+        zero = values.zeroVectors()
+        return cls(graph, {k: len(zero.at(k)) for k in values.keys()})
+
+    def error(self, x: gtsam.Values) -> float:
+        """``graph.error(x)``."""
+        return float(self.graph.error(x))
+
+    def linearize(self, x: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """``graph.linearize(x)``."""
+        return self.graph.linearize(x)
+
+    def retract(self, x: gtsam.Values, delta: gtsam.VectorValues) -> tuple[gtsam.Values, float]:
+        """``x.retract(delta)``."""
+        return x.retract(delta), float(np.max(np.abs(delta.vector()), initial=0.0))
+
+    def damping(self, lam: float) -> gtsam.GaussianFactorGraph:
+        """``sqrt(lam) I`` on every variable."""
+        g = gtsam.GaussianFactorGraph()
+        sq = np.sqrt(lam)
+        for key, d in self.dims.items():
+            g.add(gtsam.JacobianFactor(key, sq * np.eye(d), np.zeros(d),
+                                       gtsam.noiseModel.Unit.Create(d)))
+        return g
+
+    def ordering(self) -> None:
+        """GTSAM's default (COLAMD)."""
+        return None
+
+
+__all__ = ["levenberg_marquardt", "levenberg_marquardt_bulk", "LMResult", "BulkLMResult",
+           "Problem", "LayoutProblem", "StackProblem", "GraphProblem", "accepted_step",
+           "nothing_to_gain", "chain_ordering", "damping", "LM_GROUP"]

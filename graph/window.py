@@ -4,16 +4,14 @@
     keep keyframe attitudes younger than the lag, marginalise older ones into a linear prior
     (graph.fixed_lag: QR partial elimination, never re-linearised),
 
-while the constant parameters (base attitude, biases, scale factor, arms) are re-stamped with the
-current time at every update so that they stay in the window. The graph never holds more than
-the lag's keyframes (and one update's); the answer at the end uses all the data, like the batch.
-
-With an encoder from the first keyframe and constant biases the window runs on bulk factors
-(graph.window_bulk: stacked arrays linearised in one numpy pass, the same problem); bias segments
-and logs without an encoder run on the CustomFactor graph (graph.fixed_lag).
+while the constant parameters (base attitude, biases, scale factor, arms) stay in the window;
+bias segments (``bias_segment_s``) enter tied to the last by the random walk and leave with
+their keyframes, the first (the one reported) stays; without an encoder the first keyframe's
+attitude (the one reported) stays. The window never holds more than the lag's keyframes (and
+one update's); the answer at the end uses all the data, like the batch.
 
 :class:`KeyframeStream` buffers the incoming slices and finds keyframes; :class:`WindowSmoother`
-adds keyframe intervals to the fixed-lag graph and reads the final :class:`Estimate`;
+adds keyframe intervals to the fixed-lag window and reads the final :class:`Estimate`;
 :func:`smooth_window` drives the two. The verdict is graph.verdict's rule, fed with the exact data
 information ``inv(P_post) - info_prior`` (the joint posterior of the constants from a Schur
 complement of the window's factors, its marginalised past included).
@@ -48,17 +46,14 @@ from northfinder.graph.batch import (
     covariance_of_information,
     data_dof,
     instrument_dict,
-    linear_schur_information,
     misfit,
     misfit_notes,
-    schur_information,
 )
-from northfinder.graph.bulk_window import BulkWindow
+from northfinder.graph.bulk_info import bulk_schur_information
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.fixed_lag import FixedLagGraph
+from northfinder.graph.fixed_lag import FixedLagWindow
 from northfinder.graph.model import (
-    BuiltGraph,
     Linearization,
     ModelOptions,
     build_graph,
@@ -71,11 +66,6 @@ from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacob
 from northfinder.graph.threads import prefetched
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.graph.verdict import notes as verdict_notes
-from northfinder.graph.window_bulk import BulkFit, add_bulk, values_of
-
-#: run the window on bulk factors where it can (graph.window_bulk); False: always on the
-#: CustomFactor graph (graph.fixed_lag), the reference the bulk path is tested against
-USE_BULK = True
 
 #: the stages of :attr:`WindowSmoother.timing` (the batch's names where they mean the same)
 TIMING_STAGES = ("read", "coarse", "preintegrate", "build", "solve", "marginalise",
@@ -247,10 +237,8 @@ class WindowSmoother:
 
     def __init__(self, noise: ImuNoise, opts: ModelOptions, window_s: float, lat_rad: float,
                  C0: np.ndarray, use_encoder: bool) -> None:
-        self.fl = FixedLagGraph()
-        #: the window on bulk factors (graph.bulk_window), chosen at the first update: with an
-        #: encoder from the first keyframe and constant biases; else the CustomFactor graph
-        self.bw: BulkWindow | None = None
+        #: the window's factors and state; without an encoder its first keyframe stays
+        self.fw = FixedLagWindow(opts.extended, anchor=not use_encoder)
         self.lag = float(window_s)
         self.noise, self.opts, self.lat_rad = noise, opts, lat_rad
         self.use_enc = use_encoder
@@ -258,8 +246,6 @@ class WindowSmoother:
         # from the first keyframe the encoder covers on)
         self.att_key = K.T if self.use_enc else K.R(0)
         self.blocks = constant_blocks(opts)   #: constants' keys and parameter-vector slices
-        self.const_keys = tuple(key for key, _ in self.blocks) + (
-            () if self.use_enc else (K.T, K.R(0)))
         self.w_ie = omega_ie_n(lat_rad)
         self.b_g, self.s_z, self.R_last = np.zeros(3), 0.0, C0
         #: extended model: the x/y gyro z-sensitivity and z asymmetry's linearisation point
@@ -267,10 +253,8 @@ class WindowSmoother:
         self.x_g: np.ndarray | None = np.zeros(3) if opts.extended else None
         self.first = True
         self.seg_last = 0   #: bias segment of the last keyframe interval added
-        #: bias random walk: each segment's (gyro, accel) biases when it left the window
-        self.seg_left: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.rows: dict[str, list] = {k: [] for k in SERIES_KEYS}
-        self.fit: _Misfit | BulkFit = _Misfit()
+        self.fit = WindowMisfit(fw=self.fw)
         self.good: _Snapshot | None = None   #: the state after the last completed update
         self.converged, self.settle_steps = False, 0   #: set by :meth:`settle`
         #: wall time per stage [s] (Estimate.extra["timing_s"])
@@ -288,21 +272,17 @@ class WindowSmoother:
         th, covered = encoder_at(sub, t_kf), encoder_covered(sub, t_kf)
         if not covered.any() and self.has_T:
             return self._propagated(sub, kf_loc, k0, k1), None
+        T_now = None if self.fw.x is None else self.fw.x.T
         if covered.all() and self.has_T:   # the encoder places every one: no propagation
-            T_all = (self.bw.x.T if self.bw is not None and self.bw.x is not None
-                     else self.fl.values.atRot3(K.T).matrix())
-            return np.array([T_all @ Rz(a) for a in th]), None
+            return np.array([T_now @ Rz(a) for a in th]), None
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
-        if self.has_T:
-            T_now = (self.bw.x.T if self.bw is not None and self.bw.x is not None
-                     else self.fl.values.atRot3(K.T).matrix())
-        elif covered.any():    # the first keyframe the encoder covers fixes the base's start
-            first = int(np.argmax(covered))
-            U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)
+        if not self.has_T:
+            if not covered.any():
+                return R_gyro, None
+            first = int(np.argmax(covered))   # the first keyframe the encoder covers fixes
+            U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)   # the base's start
             T_now = T_new = U @ Vt
-        else:
-            return R_gyro, None
         R_kf = np.array([T_now @ Rz(a) for a in th])
         R_kf[~covered] = R_gyro[~covered]
         return R_kf, T_new
@@ -322,15 +302,13 @@ class WindowSmoother:
 
     def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> float:
         """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``), iterate
-        the window to convergence and marginalise what left the lag; returns the time [s] of
-        the last keyframe added."""
+        the window to convergence, record the posterior of (attitude, constants) (one QR
+        elimination) and marginalise what left the lag; returns the time [s] of the last
+        keyframe added."""
         tic = time.perf_counter()
         if self.first:
             self.t_first = float(sub.t[kf_loc[k0]])
         R_kf, T_new = self._keyframe_attitudes(sub, kf_loc, k0, k1)
-        if (self.first and USE_BULK and self.use_enc and T_new is not None
-                and self.opts.bias_segment_s is None):
-            self.bw, self.fit = BulkWindow(self.opts.extended), BulkFit()
         R_all = np.zeros((k1 + 1, 3, 3))
         R_all[k0:k1 + 1] = R_kf
         lin = Linearization(self.b_g.copy(), self.s_z, R_all,
@@ -343,73 +321,64 @@ class WindowSmoother:
         self.timing["preintegrate"] += tm.get("preintegrate", 0.0)
         tic += tm.get("preintegrate", 0.0)   # "build": the rest of this stage
         t_now = float(sub.t[kf_loc[k1]])
-        if self.bw is not None:
-            info = add_bulk(self, built, k0, k1, R_kf, sub.t[kf_loc[k0:k1 + 1]], T_new, t_now,
-                            tic)
-            assert self.bw.x is not None and isinstance(self.fit, BulkFit)
-            self.good = _Snapshot(values_of(self.bw.x, self.bw.layout), None, t_now,
-                                  replace(self.fit, bw=replace(self.bw)), self.converged,
-                                  self.settle_steps, info)
-            return t_now
-        assert isinstance(self.fit, _Misfit)
-        new_v, stamps = self._new_variables(sub, kf_loc, k0, k1, R_kf, T_new, t_now)
+        fw, fit, first = self.fw, self.fit, self.first
+        if first and not self.use_enc:   # the IMU's attitude at the first sample
+            U, _, Vt = np.linalg.svd(self.R_last)
+            T_new = U @ Vt
+        n_seg = len(fw.segs)
+        fw.add(built.stack, k0, R_kf, sub.t[kf_loc[k0:k1 + 1]], T_new)
+        fit.chi2 += built.rest_chi2
+        fit.dof += data_dof(built, first)
+        fit.n_par += 3 * (k1 - k0 + int(first)) + (fw.lay.dim if first else
+                                                   6 * (len(fw.segs) - n_seg))
         if segs is not None:
-            self._new_segments(segs, sub.t[kf_loc], k0, k1, new_v, stamps)
-        n_new_par, with_gauge = new_v.dim(), self.first
-        self.fl.add(built.graph, new_v, stamps)
+            self.seg_last = int(segs[k1 - 1])
         self.first, self.has_T = False, self.has_T or T_new is not None
         self.timing["build"] += time.perf_counter() - tic
         tic = time.perf_counter()
-        res = self.fl.optimise(MAX_LM_ITERATIONS)
-        self.converged, self.settle_steps = res.converged, res.iterations
+        self.settle_steps, self.converged = fw.optimise(MAX_LM_ITERATIONS)
         self.timing["solve"] += time.perf_counter() - tic
-        est = self.fl.values
-        self.b_g = est.atVector(K.gyro_bias_segment(self.seg_last)).copy()
-        self.s_z = float(est.atVector(K.S)[0])
+        tic = time.perf_counter()
+        x, lay = fw.x, fw.lay
+        assert x is not None
+        self.b_g = x.get(lay.g(fw.slot(self.seg_last))).copy()
+        self.s_z = float(x.get(lay.columns(K.S))[0])
         if self.x_g is not None:
-            self.x_g = est.atVector(K.X).copy()
-        self.R_last = est.atRot3(K.R(k1)).matrix()
-        tic = time.perf_counter()
-        self._record(est, t_now)
+            self.x_g = x.get(lay.columns(K.X)).copy()
+        self.R_last = x.R[fw.local(k1)].copy()
+        info = bulk_schur_information(fw.linearize(x), lay, self.use_enc, self.blocks)
+        values = self._values()
+        if self.has_T:
+            try:
+                self.row(values, covariance_of_information(info), t_now)
+            except NorthfinderError:   # not yet determined (a few keyframes): no row
+                pass
         self.timing["covariances"] += time.perf_counter() - tic
-        self.fit.add(built, float(sub.t[kf_loc[k0]]), n_new_par, with_gauge)
         tic = time.perf_counter()
-        t_cut = t_now - self.lag
-        if self.fl.leaving(t_cut):   # residuals of factors about to leave, at their smoothed values
-            self.fit.evaluate_older_than(t_cut + self.opts.keyframe_s, est)
-            gone = self.fl.marginalise_older_than(t_cut)
-            for j in range(1, self.seg_last + 1):
-                if K.gyro_bias_segment(j) in gone.keys:
-                    self.seg_left[j] = (gone.values.atVector(K.gyro_bias_segment(j)),
-                                        gone.values.atVector(K.accel_bias_segment(j)))
+        c = fw.leaving(t_now - self.lag)
+        if c > 0:
+            fit.chi2 += fw.marginalise(c)
         self.timing["marginalise"] += time.perf_counter() - tic
-        self.good = _Snapshot(gtsam.Values(self.fl.values), self.fl.graph(), t_now,
-                              self.fit.copy(), self.converged, self.settle_steps)
+        self.good = _Snapshot(values, t_now, fit.copy(), self.converged, self.settle_steps,
+                              info)
         return t_now
 
-    def _new_variables(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int,
-                       R_kf: np.ndarray, T_new: np.ndarray | None, t_now: float
-                       ) -> tuple[gtsam.Values, dict[int, float]]:
-        """Start values of the variables entering with keyframes ``k0 .. k1`` and the time
-        stamps [s] of the window's variables (the constants re-stamped with ``t_now``)."""
-        new_v = gtsam.Values()
-        stamps: dict[int, float] = {}
-        for i, k in enumerate(range(k0, k1 + 1)):
-            if self.first or k > k0:
-                new_v.insert(K.R(k), gtsam.Rot3(R_kf[i]))
-            stamps[K.R(k)] = float(sub.t[kf_loc[k]])
-        if self.first:
-            if not self.use_enc:
-                U, _, Vt = np.linalg.svd(self.R_last)
-                new_v.insert(K.T, gtsam.Rot3(U @ Vt))
-            for key, sl in self.blocks:   # the batch's start: zero
-                new_v.insert(key, np.zeros(sl.stop - sl.start))
-        if T_new is not None:
-            new_v.insert(K.T, gtsam.Rot3(T_new))
-        for key in self.const_keys + ((K.T,) if self.use_enc and (self.has_T or T_new is not None)
-                                      else ()):   # constants stay in the window
-            stamps[key] = t_now
-        return new_v, stamps
+    def _values(self) -> gtsam.Values:
+        """The reported attitude, the base attitude and the constants of the window's state as
+        ``gtsam.Values`` (graph.keys; bias segments by their number)."""
+        fw = self.fw
+        x, lay = fw.x, fw.lay
+        assert x is not None
+        out = gtsam.Values()
+        out.insert(K.T, gtsam.Rot3(x.T))
+        if not self.use_enc:   # the anchor: the first keyframe
+            out.insert(K.R(0), gtsam.Rot3(x.R[0]))
+        for key, sl in lay.vector_slots():
+            sym = gtsam.Symbol(key)
+            if chr(sym.chr()) in "ga":
+                key = gtsam.symbol(chr(sym.chr()), fw.segs[sym.index()])
+            out.insert(key, np.array(x.get(sl)))
+        return out
 
     def _segments(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> np.ndarray | None:
         """Bias segment of keyframe intervals ``k0 - 1 .. k1 - 1`` (shape (k1,), counted from
@@ -423,37 +392,20 @@ class WindowSmoother:
             seg[k0 - 1] = self.seg_last
         return seg
 
-    def _new_segments(self, seg: np.ndarray, t_kf: np.ndarray, k0: int, k1: int,
-                      new_v: gtsam.Values, stamps: dict[int, float]) -> None:
-        """Biases of the segments that start in intervals ``k0 .. k1 - 1`` enter (at the last
-        segment's estimate; the random-walk factors tie them to it); each segment after the
-        first is stamped with its last keyframe [s], so it leaves with its keyframes (the
-        first stays: it is the bias the batch reports). ``t_kf``: keyframe times (k1 + 1,)."""
-        j_new = int(seg[k1 - 1])
-        est = self.fl.values
-        g0 = np.zeros(3) if self.first else est.atVector(K.gyro_bias_segment(self.seg_last))
-        a0 = np.zeros(3) if self.first else est.atVector(K.accel_bias_segment(self.seg_last))
-        for j in range(self.seg_last + 1, j_new + 1):
-            new_v.insert(K.gyro_bias_segment(j), np.array(g0))
-            new_v.insert(K.accel_bias_segment(j), np.array(a0))
-        for j in range(max(self.seg_last, 1), j_new + 1):
-            k_last = k0 + int(np.searchsorted(seg[k0:k1], j, side="right")) - 1
-            t_j = float(t_kf[max(k_last, k0 - 1) + 1])
-            stamps[K.gyro_bias_segment(j)] = stamps[K.accel_bias_segment(j)] = t_j
-        self.seg_last = j_new
-
-    def segment_biases(self, est: gtsam.Values) -> dict[str, list] | None:
+    def segment_biases(self, fw: FixedLagWindow) -> dict[str, list] | None:
         """Each bias segment's (gyro, accel) biases, as the batch's ``extra["bias_segments"]``:
-        those that left the window at their estimate then, the rest at ``est``; None with
-        constant biases."""
+        those that left the window at their estimate then, the rest at the window's (``fw``);
+        None with constant biases."""
         if self.seg_last == 0:
             return None
         out: dict[str, list] = {"gyro_bias_radps": [], "accel_bias_mps2": []}
+        x, lay = fw.x, fw.lay
+        assert x is not None
         for j in range(self.seg_last + 1):
-            g = est.atVector(K.gyro_bias_segment(j)) if est.exists(K.gyro_bias_segment(j)) \
-                else self.seg_left[j][0]
-            a = est.atVector(K.accel_bias_segment(j)) if est.exists(K.accel_bias_segment(j)) \
-                else self.seg_left[j][1]
+            if j in fw.segs:
+                g, a = x.get(lay.g(fw.slot(j))), x.get(lay.a(fw.slot(j)))
+            else:
+                g, a = fw.left[j]
             out["gyro_bias_radps"].append(np.asarray(g).tolist())
             out["accel_bias_mps2"].append(np.asarray(a).tolist())
         return out
@@ -464,19 +416,6 @@ class WindowSmoother:
         if self.good is None:
             raise NorthfinderError("log is too short for the sliding window")
         self.converged, self.settle_steps = self.good.converged, self.good.iterations
-
-    def _record(self, est: gtsam.Values, t_now: float) -> None:
-        """One row of the convergence series (once the reported attitude is in the graph):
-        marginal sigmas from the joint posterior of the window's factors."""
-        if not est.exists(self.att_key):
-            return
-        lin, at = self.fl.linearised()
-        try:
-            cov = covariance_of_information(linear_schur_information(lin, at, self.att_key,
-                                                                     self.blocks))
-        except NorthfinderError:   # not yet determined (a few keyframes): no row
-            return
-        self.row(est, cov, t_now)
 
     def row(self, est: gtsam.Values, cov: np.ndarray, t_now: float) -> None:
         """Append the series row of ``est`` with the joint posterior covariance ``cov`` (of
@@ -504,14 +443,6 @@ class WindowSmoother:
         n = min(len(v) for v in self.rows.values())
         return {k: np.array(v[:n]) for k, v in self.rows.items()}
 
-    def posterior_information(self, est: gtsam.Values,
-                              graph: gtsam.NonlinearFactorGraph | None = None) -> np.ndarray:
-        """Joint posterior information (14, 14; 24 extended) of the constants: Schur
-        complement of every factor in the window (``graph``, default the smoother's now) at
-        ``est``."""
-        return schur_information(graph if graph is not None else self.fl.graph(), est,
-                                 self.att_key, self.blocks)
-
     def _posterior(self) -> tuple[gtsam.Values, np.ndarray, np.ndarray, np.ndarray]:
         """(estimate, attitude (h, p, r), sigmas (14,), joint posterior information) of the
         last completed (and settled) update's snapshot: the smoother itself may be
@@ -519,9 +450,7 @@ class WindowSmoother:
         snap = self.good
         if snap is None:
             raise NorthfinderError("interrupted before the first window update")
-        est = snap.values
-        info_post = snap.info if snap.info is not None else self.posterior_information(
-            snap.values, snap.graph)
+        est, info_post = snap.values, snap.info
         C = est.atRot3(self.att_key).matrix()
         P_state = covariance_of_information(info_post)
         hpr, _ = attitude_with_sigma(C, P_state[P.ATTITUDE, P.ATTITUDE])
@@ -540,6 +469,7 @@ class WindowSmoother:
             raise NorthfinderError("the encoder covers none of the log: run with --no-encoder")
         tic = time.perf_counter()
         est, hpr, sig, info_post = self._posterior()
+        assert self.good is not None and self.good.fit.fw is not None
         C = est.atRot3(self.att_key).matrix()
         J = euler_jacobian(C)
         info_prior = prior_information(noise, opts)
@@ -549,14 +479,14 @@ class WindowSmoother:
         values, cov = hold_at_prior(constant_values(est, hpr, self.blocks), cov, verdict,
                                     prior_mean, prior_sigma)
         notes = verdict_notes(verdict, motion, noise.gyroscope_bias_sigma)
-        fit = self.good.fit.value(est) if self.good is not None else math.nan
+        fit = self.good.fit.value()
         self.timing["covariances"] += time.perf_counter() - tic
         notes += misfit_notes(fit) + convergence_notes(self.converged, self.settle_steps)
         extra: dict[str, Any] = {
             "window_s": self.lag, "keyframe_s": opts.keyframe_s,
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
             "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
-            "bias_segments": self.segment_biases(est)}
+            "bias_segments": self.segment_biases(self.good.fit.fw)}
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument_model"] = "extended"
             extra["instrument"] = instrument_dict(values, cov, verdict)
@@ -569,53 +499,44 @@ class WindowSmoother:
                                           if n in P.BY_NAME}, extra=extra)
 
 
-@dataclass(frozen=True)
-class _Snapshot:
-    """The smoother's estimate, its window's factors, the time of the last keyframe [s] and the
-    misfit bookkeeping after a completed update."""
-
-    values: gtsam.Values
-    graph: gtsam.NonlinearFactorGraph | None   #: None on bulk factors (graph.window_bulk)
-    t_s: float
-    fit: _Misfit | BulkFit
-    converged: bool = True   #: the update's Levenberg-Marquardt met its tolerance
-    iterations: int = 0      #: ... in this many iterations
-    info: np.ndarray | None = None   #: posterior information of the constants, when known
-
-
 @dataclass
-class _Misfit:
-    """The batch's chi2/dof over a stream: each update's data factors are evaluated once, at
-    the smoothed estimate just before their oldest keyframe leaves the window (or at the end).
-
-    ``pending`` holds (time of the oldest keyframe [s], factors) not evaluated yet."""
+class WindowMisfit:
+    """The batch's chi2/dof over a stream: every row's chi2 is counted once, at the estimate
+    just before its keyframes leave the window (or at the end); the chi2 of the rows that left
+    (and of the blocks' compression), their residual dimensions and parameters, and ``fw`` the
+    window at the snapshot (its rows counted at :meth:`value`)."""
 
     chi2: float = 0.0
     dof: int = 0
     n_par: int = 0
-    pending: list[tuple[float, gtsam.NonlinearFactorGraph]] = field(default_factory=list)
+    fw: FixedLagWindow | None = None
 
-    def add(self, built: BuiltGraph, t_oldest: float, n_new_par: int, with_gauge: bool) -> None:
-        """Count the residual dimensions and new parameters of one update's factors."""
-        self.chi2 += built.rest_chi2
-        self.dof += data_dof(built, with_gauge)
-        self.n_par += n_new_par
-        self.pending.append((t_oldest, built.graph))
+    def copy(self) -> WindowMisfit:
+        """An independent copy (the window's arrays are never changed in place)."""
+        return replace(self, fw=None if self.fw is None else replace(self.fw))
 
-    def copy(self) -> _Misfit:
-        """An independent copy (the factors themselves are shared, never changed)."""
-        return replace(self, pending=list(self.pending))
+    def value(self) -> float:
+        """chi2/dof with the rows still in the window evaluated at its estimate."""
+        final = 0.0
+        fw = self.fw
+        if fw is not None and fw.x is not None:
+            final = 2.0 * fw.rows_error(fw.x)
+            if fw.prior is not None:   # the priors joined the linear prior
+                final += fw.prior_chi2()
+        return misfit(self.chi2 + final, self.dof, self.n_par)
 
-    def evaluate_older_than(self, t_s: float, values: gtsam.Values) -> None:
-        """Evaluate the pending factors whose oldest keyframe is before ``t_s`` at ``values``."""
-        while self.pending and self.pending[0][0] < t_s:
-            self.chi2 += 2.0 * self.pending.pop(0)[1].error(values)
 
-    def value(self, values: gtsam.Values) -> float:
-        """chi2/dof with the factors still pending evaluated at ``values`` (the final
-        estimate)."""
-        self.evaluate_older_than(math.inf, values)
-        return misfit(self.chi2, self.dof, self.n_par)
+@dataclass(frozen=True)
+class _Snapshot:
+    """The smoother's estimate, the time of the last keyframe [s], the misfit bookkeeping (with
+    the window) and the posterior information of the constants after a completed update."""
+
+    values: gtsam.Values
+    t_s: float
+    fit: WindowMisfit
+    converged: bool   #: the update's Levenberg-Marquardt met its tolerance
+    iterations: int   #: ... in this many iterations
+    info: np.ndarray
 
 
 def _progress_bar(progress: bool):

@@ -179,7 +179,7 @@ def test_lm_early_stop_same_answer_fewer_solves(case, monkeypatch):
     rejected (these 60-s cases: 31 -> 11, 22 -> 5; the gap case, whose runs after the lever
     shift (graph.lever) start at their minimum, 12 -> 12; 10 min: 23 -> 4 extended, 12 -> 4
     basic)."""
-    from northfinder.graph import bulk_lm
+    from northfinder.graph import lm
 
     opts, encoder, gap, shock = CASES[case]
     sc, log = _log(encoder, gap, shock)
@@ -190,10 +190,10 @@ def test_lm_early_stop_same_answer_fewer_solves(case, monkeypatch):
         calls.append(0.0)
         return real_error(*args, **kw)
 
-    monkeypatch.setattr(bulk_lm.bulk, "error", counted)
+    monkeypatch.setattr(lm.bulk, "error", counted)
     new = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
     n_new = len(calls)
-    monkeypatch.setattr(bulk_lm, "nothing_to_gain", lambda *a: False)
+    monkeypatch.setattr(lm, "nothing_to_gain", lambda *a: False)
     calls.clear()
     old = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
     assert n_new < len(calls) if case != "imu_gap" else n_new <= len(calls)

@@ -1,4 +1,4 @@
-"""graph.lm's ``refresh`` hook (the batch's lever shift inside one LM run): a graph handed back
+"""graph.lm's ``refresh`` hook (the batch's lever shift inside one LM run): a problem handed back
 after an accepted step is the one LM goes on minimising, and a step that changed it never ends
 the run."""
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from northfinder.graph.lm import levenberg_marquardt
+from northfinder.graph.lm import GraphProblem, levenberg_marquardt
 
 KEY = gtsam.symbol("q", 0)
 
@@ -25,13 +25,13 @@ def test_refreshed_graph_is_minimised() -> None:
     first, moved = np.array([1.0, -2.0, 0.5]), np.array([1.1, -1.9, 0.4])
     calls: list[int] = []
 
-    def refresh(values: gtsam.Values) -> gtsam.NonlinearFactorGraph | None:
+    def refresh(values: gtsam.Values) -> GraphProblem | None:
         calls.append(1)
-        return _graph(moved) if len(calls) == 1 else None
+        return GraphProblem.of(_graph(moved), values) if len(calls) == 1 else None
 
-    plain = levenberg_marquardt(_graph(first), v0)
-    res = levenberg_marquardt(_graph(first), v0, refresh=refresh)
-    np.testing.assert_allclose(plain.values.atVector(KEY), first, atol=1e-9)
-    np.testing.assert_allclose(res.values.atVector(KEY), moved, atol=1e-9)
+    plain = levenberg_marquardt(GraphProblem.of(_graph(first), v0), v0)
+    res = levenberg_marquardt(GraphProblem.of(_graph(first), v0), v0, refresh=refresh)
+    np.testing.assert_allclose(plain.state.atVector(KEY), first, atol=1e-9)
+    np.testing.assert_allclose(res.state.atVector(KEY), moved, atol=1e-9)
     assert res.error < 1e-12 and res.converged
     assert res.iterations > plain.iterations and len(calls) >= 2
