@@ -21,7 +21,7 @@ prior. The first bias segment (the one reported) never leaves either.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, cast
 
 import gtsam
 import numpy as np
@@ -198,6 +198,8 @@ class FixedLagWindow(LayoutProblem):
     #: a stack without rows, whose walk and priors carry the constant-only rows
     template: FactorStack | None = None
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))   #: keyframe times [s] (n,)
+    #: the last optimisation's linear system, when taken at the current state
+    linear: gtsam.GaussianFactorGraph | None = None
     #: each bias segment that left: its (gyro, accel) biases then
     left: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
@@ -221,6 +223,7 @@ class FixedLagWindow(LayoutProblem):
         and ``t_new`` (m,) [s] the start attitudes and times of keyframes ``k0 ..``, the first
         one already in the window unless it is the first update); ``T`` the base attitude when
         it enters now (the first update: its start, or a placeholder no row touches yet)."""
+        self.linear = None
         if self.x is None:
             lay = bulk.Layout(len(R_new), 1, self.extended)
             T0 = np.array(R_new[0]) if T is None else np.array(T)
@@ -308,7 +311,14 @@ class FixedLagWindow(LayoutProblem):
         res = levenberg_marquardt(self, self.x, max_iterations=max_iterations, rel_tol=rel_tol,
                                   abs_tol=abs_tol)
         self.x = res.state
+        self.linear = res.linear if res.linear_at_state else None
         return res.iterations, res.converged
+
+    def linear_system(self) -> gtsam.GaussianFactorGraph:
+        """The linear system at the current state: the last optimisation's when it was taken
+        there (its last step rejected), else a new linearisation."""
+        assert self.x is not None
+        return self.linear if self.linear is not None else self.linearize(self.x)
 
     def leaving(self, t_cut: float) -> int:
         """Window keyframes (the anchor not counted) older than ``t_cut`` [s], the last one
@@ -373,6 +383,7 @@ class FixedLagWindow(LayoutProblem):
         linear prior ``A, b`` (attitude columns, then the remaining ``C``)."""
         assert self.x is not None
         x, old_lay = self.x, self.lay
+        self.linear = None
         keep_R = ([0] if self.anchor else []) + list(range(stop, len(x.R)))
         a_new = 1 if self.anchor else 0
         old_labels = column_labels(old_lay, self.segs)
@@ -431,9 +442,8 @@ def _eliminate(touching: gtsam.GaussianFactorGraph, elim: list[int], att: list[i
         if out else np.zeros(0, dtype=np.int64)
     stay = np.setdiff1d(np.arange(A.shape[1]), gone)
     aug = np.hstack([A[:, gone], A[:, stay], b[:, None]])
-    R = np.linalg.qr(aug, mode="r")
     n_g, n_s = len(gone), len(stay)
-    R = R[n_g:n_g + n_s, n_g:]
+    R = cast(np.ndarray, np.linalg.qr(aug, mode="r"))[n_g:n_g + n_s, n_g:]
     return R[:, :-1], R[:, -1]
 
 

@@ -346,7 +346,7 @@ class WindowSmoother:
         if self.x_g is not None:
             self.x_g = x.get(lay.columns(K.X)).copy()
         self.R_last = x.R[fw.local(k1)].copy()
-        info = bulk_schur_information(fw.linearize(x), lay, self.use_enc, self.blocks)
+        info = bulk_schur_information(fw.linear_system(), lay, self.use_enc, self.blocks)
         values = self._values()
         if self.has_T:
             try:

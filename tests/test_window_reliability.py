@@ -1,17 +1,14 @@
 """Reliability of the streaming window next to the batch: the same misfit check and notes, and a
-Ctrl-C anywhere in the stream (between pieces or inside an ISAM2 update) returns the estimate of
+Ctrl-C anywhere in the stream (between pieces or inside an update) returns the estimate of
 the last completed update, flagged as interrupted."""
 from __future__ import annotations
 
 from dataclasses import replace
 
-import gtsam
 import numpy as np
 import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
-from northfinder.graph import keys as K
-from northfinder.graph import window as W
 from northfinder.graph.batch import MAX_CHI2_PER_DOF, smooth_batch
 from northfinder.graph.results import heading_error
 from northfinder.graph.window import iter_chunks, smooth_window
@@ -61,7 +58,7 @@ def test_imu_gap_restarts_the_keyframe_chain(encoder):
     """A 15 s IMU gap (84-138 deg off before): no factor spans it, the chain restarts with the
     constants kept; the batch lands within 0.2 sigma of its gap-free answer, the window within
     0.1 sigma of the batch and within 3 sigma of the truth, with no misfit note (without an
-    encoder LM places the restarted chain: ISAM2 alone left chi2/dof 9.8-11.5)."""
+    encoder LM places the restarted chain)."""
     sc, log = simulate_case("reciprocate", 200.0, ImuErrors.preset("navgrade", seed=61),
                            seed=61, encoder=encoder)
     bad = _drop_imu(log, 100.0, 115.0)
@@ -97,54 +94,16 @@ def test_ctrl_c_between_pieces(case, n_pieces):
     _check_interrupted(smooth_window(pieces(), NAVGRADE, window_s=30.0), 10.0 * n_pieces)
 
 
-def _raising_factor(after_calls: int) -> gtsam.CustomFactor:
-    """A negligible factor on the gyro bias whose callback raises KeyboardInterrupt once from
-    inside gtsam (as a real Ctrl-C during a CustomFactor callback does), at call
-    ``after_calls + 1``."""
-    calls = [0]
-
-    def f(this, v, H):
-        calls[0] += 1
-        if calls[0] == after_calls + 1:
-            raise KeyboardInterrupt
-        if H is not None:
-            H[0] = np.eye(3)
-        return v.atVector(K.G) * 0.0
-
-    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, 1e6), [K.G], f)
-
-
-@pytest.mark.parametrize("after_calls", [0, 1, 3])
-def test_ctrl_c_inside_an_isam2_update(case, monkeypatch, after_calls):
-    """KeyboardInterrupt raised inside ISAM2 mid-update (the smoother is left half-updated): the
-    estimate of the last completed update is returned, flagged, with finite sigmas."""
-    _, log = case
-    real_build = W.build_graph
-    state = {"n": 0}
-
-    def build(*a, **k):
-        built = real_build(*a, **k)
-        state["n"] += 1
-        if state["n"] == 4:        # the fourth update carries the factor that raises
-            built.graph.add(_raising_factor(after_calls))
-        return built
-
-    monkeypatch.setattr(W, "build_graph", build)
-    monkeypatch.setattr(W, "USE_BULK", False)   # the CustomFactor graph carries the factor
-    r = smooth_window(iter_chunks(log, 10.0), NAVGRADE, window_s=30.0)
-    _check_interrupted(r, 60.0)
-
-
 @pytest.mark.parametrize("after_calls", [0, 2, 5])
-def test_ctrl_c_inside_a_bulk_update(case, monkeypatch, after_calls):
-    """KeyboardInterrupt raised inside the bulk linearisation of the fourth update (the window
+def test_ctrl_c_inside_an_update(case, monkeypatch, after_calls):
+    """KeyboardInterrupt raised inside the window's linearisation of the fourth update (the window
     already holds its new keyframes): the estimate of the last completed update is returned,
     flagged, with finite sigmas."""
-    import northfinder.graph.bulk_window as BW
+    import northfinder.graph.fixed_lag as FL
 
     _, log = case
-    real, state = BW.linearize_stack, {"updates": 0, "calls": 0}
-    real_add = BW.BulkWindow.add
+    real, state = FL.linearize_stack, {"updates": 0, "calls": 0}
+    real_add = FL.FixedLagWindow.add
 
     def add(self, *a, **k):
         state["updates"] += 1
@@ -157,8 +116,8 @@ def test_ctrl_c_inside_a_bulk_update(case, monkeypatch, after_calls):
                 raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(BW.BulkWindow, "add", add)
-    monkeypatch.setattr(BW, "linearize_stack", lin)
+    monkeypatch.setattr(FL.FixedLagWindow, "add", add)
+    monkeypatch.setattr(FL, "linearize_stack", lin)
     r = smooth_window(iter_chunks(log, 10.0), NAVGRADE, window_s=30.0)
     assert state["calls"] > after_calls   # the interrupt came from inside the fourth update
     _check_interrupted(r, 60.0)
