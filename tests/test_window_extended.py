@@ -27,12 +27,12 @@ def pair(request):
 
 
 def test_window_extended_agrees_with_the_batch(pair):
-    """Window and batch with the extended model: heading within 0.1 sigma (0.2 without an
-    encoder, where the IMU's own start yaw is free), every sigma within 10 %, chi2/dof of both in
-    [0.8, 1.3]."""
-    w, b, encoder = pair
-    assert abs(w.values[0] - b.values[0]) < (0.1 if encoder else 0.2) * b.sigmas[0]
-    np.testing.assert_allclose(w.sigmas, b.sigmas, rtol=0.10)
+    """Window and batch with the extended model: heading within 0.02 sigma, every sigma within
+    5 % (measured: 3e-3 / 1e-3 sigma, sigmas within 0.16 %, with and without an encoder),
+    chi2/dof of both in [0.8, 1.3]."""
+    w, b, _ = pair
+    assert abs(w.values[0] - b.values[0]) < 0.02 * b.sigmas[0]
+    np.testing.assert_allclose(w.sigmas, b.sigmas, rtol=0.05)
     for est in (w, b):
         assert 0.8 < est.extra["chi2_per_dof"] < 1.3
         assert est.values.shape == (P.N_PARAMS,)
@@ -40,7 +40,7 @@ def test_window_extended_agrees_with_the_batch(pair):
 
 def test_window_extended_reports_the_batch_instrument_block(pair):
     """The window's ``extra["instrument"]`` has the batch's entries, verdicts, values within
-    0.5 sigma and sigmas within 10 %."""
+    0.5 sigma and sigmas within 5 %."""
     w, b, _ = pair
     assert w.extra["instrument_model"] == "extended"
     assert list(w.extra["instrument"]) == list(P.INSTRUMENT_NAMES)
@@ -48,7 +48,7 @@ def test_window_extended_reports_the_batch_instrument_block(pair):
         wi = w.extra["instrument"][name]
         assert wi["observable"] == bi["observable"], name
         assert abs(wi["value"] - bi["value"]) < 0.5 * bi["sigma"], name
-        assert wi["sigma"] == pytest.approx(bi["sigma"], rel=0.10), name
+        assert wi["sigma"] == pytest.approx(bi["sigma"], rel=0.05), name
         assert ("at_prior" in wi) == ("at_prior" in bi), name
 
 
