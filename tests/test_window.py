@@ -10,6 +10,7 @@ from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.graph import fixed_lag
 from northfinder.graph import window as W
 from northfinder.graph.batch import smooth_batch
+from northfinder.graph.calibration import ArmCalibration
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.window import iter_chunks, smooth_window
 from northfinder.sim import ImuErrors
@@ -17,12 +18,17 @@ from tests.sim_cases import simulate_case
 
 OPTIONS = {"basic": ModelOptions(), "huber": ModelOptions(robust_k=1.5),
            "segments": ModelOptions(bias_segment_s=60.0),
-           "extended": ModelOptions(instrument_model="extended")}
+           "extended": ModelOptions(instrument_model="extended"),
+           # a calibration prior (correlated arms and z scale: one Gaussian on (P, S))
+           "calib": ModelOptions(calib=ArmCalibration(
+               0.03, 0.03, np.array([0.01, -0.008]), 1e-5,
+               np.diag([4e-8, 4e-8, 1e-6, 1e-6, 1e-10]) + 1e-9 * np.ones((5, 5))))}
 #: heading tolerance against the batch [sigma]: the window's marginalised past keeps its
 #: linearisation; measured on these logs (lag 60 s): basic / huber / segments 3e-4 with an
-#: encoder, 7e-4 without; extended 0.06 (its z asymmetry and z-sensitivity move between the
-#: window's updates while the marginalised rows stay where they were linearised)
-HEADING_TOL = {"basic": 1e-3, "huber": 1e-3, "segments": 1e-3, "extended": 0.1}
+#: encoder, 7e-4 without; calib 3e-4 / 4e-3; extended 0.06 (its z asymmetry and z-sensitivity
+#: move between the window's updates while the marginalised rows stay where they were
+#: linearised)
+HEADING_TOL = {"basic": 1e-3, "huber": 1e-3, "segments": 1e-3, "calib": 1e-2, "extended": 0.1}
 
 
 @pytest.fixture(scope="module", params=[True, False], ids=["encoder", "no-encoder"])
