@@ -159,17 +159,17 @@ class LinearPrior:
 
 
 def _walk_slots(walk: BiasWalkRows | None, slot: dict[int, int]) -> BiasWalkRows | None:
-    """``walk`` with its segments renumbered by ``slot`` (rows on a segment not in it left)."""
-    if walk is None:
+    """``walk`` with its segments renumbered by ``slot`` (both segments of every row are in
+    the window: a segment leaves with the walk rows that touch it)."""
+    if walk is None or not len(walk.j):
         return None
-    keep = np.array([int(j) in slot and int(j) - 1 in slot for j in walk.j], dtype=bool)
-    if not keep.any():
-        return None
-    return BiasWalkRows(np.array([slot[int(j)] for j in walk.j[keep]], dtype=np.int64),
-                        walk.sigma_g[keep], walk.sigma_a[keep])
+    assert all(int(j) in slot and slot[int(j) - 1] == slot[int(j)] - 1 for j in walk.j)
+    return BiasWalkRows(np.array([slot[int(j)] for j in walk.j], dtype=np.int64),
+                        walk.sigma_g, walk.sigma_a)
 
 
 def _join(a: BiasWalkRows | None, b: BiasWalkRows | None) -> BiasWalkRows | None:
+    """The rows of ``a`` then ``b``."""
     if a is None or b is None:
         return a if b is None else b
     return BiasWalkRows(np.concatenate([a.j, b.j]), np.concatenate([a.sigma_g, b.sigma_g]),
