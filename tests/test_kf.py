@@ -16,7 +16,7 @@ from northfinder.graph.parameters import NAMES as OBSERVABLE_NAMES
 from northfinder.graph.schema import validate_estimate
 from tests.kf_view import run_kf_view
 from northfinder.graph.kf.arms import ArmSpec, parse_arms, parse_arms_mm
-from northfinder.graph.kf.coarse import coarse_align, integrated_gravity_n0
+from northfinder.graph.coarse import increments_alignment, integrated_gravity_n0
 from northfinder.factors.so3 import quat_exp, quat_mul, quat_prefix_product, quat_to_matrix
 from northfinder.graph.kf.mechanisation import body_increments
 from northfinder.factors.attitude import euler_from_C
@@ -124,7 +124,7 @@ def test_coarse_alignment_within_few_degrees_for_any_heading(name):
                                 seed=int(h))
         log = simulate(sc)
         inc = body_increments(log.t, log.omega_ib_b, log.f_ib_b)
-        C = coarse_align(inc, omega_ie_n(lat), g_n(lat, 80.0), 120.0)
+        C = increments_alignment(inc.t, inc.u, omega_ie_n(lat), g_n(lat, 80.0), 120.0)
         head = math.degrees(euler_from_C(C)[0])
         assert abs((head - h + 180) % 360 - 180) < 3.0, (name, h, head)
 

@@ -5,8 +5,6 @@ with zero-velocity updates, accelerometer inner-arm compensation ``a0 = ap - w x
 Public API: :func:`run_kf` (returns graph.results.Estimate), :class:`KfConfig`, :class:`ArmSpec`.
 """
 from northfinder.graph.kf.arms import ArmSpec, parse_arms, parse_arms_mm
-from northfinder.graph.kf.coarse import coarse_align
 from northfinder.graph.kf.filter import KfConfig, run_kf
 
-__all__ = ["ArmSpec", "KfConfig", "coarse_align", "parse_arms", "parse_arms_mm",
-           "run_kf"]
+__all__ = ["ArmSpec", "KfConfig", "parse_arms", "parse_arms_mm", "run_kf"]

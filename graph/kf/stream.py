@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from northfinder.factors.imu_log import ImuLog, gap_steps
+from northfinder.graph.coarse import increments_alignment
 from northfinder.graph.kf.arms import ArmSpec, angular_acceleration, arm_regressor
-from northfinder.graph.kf.coarse import coarse_align
 from northfinder.graph.kf.mechanisation import (
     BodyIncrements,
     IntervalIntegrals,
@@ -370,7 +370,7 @@ class IntervalStream:
         (coarse start, interval lengths, encoder requests), in chunk order."""
         inc, ii = res
         if self.C_coarse is None:
-            self.C_coarse = coarse_align(inc, self.w_ie, self.g, self.coarse_s)
+            self.C_coarse = increments_alignment(inc.t, inc.u, self.w_ie, self.g, self.coarse_s)
         off = inp.off
         t_end = inc.t[ii.k_end]
         js = np.arange(j0, j0 + len(t_end))
