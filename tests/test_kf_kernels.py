@@ -48,8 +48,10 @@ def _close(a, b):
     """The two passes agree to round-off: covariances to 1e-8 of sqrt(P_ii P_kk), estimates to
     1e-7 sigma, attitudes to 1e-4 of the tilt sigma (the closed loop's 2400 fed-back
     rotations: 1.2e-5 measured, as between the numpy passes and tests/kf_reference.py), the
-    same records."""
+    same records, every update's NIS to 1e-6 relative."""
     sd = np.sqrt(np.diag(b.P_end))
+    assert a.nis.shape == b.nis.shape == (a.intervals,) and np.all(b.nis > 0)
+    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-6, atol=0.0)
     assert (np.abs(a.P_end - b.P_end) / np.outer(sd, sd)).max() < 1e-8
     for x, y, s in ((a.eps, b.eps, sd[6:9]), (a.nab, b.nab, sd[9:12]), (a.xi, b.xi, sd[12:15])):
         assert np.all(np.abs(x - y) < 1e-7 * s)
@@ -86,8 +88,8 @@ def test_compiled_passes_equal_the_numpy_passes(log, augment, uneven):
 def test_run_kf_gives_the_same_estimate_compiled_or_not(log, monkeypatch, arms, augment):
     """run_kf with the compiled recursion (forced on this 2400-interval log) and with the numpy
     one (what a log this short runs by default): the same parameters within 1e-6 sigma, the
-    same sigmas to 1e-7 relative (4e-9 measured), the same convergence series; and each run
-    took the path it was meant to."""
+    same sigmas to 1e-7 relative (4e-9 measured), the same NIS check and notes, the same
+    convergence series; and each run took the path it was meant to."""
     calls = {"compiled": 0, "numpy": 0}
 
     def counted(f, key):
@@ -113,6 +115,10 @@ def test_run_kf_gives_the_same_estimate_compiled_or_not(log, monkeypatch, arms, 
     ok = ref.sigmas > 0
     assert np.all(np.abs(est.values - ref.values)[ok] < 1e-6 * ref.sigmas[ok])
     np.testing.assert_allclose(est.sigmas, ref.sigmas, rtol=1e-7, atol=0.0)
+    assert est.extra["nis"]["updates"] == ref.extra["nis"]["updates"] == 2400
+    np.testing.assert_allclose(est.extra["nis"]["window_mean"], ref.extra["nis"]["window_mean"],
+                               rtol=1e-7, atol=0.0)
+    assert est.notes == ref.notes
     assert est.series is not None and ref.series is not None
     assert est.series["t_s"] == ref.series["t_s"]
     np.testing.assert_allclose(est.series["heading_deg"], ref.series["heading_deg"],

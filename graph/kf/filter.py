@@ -51,6 +51,7 @@ from northfinder.factors.so3 import log as log_batch
 from northfinder.factors.units import DEG
 from northfinder.graph import parameters as P
 from northfinder.graph.kf.arms import ArmSpec, parse_arms
+from northfinder.graph.kf.innovation import NisCheck, nis_check, nis_notes
 from northfinder.graph.kf.passes import (
     ARM,
     DV,
@@ -381,10 +382,11 @@ MAX_HEADING_SIGMA_RAD = 1.0 * DEG
 
 
 def _notes(method: str, spec: ArmSpec, held: list[str], heading_sigma_rad: float,
-           gaps: int) -> tuple[str, ...]:
+           gaps: int, nis: NisCheck) -> tuple[str, ...]:
     """Remarks on the arms, the scale factor, what is held at the prior, a heading too
-    uncertain for the linearised filter and IMU gaps."""
-    notes: list[str] = []
+    uncertain for the linearised filter, IMU gaps and innovations that do not fit the model
+    (:mod:`.innovation`)."""
+    notes: list[str] = nis_notes(nis)
     if gaps:
         notes.append(f"the log has {gaps} IMU gap(s) the filter crossed without data: the "
                      "estimate and its sigma are not to be trusted")
@@ -690,12 +692,16 @@ def _estimate(out: PassOut, C0: np.ndarray, s1: IntervalStream, s2: IntervalStre
     method = "kf-aug" if augment else ("kf-none" if spec.is_zero else "kf-comp")
     held = [n for n in verdict.reasons if P.BY_NAME[n].group != "attitude"
             and np.isfinite(verdict.data_sigma[P.index(n)])]   # estimated, not observable
-    return Estimate(
+    # the updates' times, evenly spread over the log (the windows need them to a few %)
+    nis = nis_check(out.nis, s1.last_t * np.arange(1, len(out.nis) + 1) / len(out.nis))
+    est = Estimate(
         x, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, verdict.observable, method, s1.last_t,
         out.samples, time.perf_counter() - t0,
         heading_of="base" if att.use_enc else "imu_t0",
-        notes=_notes(method, spec, held, float(np.sqrt(max(cov[0, 0], 0.0))), s1.gaps),
+        notes=_notes(method, spec, held, float(np.sqrt(max(cov[0, 0], 0.0))), s1.gaps, nis),
         at_prior=verdict.reasons, series=_series(out, att, spec, augment))
+    est.extra["nis"] = nis.to_json()
+    return est
 
 
 __all__ = ["KfConfig", "run_kf"]

@@ -116,10 +116,11 @@ def _predict(A: np.ndarray, P: np.ndarray, QT: np.ndarray, AP: np.ndarray,
 
 @_jit
 def _update(P: np.ndarray, x: np.ndarray, resid: np.ndarray, R: np.ndarray, S: np.ndarray,
-            Si: np.ndarray, G: np.ndarray, K: np.ndarray) -> None:
+            Si: np.ndarray, G: np.ndarray, K: np.ndarray) -> float:
     """Zero-velocity update in place, as numpy's ``P_:v (S^-1 [P_v: | resid])``:
     ``S = P_vv + R``, ``P -= P_:v S^-1 P_v:``, ``x -= P_:v S^-1 resid`` (``resid = x_v - v_j``,
-    (3,)); S, Si (3, 3), G (3, n + 1), K (n, 3) work."""
+    (3,)); S, Si (3, 3), G (3, n + 1), K (n, 3) work. Returns the normalised innovation
+    squared ``resid^T S^-1 resid``."""
     n = P.shape[0]
     for a in range(3):
         for b in range(3):
@@ -137,6 +138,7 @@ def _update(P: np.ndarray, x: np.ndarray, resid: np.ndarray, R: np.ndarray, S: n
         for k in range(n):
             P[i, k] -= k0 * G[0, k] + k1 * G[1, k] + k2 * G[2, k]
         x[i] -= k0 * G[0, n] + k1 * G[1, n] + k2 * G[2, n]
+    return resid[0] * G[0, n] + resid[1] * G[1, n] + resid[2] * G[2, n]
 
 
 @_jit
@@ -204,10 +206,11 @@ def closed_loop(X: np.ndarray, Mm: np.ndarray, C_end: np.ndarray, T: np.ndarray,
                 C: np.ndarray, P: np.ndarray, s: np.ndarray, w_ie: np.ndarray, Om: np.ndarray,
                 Qc: np.ndarray, R: np.ndarray, g: np.ndarray, j0: int, rec_every: int,
                 sym_every: int, rec_jl: np.ndarray, rec_C: np.ndarray, rec_P: np.ndarray,
-                rec_s: np.ndarray) -> int:
+                rec_s: np.ndarray, nis: np.ndarray) -> int:
     """The closed-loop intervals of one chunk (:func:`.passes._per_interval`), in place on
     ``C`` (3, 3), ``P`` (n, n) and ``s`` (n + 5); the records (every ``rec_every``-th global
-    interval) into ``rec_*`` (preallocated); returns how many were recorded."""
+    interval) into ``rec_*`` (preallocated), each update's NIS into ``nis`` (J,); returns how
+    many were recorded."""
     n = P.shape[0]
     J = T.shape[0]
     E_T, A_pp, A_vv = np.eye(3), np.eye(3), np.eye(3)
@@ -251,7 +254,7 @@ def closed_loop(X: np.ndarray, Mm: np.ndarray, C_end: np.ndarray, T: np.ndarray,
             xh[k] = 0.0               # x = 0 before the update (fed back)
         for a in range(3):
             resid[a] = -v[a]
-        _update(P, xh, resid, R, S, Si, G, K)
+        nis[jl] = _update(P, xh, resid, R, S, Si, G, K)
         if jl % sym_every == 0:
             _symmetrise(P)
         _rot(xh[0], xh[1], xh[2], R3)
@@ -280,11 +283,11 @@ def closed_loop(X: np.ndarray, Mm: np.ndarray, C_end: np.ndarray, T: np.ndarray,
 @_jit
 def open_loop(A6: np.ndarray, v_nom: np.ndarray, T: np.ndarray, M: np.ndarray,
               Qc: np.ndarray, R: np.ndarray, j0: int, rec_every: int, sym_every: int,
-              rec_jl: np.ndarray, rec_M: np.ndarray) -> int:
+              rec_jl: np.ndarray, rec_M: np.ndarray, nis: np.ndarray) -> int:
     """The open-loop intervals of one chunk (:func:`.passes.open_loop_pass`'s inner loop) in
     place on ``M = [P | x]`` (n, n + 1), with ``A6 = Phi_j[:6]`` (J, 6, n) and the nominal
-    velocities ``v_nom`` (J, 3); the records into ``rec_jl``, ``rec_M`` (symmetrised);
-    returns how many were recorded."""
+    velocities ``v_nom`` (J, 3); the records into ``rec_jl``, ``rec_M`` (symmetrised), each
+    update's NIS into ``nis`` (J,); returns how many were recorded."""
     n = M.shape[0]
     J = T.shape[0]
     P = M[:, :n]
@@ -311,7 +314,7 @@ def open_loop(A6: np.ndarray, v_nom: np.ndarray, T: np.ndarray, M: np.ndarray,
         _predict(A, P, QT, AP, PA)
         for a in range(3):
             resid[a] = x[3 + a] - v_nom[jl, a]
-        _update(P, x, resid, R, S, Si, G, K)
+        nis[jl] = _update(P, x, resid, R, S, Si, G, K)
         rec = (j0 + jl + 1) % rec_every == 0
         if jl % sym_every == 0 or rec:
             _symmetrise(P)
@@ -330,11 +333,12 @@ def warm(n_states: tuple[int, ...] = (15, 19)) -> None:
     for n in n_states:
         i0 = np.zeros(0, dtype=np.int64)
         open_loop(np.zeros((0, 6, n)), np.zeros((0, 3)), np.zeros(0), np.zeros((n, n + 1)),
-                  np.zeros((n, n)), np.eye(3), 0, 1, 1, i0, np.zeros((0, n, n + 1)))
+                  np.zeros((n, n)), np.eye(3), 0, 1, 1, i0, np.zeros((0, n, n + 1)),
+                  np.zeros(0))
         closed_loop(np.zeros((0, 3, n + 5)), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)),
                     np.zeros(0), np.eye(3), np.eye(n), np.zeros(n + 5), np.zeros(3), np.eye(3),
                     np.zeros((n, n)), np.eye(3), np.zeros(3), 0, 1, 1, i0, np.zeros((0, 3, 3)),
-                    np.zeros((0, n, n)), np.zeros((0, n + 5)))
+                    np.zeros((0, n, n)), np.zeros((0, n + 5)), np.zeros(0))
 
 
 __all__ = ["closed_loop", "open_loop", "warm"]

@@ -75,7 +75,9 @@ SYM_EVERY = 16
 class PassOut:
     """Estimates at the end of a pass and at the recorded epochs (interval ``rec_j`` ending at
     ``rec_t`` [s]; ``rec_x``: ``[eps (3), nabla (3), dp (4), xi (3)]``, attitude ``rec_C``);
-    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw."""
+    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw; ``nis``
+    (intervals,): each update's normalised innovation squared ``r^T S^-1 r``
+    (:mod:`.innovation`)."""
 
     C_end: np.ndarray
     P_end: np.ndarray
@@ -90,6 +92,7 @@ class PassOut:
     rec_x: list[np.ndarray]
     intervals: int
     samples: int
+    nis: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -114,11 +117,13 @@ class _Recorder:
         self.P.append(P.copy())
         self.x.append(np.concatenate([eps + xh[EPS], nab + xh[NAB], dp + dp_x, xi + xh[XI]]))
 
-    def out(self, P: np.ndarray, intervals: int, samples: int) -> PassOut:
-        """The pass's result (the last record is the end)."""
+    def out(self, P: np.ndarray, intervals: int, samples: int,
+            nis: list[np.ndarray]) -> PassOut:
+        """The pass's result (the last record is the end; ``nis``: per chunk)."""
         x = self.x[-1]
         return PassOut(self.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], self.j,
-                       self.t, self.C, self.P, self.x, intervals, samples)
+                       self.t, self.C, self.P, self.x, intervals, samples,
+                       np.concatenate(nis) if nis else np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -228,20 +233,23 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
     rec = _Recorder()
     kern = _compiled(compiled)
     j, t_j, k_end = -1, math.nan, -1
+    nis: list[np.ndarray] = []
     for c in chunks:
         J = len(c.t_end)
-        if J and kern is not None:
-            st = _per_interval_compiled(kern, c, st, steps, nz, g, aug, rec, rec_every)
-        elif J:
-            st = _per_interval(c, st, steps, nz, g, aug, rec, rec_every)
-        if J:
-            j, t_j, k_end = c.j0 + J - 1, float(c.t_end[-1]), int(c.ii.k_end[-1])
+        if not J:
+            continue
+        nis.append(np.zeros(J))
+        if kern is not None:
+            st = _per_interval_compiled(kern, c, st, steps, nz, g, aug, rec, rec_every, nis[-1])
+        else:
+            st = _per_interval(c, st, steps, nz, g, aug, rec, rec_every, nis[-1])
+        j, t_j, k_end = c.j0 + J - 1, float(c.t_end[-1]), int(c.ii.k_end[-1])
     if j < 0:
         raise ValueError("log gives no KF interval")
     P = 0.5 * (st.P + st.P.T)
     if not rec.j or rec.j[-1] != j:
         rec.append(j, t_j, st.C, P, np.zeros(n), _split(st.s, aug), aug)
-    return rec.out(P, j + 1, k_end + 1)
+    return rec.out(P, j + 1, k_end + 1, nis)
 
 
 @dataclass
@@ -258,8 +266,9 @@ class _State:
 
 
 def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray, aug: bool,
-                  rec: _Recorder, rec_every: int) -> _State:
-    """The intervals of chunk ``c``, fed back after every update."""
+                  rec: _Recorder, rec_every: int, nis: np.ndarray) -> _State:
+    """The intervals of chunk ``c``, fed back after every update; each update's NIS into
+    ``nis`` (J,)."""
     ii = c.ii
     n = st.P.shape[0]
     Om, R = steps.Om, nz.R
@@ -283,7 +292,9 @@ def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray,
         Phi[DV, EPS.start:] = CX[:, EPS.start:n]
         P = Phi @ P @ Phi.T + QT
         r = np.concatenate((P[DV], v[:, None]), axis=1)
-        W = P[:, DV] @ (_inv3(r[:, DV] + R) @ r)
+        G = _inv3(r[:, DV] + R) @ r            # S^-1 [P_v: | v]
+        nis[jl] = v @ G[:, n]                  # innovation v (x = 0 before the update)
+        W = P[:, DV] @ G
         xh = W[:, n]                           # x = 0 before the update (fed back)
         P = P - W[:, :n]
         if not jl % SYM_EVERY:
@@ -298,7 +309,8 @@ def _per_interval(c: Chunk, st: _State, steps: _Steps, nz: Noise, g: np.ndarray,
 
 
 def _per_interval_compiled(kern: Any, c: Chunk, st: _State, steps: _Steps, nz: Noise,
-                           g: np.ndarray, aug: bool, rec: _Recorder, rec_every: int) -> _State:
+                           g: np.ndarray, aug: bool, rec: _Recorder, rec_every: int,
+                           nis: np.ndarray) -> _State:
     """:func:`_per_interval` by the compiled recursion (:func:`.kernels.closed_loop`)."""
     ii = c.ii
     n, J = st.P.shape[0], len(ii.T)
@@ -311,7 +323,7 @@ def _per_interval_compiled(kern: Any, c: Chunk, st: _State, steps: _Steps, nz: N
                            np.ascontiguousarray(ii.T, dtype=float), C, P, s,
                            np.asarray(steps.w_ie, dtype=float), steps.Om, nz.Qc, nz.R,
                            np.asarray(g, dtype=float), c.j0, rec_every, SYM_EVERY,
-                           rec_jl, rec_C, rec_P, rec_s)
+                           rec_jl, rec_C, rec_P, rec_s, nis)
     for i in range(got):
         jl = int(rec_jl[i])
         rec.append(c.j0 + jl, float(c.t_end[jl]), rec_C[i], rec_P[i], np.zeros(n),
@@ -397,15 +409,17 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
     rec = _Recorder()
     kern = _compiled(compiled)
     j, t_j, k_end, C_last = -1, math.nan, -1, np.array(C_nb0, dtype=float)
+    nis: list[np.ndarray] = []
     for c in chunks:
         ii = c.ii
         Cs, u, v = nom.chunk(ii)
+        nis.append(np.zeros(len(ii.T)))
         if kern is not None:
             _open_compiled(kern, c, Cs, _phi_rows(ii, Cs[:-1], u, steps, aug), v, M, nz, rec,
-                           rec_every, nom, aug)
+                           rec_every, nom, aug, nis[-1])
         else:
             M = _open_numpy(c, Cs, _phi_open(ii, Cs[:-1], u, steps, aug), v, M, steps, nz,
-                            rec, rec_every, nom, aug)
+                            rec, rec_every, nom, aug, nis[-1])
         if len(c.t_end):
             j, t_j, k_end = c.j0 + len(c.t_end) - 1, float(c.t_end[-1]), int(ii.k_end[-1])
             C_last = Cs[-1]
@@ -416,20 +430,21 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
     if not rec.j or rec.j[-1] != j:
         rec.append(j, t_j, C_last, M[:, :n], M[:, n], (nom.eps, nom.nab, nom.dp, np.zeros(3)),
                    aug)
-    return rec.out(np.array(M[:, :n]), j + 1, k_end + 1)
+    return rec.out(np.array(M[:, :n]), j + 1, k_end + 1, nis)
 
 
 def _open_compiled(kern: Any, c: Chunk, Cs: np.ndarray, A6: np.ndarray, v: np.ndarray,
                    M: np.ndarray, nz: Noise, rec: _Recorder, rec_every: int, nom: _Nominal,
-                   aug: bool) -> None:
-    """One chunk of the open loop by :func:`.kernels.open_loop`, in place on ``M``."""
+                   aug: bool, nis: np.ndarray) -> None:
+    """One chunk of the open loop by :func:`.kernels.open_loop`, in place on ``M``; each
+    update's NIS into ``nis`` (J,)."""
     n = M.shape[0]
     J = len(c.ii.T)
     k = _records(c.j0, J, rec_every)
     rec_jl, rec_M = np.zeros(k, dtype=np.int64), np.zeros((k, n, n + 1))
     got = kern.open_loop(A6, np.ascontiguousarray(v, dtype=float),
                          np.ascontiguousarray(c.ii.T, dtype=float), M, nz.Qc, nz.R, c.j0,
-                         rec_every, SYM_EVERY, rec_jl, rec_M)
+                         rec_every, SYM_EVERY, rec_jl, rec_M, nis)
     for i in range(got):
         jl = int(rec_jl[i])
         rec.append(c.j0 + jl, float(c.t_end[jl]), Cs[jl + 1], rec_M[i, :, :n], rec_M[i, :, n],
@@ -438,8 +453,9 @@ def _open_compiled(kern: Any, c: Chunk, Cs: np.ndarray, A6: np.ndarray, v: np.nd
 
 def _open_numpy(c: Chunk, Cs: np.ndarray, Phi: np.ndarray, v: np.ndarray, M: np.ndarray,
                 steps: _Steps, nz: Noise, rec: _Recorder, rec_every: int, nom: _Nominal,
-                aug: bool) -> np.ndarray:
-    """One chunk of the open loop by the numpy recursion (the reference); the new ``M``."""
+                aug: bool, nis: np.ndarray) -> np.ndarray:
+    """One chunk of the open loop by the numpy recursion (the reference); the new ``M``;
+    each update's NIS into ``nis`` (J,)."""
     ii, R = c.ii, nz.R
     n = M.shape[0]
     PhiT = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
@@ -450,7 +466,9 @@ def _open_numpy(c: Chunk, Cs: np.ndarray, Phi: np.ndarray, v: np.ndarray, M: np.
         M = Phi_j @ M
         M[:, :n] = M[:, :n] @ PhiT_j + QT
         r = M[DV] - V_j
-        M -= M[:, DV] @ (_inv3(r[:, DV] + R) @ r)
+        G = _inv3(r[:, DV] + R) @ r            # S^-1 [P_v: | x_v - v_j]
+        nis[jl] = r[:, n] @ G[:, n]
+        M -= M[:, DV] @ G
         if not jl % SYM_EVERY:
             Pm = M[:, :n]
             M[:, :n] = 0.5 * (Pm + Pm.T)
