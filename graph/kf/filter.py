@@ -215,8 +215,9 @@ def _model(noise: ImuNoise, spec: ArmSpec, cfg: KfConfig, augment: bool, T_kf: f
     p0[PHI] = [cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, cfg.heading_sigma_rad]
     zupt = cfg.zupt_sigma_mps or 0.1 * noise.accelerometer_noise_density * math.sqrt(T_kf)
     p0[DV] = zupt
-    p0[EPS] = max(noise.gyroscope_bias_sigma, 1e-12)
-    p0[NAB] = max(noise.accelerometer_bias_sigma, 1e-12)
+    g_sigma, a_sigma = noise.bias_prior_sigmas()    # turn-on spread (+) bias instability
+    p0[EPS] = max(g_sigma, 1e-12)
+    p0[NAB] = max(a_sigma, 1e-12)
     arm_prior = np.where(spec.sigma_m > 0, spec.sigma_m, cfg.arm_prior_sigma_m)
     if augment:
         p0[ARM] = arm_prior
@@ -424,7 +425,8 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         number of KF intervals only (:mod:`.stream`: their integrals are kept for the second
         pass), not with the IMU samples.
     noise : ImuNoise
-        IMU noise model: densities for the process noise, ``*_bias_sigma`` for the bias priors.
+        IMU noise model: densities for the process noise, ``bias_prior_sigmas()`` (turn-on
+        spread and bias instability) for the bias priors.
     arms : 'none', ArmCalibration, tuple or ArmSpec
         Arms to compensate (paper eq. 20 + tangential term): a calibration, ``(r1, r2)`` or
         ``(r1, r2, d_x, d_y)`` [m]. With ``augment`` they are the prior mean.

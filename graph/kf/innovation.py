@@ -11,9 +11,17 @@ either way the reported covariance is not that of the estimate. The windowed mea
 into windows of :data:`WINDOW_S` or more, at most :data:`MAX_WINDOWS`) catch a drift that the
 whole log's mean averages away; their band is Bonferroni-corrected for the number of windows.
 
+Only a mean above its band makes the estimate untrusted (:func:`nis_notes`): the sigmas are then
+too small. The zero-velocity measurement noise ``R`` is a floor of the filter's design (the
+table-axis point does not move, so the data hold no such noise), and it alone holds the mean of
+a filter whose noise model is right 1-3 % below ``m`` (2.91-2.95 for 3 measured on 600-1800 s
+navigation-grade simulations), below the lower edge of a long log's band: a mean below the band
+says the sigmas are conservative, and is reported, not noted.
+
 Quantiles of ``chi2(k)`` by the Wilson-Hilferty cube-root normal approximation
-``k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3`` (relative error below 1e-4 for ``k >= 300``; every band
-here has ``k >= 3 * MIN_WINDOW_UPDATES``), so that the KF needs no scipy import.
+``k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3`` (relative error below 2e-4 for ``k >= 300`` down to the
+0.1 % tails; every band here has ``k >= 3 * MIN_WINDOW_UPDATES``), so that the KF needs no scipy
+import.
 """
 from __future__ import annotations
 
@@ -92,12 +100,24 @@ class NisCheck:
         lo, hi = self.window_band
         return sum(not lo <= m <= hi for m in self.window_mean)
 
+    @property
+    def windows_above(self) -> int:
+        """Windows whose mean lies above the window band."""
+        return sum(m > self.window_band[1] for m in self.window_mean)
+
+    @property
+    def too_large(self) -> bool:
+        """The whole log's mean or any window's lies above its band: the filter's covariance
+        is smaller than its innovations show."""
+        return self.mean > self.band[1] or self.windows_above > 0
+
     def to_json(self) -> dict[str, Any]:
         """The check as JSON values (``extra["nis"]``)."""
         return {"mean": self.mean, "dof": self.dof, "updates": self.updates,
                 "band": list(self.band), "level": LEVEL, "window_s": self.window_s,
                 "window_t_s": list(self.window_t_s), "window_mean": list(self.window_mean),
-                "window_band": list(self.window_band), "windows_out": self.windows_out}
+                "window_band": list(self.window_band), "windows_out": self.windows_out,
+                "windows_above": self.windows_above, "too_large": self.too_large}
 
 
 def nis_check(nis: np.ndarray, t_end: np.ndarray, dof: int = 3) -> NisCheck:
@@ -127,14 +147,15 @@ def nis_check(nis: np.ndarray, t_end: np.ndarray, dof: int = 3) -> NisCheck:
 
 
 def nis_notes(check: NisCheck) -> list[str]:
-    """The note of a NIS outside its band (the whole log's or any window's), else none."""
-    if check.in_band and not check.windows_out:
+    """The note of a NIS above its band (the whole log's or any window's), else none (see the
+    module docstring for the lower side)."""
+    if not check.too_large:
         return []
     lo, hi = check.band
-    where = ("" if not check.windows_out else
-             f"; {check.windows_out} of {len(check.window_mean)} windows of "
-             f"{check.window_s:.0f} s outside [{check.window_band[0]:.3g}, "
-             f"{check.window_band[1]:.3g}], up to {max(check.window_mean):.3g}")
+    where = ("" if not check.windows_above else
+             f"; {check.windows_above} of {len(check.window_mean)} windows of "
+             f"{check.window_s:.0f} s above {check.window_band[1]:.3g}, up to "
+             f"{max(check.window_mean):.3g}")
     return [f"the zero-velocity innovations do not fit the filter's model (mean NIS "
             f"{check.mean:.3g} for {check.dof}, {LEVEL:.0%} band [{lo:.3g}, {hi:.3g}]{where}): "
             "the base moved, a bias drifted, or the IMU noise model is wrong; the estimate "
