@@ -186,3 +186,25 @@ def _warm(log, gyro_dph: float, accel_ug: float, tau_s: float):
     e = np.exp(-log.t / tau_s)[:, None] * np.array([1.0, -0.7, 0.5])
     return dataclasses.replace(log, omega_ib_b=log.omega_ib_b + e * gyro_dph * DPH,
                                f_ib_b=log.f_ib_b + e * accel_ug * UG)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile,augment", [("dwell", False), ("reciprocate", True)],
+                         ids=["rest", "reciprocate-augment"])
+def test_a_bias_warm_up_gives_a_consistent_kf_or_the_note(profile, augment):
+    """1 800 s nav-fog logs (own noise model) with an exponential bias warm-up: a small one
+    (0.005 deg/h, 10 ug, tau 300 s: the size of the bias prior) leaves the heading within 3
+    sigma and the NIS in band; a large one (0.05 deg/h, 200 ug, tau 600 s) is noted: the
+    filter, confident in its bias once the first minutes have pinned it, sees the bias still
+    moving in the windows after them (at rest it moves the heading by ~3 sigma); every case is
+    within 3 sigma or noted."""
+    log = _log(profile, 1800.0, seed=2)
+    for g_dph, a_ug, tau_s, big in ((0.005, 10.0, 300.0, False), (0.05, 200.0, 600.0, True)):
+        warm = _warm(log, g_dph, a_ug, tau_s)
+        est = _kf(warm, augment)
+        n = est.extra["nis"]
+        assert abs(_z(est, warm)) < 3.0 or _nis_noted(est)
+        if big:
+            assert n["too_large"] and _nis_noted(est) and n["windows_above"] >= 3, n
+        else:
+            assert abs(_z(est, warm)) < 3.0 and not n["too_large"] and not _nis_noted(est)

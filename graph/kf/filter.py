@@ -79,7 +79,7 @@ from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
 
 def _rot(phi: np.ndarray) -> np.ndarray:
     """``Exp(phi)`` (3, 3) of one rotation vector (3,) [rad], in numpy: the KF never imports
-    GTSAM (its import took 0.23-0.5 s of a 3.5 s run on a 1 h log)."""
+    GTSAM (its import costs a sizeable part of a KF run)."""
     return rot(*np.asarray(phi, dtype=float).tolist())
 
 
@@ -586,12 +586,10 @@ def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float
 
 def _overlap() -> bool:
     """Run the first read on a producer thread (:mod:`.pipeline`): only when
-    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: on the shared
-    2-vCPU machine of its measurement (load average 4-5) the overlapped run of the 1 h h1 log
-    took 7.3 s against 5.9 s sequential (min of 4 alternating in-process runs; the read slowed
-    from 1.4 to 4.5 s waiting for GIL hand-offs). The first read holds the GIL ~27 % of its
-    time (py-spy --gil), so with a CPU to spare the overlap may hide most of it behind pass 1:
-    not measured (no idle machine)."""
+    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: the read and the
+    pass share the GIL, so on a busy machine the read waits for hand-offs and the overlapped
+    run is slower than the sequential one; with a CPU to spare the overlap can hide much of
+    the read behind pass 1 (benchmarks/RESULTS.md)."""
     return (requested_threads() or 1) > 1
 
 

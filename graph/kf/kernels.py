@@ -6,11 +6,10 @@
 The same arithmetic as the numpy loops of :mod:`.passes` (which stay as the reference the tests
 compare with, and as the fallback where numba cannot be imported), in one call per chunk of
 intervals instead of ~30 numpy calls per interval. Each numpy call costs ~1-2 us of dispatch
-on 3x3 and 15x15 matrices, so the numpy recursion was bound by call overhead (~50 us per
-interval open loop, ~100 us closed loop, on the 2-vCPU benchmark machine), not by its ~4 000
-flops. Here the loops are written out and the transition's structure is used: its rows below
-``dv`` are the identity (the bias, ``xi`` and arm states are constants), so ``Phi P Phi^T``
-takes the six rows ``A = Phi[:6]`` only::
+on 3x3 and 15x15 matrices, so the numpy recursion is bound by call overhead (tens of us per
+interval), not by its ~4 000 flops. Here the loops are written out and the transition's
+structure is used: its rows below ``dv`` are the identity (the bias, ``xi`` and arm states are
+constants), so ``Phi P Phi^T`` takes the six rows ``A = Phi[:6]`` only::
 
     P'[:6, :6] = A P A^T,   P'[:6, 6:] = A P[:, 6:],   P'[6:, :6] = P[6:, :] A^T,
     P'[6:, 6:] = P[6:, 6:]

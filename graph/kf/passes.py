@@ -18,8 +18,7 @@ entirely, its nominal attitudes by a prefix product and its velocities by an aff
 scan; in a closed-loop pass the stacked ``[-Q M N W]`` maps), the mean and covariance of the
 open loop travel as one ``[P | x]`` matrix, and the small rotations are Rodrigues in floats.
 The per-interval loops themselves run compiled (:mod:`.kernels`, one call per chunk; the
-numpy loops here are the reference and the fallback): on a 1 h, 200 Hz log the two passes
-took 4.7-5.4 s in numpy and take 0.3 s compiled.
+numpy loops here are the reference and the fallback), about 15x faster than the numpy loops.
 """
 from __future__ import annotations
 
@@ -218,11 +217,8 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
     """One closed-loop pass from ``C_nb0`` (the estimates fed back into the mechanisation
     after every update, prior mean zero); records every ``rec_every``-th interval and the
     last. ``compiled``: the recursion of :mod:`.kernels` (False: the numpy loop, the
-    reference; the two agree to round-off).
-
-    (Feeding back only every 20-100 intervals, each block open loop about its start, was
-    measured 1.6x faster per interval but moved the reported answer of the arms-ignored KF,
-    whose model does not fit, by up to 0.07 sigma: not done.)
+    reference; the two agree to round-off). The feedback follows every update (not every
+    few intervals), so that the answer does not depend on a block length.
     """
     n = P0.shape[0]
     aug = n > 15

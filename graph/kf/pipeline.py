@@ -32,9 +32,8 @@ from northfinder.graph.threads import SWITCH_INTERVAL_S
 
 # While a producer runs the switch interval is graph.threads.SWITCH_INTERVAL_S (restored by
 # Producer.close): the producer gives the GIL up around every large numpy call, zstd
-# decompression and CRC (py-spy --gil on h1: the first read holds the GIL ~27 % of its time),
-# and at the default 5 ms each of those cost it up to 5 ms against the pass's Python loop: its
-# read took 3-4x longer.
+# decompression and CRC, and at the default 5 ms each of those would cost it up to 5 ms against
+# the pass's Python loop.
 #: end of the producer's chunks
 _END = object()
 #: the producer's chunks stopped being kept (the log is too long): the overlap is abandoned
