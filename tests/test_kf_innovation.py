@@ -146,6 +146,19 @@ def test_arms_ignored_under_rotation_is_noted(matched):
     assert est.extra["nis"]["mean"] > 10 * 3 and _nis_noted(est)
 
 
+def test_quantised_increments_beyond_the_noise_model_are_noted():
+    """A dithered ring-laser gyro at rest whose 1" angle and 50 um/s velocity quanta are not in
+    its noise model (the real recordings' case): the quantisation adds ~50 % to the velocity
+    innovations' variance, the mean NIS lies above its band and the estimate is noted as not to
+    be trusted."""
+    log = simulate(build_scenario(dict(DEFAULTS, profile="dwell", duration=300.0, rate=100.0,
+                                       lat=34.2, heading=90.6, instrument="rlg-dithered",
+                                       seed=4)))
+    est = _kf(log, augment=False)
+    n = est.extra["nis"]
+    assert n["mean"] > 1.3 * 3 and n["too_large"] and _nis_noted(est), n
+
+
 def test_nis_is_the_same_compiled_or_not(matched, monkeypatch):
     """The compiled recursion (forced) gives the numpy recursion's NIS check to 1e-7."""
     ref = _kf(matched, augment=True)
