@@ -15,7 +15,9 @@ from northfinder.graph.cli.simulate import DEFAULTS, build_scenario
 from northfinder.graph.kf import filter as F
 from northfinder.graph.kf import run_kf
 from northfinder.graph.kf.innovation import (
+    MAX_BLOCKS,
     MAX_WINDOWS,
+    NisSums,
     chi2_quantile,
     mean_band,
     nis_check,
@@ -70,9 +72,8 @@ def test_bands_hold_their_level_on_chi2_samples():
     leaves its 95 % band in 5 +- 3.3 % of the sets (3 binomial sigmas), some window leaves the
     Bonferroni band in at most 8.3 %, and the one-sided note fires in at most 6 %."""
     out = win = noted = 0
-    t = 0.1 * np.arange(1, 18001)
     for seed in range(400):
-        c = nis_check(np.random.default_rng(seed).chisquare(3, 18000), t)
+        c = nis_check(NisSums.of(np.random.default_rng(seed).chisquare(3, 18000)), 1800.0)
         assert len(c.window_mean) == MAX_WINDOWS and c.window_s == pytest.approx(60.0)
         out += not c.in_band
         win += c.windows_out > 0
@@ -85,24 +86,44 @@ def test_check_on_a_drift_a_small_and_a_pessimistic_model():
     early windows and noted; scaled by 1.1 overall (noise too small) the mean is above its band
     and noted; scaled by 0.9 (a pessimistic model) out of band but not noted."""
     x = np.random.default_rng(1).chisquare(3, 18000)
-    t = 0.1 * np.arange(1, len(x) + 1)
     warm = x.copy()
     warm[:1800] *= 1.3
-    w = nis_check(warm, t)
+    w = nis_check(NisSums.of(warm), 1800.0)
     assert w.windows_above >= 2 and w.too_large
     above = np.array(w.window_mean) > w.window_band[1]
     assert not above[3:].any()
     assert "not to be trusted" in nis_notes(w)[0] and "windows of 60 s above" in nis_notes(w)[0]
-    big = nis_check(1.1 * x, t)
+    big = nis_check(NisSums.of(1.1 * x), 1800.0)
     assert big.mean > big.band[1] and big.too_large and len(nis_notes(big)) == 1
-    small = nis_check(0.9 * x, t)
+    small = nis_check(NisSums.of(0.9 * x), 1800.0)
     assert not small.in_band and not small.too_large and nis_notes(small) == []
+
+
+def test_block_sums_keep_every_update_in_bounded_memory():
+    """Fed in uneven chunks, the block sums hold every update exactly once (total and per-block
+    counts), merge to at most MAX_BLOCKS blocks, and their windows' means equal those of the raw
+    values over the same updates."""
+    x = np.random.default_rng(3).chisquare(3, 3 * MAX_BLOCKS + 77)
+    s = NisSums()
+    for a, b in zip([0, 5, 600, 601, 9000], [5, 600, 601, 9000, len(x)], strict=True):
+        s.add(x[a:b])
+    sums, counts = s.blocks()
+    assert s.updates == len(x) == counts.sum() and len(sums) <= MAX_BLOCKS + 1
+    assert s.block == 4 and np.all(counts[:-1] == s.block) and 0 < counts[-1] < 2 * s.block
+    assert sums.sum() == pytest.approx(x.sum(), rel=1e-12)
+    edges = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    assert np.allclose(sums, [x[a:b].sum() for a, b in zip(edges[:-1], edges[1:], strict=True)],
+                       rtol=1e-12)
+    c = nis_check(s, 0.1 * len(x))
+    w_edges = np.concatenate([[0], np.round(np.array(c.window_t_s) / 0.1).astype(int)])
+    raw = [x[a:b].mean() for a, b in zip(w_edges[:-1], w_edges[1:], strict=True)]
+    assert np.allclose(c.window_mean, raw, rtol=1e-12) and c.mean == pytest.approx(x.mean())
 
 
 def test_band_of_a_short_log_has_one_window():
     """A log shorter than a window gets one window whose band is the whole log's."""
     x = np.full(150, 3.0)
-    c = nis_check(x, 0.1 * np.arange(1, 151))
+    c = nis_check(NisSums.of(x), 15.0)
     assert len(c.window_mean) == 1 and c.window_band == pytest.approx(c.band)
     assert c.band == pytest.approx(mean_band(3, 150))
 

@@ -50,8 +50,10 @@ def _close(a, b):
     rotations: 1.2e-5 measured, as between the numpy passes and tests/kf_reference.py), the
     same records, every update's NIS to 1e-6 relative."""
     sd = np.sqrt(np.diag(b.P_end))
-    assert a.nis.shape == b.nis.shape == (a.intervals,) and np.all(b.nis > 0)
-    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-6, atol=0.0)
+    (sa, na), (sb, nb) = a.nis.blocks(), b.nis.blocks()
+    assert a.nis.block == b.nis.block == 1 and np.all(na == 1) and np.all(nb == 1)
+    assert len(sa) == len(sb) == a.intervals and np.all(sb > 0)
+    np.testing.assert_allclose(sa, sb, rtol=1e-6, atol=0.0)
     assert (np.abs(a.P_end - b.P_end) / np.outer(sd, sd)).max() < 1e-8
     for x, y, s in ((a.eps, b.eps, sd[6:9]), (a.nab, b.nab, sd[9:12]), (a.xi, b.xi, sd[12:15])):
         assert np.all(np.abs(x - y) < 1e-7 * s)

@@ -692,8 +692,7 @@ def _estimate(out: PassOut, C0: np.ndarray, s1: IntervalStream, s2: IntervalStre
     method = "kf-aug" if augment else ("kf-none" if spec.is_zero else "kf-comp")
     held = [n for n in verdict.reasons if P.BY_NAME[n].group != "attitude"
             and np.isfinite(verdict.data_sigma[P.index(n)])]   # estimated, not observable
-    # the updates' times, evenly spread over the log (the windows need them to a few %)
-    nis = nis_check(out.nis, s1.last_t * np.arange(1, len(out.nis) + 1) / len(out.nis))
+    nis = nis_check(out.nis, s1.last_t)
     est = Estimate(
         x, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, verdict.observable, method, s1.last_t,
         out.samples, time.perf_counter() - t0,

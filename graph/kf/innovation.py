@@ -10,6 +10,8 @@ noise densities too small, arms ignored), below it that the noise model is too p
 either way the reported covariance is not that of the estimate. The windowed means (the log cut
 into windows of :data:`WINDOW_S` or more, at most :data:`MAX_WINDOWS`) catch a drift that the
 whole log's mean averages away; their band is Bonferroni-corrected for the number of windows.
+A pass keeps the NIS as sums over blocks of consecutive updates (:class:`NisSums`, at most
+:data:`MAX_BLOCKS` blocks: memory does not grow with the log), and windows are whole blocks.
 
 Only a mean above its band makes the estimate untrusted (:func:`nis_notes`): the sigmas are then
 too small. The zero-velocity measurement noise ``R`` is a floor of the filter's design (the
@@ -40,6 +42,57 @@ WINDOW_S = 60.0
 MAX_WINDOWS = 30
 #: fewest updates in a window (shorter logs have fewer windows, at least one)
 MIN_WINDOW_UPDATES = 100
+#: most blocks a pass keeps (then pairs of blocks merge: the block length doubles)
+MAX_BLOCKS = 4096
+
+
+class NisSums:
+    """Sums of the NIS over blocks of :attr:`block` consecutive updates (the last block may be
+    shorter), fed chunk by chunk (:meth:`add`); when the blocks exceed :data:`MAX_BLOCKS`
+    adjacent pairs merge and :attr:`block` doubles."""
+
+    def __init__(self) -> None:
+        self.block = 1
+        self.full = np.zeros(0)          #: sums of the complete blocks
+        self.tail_sum, self.tail_n = 0.0, 0
+        self.updates = 0
+
+    def add(self, nis: np.ndarray) -> None:
+        """Append the NIS of the next updates, shape (J,)."""
+        x = np.asarray(nis, dtype=float)
+        self.updates += len(x)
+        need = self.block - self.tail_n
+        head, x = x[:need], x[need:]
+        self.tail_sum += float(head.sum())
+        self.tail_n += len(head)
+        if self.tail_n < self.block:
+            return
+        k = len(x) // self.block
+        new = [np.array([self.tail_sum]), x[:k * self.block].reshape(k, self.block).sum(axis=1)]
+        rest = x[k * self.block:]
+        self.full = np.concatenate([self.full, *new])
+        self.tail_sum, self.tail_n = float(rest.sum()), len(rest)
+        while len(self.full) > MAX_BLOCKS:
+            if len(self.full) % 2:           # the odd block joins the tail (< twice the block)
+                self.tail_sum += float(self.full[-1])
+                self.tail_n += self.block
+                self.full = self.full[:-1]
+            self.full = self.full[0::2] + self.full[1::2]
+            self.block *= 2
+
+    def blocks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(sums, update counts) of every block, shape (K,) each, the tail included."""
+        n = np.full(len(self.full), float(self.block))
+        if self.tail_n:
+            return np.append(self.full, self.tail_sum), np.append(n, float(self.tail_n))
+        return self.full.copy(), n
+
+    @classmethod
+    def of(cls, nis: np.ndarray) -> NisSums:
+        """The sums of the updates ``nis`` (J,)."""
+        s = cls()
+        s.add(nis)
+        return s
 
 
 def chi2_quantile(p: float, k: float) -> float:
@@ -120,30 +173,32 @@ class NisCheck:
                 "windows_above": self.windows_above, "too_large": self.too_large}
 
 
-def nis_check(nis: np.ndarray, t_end: np.ndarray, dof: int = 3) -> NisCheck:
-    """Check the per-update NIS of a pass.
+def nis_check(nis: NisSums, duration_s: float, dof: int = 3) -> NisCheck:
+    """Check the NIS of a pass.
 
     Parameters
     ----------
-    nis : ndarray, shape (J,)
-        Each update's ``r^T S^-1 r``.
-    t_end : ndarray, shape (J,)
-        Each update's time [s] (from the first sample).
+    nis : NisSums
+        The pass's NIS, ``r^T S^-1 r`` of each update, in block sums.
+    duration_s : float
+        Time of the last update [s] from the first sample (the updates are taken as evenly
+        spread over it: window times to a fraction of an interval on a regular log).
     dof : int
         Measurement dimension.
     """
-    nis, t_end = np.asarray(nis, float), np.asarray(t_end, float)
-    J = len(nis)
+    sums, counts = nis.blocks()
+    J = nis.updates
     if J == 0:
         raise ValueError("no updates to check")
-    duration = float(t_end[-1])
-    n_win = int(max(1, min(MAX_WINDOWS, duration // WINDOW_S, J // MIN_WINDOW_UPDATES)))
-    edges = np.linspace(0, J, n_win + 1).round().astype(int)
-    w_mean = tuple(float(nis[a:b].mean()) for a, b in zip(edges[:-1], edges[1:], strict=True))
-    w_t = tuple(float(t_end[b - 1]) for b in edges[1:])
-    n_min = int(np.diff(edges).min())
-    return NisCheck(float(nis.mean()), dof, J, mean_band(dof, J), duration / n_win, w_t,
-                    w_mean, mean_band(dof, n_min, (1.0 - LEVEL) / n_win))
+    n_win = int(max(1, min(MAX_WINDOWS, duration_s // WINDOW_S, J // MIN_WINDOW_UPDATES,
+                           len(sums))))
+    edges = np.linspace(0, len(sums), n_win + 1).round().astype(int)
+    w_sum = np.add.reduceat(sums, edges[:-1])
+    w_n = np.add.reduceat(counts, edges[:-1])
+    w_t = duration_s * np.cumsum(w_n) / J
+    return NisCheck(float(sums.sum() / J), dof, J, mean_band(dof, J), duration_s / n_win,
+                    tuple(float(t) for t in w_t), tuple(float(m) for m in w_sum / w_n),
+                    mean_band(dof, int(w_n.min()), (1.0 - LEVEL) / n_win))
 
 
 def nis_notes(check: NisCheck) -> list[str]:
@@ -162,4 +217,4 @@ def nis_notes(check: NisCheck) -> list[str]:
             "and its sigma are not to be trusted"]
 
 
-__all__ = ["NisCheck", "chi2_quantile", "mean_band", "nis_check", "nis_notes"]
+__all__ = ["NisCheck", "NisSums", "chi2_quantile", "mean_band", "nis_check", "nis_notes"]

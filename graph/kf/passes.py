@@ -32,6 +32,7 @@ import numpy as np
 
 from northfinder.factors.so3 import exp as exp_batch
 from northfinder.factors.so3 import skew
+from northfinder.graph.kf.innovation import NisSums
 from northfinder.graph.kf.mechanisation import IntervalIntegrals
 from northfinder.graph.kf.stream import Chunk
 
@@ -74,9 +75,8 @@ SYM_EVERY = 16
 class PassOut:
     """Estimates at the end of a pass and at the recorded epochs (interval ``rec_j`` ending at
     ``rec_t`` [s]; ``rec_x``: ``[eps (3), nabla (3), dp (4), xi (3)]``, attitude ``rec_C``);
-    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw; ``nis``
-    (intervals,): each update's normalised innovation squared ``r^T S^-1 r``
-    (:mod:`.innovation`)."""
+    ``intervals`` and ``samples``: the KF intervals and IMU samples the pass saw; ``nis``: the
+    updates' normalised innovations squared ``r^T S^-1 r`` in block sums (:mod:`.innovation`)."""
 
     C_end: np.ndarray
     P_end: np.ndarray
@@ -91,7 +91,7 @@ class PassOut:
     rec_x: list[np.ndarray]
     intervals: int
     samples: int
-    nis: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    nis: NisSums = field(default_factory=NisSums)
 
 
 @dataclass
@@ -116,13 +116,11 @@ class _Recorder:
         self.P.append(P.copy())
         self.x.append(np.concatenate([eps + xh[EPS], nab + xh[NAB], dp + dp_x, xi + xh[XI]]))
 
-    def out(self, P: np.ndarray, intervals: int, samples: int,
-            nis: list[np.ndarray]) -> PassOut:
-        """The pass's result (the last record is the end; ``nis``: per chunk)."""
+    def out(self, P: np.ndarray, intervals: int, samples: int, nis: NisSums) -> PassOut:
+        """The pass's result (the last record is the end)."""
         x = self.x[-1]
         return PassOut(self.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], self.j,
-                       self.t, self.C, self.P, self.x, intervals, samples,
-                       np.concatenate(nis) if nis else np.zeros(0))
+                       self.t, self.C, self.P, self.x, intervals, samples, nis)
 
 
 @dataclass(frozen=True)
@@ -229,16 +227,17 @@ def closed_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray,
     rec = _Recorder()
     kern = _compiled(compiled)
     j, t_j, k_end = -1, math.nan, -1
-    nis: list[np.ndarray] = []
+    nis = NisSums()
     for c in chunks:
         J = len(c.t_end)
         if not J:
             continue
-        nis.append(np.zeros(J))
+        nis_c = np.zeros(J)
         if kern is not None:
-            st = _per_interval_compiled(kern, c, st, steps, nz, g, aug, rec, rec_every, nis[-1])
+            st = _per_interval_compiled(kern, c, st, steps, nz, g, aug, rec, rec_every, nis_c)
         else:
-            st = _per_interval(c, st, steps, nz, g, aug, rec, rec_every, nis[-1])
+            st = _per_interval(c, st, steps, nz, g, aug, rec, rec_every, nis_c)
+        nis.add(nis_c)
         j, t_j, k_end = c.j0 + J - 1, float(c.t_end[-1]), int(c.ii.k_end[-1])
     if j < 0:
         raise ValueError("log gives no KF interval")
@@ -405,17 +404,18 @@ def open_loop_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, n
     rec = _Recorder()
     kern = _compiled(compiled)
     j, t_j, k_end, C_last = -1, math.nan, -1, np.array(C_nb0, dtype=float)
-    nis: list[np.ndarray] = []
+    nis = NisSums()
     for c in chunks:
         ii = c.ii
         Cs, u, v = nom.chunk(ii)
-        nis.append(np.zeros(len(ii.T)))
+        nis_c = np.zeros(len(ii.T))
         if kern is not None:
             _open_compiled(kern, c, Cs, _phi_rows(ii, Cs[:-1], u, steps, aug), v, M, nz, rec,
-                           rec_every, nom, aug, nis[-1])
+                           rec_every, nom, aug, nis_c)
         else:
             M = _open_numpy(c, Cs, _phi_open(ii, Cs[:-1], u, steps, aug), v, M, steps, nz,
-                            rec, rec_every, nom, aug, nis[-1])
+                            rec, rec_every, nom, aug, nis_c)
+        nis.add(nis_c)
         if len(c.t_end):
             j, t_j, k_end = c.j0 + len(c.t_end) - 1, float(c.t_end[-1]), int(ii.k_end[-1])
             C_last = Cs[-1]
