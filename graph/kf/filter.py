@@ -51,6 +51,7 @@ from northfinder.factors.so3 import log as log_batch
 from northfinder.factors.units import DEG
 from northfinder.graph import parameters as P
 from northfinder.graph.kf.arms import ArmSpec, parse_arms
+from northfinder.graph.kf.innovation import NisCheck, nis_check, nis_notes
 from northfinder.graph.kf.passes import (
     ARM,
     DV,
@@ -78,7 +79,7 @@ from northfinder.graph.verdict import Motion, Verdict, hold_at_prior, judge
 
 def _rot(phi: np.ndarray) -> np.ndarray:
     """``Exp(phi)`` (3, 3) of one rotation vector (3,) [rad], in numpy: the KF never imports
-    GTSAM (its import took 0.23-0.5 s of a 3.5 s run on a 1 h log)."""
+    GTSAM (its import costs a sizeable part of a KF run)."""
     return rot(*np.asarray(phi, dtype=float).tolist())
 
 
@@ -214,8 +215,9 @@ def _model(noise: ImuNoise, spec: ArmSpec, cfg: KfConfig, augment: bool, T_kf: f
     p0[PHI] = [cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, cfg.heading_sigma_rad]
     zupt = cfg.zupt_sigma_mps or 0.1 * noise.accelerometer_noise_density * math.sqrt(T_kf)
     p0[DV] = zupt
-    p0[EPS] = max(noise.gyroscope_bias_sigma, 1e-12)
-    p0[NAB] = max(noise.accelerometer_bias_sigma, 1e-12)
+    g_sigma, a_sigma = noise.bias_prior_sigmas()    # turn-on spread (+) bias instability
+    p0[EPS] = max(g_sigma, 1e-12)
+    p0[NAB] = max(a_sigma, 1e-12)
     arm_prior = np.where(spec.sigma_m > 0, spec.sigma_m, cfg.arm_prior_sigma_m)
     if augment:
         p0[ARM] = arm_prior
@@ -381,10 +383,11 @@ MAX_HEADING_SIGMA_RAD = 1.0 * DEG
 
 
 def _notes(method: str, spec: ArmSpec, held: list[str], heading_sigma_rad: float,
-           gaps: int) -> tuple[str, ...]:
+           gaps: int, nis: NisCheck) -> tuple[str, ...]:
     """Remarks on the arms, the scale factor, what is held at the prior, a heading too
-    uncertain for the linearised filter and IMU gaps."""
-    notes: list[str] = []
+    uncertain for the linearised filter, IMU gaps and innovations that do not fit the model
+    (:mod:`.innovation`)."""
+    notes: list[str] = nis_notes(nis)
     if gaps:
         notes.append(f"the log has {gaps} IMU gap(s) the filter crossed without data: the "
                      "estimate and its sigma are not to be trusted")
@@ -422,7 +425,8 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
         number of KF intervals only (:mod:`.stream`: their integrals are kept for the second
         pass), not with the IMU samples.
     noise : ImuNoise
-        IMU noise model: densities for the process noise, ``*_bias_sigma`` for the bias priors.
+        IMU noise model: densities for the process noise, ``bias_prior_sigmas()`` (turn-on
+        spread and bias instability) for the bias priors.
     arms : 'none', ArmCalibration, tuple or ArmSpec
         Arms to compensate (paper eq. 20 + tangential term): a calibration, ``(r1, r2)`` or
         ``(r1, r2, d_x, d_y)`` [m]. With ``augment`` they are the prior mean.
@@ -582,12 +586,10 @@ def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float
 
 def _overlap() -> bool:
     """Run the first read on a producer thread (:mod:`.pipeline`): only when
-    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: on the shared
-    2-vCPU machine of its measurement (load average 4-5) the overlapped run of the 1 h h1 log
-    took 7.3 s against 5.9 s sequential (min of 4 alternating in-process runs; the read slowed
-    from 1.4 to 4.5 s waiting for GIL hand-offs). The first read holds the GIL ~27 % of its
-    time (py-spy --gil), so with a CPU to spare the overlap may hide most of it behind pass 1:
-    not measured (no idle machine)."""
+    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: the read and the
+    pass share the GIL, so on a busy machine the read waits for hand-offs and the overlapped
+    run is slower than the sequential one; with a CPU to spare the overlap can hide much of
+    the read behind pass 1 (benchmarks/RESULTS.md)."""
     return (requested_threads() or 1) > 1
 
 
@@ -690,12 +692,15 @@ def _estimate(out: PassOut, C0: np.ndarray, s1: IntervalStream, s2: IntervalStre
     method = "kf-aug" if augment else ("kf-none" if spec.is_zero else "kf-comp")
     held = [n for n in verdict.reasons if P.BY_NAME[n].group != "attitude"
             and np.isfinite(verdict.data_sigma[P.index(n)])]   # estimated, not observable
-    return Estimate(
+    nis = nis_check(out.nis, s1.last_t)
+    est = Estimate(
         x, np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, verdict.observable, method, s1.last_t,
         out.samples, time.perf_counter() - t0,
         heading_of="base" if att.use_enc else "imu_t0",
-        notes=_notes(method, spec, held, float(np.sqrt(max(cov[0, 0], 0.0))), s1.gaps),
+        notes=_notes(method, spec, held, float(np.sqrt(max(cov[0, 0], 0.0))), s1.gaps, nis),
         at_prior=verdict.reasons, series=_series(out, att, spec, augment))
+    est.extra["nis"] = nis.to_json()
+    return est
 
 
 __all__ = ["KfConfig", "run_kf"]
