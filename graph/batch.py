@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import gtsam
 import numpy as np
@@ -36,21 +36,26 @@ from northfinder.factors.preintegration import (
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
-from northfinder.graph.bulk import BulkState, Layout, linearize
-from northfinder.graph.bulk_info import bulk_schur_information
+from northfinder.graph.bulk import BulkState, Layout
 from northfinder.graph.bulk_lm import LM_GROUP, levenberg_marquardt_bulk
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.information import covariance_of_information, solution_information
+from northfinder.graph.information import schur_information as bulk_schur_information
 from northfinder.graph.lever import MAX_SHIFTS, SHIFT_MISALIGN, SHIFT_SCALE, LeverShift
-from northfinder.graph.lm import levenberg_marquardt
+from northfinder.graph.misfit import (
+    MAX_CHI2_PER_DOF,
+    convergence_notes,
+    data_dof,
+    misfit,
+    misfit_notes,
+)
 from northfinder.graph.model import (
     BuiltGraph,
     Linearization,
     ModelOptions,
-    add_priors,
     bias_segments,
     build_graph,
-    calibration_information,
     encoder_at,
     encoder_covered,
     gap_intervals,
@@ -173,10 +178,6 @@ def encoder_scale_start(log: ImuLog, kf: np.ndarray) -> float:
 MAX_SCALE_START = 0.01
 
 
-def _kf_attitudes(values: gtsam.Values, n: int) -> np.ndarray:
-    return np.array([values.atRot3(K.R(k)).matrix() for k in range(n)])
-
-
 #: Levenberg-Marquardt iterations per linearisation: a long log converges in a few; a log of
 #: seconds (heading and horizontal gyro biases barely separated, a stiff rigid-axis valley from a
 #: coarse start tens of degrees off) needs up to a few hundred (measured: 230-240 at 5-8 s)
@@ -185,41 +186,36 @@ MAX_LM_ITERATIONS = 400
 
 @dataclass
 class Solution:
-    """Solved graph with everything needed for covariances and diagnostics."""
+    """Solved graph with everything needed for covariances and diagnostics: its factors
+    (``built.stack``, priors included) and the solution ``state`` (as ``values`` with the keys
+    of graph.keys too)."""
 
     built: BuiltGraph
-    #: data factors + priors as a CustomFactor graph; None: ``built`` holds the priors too and
-    #: builds the graph on first use (the bulk path)
-    full_graph: gtsam.NonlinearFactorGraph | None
+    state: BulkState
     values: gtsam.Values
     error: float
     iterations: int
     outer: int
     converged: bool = True   #: the last Levenberg-Marquardt run met its tolerance
-    state: BulkState | None = None   #: the bulk path's numpy state of ``values``
-    #: the bulk path's last linear system when it was taken at the solution
+    #: the last linear system (keyframes grouped by ``LM_GROUP``) when it was taken at ``state``
     linear: gtsam.GaussianFactorGraph | None = None
     timing_s: dict[str, float] = field(default_factory=dict)   #: seconds per stage
-
-    @property
-    def graph(self) -> gtsam.NonlinearFactorGraph:
-        """Data factors + priors (a CustomFactor graph)."""
-        return self.full_graph if self.full_graph is not None else self.built.graph
 
 
 def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           C0: np.ndarray | None = None, max_outer: int = 4,
-          max_iterations: int = MAX_LM_ITERATIONS, bulk: bool = True) -> Solution:
-    """Coarse-align (unless ``C0`` is given), then LM with re-linearisation. ``bulk=False``
-    drives LM over the per-factor CustomFactor graph (the reference the bulk path is tested
-    against; same answer to round-off). BLAS runs on one thread: the matrices are small, and
-    its idle threads would spin against the compression's (:func:`graph.threads.chunk_workers`)."""
+          max_iterations: int = MAX_LM_ITERATIONS) -> Solution:
+    """Coarse-align (unless ``C0`` is given), then LM over the bulk linear system (graph.bulk)
+    with re-linearisation. BLAS runs on one thread: the matrices are small, and its idle
+    threads would spin against the compression's (:func:`graph.threads.chunk_workers`).
+    NorthfinderError on a log shorter than two keyframe intervals (:func:`check_duration`)."""
+    check_duration(log, opts)
     with one_blas_thread():
-        return _solve(log, noise, opts, lat_rad, C0, max_outer, max_iterations, bulk)
+        return _solve(log, noise, opts, lat_rad, C0, max_outer, max_iterations)
 
 
 def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
-           C0: np.ndarray | None, max_outer: int, max_iterations: int, bulk: bool,
+           C0: np.ndarray | None, max_outer: int, max_iterations: int,
            lever: bool = True) -> Solution:
     """:func:`solve`'s body (``lever``: shift the lever terms, graph.lever)."""
     timing = {"coarse": 0.0, "preintegrate": 0.0, "build": 0.0, "solve": 0.0}
@@ -232,7 +228,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
         C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
-    pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, bulk, use_enc)
+    pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, use_enc)
            if _wants_prepass(log, opts, use_enc) else None)
     values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre)
     if pre is None:
@@ -244,29 +240,26 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     alpha = alpha_job.result()
     timing["preintegrate"] += time.perf_counter() - t0   # what the coarse start did not hide
     lay = Layout(len(kf), n_seg, opts.extended)
-    state = BulkState.from_values(values, lay) if bulk else None
-    its, graph, linear = 0, None, None
+    state = BulkState.from_values(values, lay)
+    its, linear = 0, None
     # the basic model with an encoder starts its z scale from it (encoder_scale_start): its
     # blocks' lever terms have nothing to follow, and the moments would cost ~6 % of the run
     lever = lever and (opts.extended or not use_enc)
     for outer in range(1, max_outer + 1):  # noqa: B007 (the pass count, read after the loop)
-        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad, with_priors=bulk,
+        built = build_graph(log, noise, opts, kf, lin, lat_rad=lat_rad,
                             alpha=alpha, timing=timing, lever_moments=lever)
         shift = LeverShift(built.stack) if lever else None
         t0 = time.perf_counter()
-        run = _lm(built, state, values, noise, opts, lay, max_iterations, shift)
+        run = _lm(built, state, opts, lay, max_iterations, shift)
         timing["solve"] += time.perf_counter() - t0
-        built = run.built
-        state, values, graph = run.state, run.values, run.graph
+        built, state = run.built, run.state
         its, err, conv, linear = its + run.iterations, run.error, run.converged, run.linear
         b_g, s_z, R_new, x_g = run.b_g, run.s_z, run.R_kf, run.x_g
         moved = _moved(lin, b_g, s_z, R_new, x_g, opts, shifted=lever)
         lin = Linearization(b_g.copy(), s_z, R_new, x_g)
         if not moved:
             break
-    if state is not None:
-        values = state.to_values(lay)
-    return Solution(built, graph, values, err, its, outer, conv, state, linear, timing)
+    return Solution(built, state, state.to_values(lay), err, its, outer, conv, linear, timing)
 
 
 @dataclass
@@ -275,9 +268,7 @@ class _LMRun:
     the graph as LM left it, its blocks' lever terms shifted)."""
 
     built: BuiltGraph
-    state: BulkState | None
-    values: gtsam.Values
-    graph: gtsam.NonlinearFactorGraph | None
+    state: BulkState
     iterations: int
     error: float
     converged: bool
@@ -288,55 +279,29 @@ class _LMRun:
     x_g: np.ndarray | None
 
 
-def _lm(built: BuiltGraph, state: BulkState | None, values: gtsam.Values, noise: ImuNoise,
-        opts: ModelOptions, lay: Layout, max_iterations: int, shift: LeverShift | None
-        ) -> _LMRun:
-    """LM over ``built`` from ``state`` (bulk path) or ``values`` (the CustomFactor graph with
-    the priors), the blocks' lever terms shifted to the estimate after every accepted step
-    where ``shift`` says they are due (at most :data:`MAX_SHIFTS` times)."""
+def _lm(built: BuiltGraph, state: BulkState, opts: ModelOptions, lay: Layout,
+        max_iterations: int, shift: LeverShift | None) -> _LMRun:
+    """LM over ``built`` from ``state``, the blocks' lever terms shifted to the estimate after
+    every accepted step where ``shift`` says they are due (at most :data:`MAX_SHIFTS` times)."""
     current = built
 
-    def shifted(s_z: float, x: np.ndarray | None, arms: np.ndarray) -> BuiltGraph | None:
+    def refresh(st: BulkState) -> FactorStack | None:
         nonlocal current
         if shift is None or shift.count >= MAX_SHIFTS:
             return None
-        d = shift.delta(s_z, x)
+        d = shift.delta(float(st.get(slice(3, 4))[0]), st.get(lay.x) if opts.extended else None)
         if not shift.due(d):
             return None
-        current = dataclasses.replace(current, stack=shift.shifted(d, arms), _graph=None)
-        return current
+        current = dataclasses.replace(current, stack=shift.shifted(d, st.get(slice(4, 8))))
+        return current.stack
 
-    if state is not None:
-        def refresh_bulk(st: BulkState) -> FactorStack | None:
-            new = shifted(float(st.get(slice(3, 4))[0]),
-                          st.get(lay.x) if opts.extended else None, st.get(slice(4, 8)))
-            return None if new is None else new.stack
-
-        bres = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations,
-                                        refresh=refresh_bulk)
-        st = bres.state
-        return _LMRun(current, st, values, None, bres.iterations, bres.error, bres.converged,
-                      bres.linear if bres.linear_at_state else None, st.get(lay.g(0)),
-                      float(st.get(slice(3, 4))[0]), st.R,
-                      st.get(lay.x).copy() if opts.extended else None)
-
-    def with_priors(b: BuiltGraph) -> gtsam.NonlinearFactorGraph:
-        graph = gtsam.NonlinearFactorGraph()
-        graph.push_back(b.graph)
-        add_priors(graph, noise, opts)
-        return graph
-
-    def refresh_custom(v: gtsam.Values) -> gtsam.NonlinearFactorGraph | None:
-        new = shifted(float(v.atVector(K.S)[0]), v.atVector(K.X) if opts.extended else None,
-                      v.atVector(K.P))
-        return None if new is None else with_priors(new)
-
-    res = levenberg_marquardt(with_priors(built), values, max_iterations=max_iterations,
-                              refresh=refresh_custom)
-    v = res.values
-    return _LMRun(current, None, v, with_priors(current), res.iterations, res.error,
-                  res.converged, None, v.atVector(K.G), float(v.atVector(K.S)[0]),
-                  _kf_attitudes(v, built.stack.n_kf), v.atVector(K.X) if opts.extended else None)
+    res = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations,
+                                   refresh=refresh)
+    st = res.state
+    return _LMRun(current, st, res.iterations, res.error, res.converged,
+                  res.linear if res.linear_at_state else None, st.get(lay.g(0)),
+                  float(st.get(slice(3, 4))[0]), st.R,
+                  st.get(lay.x).copy() if opts.extended else None)
 
 
 def _wants_prepass(log: ImuLog, opts: ModelOptions, use_enc: bool) -> bool:
@@ -347,7 +312,7 @@ def _wants_prepass(log: ImuLog, opts: ModelOptions, use_enc: bool) -> bool:
 
 
 def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C0: np.ndarray,
-             max_iterations: int, bulk: bool, use_enc: bool) -> gtsam.Values | None:
+             max_iterations: int, use_enc: bool) -> gtsam.Values | None:
     """The graph's values (gyro bias, z scale, extended ``[m_x, m_y, a]``, ...) on the first
     :data:`PREPASS_S` of the log (:data:`PREPASS_OUTER` linearisations), the whole log's
     linearisation point; None where the encoder does not reach into that span. On a 1 h
@@ -358,7 +323,7 @@ def _prepass(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float, C
     if use_enc and not (sub.has_encoder and encoder_covered(
             sub, sub.t[keyframe_indices(sub.t, opts.keyframe_s)]).any()):
         return None     # the encoder starts later: the whole log's start is the coarse one
-    return _solve(sub, noise, opts, lat_rad, C0, PREPASS_OUTER, max_iterations, bulk,
+    return _solve(sub, noise, opts, lat_rad, C0, PREPASS_OUTER, max_iterations,
                   lever=False).values
 
 
@@ -395,7 +360,7 @@ def _moved(lin: Linearization, b_g: np.ndarray, s_z: float, R_new: np.ndarray,
 
 def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
                  lat_rad: float | None = None, C0: np.ndarray | None = None,
-                 method: str = "fg-batch", bulk: bool = True) -> Estimate:
+                 method: str = "fg-batch") -> Estimate:
     """Estimate heading, biases, arms and scale factor of a whole log with sigmas.
 
     Parameters
@@ -410,20 +375,28 @@ def smooth_batch(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions
         Latitude [rad]; from the log's site metadata when omitted.
     C0 : ndarray, shape (3, 3), optional
         Start attitude of the IMU at the first sample (skips the coarse alignment).
-    bulk : bool
-        Bulk linearisation (graph.bulk); False: the CustomFactor graph (the reference, same
-        answer to round-off; not a CLI option).
     """
     t_start = time.perf_counter()
     if lat_rad is None:
         if "latitude_deg" not in log.site:
             raise NorthfinderError("the log has no site latitude: pass --lat DEG")
         lat_rad = log.latitude_rad
-    if log.duration_s < 2.0 * opts.keyframe_s:
-        raise NorthfinderError(f"log of {log.duration_s:.2f} s is shorter than two keyframe "
-                               f"intervals ({opts.keyframe_s} s): nothing to estimate")
-    sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0, bulk=bulk)
+    sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
     return estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
+
+
+class _Timed(Protocol):
+    @property
+    def duration_s(self) -> float: ...
+
+
+def check_duration(log: _Timed, opts: ModelOptions, what: str = "log") -> None:
+    """NorthfinderError unless ``log`` (an ImuLog, or a planned scenario) spans at least two
+    keyframe intervals of ``opts``, the fewest a graph has a factor on: the one length rule of
+    ``smooth``, ``report``, ``calibrate`` and ``plan`` (``what`` names the log in the message)."""
+    if log.duration_s < 2.0 * opts.keyframe_s:
+        raise NorthfinderError(f"{what} of {log.duration_s:.2f} s is shorter than two keyframe "
+                               f"intervals ({opts.keyframe_s} s): nothing to estimate")
 
 
 def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol: Solution,
@@ -437,7 +410,9 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     blocks = constant_blocks(opts)
     t0 = time.perf_counter()
     with one_blas_thread():
-        info_full, info_data = solution_information(sol, noise, opts, att_key, blocks)
+        info_full, info_data = solution_information(
+            sol.built.stack, sol.state, use_enc, blocks, prior_information(noise, opts),
+            sol.linear, LM_GROUP)
     P_state = covariance_of_information(info_full)
     sol.timing_s["covariances"] = time.perf_counter() - t0
     C = v.atRot3(att_key).matrix()
@@ -515,10 +490,6 @@ RELIN_SCALE = 3e-5
 #: :data:`RELIN_SCALE`)
 RELIN_MISALIGN = 3e-5
 
-#: whitened residual sum of squares per degree of freedom above which the base is declared
-#: not stationary (about 1 when the model holds; the Huber loss caps short shocks)
-MAX_CHI2_PER_DOF = 3.0
-
 #: seconds of the log used by the coarse alignment
 COARSE_S = 600.0
 
@@ -535,91 +506,6 @@ def constant_blocks(opts: ModelOptions) -> tuple[tuple[int, slice], ...]:
     return EXTENDED_BLOCKS if opts.extended else CONSTANT_BLOCKS
 
 
-def _elimination_order(values: gtsam.Values, keep: set[int]) -> gtsam.Ordering:
-    """Every key of ``values`` but ``keep``: keyframe attitudes in time order first (a chain),
-    then the rest (base attitude, later bias segments)."""
-    order = gtsam.Ordering()
-    keys = [k for k in values.keys() if k not in keep]
-    r_chr = ord("r")
-    for key in sorted((k for k in keys if gtsam.Symbol(k).chr() == r_chr),
-                      key=lambda k: gtsam.Symbol(k).index()):
-        order.push_back(key)
-    for key in keys:
-        if gtsam.Symbol(key).chr() != r_chr:
-            order.push_back(key)
-    return order
-
-
-def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                      att_key: int, blocks: tuple[tuple[int, slice], ...] | None = None
-                      ) -> np.ndarray:
-    """Information (14, 14; 24 with the extended blocks) of ``graph`` on the parameter vector
-    (graph.parameters; attitude as the tangent of ``att_key``) with every other variable
-    (keyframe attitudes, base or first attitude, later bias segments) eliminated by QR (Schur
-    complement), as a dense Hessian."""
-    return linear_schur_information(graph.linearize(values), values, att_key, blocks)
-
-
-def linear_schur_information(lin: gtsam.GaussianFactorGraph, values: gtsam.Values,
-                             att_key: int, blocks: tuple[tuple[int, slice], ...] | None = None
-                             ) -> np.ndarray:
-    """:func:`schur_information` of a linearised graph ``lin`` (of the variables ``values``)."""
-    mine = [(att_key, P.ATTITUDE), *(CONSTANT_BLOCKS if blocks is None else blocks)]
-    order = _elimination_order(values, {key for key, _ in mine})
-    _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
-    H, _ = rem.hessian()
-    # a constant no factor of ``graph`` touches (the encoder terms of a log without encoder,
-    # data factors only) has no column: zero information
-    seen = set(lin.keys())
-    offs, o = {}, 0
-    for key, sl in sorted(mine):      # GTSAM's dense Hessian orders the keys by value
-        if key in seen:
-            offs[key] = o
-            o += sl.stop - sl.start
-    n = max(sl.stop for _, sl in mine)
-    out = np.zeros((n, n))
-    dst = np.concatenate([np.arange(sl.start, sl.stop) for key, sl in mine if key in offs])
-    src = np.concatenate([np.arange(offs[key], offs[key] + sl.stop - sl.start)
-                          for key, sl in mine if key in offs])
-    out[np.ix_(dst, dst)] = H[np.ix_(src, src)]
-    return 0.5 * (out + out.T)
-
-
-def solution_information(sol: Solution, noise: ImuNoise, opts: ModelOptions, att_key: int,
-                         blocks: tuple[tuple[int, slice], ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Information on the parameter vector of the whole graph and of the data (with a
-    calibration file, which counts as data). Bulk path: one elimination of the last linear
-    system (re-linearised only when LM's last one was not at the solution), the data's as the
-    whole minus graph.model.prior_information (the priors are linear in the constants); else
-    two eliminations of the CustomFactor graphs."""
-    if sol.state is None:
-        full = schur_information(sol.graph, sol.values, att_key, blocks)
-        return full, data_information(sol, att_key, blocks) + calibration_information(opts)
-    stack = sol.built.stack
-    lay = Layout.of(stack, LM_GROUP)
-    lin = sol.linear if sol.linear is not None else linearize(stack, sol.state, lay)
-    full = bulk_schur_information(lin, lay, att_key == K.T, blocks)
-    return full, full - prior_information(noise, opts)
-
-
-def data_information(sol: Solution, att_key: int,
-                     blocks: tuple[tuple[int, slice], ...] | None = None) -> np.ndarray:
-    """Information the DATA alone give (priors left out): :func:`schur_information` of the
-    data factors."""
-    return schur_information(sol.built.graph, sol.values, att_key, blocks)
-
-
-def covariance_of_information(A: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive (semi-)definite matrix, Jacobi-scaled for conditioning;
-    NorthfinderError when it is singular (nothing pins some direction, not even a prior)."""
-    d = np.sqrt(np.clip(np.diag(A), 1e-300, None))
-    As = A / np.outer(d, d)
-    w, V = np.linalg.eigh(As)
-    if not np.all(np.isfinite(w)) or w.min() <= 1e-14 * max(w.max(), 1e-300):
-        raise NorthfinderError("covariance failed: the log does not constrain the attitude")
-    return (V / w) @ V.T / np.outer(d, d)
-
-
 def _segment_biases(v: gtsam.Values) -> dict[str, list] | None:
     """Per-segment bias estimates when biases are a random walk (segment 0 is reported)."""
     if not v.exists(K.gyro_bias_segment(1)):
@@ -633,37 +519,6 @@ def _segment_biases(v: gtsam.Values) -> dict[str, list] | None:
     return out
 
 
-def data_dof(built: BuiltGraph, with_gauge: bool = True) -> int:
-    """Residual dimensions of ``built``'s data factors (including what the block compression
-    set aside); ``with_gauge``: the graph holds the no-encoder gauge factor (first keyframe)."""
-    n_con = (3 * built.n_enc if built.has_encoder
-             else 2 * built.n_enc + int(with_gauge) + built.n_gap_gauges)
-    return 3 * built.n_rot + n_con + built.rest_dof + built.n_z * built.n_acc
-
-
-def misfit(chi2: float, dof: int, n_par: int) -> float:
-    """Whitened residual sum of squares ``chi2`` per degree of freedom (``dof`` residual
-    dimensions less ``n_par`` parameters); about 1 when the noise model is right."""
-    return float(chi2 / max(dof - n_par, 1))
-
-
-def misfit_notes(fit: float) -> list[str]:
-    """The note of a misfit ``fit`` (chi2/dof) at or above :data:`MAX_CHI2_PER_DOF`, else none."""
-    if fit < MAX_CHI2_PER_DOF:
-        return []
-    return [f"the data do not fit a stationary base on a rigid single-axis table "
-            f"(chi2/dof = {fit:.3g}): the base moved, or the IMU noise model is wrong; "
-            "the sigmas are not to be trusted"]
-
-
-def convergence_notes(converged: bool, iterations: int) -> list[str]:
-    """The note of a solver that stopped before meeting its tolerance, else none."""
-    if converged:
-        return []
-    return [f"the solver did not converge ({iterations} iterations): the estimate and its "
-            "sigmas are not to be trusted (a longer log is easier)"]
-
-
 def chi2_per_dof(sol: Solution) -> float:
     """Whitened residual sum of squares per degree of freedom at the solution (about 1 if the
     noise model is right), including what the block compression set aside."""
@@ -671,8 +526,8 @@ def chi2_per_dof(sol: Solution) -> float:
 
 
 __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",
-           "encoder_start", "estimate_from_solution", "schur_information",
-           "linear_schur_information", "CONSTANT_BLOCKS",
+           "encoder_start", "estimate_from_solution", "check_duration", "CONSTANT_BLOCKS",
            "EXTENDED_BLOCKS", "constant_blocks", "instrument_dict",
            "covariance_of_information", "constant_values", "data_dof", "misfit",
-           "misfit_notes", "MAX_CHI2_PER_DOF", "convergence_notes"]
+           "misfit_notes", "MAX_CHI2_PER_DOF", "convergence_notes", "MAX_LM_ITERATIONS",
+           "bulk_schur_information", "chi2_per_dof"]

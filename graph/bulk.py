@@ -366,6 +366,21 @@ def all_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows
     return out + table_rows(st, x, lay, jac)
 
 
+def rows_by_kind(st: FactorStack, x: BulkState, lay: Layout, jac: bool = False
+                 ) -> dict[str, Rows]:
+    """Every data factor kind's :class:`Rows` by name: ``rotation``, ``accelerometer``,
+    ``encoder``, ``axis``, ``gauge`` (empty kinds left out)."""
+    out: dict[str, Rows] = {}
+    if len(st.rot.k):
+        out["rotation"] = rotation_rows(st, x, lay, jac)
+    if len(st.acc.k):
+        out["accelerometer"] = accel_rows(st, x, lay, jac)
+    table = [n for n, r in (("encoder", st.enc), ("axis", st.axis), ("gauge", st.gauge))
+             if r is not None and len(r.k)]
+    out.update(zip(table, table_rows(st, x, lay, jac), strict=True))
+    return out
+
+
 def huber_loss(d: np.ndarray, k: float) -> np.ndarray:
     """GTSAM's ``Huber.loss``: ``d^2 / 2`` for ``|d| <= k``, else ``k (|d| - k / 2)``."""
     a = np.abs(d)

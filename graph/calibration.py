@@ -1,12 +1,14 @@
-"""The arm calibration: calibrated ``[r1, r2, d_x, d_y, s_z]`` with covariance and verdict, and
-its file layout as a dict (Kalibr noise keys at the top level, a ``northfinder:`` section).
-A calibration by the extended instrument model also carries its installation terms (mount tilt,
-x/y gyro z-sensitivity, z-scale asymmetry, encoder harmonics and latency; graph.parameters'
-INSTRUMENT_NAMES) as value and sigma each, under ``northfinder: instrument:``; the extended model
-holds them as priors.
+"""Arm self-calibration: the batch solution's ``[r1, r2, d_x, d_y, s_z]`` and their joint
+marginal covariance ``P = Lambda^-1`` (graph.information), with the observability verdict, as an
+:class:`ArmCalibration`; and its file layout as a dict (Kalibr noise keys at the top level, a
+``northfinder:`` section). A calibration by the extended instrument model also carries its
+installation terms (mount tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder harmonics and
+latency; graph.parameters' INSTRUMENT_NAMES) as value and sigma each, under
+``northfinder: instrument:``.
 
-Reading and writing files is graph.io.calibfile's job; this is the core's value type
-(graph.model holds it as a prior).
+A later run holds a calibration as a Gaussian prior (``smooth --calib``; graph.model), e.g. a
+constant-rate run in which the arms merge with the accelerometer bias. Reading and writing files
+is graph.io.calibfile's job.
 """
 from __future__ import annotations
 
@@ -16,8 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from northfinder.factors.imu_log import ImuLog
+from northfinder.factors.imu_noise import INSTABILITY_KEYS, KALIBR_KEYS, ImuNoise
 from northfinder.graph import parameters as P
+from northfinder.graph.batch import smooth_batch
+from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.model import ModelOptions
 from northfinder.graph.parameters import INSTRUMENT_NAMES
+from northfinder.graph.results import Estimate
 
 #: order of the calibrated parameters in ``covariance``, as the file names them (SI suffix)
 CALIB_NAMES: tuple[str, ...] = tuple(n + ("_m" if P.BY_NAME[n].si_unit == "m" else "")
@@ -139,4 +147,30 @@ class ArmCalibration:
             raise ValueError(f"calibration file is missing or has a malformed entry: {e}") from None
 
 
-__all__ = ["CALIB_NAMES", "ArmCalibration"]
+def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
+              lat_rad: float | None = None, source: str = "",
+              require_arms: bool = True) -> tuple[ArmCalibration, Estimate]:
+    """Estimate the arms and scale factor of ``log``.
+
+    Unobservable entries are kept at their prior (value and variance, correlations dropped: the
+    batch's Estimate already holds them so). Raises NorthfinderError when ``require_arms`` and
+    neither inner arm is observable: such a file would only repeat the prior.
+    """
+    est = smooth_batch(log, noise, opts, lat_rad=lat_rad, method="fg-calibrate")
+    obs = {k: est.observable[k] for k in P.CALIBRATED_NAMES}
+    if require_arms and not (obs["r1"] or obs["r2"]):
+        reason = "; ".join(est.notes) or "the motion does not excite the arms"
+        raise NorthfinderError(f"the arms are not observable from this log ({reason})")
+    v = dict(zip(P.CALIBRATED_NAMES, est.values[P.CALIBRATED], strict=True))
+    cov = est.arms_cov
+    noise_keys = {k: getattr(noise, k) for k in KALIBR_KEYS}
+    noise_keys.update({k: getattr(noise, k) for k in INSTABILITY_KEYS if getattr(noise, k) > 0})
+    inst = {n: (e["value"], e["sigma"]) for n, e in est.extra.get("instrument", {}).items()}
+    outer_arm_m = np.array([v["outer_arm_x"], v["outer_arm_y"]])
+    cal = ArmCalibration(float(v["r1"]), float(v["r2"]), outer_arm_m,
+                         float(v["gyro_z_scale"]), 0.5 * (cov + cov.T), obs, noise_keys, source,
+                         inst)
+    return cal, est
+
+
+__all__ = ["CALIB_NAMES", "ArmCalibration", "calibrate"]

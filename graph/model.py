@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import gtsam
 import numpy as np
 
 from northfinder.factors import so3
@@ -39,7 +39,6 @@ from northfinder.factors.preintegration import (
 from northfinder.factors.units import ARCMIN, ARCSEC, MS, PPM
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
-from northfinder.graph.calibration import ArmCalibration
 from northfinder.graph.stack import (
     AccelRows,
     AxisRows,
@@ -49,11 +48,12 @@ from northfinder.graph.stack import (
     GaugeRows,
     PriorRows,
     RotationRows,
-    custom_graph,
     huber_threshold,
-    prior_factors,
 )
 from northfinder.graph.threads import chunk_workers, map_ordered
+
+if TYPE_CHECKING:   # graph.calibration runs the batch, which builds this module's graph
+    from northfinder.graph.calibration import ArmCalibration
 
 CHUNK_BLOCKS = 128  #: keyframe intervals preintegrated / compressed per numpy batch
 MIN_CHUNK_BLOCKS = 16  #: smallest chunk a short range is split into for the threads
@@ -381,17 +381,10 @@ def prior_rows(noise: ImuNoise, opts: ModelOptions, inflate: float = 1.0) -> Pri
     return PriorRows(tuple(blocks))
 
 
-def add_priors(graph: gtsam.NonlinearFactorGraph, noise: ImuNoise, opts: ModelOptions,
-               inflate: float = 1.0) -> None:
-    """Priors on the constant parameters (:func:`prior_rows`) as GTSAM factors."""
-    for f in prior_factors(prior_rows(noise, opts, inflate)):
-        graph.add(f)
-
-
 @dataclass
 class BuiltGraph:
     """Factors of one linearisation (as stacked arrays, graph.stack), with bookkeeping for
-    diagnostics; ``graph`` builds their CustomFactor graph on first use."""
+    diagnostics (graph.gtsam_graph gives them as a GTSAM graph)."""
 
     stack: FactorStack
     kf: np.ndarray
@@ -404,14 +397,6 @@ class BuiltGraph:
     n_enc: int
     n_z: int = N_Z    #: rows of each accelerometer block (23 with the extended model)
     n_gap_gauges: int = 0    #: weak yaw gauges after IMU gaps (no encoder)
-    _graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
-
-    @property
-    def graph(self) -> gtsam.NonlinearFactorGraph:
-        """The factors as a ``gtsam.NonlinearFactorGraph`` of CustomFactors (built once)."""
-        if self._graph is None:
-            self._graph = custom_graph(self.stack)
-        return self._graph
 
 
 def table_rows(log: ImuLog, opts: ModelOptions, kf: np.ndarray, k0: int, k1: int,
@@ -538,7 +523,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                 timing: dict[str, float] | None = None,
                 segments: np.ndarray | None = None, lever_moments: bool = False) -> BuiltGraph:
     """All data factors (and priors) of the keyframe intervals in ``block_range``, as stacked
-    arrays (graph.stack; ``.graph`` gives their CustomFactor graph).
+    arrays (graph.stack).
 
     Parameters
     ----------

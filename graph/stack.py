@@ -6,22 +6,15 @@
 one array per factor kind and per-factor data (preintegrated rotations, compressed accelerometer
 blocks, encoder readings), each row naming its keyframe ``k`` (keys ``R(k)``, ``R(k+1)``) and
 bias segment. graph.bulk evaluates and linearises them in one numpy pass per kind;
-:func:`custom_graph` builds the equivalent per-factor ``gtsam.CustomFactor`` graph from the same
-arrays (the same error functions, factors.*_factor) for tests, residuals and user graphs.
+graph.gtsam_graph builds the equivalent per-factor ``gtsam.CustomFactor`` graph from the same
+arrays (the same error functions, factors.*_factor).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-import gtsam
 import numpy as np
-
-from northfinder.factors.accel_factor import make_accel_factor
-from northfinder.factors.axis_factor import make_axis_factor
-from northfinder.factors.encoder_factor import make_encoder_factor
-from northfinder.factors.rotation_factor import make_rotation_factor
-from northfinder.graph import keys as K
 
 
 @dataclass(frozen=True)
@@ -168,106 +161,6 @@ class FactorStack:
     robust_acc: float | None = None
     robust_enc: float | None = None
     priors: PriorRows | None = None
-
-
-def _huber(threshold: float | None, dim: int) -> gtsam.noiseModel.Base | None:
-    if threshold is None:
-        return None
-    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(threshold),
-                                          gtsam.noiseModel.Unit.Create(dim))
-
-
-def _add_interval_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
-    """The rotation and accelerometer CustomFactors of ``st``, in interval order."""
-    xkey = (K.X,) if st.x_lin is not None else ()
-    r, a = st.rot, st.acc
-    n_z = a.c.shape[-1] if len(a.k) else 0
-    robust = _huber(st.robust_acc, n_z)
-    for i in range(len(r.k)):
-        k, j = int(r.k[i]), int(r.seg[i])
-        kg, ka = K.gyro_bias_segment(j), K.accel_bias_segment(j)
-        J_x = None if r.J_x is None else r.J_x[i]
-        graph.add(make_rotation_factor((K.R(k), K.R(k + 1), kg, K.S, *xkey), r.dR[i],
-                                       r.J_g[i], r.J_s[i], r.E_ie[i], r.sigma[i], st.b_g_lin,
-                                       st.s_lin, J_x, st.x_lin))
-        graph.add(make_accel_factor((K.R(int(a.k[i])), kg, K.S, ka, K.P, *xkey), a.R_u[i],
-                                    a.c[i], st.b_g_lin, st.s_lin, robust, st.x_lin))
-
-
-def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
-    """Encoder, axis and gauge CustomFactors of ``st``."""
-    if st.enc is not None:
-        e = st.enc
-        mount = (K.M,) if e.mounted else ()
-        model = (K.E,) if e.rate is not None else ()
-        robust = None
-        if st.robust_enc is not None:
-            robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
-                gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
-        for i in range(len(e.k)):
-            rate = None if e.rate is None else float(e.rate[i])
-            acc = 0.0 if e.accel is None else float(e.accel[i])
-            graph.add(make_encoder_factor((K.T, K.R(int(e.k[i])), *mount, *model),
-                                          float(e.theta[i]), e.sigmas, robust, rate, acc))
-    if st.axis is not None:
-        mount = (K.M,) if st.axis.mounted else ()
-        for k in st.axis.k:
-            graph.add(make_axis_factor((K.T, K.R(int(k)), *mount), st.axis.sigma))
-    if st.gauge is not None:
-        for k, sig in zip(st.gauge.k, st.gauge.sigmas, strict=True):
-            graph.add(make_encoder_factor((K.T, K.R(int(k))), 0.0, sig))
-
-
-def prior_factors(priors: PriorRows) -> list[gtsam.NonlinearFactor]:
-    """GTSAM factors of ``priors``: ``PriorFactorVector`` on a single key, a Gaussian
-    CustomFactor over several (the calibration prior on ``P, S``)."""
-    out: list[gtsam.NonlinearFactor] = []
-    for keys, mean, W in priors.blocks:
-        d = len(mean)
-        model: gtsam.noiseModel.Base
-        if np.count_nonzero(W - np.diag(np.diag(W))) == 0:
-            model = gtsam.noiseModel.Diagonal.Sigmas(1.0 / np.diag(W))
-        else:
-            model = gtsam.noiseModel.Gaussian.SqrtInformation(W)
-        if len(keys) == 1:
-            out.append(gtsam.PriorFactorVector(keys[0], mean, model))
-            continue
-        out.append(gtsam.CustomFactor(model, list(keys), _stacked_prior(keys, mean, d)))
-    return out
-
-
-def _stacked_prior(keys: tuple[int, ...], mean: np.ndarray, d: int):
-    """Callback of a prior on the concatenation of several vector keys."""
-    mean = np.array(mean, dtype=float)
-
-    def f(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
-        parts = [v.atVector(k) for k in keys]
-        if H is not None:
-            o = 0
-            for i, p in enumerate(parts):
-                H[i] = np.eye(d, len(p), -o)
-                o += len(p)
-        return np.concatenate(parts) - mean
-
-    return f
-
-
-def custom_graph(st: FactorStack, with_priors: bool = True) -> gtsam.NonlinearFactorGraph:
-    """The per-factor ``gtsam.CustomFactor`` graph of ``st`` (the same factors, keys and noise
-    models the bulk path evaluates), priors included when ``st`` has them and ``with_priors``."""
-    graph = gtsam.NonlinearFactorGraph()
-    _add_interval_factors(graph, st)
-    if st.walk is not None:
-        for j, sg, sa in zip(st.walk.j, st.walk.sigma_g, st.walk.sigma_a, strict=True):
-            for key, sig in ((K.gyro_bias_segment, sg), (K.accel_bias_segment, sa)):
-                graph.add(gtsam.BetweenFactorVector(key(int(j) - 1), key(int(j)), np.zeros(3),
-                                                    gtsam.noiseModel.Isotropic.Sigma(3, sig)))
-    _add_table_factors(graph, st)
-    if with_priors and st.priors is not None:
-        for f in prior_factors(st.priors):
-            graph.add(f)
-    return graph
 
 
 def huber_threshold(robust_k: float | None, dim: int) -> float | None:

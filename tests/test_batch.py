@@ -147,3 +147,29 @@ def test_dither_solves_and_arms_are_consistent():
     dh, darm, _ = _errors(est, log.truth)
     assert abs(dh) < 3 * est.heading_sigma
     assert np.all(np.abs(darm) < 3.5 * est.arms_sigma), darm / est.arms_sigma
+
+
+def test_one_duration_rule_for_every_entry_point(tmp_path, capsys):
+    """A 1.5 s log with 1 s keyframes is refused with the same one-line NorthfinderError by
+    solve, smooth_batch, calibrate and the report command (graph.batch.check_duration)."""
+    from northfinder.graph.batch import solve
+    from northfinder.graph.calibration import calibrate
+    from northfinder.graph.cli.main import main
+    from northfinder.graph.errors import NorthfinderError
+    from northfinder.graph.io import LogWriter
+
+    sc, log = simulate_case("reciprocate", 20.0)
+    short = log.slice_time(0.0, 1.5)
+    msg = "shorter than two keyframe intervals"
+    for run in (lambda: solve(short, NAVGRADE, ModelOptions(), lat_rad=sc.latitude_rad),
+                lambda: smooth_batch(short, NAVGRADE, lat_rad=sc.latitude_rad),
+                lambda: calibrate(short, NAVGRADE, lat_rad=sc.latitude_rad)):
+        with pytest.raises(NorthfinderError, match=msg):
+            run()
+    path = tmp_path / "short.mcap"
+    with LogWriter(path, site={"latitude_deg": sc.latitude_rad / DEG}, truth=None) as w:
+        w.write_imu(short.t, short.omega_ib_b, short.f_ib_b)
+        w.write_encoder(short.t_encoder, short.theta_encoder)
+    assert main(["report", str(path), "-o", str(tmp_path / "rep"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and msg in err[0]

@@ -132,7 +132,7 @@ def test_window_json_validates():
 
 def test_calibrate_json_validates():
     """The calibration run's Estimate validates and its arm block is the file's covariance."""
-    from northfinder.graph.calibrate import calibrate
+    from northfinder.graph.calibration import calibrate
 
     cal, est = calibrate(_log(), NAVGRADE)
     _check(est.to_json_dict())

@@ -182,13 +182,14 @@ def _true_extended(sc, kf, t):
 
 
 def _extended_factors(sc, log, noise, alpha_cutoff_hz=None):
+    from northfinder.graph.gtsam_graph import custom_graph
     from northfinder.graph.model import ModelOptions, build_graph
 
     kf = keyframe_indices(log.t, 1.0)
     v, lin = _true_extended(sc, kf, log.t)
     opts = ModelOptions(instrument_model="extended", alpha_cutoff_hz=alpha_cutoff_hz)
     b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
-    n, g = b.n_rot, b.graph
+    n, g = b.n_rot, custom_graph(b.stack)
     return (v, [g.at(i) for i in range(0, 2 * n, 2)], [g.at(i) for i in range(1, 2 * n, 2)],
             [g.at(i) for i in range(2 * n, g.size())])
 
@@ -360,7 +361,7 @@ def test_calibration_carries_the_instrument_terms(tmp_path):
     sigmas), counted with the data by the verdict; the basic model ignores them."""
     from northfinder.factors.imu_noise import NAVGRADE
     from northfinder.graph import parameters as P
-    from northfinder.graph.calibrate import calibrate
+    from northfinder.graph.calibration import calibrate
     from northfinder.graph.io.calibfile import load_calibration, save_calibration
     from northfinder.graph.model import (
         ModelOptions,

@@ -8,6 +8,7 @@ from scipy import stats
 
 from northfinder.factors.imu_noise import NAVGRADE, TACTICAL
 from northfinder.factors.preintegration import keyframe_indices
+from northfinder.graph.gtsam_graph import custom_graph
 from northfinder.graph.model import ModelOptions, build_graph
 from northfinder.sim import ImuErrors
 from tests.sim_cases import simulate_case
@@ -22,7 +23,7 @@ def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0,
                         alpha_cutoff_hz=alpha_cutoff_hz)
     b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
     n = b.n_rot
-    graph = b.graph
+    graph = custom_graph(b.stack)
     rot = [graph.at(i) for i in range(0, 2 * n, 2)]
     acc = [graph.at(i) for i in range(1, 2 * n, 2)]
     con = [graph.at(i) for i in range(2 * n, graph.size())]

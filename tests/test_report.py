@@ -146,3 +146,37 @@ def test_report_window_mode_runs(sim_log, tmp_path):
     d = json.loads((out / "estimate.json").read_text())
     assert len(d["series"]["t_s"]) >= 2
     assert (out / "errors.png").exists() and not (out / "residuals.png").exists()
+
+
+@pytest.mark.parametrize("extended", [False, True])
+@pytest.mark.parametrize("encoder", [True, False])
+def test_whitened_residuals_by_factor_kind(encoder, extended):
+    """The residuals are grouped by the factor kind the bulk rows name, for either model: one
+    3-vector per rotation factor, one 20-row (23 extended) block per accelerometer factor, one
+    3-vector per encoder reading or 2-vector per rigid-axis factor, no yaw gauge; each equals
+    the GTSAM factor's whitened error at the solution (graph.gtsam_graph) to 1e-9."""
+    from northfinder.factors.imu_noise import NAVGRADE
+    from northfinder.graph.analysis.report import whitened_residuals
+    from northfinder.graph.batch import solve
+    from northfinder.graph.gtsam_graph import to_gtsam
+    from northfinder.graph.model import ModelOptions
+    from tests.test_gtsam_graph import _log
+
+    sc, log = _log(encoder, False, False)
+    opts = ModelOptions(instrument_model="extended" if extended else "basic")
+    sol = solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
+    res = whitened_residuals(sol, log)
+    table = "encoder" if encoder else "axis"
+    assert set(res) == {"rotation", "accelerometer", table}
+    n = sol.built.n_rot
+    assert res["rotation"]["e"].shape == (n, 3)
+    assert res["accelerometer"]["e"].shape == (n, 23 if extended else 20)
+    assert res[table]["e"].shape == (sol.built.n_enc, 3 if encoder else 2)
+    graph, values = to_gtsam(sol.built.stack, sol.state, with_priors=False)
+    # to_gtsam's order: rotation and accelerometer factor per interval, then the table factors
+    rot = np.array([graph.at(i).whitenedError(values) for i in range(0, 2 * n, 2)])
+    acc = np.array([graph.at(i).whitenedError(values) for i in range(1, 2 * n, 2)])
+    tab = np.array([graph.at(i).whitenedError(values)
+                    for i in range(2 * n, 2 * n + sol.built.n_enc)])
+    for kind, ref in (("rotation", rot), ("accelerometer", acc), (table, tab)):
+        np.testing.assert_allclose(res[kind]["e"], ref, rtol=0, atol=1e-9)

@@ -10,7 +10,7 @@ from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.units import DEG, MM
 from northfinder.graph.batch import smooth_batch
 from northfinder.graph.io.calibfile import load_calibration, save_calibration
-from northfinder.graph.calibrate import calibrate
+from northfinder.graph.calibration import calibrate
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.window import smooth_window
 from northfinder.sim import ImuErrors, Scenario, simulate

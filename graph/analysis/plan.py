@@ -4,7 +4,7 @@
 
 evaluated on a NOISE-FREE simulation of the planned motion (the IMU's white noise and bias random
 walks switched off, its constant errors kept) while the factors are weighted with the IMU's noise
-densities, so the marginal covariances (``gtsam.Marginals``) are the Fisher-information bound of
+densities, so the marginal covariances (graph.information) are the Fisher-information bound of
 the estimator ``smooth`` runs on a real log of that motion. Sigmas, the observability verdict
 and its reason in plain words come from the very code ``smooth`` uses
 (:func:`graph.batch.estimate_from_solution`), so a plan and a run can never disagree on the rule.
@@ -34,8 +34,9 @@ from northfinder.factors.units import ARCSEC, DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.analysis.instrument_table import instrument_values
-from northfinder.graph.batch import Solution, estimate_from_solution
-from northfinder.graph.model import Linearization, ModelOptions, add_priors, build_graph
+from northfinder.graph.batch import Solution, check_duration, estimate_from_solution
+from northfinder.graph.bulk import BulkState, Layout, error
+from northfinder.graph.model import Linearization, ModelOptions, build_graph
 from northfinder.graph.parameters import NAMES, PARAMETERS
 from northfinder.graph.results import Estimate
 from northfinder.graph.schema import PLAN_ESTIMATE_KEYS, VERSIONS
@@ -250,20 +251,16 @@ def plan_experiment(sc: Any, noise: ImuNoise | None = None,
     sc0 = replace(sc, imu=free_imu, encoder=enc)
     step("simulate")
     log: ImuLog = simulate(sc0)
-    if log.duration_s < 2.0 * opts.keyframe_s:
-        raise ValueError(f"a {log.duration_s:g} s run is shorter than two keyframe intervals "
-                         f"({opts.keyframe_s:g} s)")
+    check_duration(log, opts, "a planned run")
     kf = keyframe_indices(log.t, opts.keyframe_s)
     values, lin = truth_values(sc0, log.t[kf], opts.extended)
     if not (opts.use_encoder and log.has_encoder):
         # without an encoder the graph's base frame is the IMU at the first sample
         values.update(K.T, gtsam.Rot3(lin.R_kf[0]))
     step("build graph")
-    built = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
-    graph = gtsam.NonlinearFactorGraph()
-    graph.push_back(built.graph)
-    add_priors(graph, noise, opts)
-    sol = Solution(built, graph, values, float(graph.error(values)), 0, 0)
+    built = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad)
+    state = BulkState.from_values(values, Layout.of(built.stack))
+    sol = Solution(built, state, values, error(built.stack, state), 0, 0)
     step("marginals")
     est = estimate_from_solution(log, noise, opts, sol, sc.latitude_rad, t_start, "plan")
     theta = sc.profile.evaluate(log.t)[0]

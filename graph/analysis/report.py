@@ -42,7 +42,7 @@ def whitened_residuals(sol: Any, log: ImuLog) -> dict[str, dict[str, np.ndarray]
     Parameters
     ----------
     sol : graph.batch.Solution
-        Solved graph (factors, values, keyframes).
+        Solved graph (factors, solution state, keyframes).
     log : ImuLog
         The log (for keyframe times).
 
@@ -50,50 +50,21 @@ def whitened_residuals(sol: Any, log: ImuLog) -> dict[str, dict[str, np.ndarray]
     -------
     dict
         ``{"rotation" | "accelerometer" | "encoder" | "axis": {"t_s": (n,), "e": (n, d)}}`` with
-        ``e`` the whitened residual components (dimensionless, ~N(0, 1)); priors are left out.
+        ``e`` the whitened residual components (dimensionless, ~N(0, 1); before the Huber
+        weight), at the interval's middle (rotation) or its first keyframe. Priors and the
+        gauges (which fix the yaw's origin, not a measurement) are left out.
     """
-    import gtsam
+    from northfinder.graph.bulk import Layout, rows_by_kind
 
+    stack = sol.built.stack
     t_kf = log.t[np.asarray(sol.built.kf)]
-    r_chr = ord("r")
-    out: dict[str, tuple[list[float], list[np.ndarray]]] = {}
-    g, v = sol.graph, sol.values
-    for i in range(g.size()):
-        f = g.at(i)
-        if f is None:
-            continue
-        keys = list(f.keys())
-        if len(keys) < 2:  # priors
-            continue
-        ks = [gtsam.Symbol(k) for k in keys]
-        idx = [int(s.index()) for s in ks if s.chr() == r_chr]
-        chrs = {chr(s.chr()) for s in ks}
-        if len(keys) == 4:
-            kind = "rotation"
-        elif len(keys) == 5:
-            kind = "accelerometer"
-        elif chrs == {"t", "r"}:
-            kind = "encoder" if sol.built.has_encoder else "axis"
-        else:
-            kind = "other"
-        try:
-            e = np.atleast_1d(np.asarray(f.whitenedError(v), float))
-        except (AttributeError, RuntimeError, TypeError):
-            e = np.array([math.sqrt(max(2.0 * f.error(v), 0.0))])
-        k = min(idx) if idx else 0
-        t = float(t_kf[min(k, len(t_kf) - 1)])
-        if kind == "rotation" and k + 1 < len(t_kf):
-            t = 0.5 * (t_kf[k] + t_kf[k + 1])
-        ts, es = out.setdefault(kind, ([], []))
-        ts.append(t)
-        es.append(e)
     res = {}
-    for kind, (ts, es) in out.items():
-        d = max(len(e) for e in es)
-        E = np.full((len(es), d), np.nan)
-        for j, e in enumerate(es):
-            E[j, :len(e)] = e
-        res[kind] = {"t_s": np.asarray(ts), "e": E}
+    for kind, rows in rows_by_kind(stack, sol.state, Layout.of(stack)).items():
+        if kind == "gauge":
+            continue
+        k = np.asarray(rows.k)
+        t = 0.5 * (t_kf[k] + t_kf[k + 1]) if kind == "rotation" else t_kf[k]
+        res[kind] = {"t_s": np.asarray(t, float), "e": np.asarray(rows.e, float)}
     return res
 
 
@@ -283,7 +254,7 @@ def plot_biases(est: Estimate, series: dict[str, np.ndarray] | None,
 
 def plot_residuals(res: dict[str, dict[str, np.ndarray]], path_t: Path, path_h: Path) -> None:
     """Whitened residuals over time per factor kind, and their histogram against N(0, 1)."""
-    kinds = [k for k in ("rotation", "accelerometer", "encoder", "axis", "other") if k in res]
+    kinds = [k for k in ("rotation", "accelerometer", "encoder", "axis") if k in res]
     fig, axes = subplots(len(kinds), 1, figsize=(10, 2.6 * len(kinds) + 0.6), sharex=True,
                          constrained_layout=True, squeeze=False)
     for ax, k in zip(axes[:, 0], kinds, strict=True):

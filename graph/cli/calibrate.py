@@ -51,7 +51,7 @@ def calibration_json(cal: Any) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Calibrate and write the files."""
-    from northfinder.graph.calibrate import calibrate
+    from northfinder.graph.calibration import calibrate
 
     guard_outputs(args, {"-o": args.output, "--json": args.json})
     check_model_arguments(args)

@@ -125,6 +125,7 @@ def _run_budget(args: argparse.Namespace) -> int:
         format_budget,
         sensitivities,
     )
+    from northfinder.graph.batch import check_duration
     from northfinder.graph.cli.simulate import scenario_from_args
     from northfinder.graph.io.atomic import write_json
     from northfinder.graph.model import ModelOptions
@@ -146,9 +147,7 @@ def _run_budget(args: argparse.Namespace) -> int:
     budgets = []
     for prof in profiles:
         sc = scenario_from_args(args, **over, **({} if prof is None else {"profile": prof}))
-        if sc.duration_s < 2.0 * opts.keyframe_s:
-            raise NorthfinderError(f"a {sc.duration_s:g} s run is shorter than two keyframe "
-                                   f"intervals ({opts.keyframe_s:g} s)")
+        check_duration(sc, opts, "a planned run")
         try:
             budgets.append(sensitivities(sc, opts=opts))
         except ValueError as e:

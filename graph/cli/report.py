@@ -56,6 +56,7 @@ def _estimate(args: argparse.Namespace, log: Any, noise: Any, lat: float, opts: 
 def run(args: argparse.Namespace) -> int:
     """Estimate and write the report; returns the exit code."""
     from northfinder.graph.analysis.report import write_report
+    from northfinder.graph.batch import check_duration
     from northfinder.graph.io.atomic import atomic_dir, write_json
 
     options.guard_outputs(args, {"-o": args.output, "--json": args.json}, dir_outputs=("-o",))
@@ -66,9 +67,7 @@ def run(args: argparse.Namespace) -> int:
     noise = options.noise_from_args(args, log)
     lat = options.lat_from_args(args, log)
     opts = options.model_options_from_args(args, log)
-    if log.duration_s < 2.0 * opts.keyframe_s:
-        raise NorthfinderError(f"log of {log.duration_s:.2f} s is shorter than two keyframe "
-                               f"intervals ({opts.keyframe_s} s): nothing to estimate")
+    check_duration(log, opts)
     est, series, residuals = _estimate(args, log, noise, lat, opts)
     bar = None
     if options.show_progress(args):
