@@ -11,6 +11,8 @@ bias segments, ``S``, ``P``, and ``M``, ``X``, ``E`` with the extended model). T
 solves in bulk; this is the GTSAM-style interface and the tests' oracle. A user may add factors
 of their own on the same keys and solve with any GTSAM optimiser::
 
+    import gtsam
+    from northfinder.graph import keys as K
     from northfinder.graph.batch import solve
     from northfinder.graph.gtsam_graph import to_gtsam
 
