@@ -14,18 +14,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import INSTABILITY_KEYS, KALIBR_KEYS, ImuNoise
 from northfinder.graph import parameters as P
-from northfinder.graph.batch import smooth_batch
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.model import ModelOptions
 from northfinder.graph.parameters import INSTRUMENT_NAMES
 from northfinder.graph.results import Estimate
+
+if TYPE_CHECKING:
+    from northfinder.graph.model import ModelOptions
 
 #: order of the calibrated parameters in ``covariance``, as the file names them (SI suffix)
 CALIB_NAMES: tuple[str, ...] = tuple(n + ("_m" if P.BY_NAME[n].si_unit == "m" else "")
@@ -147,7 +148,7 @@ class ArmCalibration:
             raise ValueError(f"calibration file is missing or has a malformed entry: {e}") from None
 
 
-def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
+def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
               lat_rad: float | None = None, source: str = "",
               require_arms: bool = True) -> tuple[ArmCalibration, Estimate]:
     """Estimate the arms and scale factor of ``log``.
@@ -156,7 +157,13 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions = ModelOptions(),
     batch's Estimate already holds them so). Raises NorthfinderError when ``require_arms`` and
     neither inner arm is observable: such a file would only repeat the prior.
     """
-    est = smooth_batch(log, noise, opts, lat_rad=lat_rad, method="fg-calibrate")
+    # the batch (and GTSAM) load when a calibration runs: the file reader, ``kf`` and ``info``
+    # use ArmCalibration without them (graph.model also holds it as a prior)
+    from northfinder.graph.batch import smooth_batch
+    from northfinder.graph.model import ModelOptions
+
+    est = smooth_batch(log, noise, ModelOptions() if opts is None else opts, lat_rad=lat_rad,
+                       method="fg-calibrate")
     obs = {k: est.observable[k] for k in P.CALIBRATED_NAMES}
     if require_arms and not (obs["r1"] or obs["r2"]):
         reason = "; ".join(est.notes) or "the motion does not excite the arms"
