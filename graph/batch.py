@@ -519,52 +519,6 @@ def _segment_biases(v: gtsam.Values) -> dict[str, list] | None:
     return out
 
 
-def _elimination_order(values: gtsam.Values, keep: set[int]) -> gtsam.Ordering:
-    """Every key of ``values`` but ``keep``: keyframe attitudes in time order first (a chain),
-    then the rest (base attitude, later bias segments)."""
-    order = gtsam.Ordering()
-    keys = [k for k in values.keys() if k not in keep]
-    r_chr = ord("r")
-    for key in sorted((k for k in keys if gtsam.Symbol(k).chr() == r_chr),
-                      key=lambda k: gtsam.Symbol(k).index()):
-        order.push_back(key)
-    for key in keys:
-        if gtsam.Symbol(key).chr() != r_chr:
-            order.push_back(key)
-    return order
-
-
-def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                      att_key: int, blocks: tuple[tuple[int, slice], ...] | None = None
-                      ) -> np.ndarray:
-    """Information on the parameter vector of a CustomFactor graph (graph.window's fixed-lag
-    smoother), every other variable eliminated by QR."""
-    return linear_schur_information(graph.linearize(values), values, att_key, blocks)
-
-
-def linear_schur_information(lin: gtsam.GaussianFactorGraph, values: gtsam.Values,
-                             att_key: int, blocks: tuple[tuple[int, slice], ...] | None = None
-                             ) -> np.ndarray:
-    """:func:`schur_information` of a linearised graph ``lin`` (of the variables ``values``)."""
-    mine = [(att_key, P.ATTITUDE), *(CONSTANT_BLOCKS if blocks is None else blocks)]
-    order = _elimination_order(values, {key for key, _ in mine})
-    _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
-    H, _ = rem.hessian()
-    seen = set(lin.keys())
-    offs, o = {}, 0
-    for key, sl in sorted(mine):      # GTSAM's dense Hessian orders the keys by value
-        if key in seen:
-            offs[key] = o
-            o += sl.stop - sl.start
-    n = max(sl.stop for _, sl in mine)
-    out = np.zeros((n, n))
-    dst = np.concatenate([np.arange(sl.start, sl.stop) for key, sl in mine if key in offs])
-    src = np.concatenate([np.arange(offs[key], offs[key] + sl.stop - sl.start)
-                          for key, sl in mine if key in offs])
-    out[np.ix_(dst, dst)] = H[np.ix_(src, src)]
-    return 0.5 * (out + out.T)
-
-
 def chi2_per_dof(sol: Solution) -> float:
     """Whitened residual sum of squares per degree of freedom at the solution (about 1 if the
     noise model is right), including what the block compression set aside."""

@@ -21,7 +21,6 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-import gtsam
 import numpy as np
 
 from northfinder.factors import so3
@@ -398,17 +397,6 @@ class BuiltGraph:
     n_enc: int
     n_z: int = N_Z    #: rows of each accelerometer block (23 with the extended model)
     n_gap_gauges: int = 0    #: weak yaw gauges after IMU gaps (no encoder)
-    _graph: gtsam.NonlinearFactorGraph | None = field(default=None, init=False, repr=False)
-
-    @property
-    def graph(self) -> gtsam.NonlinearFactorGraph:
-        """The factors as a CustomFactor graph, built once (graph.window's fixed-lag smoother;
-        graph.gtsam_graph.to_gtsam is the interface)."""
-        if self._graph is None:
-            from northfinder.graph.gtsam_graph import custom_graph
-
-            self._graph = custom_graph(self.stack)
-        return self._graph
 
 
 def table_rows(log: ImuLog, opts: ModelOptions, kf: np.ndarray, k0: int, k1: int,
