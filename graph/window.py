@@ -38,21 +38,24 @@ from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.batch import (
-    MAX_CHI2_PER_DOF,
     MAX_LM_ITERATIONS,
+    check_duration,
     constant_blocks,
     constant_values,
-    convergence_notes,
-    covariance_of_information,
-    data_dof,
     instrument_dict,
-    misfit,
-    misfit_notes,
 )
-from northfinder.graph.bulk_info import bulk_schur_information
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.fixed_lag import FixedLagWindow
+from northfinder.graph.information import covariance_of_information
+from northfinder.graph.information import schur_information as bulk_schur_information
+from northfinder.graph.misfit import (
+    MAX_CHI2_PER_DOF,
+    convergence_notes,
+    data_dof,
+    misfit,
+    misfit_notes,
+)
 from northfinder.graph.model import (
     Linearization,
     ModelOptions,
@@ -554,8 +557,7 @@ def _chunks_of(source: ImuLog | Iterable[ImuLog], opts: ModelOptions,
                update_s: float, prefetch: bool = False) -> Iterator[ImuLog]:
     """The source as consecutive slices (``prefetch``: the next ones produced on a thread)."""
     if isinstance(source, ImuLog):
-        if source.duration_s < 2.0 * opts.keyframe_s:
-            raise NorthfinderError(f"log of {source.duration_s:.2f} s is too short")
+        check_duration(source, opts)
         return iter_chunks(source, max(update_s, 10.0))
     return prefetched(source) if prefetch else iter(source)
 
