@@ -49,9 +49,10 @@ def test_white_noise_adev_follows_n_over_sqrt_tau():
     assert not f.rw_found and f.random_walk > 0  # an upper bound only
 
 
-def test_random_walk_and_flat_region_are_found():
+def test_random_walk_is_found_and_no_floor_is_invented():
     """White noise plus a bias random walk: N within 5 %, K within 25 % (one 4000-s realisation
-    scatters K by ~10 %, 1 sigma); a minimum is seen."""
+    scatters K by ~10 %, 1 sigma), and the minimum where the two lines cross is NOT read as a
+    bias-instability floor (B unresolved, its bound below the curve's minimum / 0.664)."""
     rng = np.random.default_rng(0)
     rate, N, K = 100.0, 1e-3, 1e-4
     n = 400000
@@ -61,8 +62,9 @@ def test_random_walk_and_flat_region_are_found():
     f = fit_noise(tau, ad, terms)
     assert f.white == pytest.approx(N, rel=0.05)
     assert f.rw_found and f.random_walk == pytest.approx(K, rel=0.25)
-    assert f.flat_found
-    assert f.bias_instability == pytest.approx(float(ad.min()) / FLICKER_FLOOR)
+    assert not f.flat_found
+    assert 0.0 <= f.bias_instability < float(ad.min()) / FLICKER_FLOOR
+    assert f.fit.terms["random_walk"].lo <= N <= f.fit.terms["random_walk"].hi
 
 
 def test_static_navgrade_log_densities_within_10_percent(static_log_path):
@@ -105,12 +107,45 @@ def test_cli_writes_yaml_smooth_accepts_json_and_plot(static_log_path, tmp_path,
     assert static_log_path.read_bytes() == before
 
 
-def test_turning_table_is_flagged(tmp_path, capsys):
-    """A log in which the table turns gets a note saying the ADEV contains the motion."""
+def test_turning_table_warns_and_refuses_a_noise_file(tmp_path, capsys):
+    """A log in which the table turns: one 'northfinder: warning:' line naming the file, and
+    '-o' is refused (exit 2, one error line, no file): its ADEV holds the motion."""
     path = tmp_path / "turn.mcap"
     assert main(["simulate", "-o", str(path), "--duration", "30", "--quiet"]) == 0
     assert main(["allan", str(path)]) == 0
-    assert "the table turns" in capsys.readouterr().out
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("northfinder: warning:")
+    assert "the table turns" in err[0] and str(path) in err[0]
+    out = tmp_path / "imu.yaml"
+    assert main(["allan", str(path), "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("northfinder: error:") and "static" in err[0]
+    assert not out.exists()
+
+
+def test_short_and_constant_logs_are_refused(tmp_path, capsys):
+    """A 1 s log and a log whose channels never change: exit 2 with one error line each, no
+    'divide by zero' or other numpy warning on the way."""
+    import warnings
+
+    from northfinder.graph.io import LogWriter
+
+    short = tmp_path / "short.mcap"
+    assert main(["simulate", "-o", str(short), "--profile", "dwell", "--duration", "1",
+                 "--quiet"]) == 0
+    n = 3000
+    flat = tmp_path / "flat.mcap"
+    with LogWriter(flat, {"latitude_deg": 45.0}) as wr:
+        wr.write_imu(np.arange(n) / 100.0, np.zeros((n, 3)), np.tile([0.0, 0.0, 9.8], (n, 1)))
+    capsys.readouterr()
+    for path, msg in ((short, "too short"), (flat, "never change")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert main(["allan", str(path), "-o", str(tmp_path / "n.yaml")]) == 2
+        cap = capsys.readouterr()
+        err = cap.err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("northfinder: error:") and msg in err[0], err
+        assert not (tmp_path / "n.yaml").exists()
 
 
 @pytest.mark.parametrize("argv,msg", [

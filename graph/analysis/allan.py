@@ -1,14 +1,16 @@
-"""Overlapping Allan deviation of IMU rate data and the noise densities it reveals::
+"""Overlapping Allan deviation of IMU rate data and the IEEE Std 952 noise terms it reveals::
 
     x_k = dt sum_{j<k} y_j,   sigma^2(m dt) = sum_k (x_{k+2m} - 2 x_{k+m} + x_k)^2
                                               / (2 (m dt)^2 (N + 1 - 2m))
 
-(IEEE Std 952 / 1554, same estimator as ``allantools.oadev`` with frequency data). On a
-log-log plot white rate noise of density ``N`` falls as ``N / sqrt(tau)`` (read ``N`` at
-``tau = 1 s`` on the -1/2 slope fit), bias instability ``B`` is the flat minimum
-``sigma_min = B sqrt(2 ln 2 / pi)``, and a bias random walk of density ``K`` rises as
-``K sqrt(tau / 3)`` (+1/2 slope). Interval-mean samples
-(conventions) give the continuous-time ADEV exactly at ``tau = m dt``.
+(IEEE Std 952 / 1554, same estimator as ``allantools.oadev`` with frequency data). The curve of
+each axis is fitted with ``3 Q^2/tau^2 + N^2/tau + (2 ln2/pi) B^2 + K^2 tau/3 + R^2 tau^2/2``
+by weighted least squares (:mod:`graph.analysis.ieee952`: quantisation, white noise, bias
+instability, rate random walk, rate ramp, each with a 95 % interval; sinusoidal bumps dropped).
+Interval-mean samples (conventions) give the continuous-time ADEV exactly at ``tau = m dt``.
+The noise file's white density is the white noise that has the fitted model's short-term
+variance at ``tau = 1 s``: ``sqrt(N^2 + 3 Q^2 / 1 s)`` (:data:`WHITE_AT_TAU_S`); quantisation is
+bounded in angle, so it acts as white noise at the time scale of the estimators' keyframes.
 """
 from __future__ import annotations
 
@@ -20,12 +22,16 @@ from typing import Any
 import numpy as np
 
 from northfinder.factors.imu_noise import FLICKER_FLOOR
+from northfinder.graph.analysis.ieee952 import TERM_NAMES, Ieee952Fit, fit_ieee952
 
-#: local slope windows of the fits
-WHITE_SLOPE = (-0.75, -0.3)
-RW_SLOPE = (0.25, 0.75)
-#: independent averaging intervals a point needs to count in a slope region or the minimum
+#: independent averaging intervals a tau needs before its term counts as seen
 MIN_CYCLES = 8
+#: the tau [s] at which quantisation is counted as white noise in the noise file
+WHITE_AT_TAU_S = 1.0
+#: shortest log [s] the command accepts (N is read at tau = 1 s: MIN_CYCLES clusters there)
+MIN_DURATION_S = float(MIN_CYCLES) * WHITE_AT_TAU_S
+#: a fit whose reduced chi-square exceeds this is reported as not explaining the curve
+MISFIT_CHI2 = 5.0
 
 
 def tau_multipliers(n: int, per_decade: int = 10, max_fraction: float = 1.0 / 3.0) -> np.ndarray:
@@ -115,23 +121,24 @@ def overlapping_adev(y: np.ndarray, rate_hz: float, m: np.ndarray | None = None,
 
 @dataclass(frozen=True)
 class NoiseFit:
-    """Noise terms of one axis read off its Allan deviation (unit u of the rate data).
+    """Noise terms of one axis fitted to its Allan deviation (unit u of the rate data).
 
     Attributes
     ----------
     white : float
-        White noise density [u/sqrt(Hz)] = ADEV at 1 s on the -1/2 fit.
+        White density for a noise file [u/sqrt(Hz)]: ``sqrt(N^2 + 3 Q^2 / WHITE_AT_TAU_S)``.
     bias_instability : float
-        ``sigma_min / 0.664`` [u]; an upper bound when ``flat_found`` is False.
+        IEEE ``B`` [u] (floor ``0.664 B``); its 95 % upper bound when ``flat_found`` is False.
     tau_min_s : float
-        Tau of the minimum [s].
+        Tau of the fitted model's minimum [s].
     random_walk : float
-        Bias random walk density [u/s/sqrt(Hz)] from the +1/2 fit; an upper bound when
-        ``rw_found`` is False.
+        Rate random walk ``K`` [u/s/sqrt(Hz)]; its 95 % upper bound when ``rw_found`` is False.
     flat_found, rw_found : bool
-        Whether a minimum inside the tau range / a +1/2 slope region was seen.
+        Whether ``B`` / ``K`` are resolved (95 % interval above zero).
     white_tau_s : (float, float)
-        Tau range used by the white-noise fit [s].
+        Tau range the fit used [s].
+    fit : Ieee952Fit
+        All five terms with their intervals, the dropped bumps and the fit's chi-square.
     """
 
     white: float
@@ -141,33 +148,22 @@ class NoiseFit:
     flat_found: bool
     rw_found: bool
     white_tau_s: tuple[float, float]
-    rw_tau_s: tuple[float, float] | None = None
+    fit: Ieee952Fit
+
+    @property
+    def quantisation(self) -> float:
+        """IEEE ``Q`` [u s]."""
+        return self.fit.terms["quantisation"].value
+
+    @property
+    def density(self) -> float:
+        """IEEE ``N`` [u/sqrt(Hz)] (white noise alone)."""
+        return self.fit.terms["random_walk"].value
 
 
-def _local_slope(tau: np.ndarray, a: np.ndarray) -> np.ndarray:
-    lt, la = np.log(tau), np.log(np.maximum(a, 1e-300))
-    s = np.gradient(la, lt) if len(tau) > 1 else np.zeros_like(lt)
-    if len(s) >= 3:  # 3-point moving average against estimator scatter
-        s = np.convolve(np.pad(s, 1, mode="edge"), np.ones(3) / 3.0, mode="valid")
-    return s
-
-
-def _longest_run(mask: np.ndarray) -> tuple[int, int]:
-    """Half-open index range of the longest run of True (0, 0 if none)."""
-    best, start, b0 = (0, 0), None, 0
-    for i, v in enumerate(np.append(mask, False)):
-        if v and start is None:
-            start = i
-        elif not v and start is not None:
-            if i - start > best[1] - best[0]:
-                best = (start, i)
-            start = None
-    del b0
-    return best
-
-
-def fit_noise(tau: np.ndarray, adev: np.ndarray, n_terms: np.ndarray | None = None) -> NoiseFit:
-    """Read white noise, bias instability and random walk off one Allan deviation curve.
+def fit_noise(tau: np.ndarray, adev: np.ndarray, n_terms: np.ndarray | None = None,
+              duration_s: float | None = None) -> NoiseFit:
+    """Fit the IEEE Std 952 terms to one Allan deviation curve (:func:`ieee952.fit_ieee952`).
 
     Parameters
     ----------
@@ -176,58 +172,29 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, n_terms: np.ndarray | None = No
     adev : ndarray, shape (K,)
         Allan deviation [u].
     n_terms : ndarray, shape (K,), optional
-        Terms behind each value; points with fewer than ``MIN_CYCLES`` independent averaging
-        intervals are not used for slope regions or the minimum.
+        Terms behind each value; with ``tau[0]`` one sample they give the data's length.
+    duration_s : float, optional
+        Length of the data [s] (default from ``n_terms``, else ``1000 tau[-1]``).
     """
     tau = np.asarray(tau, float)
     a = np.asarray(adev, float)
     if tau.shape != a.shape or tau.ndim != 1 or len(tau) < 2:
         raise ValueError("tau and adev must be 1-D arrays of equal length >= 2")
-    if n_terms is None:
-        reliable = np.ones(len(tau), bool)
-    else:  # at least MIN_CYCLES independent averaging intervals behind the value
-        reliable = np.asarray(n_terms) >= MIN_CYCLES * tau / tau[0]
-        reliable[0] = True
-    slope = _local_slope(tau, a)
-    # the flat minimum: where the slope first turns non-negative (reliable points), else the
-    # smallest reliable value
-    up = np.nonzero((slope >= 0.0) & reliable)[0]
-    ar = np.where(reliable, a, np.inf)
-    if up.size:
-        lo, hi = max(0, up[0] - 2), min(len(a), up[0] + 3)
-        i_min = lo + int(np.argmin(ar[lo:hi]))
-    else:
-        i_min = int(np.argmin(ar))
-    flat = bool(up.size > 0)
-    # white noise: the -1/2 region before the minimum (at least the first point)
-    wmask = (slope >= WHITE_SLOPE[0]) & (slope <= WHITE_SLOPE[1]) & reliable
-    wmask[i_min + 1:] = False
-    w0, w1 = _longest_run(wmask)
-    if w1 - w0 < 1:
-        w0, w1 = 0, 1
-    sel = slice(w0, w1)
-    white = float(np.exp(np.mean(np.log(a[sel]) + 0.5 * np.log(tau[sel]))))
-    bias_inst = float(a[i_min] / FLICKER_FLOOR)
-    # random walk: a +1/2 region after the minimum, at least 3 points; the white part removed
-    rmask = (slope >= RW_SLOPE[0]) & (slope <= RW_SLOPE[1]) & reliable
-    rmask[:i_min] = False
-    r0, r1 = _longest_run(rmask)
-    if r1 - r0 >= 3:
-        sel = slice(r0, r1)
-        k2 = 3.0 * (a[sel] ** 2 - white ** 2 / tau[sel]) / tau[sel]
-        wts = tau[0] / tau[sel]
-        if n_terms is not None:
-            wts = wts * np.asarray(n_terms)[sel]
-        if np.sum(wts * k2) > 0:  # variance-domain mean weighted by independent intervals
-            rw = float(math.sqrt(np.sum(wts * k2) / np.sum(wts)))
-            return NoiseFit(white, bias_inst, float(tau[i_min]), rw, flat, True,
-                            (float(tau[w0]), float(tau[w1 - 1])),
-                            (float(tau[r0]), float(tau[r1 - 1])))
-    # upper bound: a random walk larger than this would lift the longest reliable tau
-    j = int(np.nonzero(reliable)[0][-1]) if reliable.any() else len(tau) - 1
-    rw_bound = float(a[j] * math.sqrt(3.0 / tau[j]))
-    return NoiseFit(white, bias_inst, float(tau[i_min]), rw_bound, flat, False,
-                    (float(tau[w0]), float(tau[w1 - 1])))
+    if duration_s is None:
+        duration_s = (float(np.asarray(n_terms)[0]) + 1.0) * float(tau[0]) \
+            if n_terms is not None else 1000.0 * float(tau[-1])
+    f = fit_ieee952(tau, a, duration_s)
+    T = f.terms
+    q, n = T["quantisation"].value, T["random_walk"].value
+    white = math.sqrt(n**2 + 3.0 * q**2 / WHITE_AT_TAU_S)
+    if T["random_walk"].value == 0.0 and not T["random_walk"].resolved and q == 0.0:
+        white = T["random_walk"].hi       # nothing seen: the bound, never a zero density
+    b, k = T["bias_instability"], T["rate_random_walk"]
+    used = np.nonzero(f.used)[0]
+    model = f.model_adev(tau)
+    return NoiseFit(white, b.value if b.resolved else b.hi, float(tau[int(np.argmin(model))]),
+                    k.value if k.resolved else k.hi, b.resolved, k.resolved,
+                    (float(tau[used[0]]), float(tau[used[-1]])), f)
 
 
 @dataclass(frozen=True)
@@ -267,26 +234,33 @@ class AllanResult:
     decimate: int = 1
 
     def kalibr(self) -> dict[str, float | bool]:
-        """Kalibr noise keys (axis means, SI) plus bias instabilities, and for each random walk
-        whether it is only an upper bound (some axis showed no +1/2 slope)."""
+        """Kalibr noise keys (axis means, SI) plus the other IEEE terms, and for each random walk
+        and bias instability whether it is only an upper bound (some axis did not resolve it)."""
         def mean(fits: Iterable[NoiseFit], attr: str) -> float:
             return float(np.mean([getattr(f, attr) for f in fits]))
 
-        return {
-            "gyroscope_noise_density": mean(self.gyro_fits, "white"),
-            "accelerometer_noise_density": mean(self.accel_fits, "white"),
-            "gyroscope_random_walk": mean(self.gyro_fits, "random_walk"),
-            "accelerometer_random_walk": mean(self.accel_fits, "random_walk"),
-            "gyroscope_bias_instability": mean(self.gyro_fits, "bias_instability"),
-            "accelerometer_bias_instability": mean(self.accel_fits, "bias_instability"),
-            "gyroscope_random_walk_is_upper_bound": not all(f.rw_found for f in self.gyro_fits),
-            "accelerometer_random_walk_is_upper_bound":
-                not all(f.rw_found for f in self.accel_fits),
-        }
+        out: dict[str, float | bool] = {}
+        for s, fits in (("gyroscope", self.gyro_fits), ("accelerometer", self.accel_fits)):
+            out[f"{s}_noise_density"] = mean(fits, "white")
+        for s, fits in (("gyroscope", self.gyro_fits), ("accelerometer", self.accel_fits)):
+            out[f"{s}_random_walk"] = mean(fits, "random_walk")
+        for s, fits in (("gyroscope", self.gyro_fits), ("accelerometer", self.accel_fits)):
+            out[f"{s}_bias_instability"] = mean(fits, "bias_instability")
+            out[f"{s}_quantisation"] = mean(fits, "quantisation")
+            out[f"{s}_rate_ramp"] = float(np.mean([f.fit.terms["rate_ramp"].value
+                                                   for f in fits]))
+        for s, fits in (("gyroscope", self.gyro_fits), ("accelerometer", self.accel_fits)):
+            out[f"{s}_random_walk_is_upper_bound"] = not all(f.rw_found for f in fits)
+            out[f"{s}_bias_instability_is_upper_bound"] = not all(f.flat_found for f in fits)
+        return out
 
     def to_json_dict(self) -> dict[str, Any]:
-        """Everything, SI, with per-axis fits and the curves."""
-        def fits(fs: tuple[NoiseFit, ...], unit: str, rw_unit: str) -> dict[str, Any]:
+        """Everything, SI, with per-axis fits (each IEEE term with its 95 % interval) and the
+        curves."""
+        def fits(fs: tuple[NoiseFit, ...], unit: str, rw_unit: str, q_unit: str,
+                 r_unit: str) -> dict[str, Any]:
+            units = dict(zip(TERM_NAMES, (q_unit, unit, unit.split("_")[0], rw_unit, r_unit),
+                             strict=True))
             return {
                 f"noise_density_{unit}": [f.white for f in fs],
                 f"bias_instability_{unit.split('_')[0]}": [f.bias_instability for f in fs],
@@ -295,6 +269,13 @@ class AllanResult:
                 "bias_instability_is_upper_bound": [not f.flat_found for f in fs],
                 "tau_of_minimum_s": [f.tau_min_s for f in fs],
                 "white_fit_tau_s": [list(f.white_tau_s) for f in fs],
+                "ieee952": {f"{name}_{units[name]}": [
+                    {"value": f.fit.terms[name].value, "ci95": [f.fit.terms[name].lo,
+                                                                f.fit.terms[name].hi],
+                     "resolved": f.fit.terms[name].resolved} for f in fs]
+                    for name in TERM_NAMES},
+                "bumps_tau_s": [[list(b) for b in f.fit.bumps] for f in fs],
+                "fit_chi2_dof": [f.fit.chi2_dof for f in fs],
             }
 
         from northfinder.graph.schema import VERSIONS
@@ -302,8 +283,8 @@ class AllanResult:
         return {
             "schema_version": VERSIONS["allan"],
             "kalibr": self.kalibr(),
-            "gyroscope": fits(self.gyro_fits, "radps_rthz", "radps2_rthz"),
-            "accelerometer": fits(self.accel_fits, "mps2_rthz", "mps3_rthz"),
+            "gyroscope": fits(self.gyro_fits, "radps_rthz", "radps2_rthz", "rad", "radps2"),
+            "accelerometer": fits(self.accel_fits, "mps2_rthz", "mps3_rthz", "mps", "mps3"),
             "rate_hz": self.rate_hz, "duration_s": self.duration_s, "static": self.static,
             "decimate": self.decimate,
             "tau_s": self.tau.tolist(), "gyro_adev_radps": self.gyro_adev.tolist(),
@@ -343,16 +324,47 @@ def allan_of_log(log: Any, per_decade: int = 10, progress: Any = None) -> AllanR
 
 def _fit_all(Y: np.ndarray, rate_hz: float, decimate: int, duration_s: float, static: bool,
              notes: list[str], per_decade: int, progress: Any) -> AllanResult:
-    """ADEV of the (decimated) six channels ``Y`` (N, 6) at ``rate_hz / decimate`` and fits."""
+    """ADEV of the (decimated) six channels ``Y`` (N, 6) at ``rate_hz / decimate`` and fits.
+
+    Refuses (ValueError) a log shorter than :data:`MIN_DURATION_S` and a channel that never
+    changes; notes bumps, misfits and unresolved terms.
+    """
+    if duration_s < MIN_DURATION_S:
+        raise ValueError(f"the log lasts {duration_s:.3g} s: too short for the noise terms "
+                         f"(at least {MIN_DURATION_S:g} s, better 30 min of a static log)")
+    flat = [n for n, c in zip(_CHANNELS, Y.T, strict=True) if float(np.ptp(c)) == 0.0]
+    if flat:
+        raise ValueError(f"{', '.join(flat)} never change(s) over the log (a stuck or flat-lined "
+                         "channel): no noise to measure")
     m = tau_multipliers(len(Y), per_decade)
     tau, adev, terms = overlapping_adev(Y, rate_hz / decimate, m, progress)
-    g = tuple(fit_noise(tau, adev[:, i], terms) for i in range(3))
-    a = tuple(fit_noise(tau, adev[:, 3 + i], terms) for i in range(3))
-    if not all(f.rw_found for f in g + a):
-        notes.append("no +1/2 slope within the log for some axes: their random walk is an upper "
-                     "bound from the longest tau (record longer for a measurement)")
-    return AllanResult(tau, adev[:, :3].copy(), adev[:, 3:].copy(), terms, g, a, rate_hz,
-                       duration_s, static, tuple(notes), decimate)
+    fits = [fit_noise(tau, adev[:, i], terms, len(Y) * decimate / rate_hz) for i in range(6)]
+    g, a = tuple(fits[:3]), tuple(fits[3:])
+    notes.extend(_fit_notes(fits))
+    return AllanResult(tau, adev[:, :3].copy(), adev[:, 3:].copy(), terms, g, a,  # type: ignore
+                       rate_hz, duration_s, static, tuple(notes), decimate)
+
+
+_CHANNELS = ("gyro x", "gyro y", "gyro z", "accel x", "accel y", "accel z")
+
+
+def _fit_notes(fits: list[NoiseFit]) -> list[str]:
+    """Bumps dropped, curves the five terms do not explain, unresolved random walks."""
+    out = []
+    bumps = [f"{n} {lo:.3g}-{hi:.3g} s" for n, f in zip(_CHANNELS, fits, strict=True)
+             for lo, hi in f.fit.bumps]
+    if bumps:
+        out.append("bumps above the noise model (a sinusoid: dither residual, vibration, sway) "
+                   "left out of the fit: " + ", ".join(bumps))
+    bad = [f"{n} ({f.fit.chi2_dof:.3g})" for n, f in zip(_CHANNELS, fits, strict=True)
+           if f.fit.chi2_dof > MISFIT_CHI2]
+    if bad:
+        out.append("the IEEE Std 952 terms do not explain the curve of " + ", ".join(bad)
+                   + " (chi2/dof): the sensor sees more than its noise (a moving base?)")
+    if not all(f.rw_found for f in fits):
+        out.append("no rate random walk resolved for some axes: their random walk is the 95 % "
+                   "upper bound (record longer for a measurement)")
+    return out
 
 
 class _BlockMeans:
@@ -470,32 +482,43 @@ def allan_of_pieces(pieces: Iterable[Any], per_decade: int = 10, decimate: int =
 def kalibr_yaml_text(res: AllanResult, *, name: str, imu_topic: str, source: str) -> str:
     """A Kalibr-style imu.yaml (top-level SI keys) that :meth:`ImuNoise.from_yaml` reads."""
     k = res.kalibr()
-    ub_g = "  # upper bound (no +1/2 slope seen)" if k["gyroscope_random_walk_is_upper_bound"] \
-        else ""
-    ub_a = "  # upper bound (no +1/2 slope seen)" \
-        if k["accelerometer_random_walk_is_upper_bound"] else ""
+
+    def ub(key: str) -> str:
+        return "  # 95 % upper bound (not resolved by the log)" if k[key] else ""
+
     return (
-        f"# IMU noise model from the overlapping Allan deviation of {source}\n"
-        f"# ({res.duration_s:.0f} s at {res.rate_hz:g} Hz; axis means; SI units). Written by\n"
-        "# 'northfinder allan'; usable as 'northfinder smooth --imu FILE'.\n"
+        f"# IMU noise model: IEEE Std 952 terms fitted to the overlapping Allan deviation of\n"
+        f"# {source} ({res.duration_s:.0f} s at {res.rate_hz:g} Hz; axis means; SI units). "
+        "Written by\n"
+        "# 'northfinder allan'; usable as 'northfinder smooth --imu FILE'. The noise densities\n"
+        f"# are sqrt(N^2 + 3 Q^2 / {WHITE_AT_TAU_S:g} s): white noise plus quantisation counted "
+        "as white\n"
+        f"# at tau = {WHITE_AT_TAU_S:g} s.\n"
         f"name: {name!r}\n"
         f"rostopic: {imu_topic}\n"
         f"update_rate: {res.rate_hz:.6g}  # [Hz]\n"
         f"gyroscope_noise_density: {k['gyroscope_noise_density']:.6e}  # [rad/s/sqrt(Hz)]\n"
         f"accelerometer_noise_density: {k['accelerometer_noise_density']:.6e}  "
         "# [m/s^2/sqrt(Hz)]\n"
-        f"gyroscope_random_walk: {k['gyroscope_random_walk']:.6e}  # [rad/s^2/sqrt(Hz)]{ub_g}\n"
+        f"gyroscope_random_walk: {k['gyroscope_random_walk']:.6e}  # [rad/s^2/sqrt(Hz)]"
+        f"{ub('gyroscope_random_walk_is_upper_bound')}\n"
         f"accelerometer_random_walk: {k['accelerometer_random_walk']:.6e}  "
-        f"# [m/s^3/sqrt(Hz)]{ub_a}\n"
+        f"# [m/s^3/sqrt(Hz)]{ub('accelerometer_random_walk_is_upper_bound')}\n"
         "gyroscope_random_walk_is_upper_bound: "
         f"{str(k['gyroscope_random_walk_is_upper_bound']).lower()}\n"
         "accelerometer_random_walk_is_upper_bound: "
         f"{str(k['accelerometer_random_walk_is_upper_bound']).lower()}\n"
         "# bias instability: IEEE Std 952's B (the Allan floor is 0.664 B); sets the step of\n"
         "# 'smooth --bias-segment-s' (factors.imu_noise)\n"
-        f"gyroscope_bias_instability: {k['gyroscope_bias_instability']:.6e}  # [rad/s]\n"
+        f"gyroscope_bias_instability: {k['gyroscope_bias_instability']:.6e}  # [rad/s]"
+        f"{ub('gyroscope_bias_instability_is_upper_bound')}\n"
         f"accelerometer_bias_instability: {k['accelerometer_bias_instability']:.6e}  "
-        "# [m/s^2]\n")
+        f"# [m/s^2]{ub('accelerometer_bias_instability_is_upper_bound')}\n"
+        "# IEEE Std 952 quantisation Q and rate ramp R (for the record; not read by smooth)\n"
+        f"gyroscope_quantisation: {k['gyroscope_quantisation']:.6e}  # [rad]\n"
+        f"accelerometer_quantisation: {k['accelerometer_quantisation']:.6e}  # [m/s]\n"
+        f"gyroscope_rate_ramp: {k['gyroscope_rate_ramp']:.6e}  # [rad/s^2]\n"
+        f"accelerometer_rate_ramp: {k['accelerometer_rate_ramp']:.6e}  # [m/s^3]\n")
 
 
 def plot_allan(res: AllanResult, path: Any, title: str = "") -> None:
@@ -513,21 +536,17 @@ def plot_allan(res: AllanResult, path: Any, title: str = "") -> None:
         for i, c in enumerate(colors):
             f = fits[i]
             ax.loglog(res.tau, adev[:, i] / scale, color=c, lw=1.6,
-                      label=f"{'xyz'[i]}: N = {f.white / dens_scale:.3g} {dens_unit}, "
+                      label=f"{'xyz'[i]}: N = {f.density / dens_scale:.3g} {dens_unit}, "
                             f"B {'<=' if not f.flat_found else '='} "
-                            f"{f.bias_instability / scale:.3g} {unit}")
-            tt = res.tau[res.tau <= max(f.white_tau_s[1] * 10, 1.0)]
-            ax.loglog(tt, f.white / np.sqrt(tt) / scale, color=c, ls=":", lw=1)
-            if f.rw_found:
-                tr = res.tau[res.tau >= f.tau_min_s]
-                ax.loglog(tr, f.random_walk * np.sqrt(tr / 3.0) / scale, color=c, ls="--", lw=1)
-            ax.plot([f.tau_min_s], [f.bias_instability * FLICKER_FLOOR / scale], "o", color=c,
-                    ms=5)
+                            f"{f.bias_instability / scale:.3g} {unit}, "
+                            f"chi2/dof {f.fit.chi2_dof:.2g}")
+            ax.loglog(res.tau, f.fit.model_adev(res.tau) / scale, color=c, ls=":", lw=1)
+            for lo, hi in f.fit.bumps:
+                ax.axvspan(lo, hi, color=c, alpha=0.08)
         ax.axvline(1.0, color="0.6", lw=0.8)
         ax.set_xlabel("averaging time tau [s]")
         ax.set_ylabel(f"Allan deviation [{unit}]")
-        ax.set_title(f"{what}: dotted -1/2 fit (N at tau = 1 s), o = minimum"
-                     + (", dashed +1/2 fit" if any(f.rw_found for f in fits) else ""), fontsize=9)
+        ax.set_title(f"{what}: dotted = IEEE Std 952 fit, shaded = bumps left out", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="lower left")
     fig.suptitle(title or f"overlapping Allan deviation ({res.duration_s:.0f} s at "

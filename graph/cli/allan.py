@@ -1,8 +1,10 @@
 """``northfinder allan LOG``: overlapping Allan deviation per axis and a Kalibr-style imu.yaml.
 
-White noise densities at ``tau = 1 s`` on the -1/2 slope fit, bias instability at the flat minimum,
-bias random walk from the +1/2 slope (:mod:`graph.allan`); the YAML is what ``smooth --imu FILE``
-reads.
+The IEEE Std 952 terms (quantisation Q, white noise N, bias instability B, rate random walk K,
+rate ramp R) fitted per axis by weighted least squares with 95 % intervals, sinusoidal bumps left
+out (:mod:`graph.analysis.allan`, :mod:`graph.analysis.ieee952`); the YAML is what
+``smooth --imu FILE`` reads. A log whose table turns gets a warning, and no noise file: its
+Allan deviation holds the motion, not the noise.
 """
 from __future__ import annotations
 
@@ -35,32 +37,50 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _term(t: Any, scale: float) -> str:
+    """``value [lo, hi]`` in display units, ``<= hi`` when not resolved."""
+    if not t.resolved:
+        return f"<={t.hi / scale:.3g}"
+    return f"{t.value / scale:.3g} [{t.lo / scale:.3g}, {t.hi / scale:.3g}]"
+
+
 def _table(res: Any) -> str:
     from northfinder.factors.imu_noise import DPHPSH, UGPSH
-    from northfinder.factors.units import DPH, DPSH, UG, UGPSHZ
+    from northfinder.factors.units import ARCSEC, DPH, DPSH, UG, UGPSHZ
 
     lines = [f"Allan deviation of {res.duration_s:.0f} s at {res.rate_hz:g} Hz "
-             f"({len(res.tau)} taus, {res.tau[0]:.3g}-{res.tau[-1]:.3g} s)",
-             f"{'axis':<9}{'N (white noise)':<22}{'B (bias instability)':<22}"
-             "K (bias random walk)"]
-    for name, fits, nu, ns, bu, bs, ku, ks in (
-            ("gyro", res.gyro_fits, "deg/rt(h)", DPSH, "deg/h", DPH, "deg/h/rt(h)", DPHPSH),
-            ("accel", res.accel_fits, "ug/rt(Hz)", UGPSHZ, "ug", UG, "ug/rt(h)", UGPSH)):
+             f"({len(res.tau)} taus, {res.tau[0]:.3g}-{res.tau[-1]:.3g} s); IEEE Std 952 terms, "
+             "95 % intervals"]
+    MMPS = 1e-3
+    for name, fits, units in (
+            ("gyro", res.gyro_fits, (("Q", ARCSEC, "arcsec"), ("N", DPSH, "deg/rt(h)"),
+                                     ("B", DPH, "deg/h"), ("K", DPHPSH, "deg/h/rt(h)"),
+                                     ("R", DPH / 3600.0, "deg/h^2"))),
+            ("accel", res.accel_fits, (("Q", MMPS, "mm/s"), ("N", UGPSHZ, "ug/rt(Hz)"),
+                                       ("B", UG, "ug"), ("K", UGPSH, "ug/rt(h)"),
+                                       ("R", UG / 3600.0, "ug/h")))):
+        lines.append(f"{name:<9}" + "".join(f"{sym + ' [' + u + ']':<26}" for sym, _, u in units)
+                     + "chi2/dof")
         for i, f in enumerate(fits):
-            b = ("<=" if not f.flat_found else "") + f"{f.bias_instability / bs:.3g}"
-            k = ("<=" if not f.rw_found else "") + f"{f.random_walk / ks:.3g}"
-            lines.append(f"{name + ' ' + 'xyz'[i]:<9}{f.white / ns:>10.4g} {nu:<11}"
-                         f"{b:>10} {bu:<11}{k:>10} {ku}")
+            cells = [_term(f.fit.terms[t], sc) for t, (_, sc, _) in zip(
+                ("quantisation", "random_walk", "bias_instability", "rate_random_walk",
+                 "rate_ramp"), units, strict=True)]
+            lines.append(f"{name + ' ' + 'xyz'[i]:<9}" + "".join(f"{c:<26}" for c in cells)
+                         + f"{f.fit.chi2_dof:.3g}")
     k = res.kalibr()
-    lines.append("Kalibr (SI, axis means): " + ", ".join(
+    lines.append("noise file (SI, axis means, white = sqrt(N^2 + 3 Q^2 / 1 s)): " + ", ".join(
         f"{n} = {k[n]:.4g}" for n in ("gyroscope_noise_density", "accelerometer_noise_density",
                                       "gyroscope_random_walk", "accelerometer_random_walk")))
     for sensor in ("gyroscope", "accelerometer"):
         if k[f"{sensor}_random_walk_is_upper_bound"]:
             lines.append(f"{sensor}_random_walk is an UPPER BOUND (flag "
                          f"{sensor}_random_walk_is_upper_bound: true in the YAML / JSON)")
-    lines.extend(f"note: {n}" for n in res.notes)
+    lines.extend(f"note: {n}" for n in res.notes if not n.startswith(_TURNS))
     return "\n".join(lines)
+
+
+#: start of the note :mod:`graph.analysis.allan` gives a log whose table turns
+_TURNS = "the table turns"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,6 +112,13 @@ def run(args: argparse.Namespace) -> int:
             bar.close()
     for m in pieces.warnings:
         options.warn(args, m)
+    if not res.static:
+        if args.output:
+            raise NorthfinderError(f"{src}: the table turns during this log, so its Allan "
+                                   "deviation holds the motion, not the noise; no noise file "
+                                   "written: record a static log (the table at rest) for -o")
+        options.warn(args, f"{src}: the table turns during this log: the Allan deviation holds "
+                           "the motion, not the noise; record a static log for noise densities")
     if args.output:
         text = kalibr_yaml_text(res, name=f"allan {src.stem}", imu_topic=args.imu_topic,
                                 source=src.name)
