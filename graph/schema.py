@@ -260,12 +260,23 @@ def budget_schema() -> dict[str, Any]:
 
 def allan_schema() -> dict[str, Any]:
     """``allan --json``: Allan deviation curves and noise fits of every axis."""
-    def fits(unit: str, rw_unit: str) -> dict[str, Any]:
+    def fits(unit: str, rw_unit: str, q_unit: str, r_unit: str) -> dict[str, Any]:
         f = {f"noise_density_{unit}": _vec(3), f"bias_instability_{unit.split('_')[0]}": _vec(3),
              f"random_walk_{rw_unit}": _vec(3),
              "random_walk_is_upper_bound": _vec(3, {"type": "boolean"}),
              "bias_instability_is_upper_bound": _vec(3, {"type": "boolean"}),
              "tau_of_minimum_s": _vec(3), "white_fit_tau_s": _vec(3, {"type": "array"})}
+        term = {"type": "object", "required": ["value", "ci95", "resolved"],
+                "properties": {"value": _NONNEG, "ci95": {"type": "array", "items": _NONNEG,
+                                                          "minItems": 2, "maxItems": 2},
+                               "resolved": {"type": "boolean"}}}
+        names = (f"quantisation_{q_unit}", f"random_walk_{unit}",
+                 f"bias_instability_{unit.split('_')[0]}", f"rate_random_walk_{rw_unit}",
+                 f"rate_ramp_{r_unit}")
+        f["ieee952"] = {"type": "object", "required": list(names),
+                        "properties": {n: _vec(3, term) for n in names}}
+        f["bumps_tau_s"] = _vec(3, {"type": "array", "items": {"type": "array"}})
+        f["fit_chi2_dof"] = _vec(3)
         return {"type": "object", "required": list(f), "properties": f}
 
     kalibr = ("gyroscope_noise_density", "accelerometer_noise_density", "gyroscope_random_walk",
@@ -275,8 +286,8 @@ def allan_schema() -> dict[str, Any]:
         "schema_version": _version("allan"),
         "kalibr": {"type": "object", "required": list(kalibr),
                    "properties": {k: _NONNEG for k in kalibr}},
-        "gyroscope": fits("radps_rthz", "radps2_rthz"),
-        "accelerometer": fits("mps2_rthz", "mps3_rthz"),
+        "gyroscope": fits("radps_rthz", "radps2_rthz", "rad", "radps2"),
+        "accelerometer": fits("mps2_rthz", "mps3_rthz", "mps", "mps3"),
         "rate_hz": _NONNEG, "duration_s": _NONNEG, "static": {"type": "boolean"},
         "decimate": {"type": "integer", "minimum": 1},
         "tau_s": {"type": "array", "items": _NONNEG}, "gyro_adev_radps": curve,
@@ -285,8 +296,10 @@ def allan_schema() -> dict[str, Any]:
     }
     return _document("allan", "northfinder Allan deviation",
                      "Overlapping Allan deviation of the three gyros and accelerometers (SI) with "
-                     "white noise, bias instability and random walk fits per axis and their "
-                     "Kalibr keys (axis means), written by allan --json.", fields)
+                     "the IEEE Std 952 terms fitted per axis (quantisation, white noise, bias "
+                     "instability, rate random walk, rate ramp, each with a 95 % interval), the "
+                     "bumps left out, and the Kalibr keys (axis means), written by "
+                     "allan --json.", fields)
 
 
 def simulate_schema() -> dict[str, Any]:
@@ -325,7 +338,7 @@ def demo_schema() -> dict[str, Any]:
 
 #: every kind of JSON document a command writes, with the version its writers put in it
 VERSIONS: dict[str, str] = {"estimate": SCHEMA_VERSION, "calibration": "1.0", "info": "1.0",
-                            "plan": "1.0", "allan": "1.0", "simulate": "1.0", "demo": "1.0",
+                            "plan": "1.0", "allan": "1.1", "simulate": "1.0", "demo": "1.0",
                             "budget": "1.0"}
 
 SCHEMAS: dict[str, Callable[[], dict[str, Any]]] = {
