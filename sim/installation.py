@@ -5,8 +5,12 @@ The chain from the earth to the IMU case (each factor a rigid rotation, see conv
     C_eb(t) = C_en C_nt0 D(t) W(theta) Rz(theta) C_rb
 
 - ``C_nt0``: the base attitude at ``t = 0`` (heading, pitch, roll of the scenario).
-- ``D(t) = Rx(dx(t)) Ry(dy(t))``: slow tilt drift of the base (building), about the base x and y
-  axes, ``d(t) = rate t + amplitude sin(2 pi t / period)`` per axis [rad]; right-handed signs.
+- ``D(t) = Rx(dx(t)) Ry(dy(t))``: slow tilt drift of the base (building, pier), about the base x
+  and y axes, ``d(t) = rate t + amplitude sin(2 pi t / period) + settle (1 - exp(-t / tau_s))``
+  per axis [rad]; right-handed signs. The settling term is a pier or table that creeps towards
+  its rest after set-up (0.1-0.5 deg over tens of minutes on real benches), the sinusoid a
+  thermal cycle. Its exact rates and accelerations go into the rigid-body chain, so the
+  accelerometers see the tilt and the gyros its rate, from the same motion.
 - ``W(theta) = Rx(eps cos(theta + phi)) Ry(eps sin(theta + phi))``: the rotor axis wobble
   (bearing runout, first harmonic: the axis cones once per table turn); set by the scenario's
   ``wobble_rad`` / ``wobble_phase_rad``.
@@ -80,6 +84,10 @@ class Installation:
         Sinusoidal base tilt amplitudes about base x, y [rad].
     base_tilt_period_s : float
         Period of the sinusoidal tilt [s].
+    base_settle_rad : (float, float)
+        Final tilt of the exponential settling about base x, y [rad].
+    base_settle_time_s : float
+        Settling time constant ``tau_s`` [s], > 0.
     """
 
     mount_tilt_rad: tuple[float, float] = (0.0, 0.0)
@@ -90,14 +98,17 @@ class Installation:
     base_tilt_rate_radps: tuple[float, float] = (0.0, 0.0)
     base_tilt_amplitude_rad: tuple[float, float] = (0.0, 0.0)
     base_tilt_period_s: float = 86400.0
+    base_settle_rad: tuple[float, float] = (0.0, 0.0)
+    base_settle_time_s: float = 1200.0
 
     def __post_init__(self) -> None:
         for name in ("mount_tilt_rad", "encoder_harmonics_rad", "encoder_harmonic_phases_rad",
-                     "base_tilt_rate_radps", "base_tilt_amplitude_rad"):
+                     "base_tilt_rate_radps", "base_tilt_amplitude_rad", "base_settle_rad"):
             object.__setattr__(self, name, _pair(name, getattr(self, name)))
-        for name in ("mount_azimuth_rad", "encoder_latency_s", "base_tilt_period_s"):
+        for name in ("mount_azimuth_rad", "encoder_latency_s", "base_tilt_period_s",
+                     "base_settle_time_s"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
-        for name in ("mount_tilt_rad", "base_tilt_amplitude_rad"):
+        for name in ("mount_tilt_rad", "base_tilt_amplitude_rad", "base_settle_rad"):
             if max(abs(x) for x in getattr(self, name)) > MAX_TILT_RAD:
                 raise ValueError(f"{name} {getattr(self, name)!r} is over {MAX_TILT_RAD:.4g} rad "
                                  "(1 deg): give radians (from_datasheet takes arcsec)")
@@ -108,6 +119,8 @@ class Installation:
                              f"{MAX_LATENCY_S:g} s: give seconds")
         if self.base_tilt_period_s <= 0:
             raise ValueError(f"base_tilt_period_s must be > 0, got {self.base_tilt_period_s:g}")
+        if self.base_settle_time_s <= 0:
+            raise ValueError(f"base_settle_time_s must be > 0, got {self.base_settle_time_s:g}")
 
     @classmethod
     def from_datasheet(cls, *, mount_tilt_arcsec: Any = (0.0, 0.0),
@@ -116,8 +129,9 @@ class Installation:
                        encoder_latency_ms: float = 0.0,
                        base_tilt_rate_arcsec_per_h: Any = (0.0, 0.0),
                        base_tilt_amplitude_arcsec: Any = (0.0, 0.0),
-                       base_tilt_period_h: float = 24.0) -> "Installation":
-        """Build from installation-sheet units: arcsec, deg, ms, arcsec/h, h."""
+                       base_tilt_period_h: float = 24.0, base_settle_arcsec: Any = (0.0, 0.0),
+                       base_settle_time_min: float = 20.0) -> "Installation":
+        """Build from installation-sheet units: arcsec, deg, ms, arcsec/h, h, min."""
         return cls(
             mount_tilt_rad=tuple(np.array(_pair("mount_tilt_arcsec", mount_tilt_arcsec)) * ARCSEC),
             mount_azimuth_rad=_finite("mount_azimuth_deg", mount_azimuth_deg) * DEG,
@@ -131,7 +145,10 @@ class Installation:
                                        * ARCSEC_PER_H),
             base_tilt_amplitude_rad=tuple(np.array(_pair("base_tilt_amplitude_arcsec",
                                                          base_tilt_amplitude_arcsec)) * ARCSEC),
-            base_tilt_period_s=_finite("base_tilt_period_h", base_tilt_period_h) * 3600.0)
+            base_tilt_period_s=_finite("base_tilt_period_h", base_tilt_period_h) * 3600.0,
+            base_settle_rad=tuple(np.array(_pair("base_settle_arcsec", base_settle_arcsec))
+                                  * ARCSEC),
+            base_settle_time_s=_finite("base_settle_time_min", base_settle_time_min) * 60.0)
 
     # ----------------------------------------------------------------------------------------
     @property
@@ -142,7 +159,8 @@ class Installation:
     @property
     def has_base_drift(self) -> bool:
         """True when the base tilts during the log."""
-        return self.base_tilt_rate_radps != (0.0, 0.0) or self.base_tilt_amplitude_rad != (0.0, 0.0)
+        return (self.base_tilt_rate_radps != (0.0, 0.0)
+                or self.base_tilt_amplitude_rad != (0.0, 0.0) or self.base_settle_rad != (0.0, 0.0))
 
     @property
     def has_encoder_errors(self) -> bool:
@@ -175,9 +193,13 @@ class Installation:
         """
         W = 2.0 * math.pi / self.base_tilt_period_s
         s, c = np.sin(W * t), np.cos(W * t)
+        ts = self.base_settle_time_s
+        e = np.exp(-t / ts)
         out = []
-        for r, A in zip(self.base_tilt_rate_radps, self.base_tilt_amplitude_rad):
-            out.append((r * t + A * s, r + A * W * c, -A * W * W * s))
+        for r, A, S in zip(self.base_tilt_rate_radps, self.base_tilt_amplitude_rad,
+                           self.base_settle_rad, strict=True):
+            out.append((r * t + A * s + S * (1.0 - e), r + A * W * c + (S / ts) * e,
+                        -A * W * W * s - (S / ts**2) * e))
         return tuple(out)
 
     def encoder_reading(self, theta_of_t: Any, t: np.ndarray) -> np.ndarray:
@@ -204,4 +226,6 @@ class Installation:
             "base_tilt_rate_radps": list(self.base_tilt_rate_radps),
             "base_tilt_amplitude_rad": list(self.base_tilt_amplitude_rad),
             "base_tilt_period_s": self.base_tilt_period_s,
+            "base_settle_rad": list(self.base_settle_rad),
+            "base_settle_time_s": self.base_settle_time_s,
         }

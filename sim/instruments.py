@@ -29,6 +29,15 @@ adds the installation errors found on real turntables, so a Monte Carlo can sepa
     (optical), angle quantum 1 arcsec per pulse and velocity quantum 50 um/s (typical pulse
     weights, assumed); accelerometers as ``nav-fog``.
 
+``rlg-lab`` -- ``rlg-dithered``'s noise as a laboratory SINS delivers it (TYPICAL, assumed
+    figures shaped on the public PSINS static recording of a dithered RLG SINS): output counts of
+    0.1 arcsec and 125 ug*s (1.2 mm/s) on the running integrals, a dither residual of 0.5 arcsec
+    at 402.3 Hz (aliased to 2.3 Hz at 100 or 200 Hz: an Allan bump near 0.15 s), bias warm-up of
+    0.02 / 0.015 / 0.01 deg/h and 20 / 15 / 10 ug decaying with 15 min. ``rlg-lab-installed``
+    also puts it on a base that settles by 720 / 290 arcsec (0.2 / 0.08 deg) about x / y with
+    15 min and breathes thermally by 20 / 10 arcsec with a 1 h period (the recording's pitch
+    crept 0.2 deg in 30 min).
+
 ``-installed`` adds (sizes of the real-instruments issue): IMU mount tilt 1.5 arcmin (72, -54
 arcsec), x / y gyros sensing the z rate by 25 / -18 arcsec, z-gyro scale factor 40 ppm (or the
 class's own figure when larger; also the prior sigma written to the site metadata) with an
@@ -48,6 +57,10 @@ from northfinder.sim.installation import Installation
 from northfinder.sim.scenario import Scenario
 from northfinder.sim.sensor_errors import SensorErrors
 
+#: rlg-lab's output counts: 0.1 arcsec per gyro count, 125 ug*s (1.2 mm/s) per accelerometer
+#: count, as in the public PSINS static recording (tests/real_data.py)
+LAB_ANGLE_COUNT_ARCSEC: float = 0.1
+LAB_VELOCITY_COUNT_MPS: float = 125e-6 * 9.780327
 #: 1 mrad in arcsec (datasheet misalignments are often in mrad)
 MRAD_ARCSEC: float = 1e-3 * 180.0 / np.pi * 3600.0
 
@@ -105,6 +118,9 @@ _NOISE: dict[str, dict[str, float]] = {
     "rlg-dithered": {"arw_dpsh": 0.0035, "vrw_ugpshz": 10.0, "gyro_bias_rw_dphpsh": 0.0003,
                      "accel_bias_rw_ugpsh": 0.5, "gyro_bias_dph": 0.005, "accel_bias_ug": 30.0,
                      "gyro_z_scale_prior_ppm": 5.0},
+    "rlg-lab": {"arw_dpsh": 0.0035, "vrw_ugpshz": 10.0, "gyro_bias_rw_dphpsh": 0.0003,
+                "accel_bias_rw_ugpsh": 0.5, "gyro_bias_dph": 0.005, "accel_bias_ug": 30.0,
+                "gyro_z_scale_prior_ppm": 5.0},
 }
 _SENSOR: dict[str, dict[str, Any]] = {
     "tactical-mems": {"gyro_scale_ppm": [500.0, -500.0, 0.0],
@@ -125,9 +141,23 @@ _SENSOR: dict[str, dict[str, Any]] = {
                      "accel_k2_ug_per_g2": 10.0, "gyro_bias_instability_dph": 0.0035,
                      "accel_bias_instability_ug": 5.0, "angle_quantum_arcsec": 1.0,
                      "velocity_quantum_mps": 50e-6},
+    "rlg-lab": {"gyro_scale_ppm": [5.0, -5.0, 0.0],
+                "gyro_misalignment_arcsec": _misalignment(10.0),
+                "accel_scale_ppm": [30.0, -30.0, 30.0],
+                "accel_misalignment_arcsec": _misalignment(10.0),
+                "accel_k2_ug_per_g2": 10.0, "gyro_bias_instability_dph": 0.0035,
+                "accel_bias_instability_ug": 5.0, "angle_quantum_arcsec": LAB_ANGLE_COUNT_ARCSEC,
+                "velocity_quantum_mps": LAB_VELOCITY_COUNT_MPS, "gyro_dither_arcsec": 0.5,
+                "gyro_dither_frequency_hz": 402.3, "gyro_warmup_dph": [0.02, -0.015, 0.01],
+                "accel_warmup_ug": [20.0, -15.0, 10.0], "warmup_time_min": 15.0},
 }
 #: true z-gyro scale factor of each class [ppm] (ImuErrors.gyro_z_scale)
-_Z_SCALE_PPM: dict[str, float] = {"tactical-mems": 500.0, "nav-fog": 10.0, "rlg-dithered": 5.0}
+_Z_SCALE_PPM: dict[str, float] = {"tactical-mems": 500.0, "nav-fog": 10.0, "rlg-dithered": 5.0,
+                                   "rlg-lab": 5.0}
+#: rlg-lab's installation adds a base that settles and breathes (see the module docstring)
+_INSTALLED_BASE: dict[str, dict[str, Any]] = {
+    "rlg-lab": {"base_settle_arcsec": (720.0, 290.0), "base_settle_time_min": 15.0,
+                "base_tilt_amplitude_arcsec": (20.0, 10.0), "base_tilt_period_h": 1.0}}
 #: the installation errors of the real-instruments issue (see the module docstring)
 INSTALLED_Z_SCALE_PPM: float = 40.0
 INSTALLED_SENSOR: dict[str, Any] = {"gyro_z_sensitivity_arcsec": (25.0, -18.0),
@@ -166,6 +196,7 @@ def preset_keys(name: str) -> dict[str, Any]:
     if name != base:
         z = max(_Z_SCALE_PPM[base], INSTALLED_Z_SCALE_PPM)
         keys.update(INSTALLED_SENSOR, **INSTALLED, gyro_z_scale_ppm=z, gyro_z_scale_prior_ppm=z)
+        keys.update(_INSTALLED_BASE.get(base, {}))
     return keys
 
 
@@ -175,12 +206,15 @@ _NOISE_KEYS = ("arw_dpsh", "vrw_ugpshz", "gyro_bias_rw_dphpsh", "accel_bias_rw_u
 DEFAULT_Z_SCALE_PRIOR_PPM: float = 1000.0
 _INSTALL_KEYS = ("mount_tilt_arcsec", "mount_azimuth_deg", "encoder_harmonics_arcsec",
                  "encoder_harmonic_phases_deg", "encoder_latency_ms",
-                 "base_tilt_rate_arcsec_per_h", "base_tilt_amplitude_arcsec", "base_tilt_period_h")
+                 "base_tilt_rate_arcsec_per_h", "base_tilt_amplitude_arcsec", "base_tilt_period_h",
+                 "base_settle_arcsec", "base_settle_time_min")
 _SENSOR_KEYS = ("gyro_scale_ppm", "gyro_misalignment_arcsec", "gyro_z_sensitivity_arcsec",
                 "gyro_z_asymmetry_ppm", "accel_scale_ppm", "accel_misalignment_arcsec",
                 "accel_k2_ug_per_g2", "gyro_g_sensitivity_dph_per_g",
                 "gyro_bias_instability_dph", "accel_bias_instability_ug",
-                "bias_instability_band_s", "angle_quantum_arcsec", "velocity_quantum_mps")
+                "bias_instability_band_s", "angle_quantum_arcsec", "velocity_quantum_mps",
+                "gyro_warmup_dph", "accel_warmup_ug", "warmup_time_min", "gyro_dither_arcsec",
+                "gyro_dither_frequency_hz")
 #: every key an instrument table may hold
 INSTRUMENT_KEYS: tuple[str, ...] = (("preset", "name", "gyro_z_scale_ppm",
                                      "gyro_z_scale_prior_ppm") + _NOISE_KEYS

@@ -17,6 +17,14 @@ specific force at accelerometer ``a``'s own proof mass, ``F_a`` its full vector 
   accelerometer triad ``f_triad`` (each axis at its own proof mass).
 - ``b_gm``, ``b_am``: bias instability, a Gauss-Markov sum with the Allan floor asked
   (:mod:`sim.bias_instability`), per axis.
+- Warm-up: biases that settle after power-on, ``b_w(t) = A exp(-t / tau_w)`` per axis (gyro
+  ``A_g`` [rad/s], accelerometer ``A_a`` [m/s^2]), added as their exact mean over each sample's
+  interval ``A tau_w (exp(-t_{k-1}/tau_w) - exp(-t_k/tau_w)) / dt``.
+- Dither residual of a mechanically dithered ring-laser gyro: what stripping the dither leaves is
+  a small angle oscillation ``a_i sin(2 pi f_d t + phi_i)`` per gyro axis (``phi_i = 2 pi i / 3``),
+  seen by the increments as ``a_i (sin(2 pi f_d t_k + phi_i) - sin(2 pi f_d t_{k-1} + phi_i))
+  / dt``. At the output rate ``f_s`` it aliases to ``|f_d - round(f_d / f_s) f_s|``; a few Hz
+  puts its Allan bump at 0.1-1 s.
 - Quantisation of the increments: the running integrals ``sum_k y_k dt`` of the final outputs are
   rounded to the angle [rad] / velocity [m/s] quantum and the outputs are their differences / dt,
   so the quantisation error of any sum of samples stays below one quantum (a ring-laser gyro's
@@ -43,6 +51,10 @@ UG_PER_G2: float = UG / G0**2
 DPH_PER_G: float = DPH / G0
 #: largest accepted scale / misalignment entry [ratio, rad]
 MAX_MATRIX_ERROR: float = 0.05
+#: default warm-up time constant [s] (15 min) and dither frequency [Hz] (only used with an
+#: amplitude)
+DEFAULT_WARMUP_S: float = 900.0
+DEFAULT_DITHER_HZ: float = 402.3
 
 
 def _mat3(name: str, v: Any) -> Mat3:
@@ -97,6 +109,14 @@ class SensorErrors:
         Averaging-time band [s] of the flat floor.
     angle_quantum_rad, velocity_quantum_mps : float
         Increment quanta [rad], [m/s] (0: none).
+    gyro_warmup, accel_warmup : array_like, shape (3,)
+        Warm-up bias amplitudes at power-on [rad/s], [m/s^2] (0: none).
+    warmup_time_s : float
+        Warm-up time constant ``tau_w`` [s], > 0.
+    gyro_dither_amplitude_rad : array_like, shape (3,)
+        Dither residual angle amplitude per gyro axis [rad] (0: none).
+    dither_frequency_hz : float
+        Dither frequency ``f_d`` [Hz], > 0.
     """
 
     gyro_matrix_error: Mat3 = ZERO33
@@ -109,6 +129,11 @@ class SensorErrors:
     bias_instability_band_s: tuple[float, float] = DEFAULT_BAND_S
     angle_quantum_rad: float = 0.0
     velocity_quantum_mps: float = 0.0
+    gyro_warmup: tuple[float, float, float] = ZERO3
+    accel_warmup: tuple[float, float, float] = ZERO3
+    warmup_time_s: float = DEFAULT_WARMUP_S
+    gyro_dither_amplitude_rad: tuple[float, float, float] = ZERO3
+    dither_frequency_hz: float = DEFAULT_DITHER_HZ
 
     def __post_init__(self) -> None:
         for name in ("gyro_matrix_error", "accel_matrix_error", "gyro_g_sensitivity"):
@@ -117,8 +142,17 @@ class SensorErrors:
                 raise ValueError(f"{name} has an entry over {MAX_MATRIX_ERROR:g}: give ratios and "
                                  "radians (use from_datasheet for ppm / arcsec)")
             object.__setattr__(self, name, m)
-        for name in ("accel_k2", "gyro_bias_instability", "accel_bias_instability"):
+        for name in ("accel_k2", "gyro_bias_instability", "accel_bias_instability",
+                     "gyro_warmup", "accel_warmup", "gyro_dither_amplitude_rad"):
             object.__setattr__(self, name, _axes(name, getattr(self, name)))
+        for name in ("warmup_time_s", "dither_frequency_hz"):
+            v = _nonneg(name, getattr(self, name))
+            if v == 0.0:
+                raise ValueError(f"{name} must be > 0, got {v!r}")
+            object.__setattr__(self, name, v)
+        if max(abs(x) for x in self.gyro_dither_amplitude_rad) > MAX_MATRIX_ERROR:
+            raise ValueError("gyro_dither_amplitude_rad is over 0.05 rad: give radians "
+                             "(from_datasheet takes arcsec)")
         for name in ("gyro_bias_instability", "accel_bias_instability"):
             if min(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
@@ -143,7 +177,11 @@ class SensorErrors:
                        gyro_bias_instability_dph: Any = 0.0,
                        accel_bias_instability_ug: Any = 0.0,
                        bias_instability_band_s: tuple[float, float] = DEFAULT_BAND_S,
-                       angle_quantum_arcsec: float = 0.0, velocity_quantum_mps: float = 0.0
+                       angle_quantum_arcsec: float = 0.0, velocity_quantum_mps: float = 0.0,
+                       gyro_warmup_dph: Any = 0.0, accel_warmup_ug: Any = 0.0,
+                       warmup_time_min: float = DEFAULT_WARMUP_S / 60.0,
+                       gyro_dither_arcsec: Any = 0.0,
+                       gyro_dither_frequency_hz: float = DEFAULT_DITHER_HZ
                        ) -> "SensorErrors":
         """Build from datasheet units.
 
@@ -151,7 +189,9 @@ class SensorErrors:
         matrix with a zero diagonal (``[0][2]``, ``[1][2]``: x, y gyro sensing the z rate);
         asymmetry [ppm]; K2 [ug/g^2] per axis; g-sensitivity [deg/h/g] as one number (the
         diagonal), three (diagonal) or a 3x3 matrix; bias instability [deg/h], [ug] per axis;
-        angle quantum [arcsec]; velocity quantum [m/s].
+        angle quantum [arcsec]; velocity quantum [m/s]; warm-up amplitudes [deg/h], [ug] per
+        axis and time constant [min]; dither residual amplitude [arcsec] per axis and
+        frequency [Hz].
         """
         g = np.asarray(gyro_g_sensitivity_dph_per_g, dtype=float)
         G = g if g.shape == (3, 3) else np.diag(_axes("gyro_g_sensitivity_dph_per_g", g))
@@ -169,13 +209,21 @@ class SensorErrors:
                                                   accel_bias_instability_ug)) * UG,
             bias_instability_band_s=bias_instability_band_s,
             angle_quantum_rad=_nonneg("angle_quantum_arcsec", angle_quantum_arcsec) * ARCSEC,
-            velocity_quantum_mps=velocity_quantum_mps)
+            velocity_quantum_mps=velocity_quantum_mps,
+            gyro_warmup=np.array(_axes("gyro_warmup_dph", gyro_warmup_dph)) * DPH,
+            accel_warmup=np.array(_axes("accel_warmup_ug", accel_warmup_ug)) * UG,
+            warmup_time_s=_finite("warmup_time_min", warmup_time_min) * 60.0,
+            gyro_dither_amplitude_rad=np.array(_axes("gyro_dither_arcsec",
+                                                     gyro_dither_arcsec)) * ARCSEC,
+            dither_frequency_hz=_finite("gyro_dither_frequency_hz", gyro_dither_frequency_hz))
 
     # ----------------------------------------------------------------------------------------
     @property
     def is_off(self) -> bool:
         """True when every term is zero (the simulator then skips this model entirely)."""
-        return self == SensorErrors(bias_instability_band_s=self.bias_instability_band_s)
+        return self == SensorErrors(bias_instability_band_s=self.bias_instability_band_s,
+                                    warmup_time_s=self.warmup_time_s,
+                                    dither_frequency_hz=self.dither_frequency_hz)
 
     @property
     def needs_full_specific_force(self) -> bool:
@@ -196,6 +244,11 @@ class SensorErrors:
             "bias_instability_band_s": list(self.bias_instability_band_s),
             "angle_quantum_rad": self.angle_quantum_rad,
             "velocity_quantum_mps": self.velocity_quantum_mps,
+            "gyro_warmup_radps": list(self.gyro_warmup),
+            "accel_warmup_mps2": list(self.accel_warmup),
+            "warmup_time_s": self.warmup_time_s,
+            "gyro_dither_amplitude_rad": list(self.gyro_dither_amplitude_rad),
+            "dither_frequency_hz": self.dither_frequency_hz,
         }
 
 
@@ -255,3 +308,31 @@ def accel_error(se: SensorErrors, f_triad: np.ndarray, f_full: np.ndarray | None
     else:
         err = np.einsum("aj,naj->na", K, f_full)
     return err + np.array(se.accel_k2) * f_triad**2
+
+
+def warmup_means(amplitude: Any, tau_s: float, t: np.ndarray, dt: float) -> np.ndarray:
+    """Mean of ``A exp(-t / tau)`` over each interval ``(t_k - dt, t_k]``, shape (n, 3).
+
+    Parameters
+    ----------
+    amplitude : array_like, shape (3,)
+        ``A`` per axis (any unit u).
+    tau_s : float
+        Time constant [s].
+    t : ndarray, shape (n,)
+        Interval ends [s].
+    dt : float
+        Interval [s].
+    """
+    e = np.exp(-np.asarray(t, float) / tau_s)
+    return np.outer(e * (math.exp(dt / tau_s) - 1.0) * tau_s / dt, np.asarray(amplitude, float))
+
+
+def dither_means(amplitude_rad: Any, freq_hz: float, t: np.ndarray, dt: float) -> np.ndarray:
+    """Mean rate over each interval ``(t_k - dt, t_k]`` of the angles ``a_i sin(2 pi f t +
+    2 pi i / 3)`` [rad/s], shape (n, 3)."""
+    ph = 2.0 * math.pi * np.arange(3) / 3.0
+    w = 2.0 * math.pi * freq_hz
+    tt = np.asarray(t, float)[:, None]
+    return np.asarray(amplitude_rad, float) * (np.sin(w * tt + ph) - np.sin(w * (tt - dt) + ph)
+                                                ) / dt

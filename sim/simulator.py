@@ -23,7 +23,7 @@ MEAN over ``(t_{k-1}, t_k]`` by Gauss-Legendre quadrature (composite when the mo
 split at profile breakpoints), or the instantaneous value with ``instantaneous=True``; then the
 sensor errors, in this order: :mod:`sim.sensor_errors`'s deterministic terms (from the true
 means) and :mod:`sim.imu_model`'s z scale and biases; white noise and bias random walks; the bias
-instability; the quantisation of the increments. The encoder reads the rotor angle with the
+instability, warm-up and dither residual; the quantisation of the increments. The encoder reads the rotor angle with the
 installation's harmonics and latency, then its noise and quantisation. Random numbers come in fixed blocks of samples, each from
 its own ``SeedSequence(seed, spawn_key=(stream, block))``, so results do not depend on the chunk
 size and chunk ``i`` needs only the random-walk state of the chunks before it.
@@ -42,7 +42,7 @@ from northfinder.factors.imu_log import ImuLog
 from northfinder.sim.bias_instability import GaussMarkovStream, fit_flat_floor, take_blocks
 from northfinder.sim.quantisation import IncrementQuantiser
 from northfinder.sim.scenario import EncoderModel, Scenario
-from northfinder.sim.sensor_errors import accel_error, gyro_error
+from northfinder.sim.sensor_errors import accel_error, dither_means, gyro_error, warmup_means
 
 #: samples per random-number block (the unit of reproducibility)
 NOISE_BLOCK: int = 1 << 15
@@ -396,6 +396,7 @@ class _SensorTerms:
 
     def __init__(self, sc: Scenario, dt: float) -> None:
         se = self.se = sc.sensor
+        self.dt = dt
         self.full = se.needs_full_specific_force
         self.gm_g = self.gm_a = None
         if any(se.gyro_bias_instability) or any(se.accel_bias_instability):
@@ -416,7 +417,18 @@ class _SensorTerms:
 
     def finish(self, k0: int, k1: int, om: np.ndarray, f: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-        """Add the bias instability, then quantise the increments."""
+        """Add the bias instability, warm-up and dither residual, then quantise the
+        increments."""
+        se = self.se
+        if any(se.gyro_warmup) or any(se.accel_warmup) or any(se.gyro_dither_amplitude_rad):
+            t = np.arange(k0, k1) * self.dt
+            if any(se.gyro_warmup):
+                om = om + warmup_means(se.gyro_warmup, se.warmup_time_s, t, self.dt)
+            if any(se.accel_warmup):
+                f = f + warmup_means(se.accel_warmup, se.warmup_time_s, t, self.dt)
+            if any(se.gyro_dither_amplitude_rad):
+                om = om + dither_means(se.gyro_dither_amplitude_rad, se.dither_frequency_hz, t,
+                                       self.dt)
         if self.gm_g is not None:
             om = om + self.gm_g.take(k0, k1) * np.array(self.se.gyro_bias_instability)
         if self.gm_a is not None:

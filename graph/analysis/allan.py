@@ -8,9 +8,11 @@ each axis is fitted with ``3 Q^2/tau^2 + N^2/tau + (2 ln2/pi) B^2 + K^2 tau/3 + 
 by weighted least squares (:mod:`graph.analysis.ieee952`: quantisation, white noise, bias
 instability, rate random walk, rate ramp, each with a 95 % interval; sinusoidal bumps dropped).
 Interval-mean samples (conventions) give the continuous-time ADEV exactly at ``tau = m dt``.
-The noise file's white density is the white noise that has the fitted model's short-term
-variance at ``tau = 1 s``: ``sqrt(N^2 + 3 Q^2 / 1 s)`` (:data:`WHITE_AT_TAU_S`); quantisation is
-bounded in angle, so it acts as white noise at the time scale of the estimators' keyframes.
+The noise file's white density is the white noise with the measured Allan variance at the
+shortest tau ``tau_0`` (the sample interval): ``sqrt(tau_0 sigma^2(tau_0))``. The estimators
+weigh every sample, so the density must hold all sample-to-sample scatter: white noise,
+quantisation (``N^2 + 3 Q^2 / tau_0`` for those two) and any fast residual; IEEE's ``N`` alone
+is reported beside it.
 """
 from __future__ import annotations
 
@@ -26,10 +28,8 @@ from northfinder.graph.analysis.ieee952 import TERM_NAMES, Ieee952Fit, fit_ieee9
 
 #: independent averaging intervals a tau needs before its term counts as seen
 MIN_CYCLES = 8
-#: the tau [s] at which quantisation is counted as white noise in the noise file
-WHITE_AT_TAU_S = 1.0
-#: shortest log [s] the command accepts (N is read at tau = 1 s: MIN_CYCLES clusters there)
-MIN_DURATION_S = float(MIN_CYCLES) * WHITE_AT_TAU_S
+#: shortest log [s] the command accepts (MIN_CYCLES clusters at tau = 1 s, where IEEE reads N)
+MIN_DURATION_S = float(MIN_CYCLES)
 #: a fit whose reduced chi-square exceeds this is reported as not explaining the curve
 MISFIT_CHI2 = 5.0
 
@@ -126,7 +126,8 @@ class NoiseFit:
     Attributes
     ----------
     white : float
-        White density for a noise file [u/sqrt(Hz)]: ``sqrt(N^2 + 3 Q^2 / WHITE_AT_TAU_S)``.
+        White density for a noise file [u/sqrt(Hz)]: ``sqrt(tau_0 sigma^2(tau_0))`` at the
+        shortest tau (all sample-to-sample scatter; see the module docstring).
     bias_instability : float
         IEEE ``B`` [u] (floor ``0.664 B``); its 95 % upper bound when ``flat_found`` is False.
     tau_min_s : float
@@ -185,10 +186,7 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, n_terms: np.ndarray | None = No
             if n_terms is not None else 1000.0 * float(tau[-1])
     f = fit_ieee952(tau, a, duration_s)
     T = f.terms
-    q, n = T["quantisation"].value, T["random_walk"].value
-    white = math.sqrt(n**2 + 3.0 * q**2 / WHITE_AT_TAU_S)
-    if T["random_walk"].value == 0.0 and not T["random_walk"].resolved and q == 0.0:
-        white = T["random_walk"].hi       # nothing seen: the bound, never a zero density
+    white = math.sqrt(float(tau[0])) * float(a[0])
     b, k = T["bias_instability"], T["rate_random_walk"]
     used = np.nonzero(f.used)[0]
     model = f.model_adev(tau)
@@ -491,9 +489,8 @@ def kalibr_yaml_text(res: AllanResult, *, name: str, imu_topic: str, source: str
         f"# {source} ({res.duration_s:.0f} s at {res.rate_hz:g} Hz; axis means; SI units). "
         "Written by\n"
         "# 'northfinder allan'; usable as 'northfinder smooth --imu FILE'. The noise densities\n"
-        f"# are sqrt(N^2 + 3 Q^2 / {WHITE_AT_TAU_S:g} s): white noise plus quantisation counted "
-        "as white\n"
-        f"# at tau = {WHITE_AT_TAU_S:g} s.\n"
+        "# are the per-sample scatter sqrt(tau0 AVAR(tau0)) at the shortest tau: white noise,\n"
+        "# quantisation and any fast residual (IEEE's N alone is in 'allan --json').\n"
         f"name: {name!r}\n"
         f"rostopic: {imu_topic}\n"
         f"update_rate: {res.rate_hz:.6g}  # [Hz]\n"

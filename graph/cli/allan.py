@@ -68,7 +68,8 @@ def _table(res: Any) -> str:
             lines.append(f"{name + ' ' + 'xyz'[i]:<9}" + "".join(f"{c:<26}" for c in cells)
                          + f"{f.fit.chi2_dof:.3g}")
     k = res.kalibr()
-    lines.append("noise file (SI, axis means, white = sqrt(N^2 + 3 Q^2 / 1 s)): " + ", ".join(
+    lines.append("noise file (SI, axis means; white = the per-sample scatter, "
+                 "sqrt(tau0 AVAR(tau0))): " + ", ".join(
         f"{n} = {k[n]:.4g}" for n in ("gyroscope_noise_density", "accelerometer_noise_density",
                                       "gyroscope_random_walk", "accelerometer_random_walk")))
     for sensor in ("gyroscope", "accelerometer"):
