@@ -337,9 +337,9 @@ def _fit_all(Y: np.ndarray, rate_hz: float, decimate: int, duration_s: float, st
     m = tau_multipliers(len(Y), per_decade)
     tau, adev, terms = overlapping_adev(Y, rate_hz / decimate, m, progress)
     fits = [fit_noise(tau, adev[:, i], terms, len(Y) * decimate / rate_hz) for i in range(6)]
-    g, a = tuple(fits[:3]), tuple(fits[3:])
     notes.extend(_fit_notes(fits))
-    return AllanResult(tau, adev[:, :3].copy(), adev[:, 3:].copy(), terms, g, a,  # type: ignore
+    return AllanResult(tau, adev[:, :3].copy(), adev[:, 3:].copy(), terms,
+                       (fits[0], fits[1], fits[2]), (fits[3], fits[4], fits[5]),
                        rate_hz, duration_s, static, tuple(notes), decimate)
 
 
