@@ -9,7 +9,7 @@ benchmarks/RESULTS.md ("Real recordings").
 The peer (``aligni0``) works in the inertial frame ``n0`` (the local ENU frame frozen at the first
 sample) and the initial body frame ``b0``::
 
-    C_b0b(t) = prod_k Exp(dtheta_k),     v_b0(t) = sum_k C_b0b(t_{k-1}) (dv_k + dtheta_k x dv_k / 2),
+    C_b0b(t) = prod_k Exp(dtheta_k),   v_b0(t) = sum_k C_b0b(t_{k-1}) (dv_k + dtheta_k x dv_k/2),
     v_n0(t)  = int_0^t Exp(omega_ie_n s) f_n ds,    f_n = (0, 0, g),
 
 and ``C_n0b0`` is the TRIAD (double-vector) solution of ``v_n0(t_i) = C_n0b0 v_b0(t_i)`` at

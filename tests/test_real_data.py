@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from northfinder.factors.units import DEG, DPH
 
+from northfinder.factors.units import DEG, DPH
 from tests.real_data import (
     LASERGYRO,
     LASERGYRO_HEADER_HEADING_DEG,
@@ -107,8 +107,9 @@ def test_allan_curve_equals_allantools_and_drops_the_dither_bump(logs, tmp_path)
         assert g["bias_instability_radps"][c] < 10.0 * DPH
 
 
-@pytest.mark.xfail(strict=True, reason="the base tilts (pitch 0.8 -> 1.0 deg): a fixed-base "
-                   "model reads the tilt rate as earth rate; needs the moving-base model")
+@pytest.mark.xfail(strict=True, reason="the base tilts (pitch 0.8 -> 1.0 deg): with a fixed "
+                   "base the converged fit gives 95.6 +- 7.1 deg (sigma > 1 deg: the tilt rate "
+                   "goes into the gyro biases); needs the moving-base model")
 def test_smooth_with_the_allan_file_matches_the_peer(logs, rec, tmp_path):
     """The natural route (convert, allan, smooth --imu): a converged heading without 'not to be
     trusted', sigma <= 1 deg, within 3 sigma of the peer's alignment on the same data."""
@@ -133,3 +134,18 @@ def test_smooth_first_and_last_halves_agree(logs, tmp_path):
         assert not any("not to be trusted" in n for n in d["notes"])
     comb = math.hypot(a["heading_sigma_deg"], b["heading_sigma_deg"])
     assert abs(a["heading_deg"] - b["heading_deg"]) <= 3.0 * comb
+
+
+@pytest.mark.xfail(strict=True, reason="kf gives 96.72 +- 0.005 deg against the peer's 90.60 "
+                   "(over 1000 sigma) with no misfit note: the KF has no NIS check yet")
+def test_kf_is_within_3_sigma_of_the_peer_or_says_it_is_not_to_be_trusted(logs, rec, tmp_path):
+    """kf on the whole recording: within 3 sigma of the peer's heading, or a note saying its
+    answer is not to be trusted."""
+    from northfinder.graph.cli.main import main
+
+    out = tmp_path / "kf.json"
+    assert main(["kf", str(logs["whole"]), "--json", str(out), "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    peer = _peer(rec, 0, None)[0]
+    untrusted = any("not to be trusted" in n and "arms ignored" not in n for n in d["notes"])
+    assert untrusted or abs(d["heading_deg"] - peer) <= 3.0 * d["heading_sigma_deg"]

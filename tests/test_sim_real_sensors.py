@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from northfinder.factors.attitude import Rx, Ry
 from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.imu_noise import ImuNoise
@@ -23,7 +24,6 @@ from northfinder.sim import (
 )
 from northfinder.sim.instruments import instrument_from_spec
 from northfinder.sim.profiles import dwell
-
 from tests.test_sim_instrument import _fd_truth
 
 LAT = 34.25 * DEG
@@ -85,8 +85,8 @@ def test_velocity_counts_are_whole_counts_of_the_running_integral():
 
 def test_warm_up_is_the_exact_interval_mean_of_its_exponential():
     """Gyro and accelerometer warm-up A exp(-t/tau): the reading minus the cold-free one is
-    A tau (exp(-(t-dt)/tau) - exp(-t/tau)) / dt (to 1e-9 of A: the cancellation), and a log-linear fit of it returns
-    tau to 1e-9."""
+    A tau (exp(-(t-dt)/tau) - exp(-t/tau)) / dt (to 1e-9 of A: the cancellation), and a
+    log-linear fit of it returns tau to 1e-9."""
     A_g = np.array([0.02, -0.015, 0.01]) * DPH
     A_a = np.array([20.0, -15.0, 10.0]) * UG
     tau_w = 240.0
@@ -226,3 +226,29 @@ def test_allan_noise_file_makes_smooth_fit_a_quantised_dithered_warming_log(tmp_
             assert not any("not to be trusted" in n for n in d["notes"]), d["notes"]
     assert 0.5 <= chi2["file"] <= 1.5, chi2
     assert chi2["default"] > 10.0, chi2
+
+
+def test_scenario_file_sets_the_real_sensor_terms_and_chunks_change_no_bit(tmp_path):
+    """A scenario [instrument] table with warm-up, dither and settling keys reaches the log's
+    truth in SI, and the log is bit-identical for any chunk size (the terms are functions of
+    the sample index, not of the chunk)."""
+    from northfinder.graph.cli.main import main
+    from northfinder.graph.io import read_log
+    from northfinder.sim import simulate_chunks
+
+    scen = tmp_path / "s.toml"
+    scen.write_text('duration = 20\n[instrument]\npreset = "rlg-lab-installed"\n'
+                    'gyro_dither_arcsec = [0.4, 0.5, 0.6]\nwarmup_time_min = 5\n'
+                    'base_settle_arcsec = [360, 0]\nbase_settle_time_min = 2\n')
+    out = tmp_path / "a.mcap"
+    assert main(["simulate", "-o", str(out), "--scenario", str(scen), "--quiet"]) == 0
+    tr = read_log(out).truth["instrument"]
+    assert tr["sensor"]["gyro_dither_amplitude_rad"] == pytest.approx(
+        [0.4 * ARCSEC, 0.5 * ARCSEC, 0.6 * ARCSEC])
+    assert tr["sensor"]["warmup_time_s"] == 300.0
+    assert tr["installation"]["base_settle_rad"] == pytest.approx([360 * ARCSEC, 0.0])
+    sc = replace(_static(20.0), **instrument_from_spec("rlg-lab-installed").scenario_kwargs(1))
+    whole = simulate(sc)
+    parts = list(simulate_chunks(sc, chunk_s=3.7))
+    assert np.array_equal(np.concatenate([c.omega_ib_b for c in parts]), whole.omega_ib_b)
+    assert np.array_equal(np.concatenate([c.f_ib_b for c in parts]), whole.f_ib_b)
