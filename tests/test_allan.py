@@ -167,3 +167,20 @@ def test_adev_rejects_bad_data():
         overlapping_adev(np.array([1.0, np.nan, 2.0, 3.0]), 10.0)
     with pytest.raises(ValueError, match="N >= 3"):
         overlapping_adev(np.ones(2), 10.0)
+
+
+def test_ieee_intervals_cover_the_truth_over_seeds():
+    """20 seeds of white noise plus a rate random walk (2000 s at 100 Hz): the 95 % interval of
+    N holds the truth in at least 18 and that of K in at least 16 of them (K's interval is the
+    weaker: few long taus carry it; measured 20 / 17)."""
+    rate, N, K, n = 100.0, 1e-3, 1e-4, 200000
+    hit_n = hit_k = 0
+    for seed in range(20):
+        rng = np.random.default_rng(100 + seed)
+        y = rng.normal(0.0, N * math.sqrt(rate), n) + np.cumsum(
+            rng.normal(0.0, K / math.sqrt(rate), n))
+        tau, ad, terms = overlapping_adev(y, rate, tau_multipliers(n, 10))
+        t = fit_noise(tau, ad, terms).fit.terms
+        hit_n += t["random_walk"].lo <= N <= t["random_walk"].hi
+        hit_k += t["rate_random_walk"].lo <= K <= t["rate_random_walk"].hi
+    assert hit_n >= 18 and hit_k >= 16, (hit_n, hit_k)

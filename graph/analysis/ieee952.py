@@ -50,7 +50,7 @@ BUMP_RISE = 1.10
 #: a dropped range grows by at most this factor of tau on either side
 EXTEND = 3.0
 #: about this many statistically independent Allan values per decade of tau
-INDEPENDENT_PER_DECADE = 3.0
+INDEPENDENT_PER_DECADE = 1.5
 #: 95 % two-sided normal quantile
 Z95 = 1.959963984540054
 #: a term's cap is the 1 - CAP_P upper confidence bound of the Allan variance at each tau
@@ -213,7 +213,10 @@ def fit_ieee952(tau: np.ndarray, adev: np.ndarray, duration_s: float,
         if grow.sum() < 3 or np.array_equal(grow, used):
             break
         used = grow
-    c = _solve(A[used], y[used], (ref * rel)[used], _upper_bounds(A[used], y[used], rel[used]))
+    ub = _upper_bounds(A[used], y[used], rel[used])
+    for _ in range(3):      # weights from the model: a low scatter must not weigh more
+        c = _solve(A[used], y[used], (ref * rel)[used], ub)
+        ref = np.maximum(A @ c, 0.1 * y)
     Aw = A[used] / (ref * rel)[used][:, None]
     r = (y[used] - A[used] @ c) / (ref * rel)[used]
     dof = max(1, int(used.sum()) - int(np.count_nonzero(c)))
