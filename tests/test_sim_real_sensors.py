@@ -106,8 +106,9 @@ def test_warm_up_is_the_exact_interval_mean_of_its_exponential():
 
 def test_dither_residual_is_a_bounded_angle_and_its_bump_is_left_out_of_the_fit():
     """A 0.5" dither residual at 402.3 Hz: its angle stays within the amplitude (the increments
-    telescope), it aliases to 2.3 Hz, its Allan bump near 0.37 / 2.3 Hz is dropped from the fit,
-    and the white noise density under it is still found within 15 %."""
+    telescope), it aliases to 2.3 Hz, its Allan curve equals allantools.oadev, its bump near
+    0.37 / 2.3 Hz is dropped from the fit, and the white noise density under it is still found
+    within 15 %."""
     a = 0.5 * ARCSEC
     N = 0.0035 * DEG / 60.0                               # 0.0035 deg/sqrt(h)
     se = SensorErrors(gyro_dither_amplitude_rad=a, dither_frequency_hz=402.3)
@@ -120,6 +121,10 @@ def test_dither_residual_is_a_bounded_angle_and_its_bump_is_left_out_of_the_fit(
     freqs = np.fft.rfftfreq(dith.n, 1.0 / RATE)
     assert freqs[int(np.argmax(spec))] == pytest.approx(f_alias, abs=0.01)
     tau, adev, n = overlapping_adev(dith.omega_ib_b, RATE)
+    allantools = pytest.importorskip("allantools")
+    _, ref, _, _ = allantools.oadev(dith.omega_ib_b[:, 0], rate=RATE, data_type="freq",
+                                    taus=tau)
+    assert np.allclose(adev[:, 0], ref, rtol=1e-9, atol=0)     # the curve itself, independently
     peak = 0.371 / f_alias
     for c in range(3):
         f = fit_noise(tau, adev[:, c], n, dith.duration_s)
