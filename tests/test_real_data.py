@@ -136,8 +136,6 @@ def test_smooth_first_and_last_halves_agree(logs, tmp_path):
     assert abs(a["heading_deg"] - b["heading_deg"]) <= 3.0 * comb
 
 
-@pytest.mark.xfail(strict=True, reason="kf gives 96.72 +- 0.005 deg against the peer's 90.60 "
-                   "(over 1000 sigma) with no misfit note: the KF has no NIS check yet")
 def test_kf_is_within_3_sigma_of_the_peer_or_says_it_is_not_to_be_trusted(logs, rec, tmp_path):
     """kf on the whole recording: within 3 sigma of the peer's heading, or a note saying its
     answer is not to be trusted."""
