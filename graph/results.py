@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from northfinder.factors.attitude import euler_from_C, euler_jacobian, wrap_pi
+from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.units import ARCSEC, DEG
 from northfinder.graph import parameters as P
 
@@ -248,10 +249,48 @@ def truth_vector(truth: dict[str, Any] | None) -> np.ndarray:
     return x
 
 
+def estimate_document(est: Estimate, noise: ImuNoise | None = None, log_path: Any = None,
+                      series: dict[str, Any] | None = None, *,
+                      config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The JSON document of an estimate as every command writes it (``smooth``, ``kf``,
+    ``report``; docs/schema/estimate.schema.json) and the Python API returns it.
+
+    Parameters
+    ----------
+    est : Estimate
+        The result.
+    noise : ImuNoise, optional
+        The IMU model it was made with: ``imu_model`` (its name) and ``imu_noise`` (its Kalibr
+        keys and bias instabilities, SI).
+    log_path : str or path, optional
+        The log it was made from (``log``).
+    series : dict, optional
+        Time series replacing ``est.series`` (``series``, key -> array, one row per epoch).
+    config : dict, optional
+        The options it ran with, by option name (``config``; omitted when empty).
+
+    Returns
+    -------
+    dict
+        JSON-ready (floats, lists, strings).
+    """
+    out = est.to_json_dict()
+    if noise is not None:
+        out["imu_model"] = noise.name
+        out["imu_noise"] = noise.to_dict()
+    if log_path is not None:
+        out["log"] = str(log_path)
+    if series is not None:
+        out["series"] = {k: np.asarray(v).tolist() for k, v in series.items()}
+    if config:
+        out["config"] = dict(config)
+    return out
+
+
 def heading_error(est_rad: float, true_rad: float) -> float:
     """Wrapped heading error [rad] in [-pi, pi)."""
     return float(wrap_pi(est_rad - true_rad))
 
 
-__all__ = ["Estimate", "attitude_with_sigma", "euler_jacobian", "heading_error", "SCHEMA_VERSION",
-           "truth_vector"]
+__all__ = ["Estimate", "attitude_with_sigma", "estimate_document", "euler_jacobian",
+           "heading_error", "SCHEMA_VERSION", "truth_vector"]

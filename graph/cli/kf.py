@@ -24,13 +24,14 @@ from northfinder.graph.cli.options import (
     effective_config,
     first_piece,
     guard_outputs,
-    lat_from_args,
     resolve_noise,
     stream_args_log,
     usable_truth,
     warn,
 )
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.inputs import latitude_deg
+from northfinder.graph.results import estimate_document
 
 
 def register(subparsers: Any) -> None:
@@ -111,8 +112,7 @@ def run(args: argparse.Namespace) -> int:
     noise, noise_src, problem = resolve_noise(args.imu, log.site)
     if problem:
         warn(args, problem)
-    lat_from_args(args, log)            # the one latitude check (|lat| <= 89 deg, a number)
-    lat_deg = args.lat if args.lat is not None else float(log.site["latitude_deg"])
+    lat_deg = latitude_deg(args.lat, log.site)
     try:
         res = run_kf(itertools.chain([first], pieces), noise, arms, augment=args.augment,
                      kf_rate_hz=args.kf_rate, latitude_deg=lat_deg, reread=read_again)
@@ -121,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
     for m in checked.warnings:
         warn(args, m)
     if args.json:
-        cfg = effective_config(args)
-        write_json(args.json, res.to_json_dict() | ({"config": cfg} if cfg else {}))
+        write_json(args.json, estimate_document(res, noise, args.log,
+                                                config=effective_config(args)))
     if not args.quiet:
         print(f"{Path(args.log).name}: IMU noise {noise.name} ({noise_src})")
         truth = usable_truth(args, log)

@@ -1,10 +1,12 @@
-"""Options shared by several commands, each defined once: reading and validating the log, the
-output guard, the IMU noise model, the latitude, the model options, warnings and progress bars.
+"""Options shared by several commands, each defined once: the argument definitions, reading and
+validating the log, the output guard, warnings and progress bars. The rules behind the options
+(IMU noise precedence, latitude, model options) are the library's, :mod:`graph.inputs`, so that
+the Python API applies the same ones; the functions here only hand them the parsed values.
 
 **IMU noise precedence** (:func:`noise_from_args`, used by every command that estimates):
 ``--imu`` (a preset name or a Kalibr imu.yaml) > the log's ``northfinder.site`` metadata (its
-noise densities, else its preset name) > the ``navgrade`` preset. A site model that cannot be
-used gives a warning and the default; a bad ``--imu`` is an error.
+noise densities, else its preset name) > the ``navgrade`` preset
+(:func:`graph.inputs.resolve_noise`).
 
 **Outputs** are checked by :func:`guard_outputs` before any work (see
 :mod:`northfinder.graph.io.atomic`): never an input, never another output, never a special file
@@ -13,7 +15,6 @@ but a character device, the folder must exist.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -21,36 +22,30 @@ from typing import Any
 
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import PRESETS, ImuNoise
-from northfinder.factors.units import ARCSEC, DEG, MM
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.inputs import (
+    ARM_PRIOR_MM_RANGE,
+    DEFAULT_ARM_PRIOR_MM,
+    DEFAULT_KEYFRAME_S,
+    DEFAULT_PRESET,
+    DEFAULT_ROBUST_K,
+    DEFAULT_TILT_ARCSEC,
+    KEYFRAME_S_RANGE,
+    MAX_ABS_LATITUDE_DEG,
+    ROBUST_K_MAX,
+    TILT_ARCSEC_RANGE,
+    check_model_values,
+    latitude_rad,
+    model_options,
+)
+from northfinder.graph.inputs import resolve_noise as _resolve_noise
 from northfinder.graph.io.topics import (
     DEFAULT_ENCODER_TOPIC,
     DEFAULT_IMU_TOPIC,
     TABLE_JOINT,
 )
+from northfinder.graph.results import estimate_document
 
-#: the IMU model without --imu and without site metadata
-DEFAULT_PRESET = "navgrade"
-#: north is undefined this close to a pole: |latitude| above this [deg] is refused everywhere
-MAX_ABS_LATITUDE_DEG = 89.0
-#: accepted keyframe spacing [s] (graph.model.ModelOptions refuses outside the same range)
-KEYFRAME_S_RANGE = (0.05, 60.0)
-#: fewest IMU samples per keyframe: 3 edge samples + 7 that fill a block's 20 accelerometer
-#: rows (fewer fail inside the factor graph with "NoiseModel has dimension 20 instead of 18")
-MIN_SAMPLES_PER_KEYFRAME = 10
-#: accepted prior 1-sigma of an arm [mm] (a 10 m "lever arm" is a unit mistake)
-ARM_PRIOR_MM_RANGE = (1e-3, 1e4)
-#: accepted axis wobble tolerance per keyframe [arcsec] (below 1e-6 the factor is singular)
-TILT_ARCSEC_RANGE = (1e-6, 3600.0)
-#: accepted Huber threshold (0: plain Gaussian)
-ROBUST_K_MAX = 1e3
-#: largest plausible value of each noise key (SI); beyond it the numbers overflow the solver
-NOISE_LIMITS = {
-    "gyroscope_noise_density": 1.0, "accelerometer_noise_density": 10.0,
-    "gyroscope_random_walk": 1.0, "accelerometer_random_walk": 10.0,
-    "gyroscope_bias_sigma": 1.0, "accelerometer_bias_sigma": 10.0, "gyro_z_scale_sigma": 0.5,
-    "gyroscope_bias_instability": 1.0, "accelerometer_bias_instability": 10.0,
-}
 #: most deeply nested structure accepted in an --imu / --calib file
 MAX_NESTING = 20
 #: truth metadata keys the summaries compare against: key -> vector length (0: scalar)
@@ -110,22 +105,25 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """Factor-graph model options."""
     lo, hi = KEYFRAME_S_RANGE
-    p.add_argument("--keyframe-s", type=float, default=1.0, metavar="S",
-                   help=f"keyframe spacing [s] (1.0; {lo:g}-{hi:g})")
+    p.add_argument("--keyframe-s", type=float, default=DEFAULT_KEYFRAME_S, metavar="S",
+                   help=f"keyframe spacing [s] ({DEFAULT_KEYFRAME_S:g}; {lo:g}-{hi:g})")
     p.add_argument("--calib", metavar="FILE",
                    help="arm calibration (YAML/JSON from `northfinder calibrate`) used as a prior")
-    p.add_argument("--arm-prior-mm", type=float, default=100.0, metavar="MM",
-                   help="prior 1-sigma of each arm about 0 without --calib [mm] (100; "
+    p.add_argument("--arm-prior-mm", type=float, default=DEFAULT_ARM_PRIOR_MM, metavar="MM",
+                   help=f"prior 1-sigma of each arm about 0 without --calib [mm] "
+                        f"({DEFAULT_ARM_PRIOR_MM:g}; "
                         f"{ARM_PRIOR_MM_RANGE[0]:g}-{ARM_PRIOR_MM_RANGE[1]:g})")
-    p.add_argument("--tilt-arcsec", type=float, default=0.01, metavar="AS",
-                   help="IMU axis wobble tolerance per keyframe [arcsec] (0.01: rigid table; "
+    p.add_argument("--tilt-arcsec", type=float, default=DEFAULT_TILT_ARCSEC, metavar="AS",
+                   help=f"IMU axis wobble tolerance per keyframe [arcsec] "
+                        f"({DEFAULT_TILT_ARCSEC:g}: rigid table; "
                         f"{TILT_ARCSEC_RANGE[0]:g}-{TILT_ARCSEC_RANGE[1]:g})")
     p.add_argument("--bias-segment-s", type=float, default=None, metavar="S",
                    help="biases as a random walk, one value per segment of S seconds "
                         "(default: constant biases)")
-    p.add_argument("--robust", type=float, default=1.5, metavar="K",
-                   help="Huber loss on accelerometer blocks and encoder readings, threshold K "
-                        "x the residual norm of a fitting block (1.5; 0: plain Gaussian; "
+    p.add_argument("--robust", type=float, default=DEFAULT_ROBUST_K, metavar="K",
+                   help=f"Huber loss on accelerometer blocks and encoder readings, threshold K "
+                        f"x the residual norm of a fitting block ({DEFAULT_ROBUST_K:g}; 0: plain "
+                        "Gaussian; "
                         f"0-{ROBUST_K_MAX:g})")
     p.add_argument("--extended-model", action="store_true",
                    help="also estimate the installation: mount tilt of the IMU on the rotor, "
@@ -146,15 +144,8 @@ def check_window(args: argparse.Namespace) -> None:
         raise NorthfinderError(f"--window must be a positive number of seconds, got {w:g}")
 
 
-def estimate_dict(est: Any, noise: Any, log_path: str, series: Any = None) -> dict[str, Any]:
-    """The JSON of an estimate as ``smooth`` / ``report`` write it."""
-    out = est.to_json_dict()
-    out["imu_model"] = noise.name
-    out["imu_noise"] = noise.to_dict()     # SI, the Kalibr keys and bias instabilities included
-    out["log"] = str(log_path)
-    if series is not None:
-        out["series"] = {k: v.tolist() for k, v in series.items()}
-    return out
+#: the JSON document of an estimate (the library's one builder)
+estimate_dict = estimate_document
 
 
 # --------------------------------------------------------------------------------------------
@@ -173,14 +164,6 @@ def show_progress(args: argparse.Namespace) -> bool:
     if getattr(args, "quiet", False) or getattr(args, "no_progress", False):
         return False
     return bool(getattr(sys.stderr, "isatty", lambda: False)())
-
-
-def check_range(flag: str, value: float | None, lo: float, hi: float) -> None:
-    """Refuse a number that is not finite or outside ``[lo, hi]``; None passes."""
-    if value is None:
-        return
-    if not (math.isfinite(value) and lo <= value <= hi):
-        raise NorthfinderError(f"{flag} must be a number in {lo:g}-{hi:g}, got {value:g}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -354,59 +337,9 @@ def load_calibration_arg(flag: str, path: str) -> Any:
                                "write it in SI units (metres, ratio)") from None
 
 
-def noise_from_dict(d: Any, where: str, name: str | None = None) -> ImuNoise:
-    """An :class:`ImuNoise` from Kalibr keys, each checked to be a plausible number.
-
-    Raises
-    ------
-    NorthfinderError
-        Naming ``where`` and the offending key.
-    """
-    if not isinstance(d, dict):
-        raise NorthfinderError(f"{where}: not a mapping of Kalibr noise keys")
-    for key, limit in NOISE_LIMITS.items():
-        if key not in d or d[key] is None:
-            continue
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise NorthfinderError(f"{where}: {key} must be a number (SI units), got {v!r}")
-        if not (math.isfinite(v) and 0 <= v <= limit):
-            raise NorthfinderError(f"{where}: {key} = {v:g} is outside 0-{limit:g} (SI units): "
-                                   "check the units")
-    try:
-        return ImuNoise.from_dict(d, name=name)
-    except (TypeError, ValueError) as e:
-        raise NorthfinderError(f"{where}: {e}") from None
-
-
 def resolve_noise(spec: str | None, site: Any) -> tuple[ImuNoise, str, str | None]:
-    """The IMU noise model, where it came from, and a warning (or None).
-
-    ``spec`` (``--imu``) > the site's ``imu`` entry (densities, else a preset name) > default.
-    """
-    if spec is not None:
-        if spec in PRESETS:
-            return PRESETS[spec], f"--imu {spec}", None
-        if not Path(spec).is_file():
-            raise NorthfinderError(f"--imu {spec!r}: unknown IMU; use "
-                                   f"{', '.join(PRESETS)} or a Kalibr imu.yaml file")
-        d = load_structured("--imu", spec)
-        name = d.get("name", Path(spec).stem) if isinstance(d, dict) else None
-        return noise_from_dict(d, f"--imu {spec}", name=str(name)), f"--imu {spec}", None
-    imu = site.get("imu") if isinstance(site, dict) else None
-    default = PRESETS[DEFAULT_PRESET]
-    if isinstance(imu, dict):
-        label = str(imu.get("model", imu.get("name", "site")))
-        if "gyroscope_noise_density" in imu or "accelerometer_noise_density" in imu:
-            try:
-                return noise_from_dict(imu, "the log's site IMU", name=label), "log metadata", None
-            except NorthfinderError as e:
-                return default, f"default {DEFAULT_PRESET}", f"{e}; using {DEFAULT_PRESET}"
-        if label in PRESETS:
-            return PRESETS[label], "log metadata", None
-    elif isinstance(imu, str) and imu in PRESETS:
-        return PRESETS[imu], "log metadata", None
-    return default, f"default {DEFAULT_PRESET} (the log names no IMU)", None
+    """:func:`graph.inputs.resolve_noise` with ``--imu FILE`` read by :func:`load_structured`."""
+    return _resolve_noise(spec, site, read=load_structured)
 
 
 def noise_from_args(args: argparse.Namespace, log: ImuLog) -> ImuNoise:
@@ -420,63 +353,28 @@ def noise_from_args(args: argparse.Namespace, log: ImuLog) -> ImuNoise:
 # --------------------------------------------------------------------------------------------
 # latitude, model options
 # --------------------------------------------------------------------------------------------
-def check_latitude_deg(lat_deg: Any, what: str = "--lat") -> float:
-    """The latitude [deg] as a float; refused when not a number or beyond
-    ``MAX_ABS_LATITUDE_DEG`` (the one latitude check of every command)."""
-    if isinstance(lat_deg, bool) or not isinstance(lat_deg, (int, float)):
-        raise NorthfinderError(f"{what} {lat_deg!r} is not a number of degrees: pass --lat DEG")
-    lat = float(lat_deg)
-    if not math.isfinite(lat) or abs(lat) > 90.0:
-        raise NorthfinderError(f"{what} {lat:g} deg is outside [-90, 90]")
-    if abs(lat) > MAX_ABS_LATITUDE_DEG:
-        raise NorthfinderError(f"{what} {lat:g} deg: north is undefined this close to a pole "
-                               f"(|lat| <= {MAX_ABS_LATITUDE_DEG:g})")
-    return lat
-
-
 def lat_from_args(args: argparse.Namespace, log: ImuLog) -> float:
-    """Latitude [rad] from ``--lat`` or the site metadata."""
-    if args.lat is not None:
-        return check_latitude_deg(args.lat) * DEG
-    site = log.site if isinstance(log.site, dict) else {}
-    if "latitude_deg" not in site:
-        raise NorthfinderError("the log has no site latitude: pass --lat DEG")
-    return check_latitude_deg(site["latitude_deg"], "the log's site latitude_deg") * DEG
+    """Latitude [rad] from ``--lat`` or the site metadata (:func:`graph.inputs.latitude_rad`)."""
+    return latitude_rad(args.lat, log.site)
 
 
 def check_model_arguments(args: argparse.Namespace) -> None:
     """Range checks of :func:`add_model_arguments` (before any work)."""
-    check_range("--keyframe-s", args.keyframe_s, *KEYFRAME_S_RANGE)
-    check_range("--arm-prior-mm", args.arm_prior_mm, *ARM_PRIOR_MM_RANGE)
-    check_range("--tilt-arcsec", args.tilt_arcsec, *TILT_ARCSEC_RANGE)
-    check_range("--robust", args.robust, 0.0, ROBUST_K_MAX)
-    b = getattr(args, "bias_segment_s", None)
-    if b is not None and not (math.isfinite(b) and b > 0):
-        raise NorthfinderError(f"--bias-segment-s must be a positive number of seconds, got {b:g}")
+    check_model_values(keyframe_s=args.keyframe_s, arm_prior_mm=args.arm_prior_mm,
+                       tilt_arcsec=args.tilt_arcsec, robust=args.robust,
+                       bias_segment_s=getattr(args, "bias_segment_s", None))
 
 
 def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
-    """:class:`graph.model.ModelOptions` from the command line."""
-    from northfinder.graph.model import ModelOptions
-
+    """:class:`graph.model.ModelOptions` from the command line
+    (:func:`graph.inputs.model_options`)."""
     check_model_arguments(args)
-    rate = float(getattr(log, "rate_hz", 0.0) or 0.0)
-    if math.isfinite(rate) and rate > 0 and args.keyframe_s * rate < MIN_SAMPLES_PER_KEYFRAME:
-        raise NorthfinderError(f"--keyframe-s {args.keyframe_s:g} s holds "
-                               f"{args.keyframe_s * rate:.3g} samples at {rate:.4g} Hz; a keyframe "
-                               f"needs at least {MIN_SAMPLES_PER_KEYFRAME} (--keyframe-s >= "
-                               f"{MIN_SAMPLES_PER_KEYFRAME / rate:.3g})")
     calib = load_calibration_arg("--calib", args.calib) if getattr(args, "calib", None) else None
-    try:
-        return ModelOptions(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
-                            arm_prior_sigma_m=args.arm_prior_mm * MM,
-                            tilt_sigma_rad=args.tilt_arcsec * ARCSEC, calib=calib,
-                            robust_k=args.robust if args.robust > 0 else None,
-                            bias_segment_s=getattr(args, "bias_segment_s", None),
-                            instrument_model=("extended" if getattr(args, "extended_model", False)
-                                              else "basic"))
-    except ValueError as e:
-        raise NorthfinderError(str(e)) from None
+    return model_options(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
+                         arm_prior_mm=args.arm_prior_mm, tilt_arcsec=args.tilt_arcsec,
+                         robust=args.robust, bias_segment_s=getattr(args, "bias_segment_s", None),
+                         extended_model=getattr(args, "extended_model", False), calib=calib,
+                         rate_hz=getattr(log, "rate_hz", None))
 
 
 # --------------------------------------------------------------------------------------------

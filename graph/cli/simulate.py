@@ -18,10 +18,10 @@ from typing import Any
 from northfinder.factors.units import DEG, MM
 from northfinder.graph.cli.options import (
     add_quiet_argument,
-    check_latitude_deg,
     guard_outputs,
 )
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.inputs import check_latitude_deg
 from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
 
 PROFILES = ("dwell", "continuous", "reciprocate", "indexed", "oscillate", "custom")

@@ -20,7 +20,6 @@ from northfinder.graph.cli.options import (
     check_model_arguments,
     check_window,
     effective_config,
-    estimate_dict,
     first_piece,
     guard_outputs,
     lat_from_args,
@@ -34,6 +33,7 @@ from northfinder.graph.cli.options import (
 )
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.atomic import atomic_dir, write_json
+from northfinder.graph.results import estimate_document
 
 
 def register(subparsers: Any) -> None:
@@ -198,8 +198,4 @@ def _write_mcap_out(args: argparse.Namespace, est_json: dict[str, Any], log: Any
 
 def _result(args: argparse.Namespace, est: Any, noise: Any, series: Any) -> dict[str, Any]:
     """The JSON of the estimate with the options it was made with (``"config"``)."""
-    out = estimate_dict(est, noise, args.log, series)
-    cfg = effective_config(args)
-    if cfg:
-        out["config"] = cfg
-    return out
+    return estimate_document(est, noise, args.log, series, config=effective_config(args))
