@@ -33,6 +33,12 @@ _R1, _R2, _SZ = P.index("r1"), P.index("r2"), P.index("gyro_z_scale")
 _OUTER = slice(P.index("outer_arm_x"), P.index("outer_arm_y") + 1)
 
 
+def display_unit(p: P.Parameter) -> tuple[str, float]:
+    """The unit a parameter is shown in and its SI value: degrees for the attitude, else the
+    parameter table's display unit (:meth:`Estimate.summary` and :meth:`Estimate.to_dataframe`)."""
+    return ("deg", DEG) if p.group == "attitude" else (p.display_unit, p.per_display)
+
+
 def _floats(x: np.ndarray) -> list[float]:
     return [float(v) for v in np.asarray(x).reshape(-1)]
 
@@ -168,9 +174,10 @@ class Estimate:
     def to_dataframe(self) -> Any:
         """One row per parameter of :mod:`graph.parameters`, for pandas users.
 
-        Columns: ``name``, ``value`` and ``sigma`` in the table's display unit ``unit``
-        (heading wrapped to [0, 360 deg)), ``observable`` (bool), ``at_prior`` (the reason
-        when not observable, else None), and ``value_si``, ``sigma_si``, ``si_unit``.
+        Columns: ``name``, ``value`` and ``sigma`` in the unit ``unit`` of :meth:`summary`
+        (:func:`display_unit`: attitude in degrees, heading wrapped to [0, 360 deg)),
+        ``observable`` (bool), ``at_prior`` (the reason when not observable, else None), and
+        ``value_si``, ``sigma_si``, ``si_unit``.
 
         Raises
         ------
@@ -187,8 +194,8 @@ class Estimate:
             v_si, s_si = float(self.values[p.index]), float(self.sigmas[p.index])
             if p.name == "heading":
                 v_si %= 2.0 * np.pi
-            rows.append({"name": p.name, "value": p.to_display(v_si),
-                         "sigma": p.to_display(s_si), "unit": p.display_unit,
+            unit, per = display_unit(p)
+            rows.append({"name": p.name, "value": v_si / per, "sigma": s_si / per, "unit": unit,
                          "observable": self.observable[p.name],
                          "at_prior": None if self.observable[p.name]
                          else self.at_prior.get(p.name, "at prior"),
@@ -209,7 +216,7 @@ class Estimate:
                  + ("base (encoder)" if self.heading_of == "base" else "IMU at the first sample"),
                  head]
         for p in P.PARAMETERS:
-            unit, per = ("deg", DEG) if p.group == "attitude" else (p.display_unit, p.per_display)
+            unit, per = display_unit(p)
             v, s = self.values[p.index] / per, self.sigmas[p.index] / per
             if p.name == "heading":
                 v %= 360.0
@@ -292,5 +299,5 @@ def heading_error(est_rad: float, true_rad: float) -> float:
     return float(wrap_pi(est_rad - true_rad))
 
 
-__all__ = ["Estimate", "attitude_with_sigma", "estimate_document", "euler_jacobian",
-           "heading_error", "SCHEMA_VERSION", "truth_vector"]
+__all__ = ["Estimate", "attitude_with_sigma", "display_unit", "estimate_document",
+           "euler_jacobian", "heading_error", "SCHEMA_VERSION", "truth_vector"]

@@ -1,4 +1,4 @@
-"""Estimate.to_dataframe: one row per parameter in the table's display units, and a clear
+"""Estimate.to_dataframe: one row per parameter in the units of Estimate.summary, and a clear
 ImportError naming the extra without pandas."""
 from __future__ import annotations
 
@@ -28,16 +28,17 @@ def _estimate() -> Estimate:
 
 
 def test_rows_in_display_units() -> None:
-    """Every parameter is one row, values and sigmas in its display unit, heading wrapped."""
+    """Every parameter is one row, values and sigmas in summary()'s unit (attitude in degrees,
+    heading wrapped), the SI value beside it."""
     pd = pytest.importorskip("pandas")
     df = _estimate().to_dataframe()
     assert list(df["name"]) == list(P.NAMES)
     assert list(df.columns) == ["name", "value", "sigma", "unit", "observable", "at_prior",
                                 "value_si", "sigma_si", "si_unit"]
     row = df.set_index("name")
-    assert row.loc["heading", "value"] == pytest.approx(350.0 * 3600.0)
-    assert row.loc["heading", "sigma"] == pytest.approx(20.0)
-    assert row.loc["heading", "unit"] == "arcsec"
+    assert row.loc["heading", "value"] == pytest.approx(350.0)
+    assert row.loc["heading", "sigma"] == pytest.approx(20.0 / 3600.0)
+    assert row.loc["heading", "unit"] == "deg"
     assert row.loc["gyro_bias_x", "value"] == pytest.approx(0.01)
     assert row.loc["gyro_bias_x", "unit"] == "deg/h"
     assert row.loc["accel_bias_y", "value"] == pytest.approx(50.0)
@@ -46,6 +47,17 @@ def test_rows_in_display_units() -> None:
     assert row.loc["r1", "value_si"] == pytest.approx(3e-3) and row.loc["r1", "si_unit"] == "m"
     assert not row.loc["r2", "observable"] and "constant rate" in row.loc["r2", "at_prior"]
     assert row.loc["r1", "observable"] and pd.isna(row.loc["r1", "at_prior"])
+
+
+def test_rows_are_the_summary_table() -> None:
+    """Each row's value, sigma and unit are the numbers and unit summary() prints for it."""
+    pytest.importorskip("pandas")
+    est = _estimate()
+    lines = est.summary().splitlines()[2:2 + P.N_PARAMS]
+    for p, line, (_, row) in zip(P.PARAMETERS, lines, est.to_dataframe().iterrows(),
+                                 strict=True):
+        assert line.startswith(p.label)
+        assert f"{row['value']:>14.6g}{row['sigma']:>12.3g}  {row['unit']:<6}" in line
 
 
 def test_without_pandas_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:

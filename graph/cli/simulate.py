@@ -335,7 +335,7 @@ def scenario_inputs(args: argparse.Namespace) -> dict[str, str | None]:
             "--imu": None if imu is None or imu in PRESETS else imu}
 
 
-def _write_log(sc: Any, path: Path, progress: bool) -> tuple[int, int]:
+def write_scenario_log(sc: Any, path: Path, progress: bool) -> tuple[int, int]:
     """Stream the simulation into ``path``; returns the samples written if interrupted (else 0)
     and the exit code of the interruption (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP)."""
     from northfinder.graph.io import LogWriter
@@ -381,7 +381,7 @@ def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     out = Path(args.output)
     with atomic_path(out, suffix=".mcap") as tmp:
-        interrupted, code = _write_log(sc, tmp, show_progress(args))
+        interrupted, code = write_scenario_log(sc, tmp, show_progress(args))
     if interrupted:
         sys.stderr.write(f"northfinder: interrupted: wrote the first {interrupted} samples "
                          f"({interrupted / sc.rate_hz:g} s) to {out}\n")

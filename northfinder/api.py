@@ -1,0 +1,497 @@
+"""The Python API's verbs: a path or a log in, an estimate out, with the command line's rules.
+
+Each verb takes a log file's path (read and checked as the ``northfinder`` command reads it) or an
+:class:`~northfinder.factors.imu_log.ImuLog` (checked the same way), applies the same policies as
+the command line (:mod:`northfinder.graph.inputs`: IMU noise ``imu`` > the log's site metadata >
+``navgrade``; latitude ``lat_deg`` > the site's; model options with the command line's defaults)
+and calls the one library function the command calls, so that ``northfinder.smooth("run.mcap")``
+and ``northfinder smooth run.mcap --json`` report the same numbers. What the log checks find is
+issued as :class:`~northfinder.graph.io.LogWarning` (``warnings``); what cannot be used raises
+:class:`~northfinder.graph.errors.NorthfinderError` with the command line's one-line message.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.inputs import (
+    DEFAULT_ARM_PRIOR_MM,
+    DEFAULT_KEYFRAME_S,
+    DEFAULT_ROBUST_K,
+    DEFAULT_TILT_ARCSEC,
+    latitude_deg,
+    latitude_rad,
+    model_options,
+    resolve_noise,
+)
+
+if TYPE_CHECKING:
+    from northfinder.factors.imu_log import ImuLog
+    from northfinder.factors.imu_noise import ImuNoise
+    from northfinder.graph.analysis.allan import AllanResult
+    from northfinder.graph.analysis.plan import Plan
+    from northfinder.graph.calibration import ArmCalibration
+    from northfinder.graph.model import ModelOptions
+    from northfinder.graph.results import Estimate
+    from northfinder.sim.scenario import Scenario
+
+#: length [s] of the pieces a log file is streamed in (the window, the KF, allan)
+PIECE_S = 60.0
+
+
+def _warn_all(messages: list[str]) -> None:
+    from northfinder.graph.io import LogWarning
+
+    for m in messages:
+        warnings.warn(m, LogWarning, stacklevel=3)
+
+
+def _is_path(source: Any) -> bool:
+    return isinstance(source, (str, os.PathLike))
+
+
+def _read_options(imu_topic: str | None, encoder_topic: str | None, joint: str | None,
+                  use_encoder: bool, instantaneous: bool) -> dict[str, Any]:
+    """The reader's keywords, with the command line's defaults for None."""
+    from northfinder.graph.io import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
+
+    return {"imu_topic": imu_topic or DEFAULT_IMU_TOPIC,
+            "encoder_topic": encoder_topic or DEFAULT_ENCODER_TOPIC,
+            "instantaneous": True if instantaneous else None, "use_encoder": use_encoder,
+            "joint_name": joint}
+
+
+def read_log(path: str | os.PathLike[str], *, imu_topic: str | None = None,
+             encoder_topic: str | None = None, joint: str | None = None,
+             use_encoder: bool = True, instantaneous: bool = False,
+             progress: bool = False) -> ImuLog:
+    """Read a log file as it is (no checks: see :func:`check_log`).
+
+    Parameters
+    ----------
+    path : str or path
+        A ROS 2 MCAP file (``sensor_msgs/msg/Imu`` + optional ``JointState`` encoder), a ROS 1
+        bag or a rosbag2 folder (docs/formats.md); never modified.
+    imu_topic, encoder_topic : str, optional
+        Topic names (default ``/imu/data`` and ``/table/joint_states``).
+    joint : str, optional
+        The JointState joint that is the table.
+    use_encoder : bool
+        Read the encoder channel.
+    instantaneous : bool
+        The samples are instantaneous rates, not interval means.
+    progress : bool
+        A progress bar on stderr.
+
+    Returns
+    -------
+    ImuLog
+        Stamps ``t`` [s] from the first sample, ``omega_ib_b`` [rad/s], ``f_ib_b`` [m/s^2],
+        the encoder angle [rad] and the site / truth metadata.
+
+    Raises
+    ------
+    NorthfinderError
+        A file that is not a readable log (one line naming the file).
+    """
+    from northfinder.graph.io import read_log as _read
+    from northfinder.graph.io.atomic import check_input_file
+
+    check_input_file("LOG", str(path), bag_dir=True)
+    return _read(path, progress=progress,
+                 **_read_options(imu_topic, encoder_topic, joint, use_encoder, instantaneous))
+
+
+def check_log(source: str | os.PathLike[str] | ImuLog, *,
+              nominal_rate_hz: float | None = None, **read: Any) -> tuple[ImuLog, list[str]]:
+    """Read (for a path) and check a log as every command does before it estimates.
+
+    Parameters
+    ----------
+    source : str, path or ImuLog
+        The log file (read with :func:`read_log`'s keywords ``read``) or a log.
+    nominal_rate_hz : float, optional
+        The IMU's rate [Hz]; default the site metadata's claim.
+
+    Returns
+    -------
+    ImuLog
+        Finite, strictly increasing stamps from 0 (damage repaired where it can be).
+    list of str
+        What was wrong with it, in words (empty for a clean log).
+
+    Raises
+    ------
+    NorthfinderError
+        What cannot be repaired (NaN runs, scrambled stamps, wrong units, dead channels).
+    """
+    from northfinder.graph.io.validate import check_log as _check
+
+    log = read_log(source, **read) if _is_path(source) else source
+    return _check(log, nominal_rate_hz=nominal_rate_hz)
+
+
+def _checked(source: Any, *, use_encoder: bool = True, **read: Any) -> ImuLog:
+    """A checked log from a path or a log; the checks' findings as warnings."""
+    log, msgs = check_log(source, use_encoder=use_encoder, **read) if _is_path(source) \
+        else check_log(source)
+    _warn_all(msgs)
+    return log
+
+
+def _stream(path: Any, use_encoder: bool, read: dict[str, Any]) -> Any:
+    """The file as checked pieces of :data:`PIECE_S`, as the streaming commands read it."""
+    from northfinder.graph.io import iter_checked_log, iter_log
+    from northfinder.graph.io.atomic import check_input_file
+
+    check_input_file("LOG", str(path), bag_dir=True)
+    opts = _read_options(read.get("imu_topic"), read.get("encoder_topic"), read.get("joint"),
+                         use_encoder, bool(read.get("instantaneous", False)))
+    return iter_checked_log(iter_log(path, chunk_s=PIECE_S, **opts))
+
+
+def _first(path: Any, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
+    pieces = iter(stream)
+    first = next(pieces, None)
+    if first is None:
+        raise NorthfinderError(f"{path}: no IMU samples")
+    return first, pieces
+
+
+def _noise(imu: Any, site: Any) -> ImuNoise:
+    """The noise precedence (:func:`graph.inputs.resolve_noise`), a site problem as a warning."""
+    from northfinder.graph.cli.options import load_structured
+
+    spec = str(imu) if isinstance(imu, os.PathLike) else imu
+    noise, _, problem = resolve_noise(spec, site, read=load_structured)
+    if problem:
+        warnings.warn(problem, UserWarning, stacklevel=3)
+    return noise
+
+
+def _calibration(calib: Any) -> ArmCalibration | None:
+    """A calibration from a path (``northfinder calibrate``'s file) or as given."""
+    if calib is None or not _is_path(calib):
+        return calib
+    from northfinder.graph.cli.options import load_calibration_arg
+
+    return load_calibration_arg("--calib", str(calib))
+
+
+def _options(log: ImuLog, opts: ModelOptions | None, use_encoder: bool,
+             model: dict[str, Any]) -> ModelOptions:
+    """``opts`` as given, else :func:`graph.inputs.model_options` of the keywords."""
+    if opts is not None:
+        return opts
+    return model_options(use_encoder=use_encoder, rate_hz=getattr(log, "rate_hz", None),
+                         calib=_calibration(model.pop("calib", None)), **model)
+
+
+def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = None,
+           imu: Any = None, lat_deg: float | None = None, use_encoder: bool = True,
+           keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
+           tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+           bias_segment_s: float | None = None, extended_model: bool = False,
+           calib: Any = None, opts: ModelOptions | None = None,
+           update_s: float | None = None, progress: bool = False, **read: Any) -> Estimate:
+    """Heading, biases, arms and z-gyro scale with sigmas: ``northfinder smooth``.
+
+    Parameters
+    ----------
+    source : str, path or ImuLog
+        The log file or a log.
+    window_s : float, optional
+        Run the fixed-lag sliding-window smoother with this lag [s] (``--window``); default the
+        batch over the whole log. A file is then streamed in pieces, as the command does.
+    imu : str, path, ImuNoise or mapping, optional
+        The IMU noise model (``--imu``): a preset (``ideal``, ``navgrade``, ``tactical``), a
+        Kalibr imu.yaml, an :class:`ImuNoise` or Kalibr keys; default the log's site metadata,
+        else ``navgrade``.
+    lat_deg : float, optional
+        Site latitude [deg] (``--lat``); default the log's site metadata.
+    use_encoder : bool
+        Use the encoder channel (``--no-encoder`` is False).
+    keyframe_s, arm_prior_mm, tilt_arcsec, robust, bias_segment_s, extended_model
+        The model options, with the command line's defaults and ranges
+        (:func:`graph.inputs.model_options`): keyframe spacing [s], arm prior [mm], axis wobble
+        [arcsec], Huber threshold (0: Gaussian), bias segments [s], extended model.
+    calib : str, path or ArmCalibration, optional
+        Arm calibration used as a prior (``--calib``).
+    opts : ModelOptions, optional
+        Model options in full; overrides the keywords above.
+    update_s : float, optional
+        The window's update length [s] (default: growing to the lag).
+    progress : bool
+        Progress bars on stderr.
+    **read
+        :func:`read_log`'s topic keywords (``imu_topic``, ``encoder_topic``, ``joint``,
+        ``instantaneous``).
+
+    Returns
+    -------
+    Estimate
+        Values, sigmas, covariance, verdict; ``series`` for the window.
+
+    Raises
+    ------
+    NorthfinderError
+        Bad input, with the command line's message.
+
+    Examples
+    --------
+    >>> import northfinder as nf
+    >>> est = nf.smooth("run.mcap")                       # doctest: +SKIP
+    >>> print(est.summary())                              # doctest: +SKIP
+    >>> est.to_dataframe()                                # doctest: +SKIP
+    """
+    model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
+             "robust": robust, "bias_segment_s": bias_segment_s,
+             "extended_model": extended_model, "calib": calib}
+    if window_s is not None:
+        if not (window_s > 0 and window_s < float("inf")):
+            raise NorthfinderError(f"--window must be a positive number of seconds, "
+                                   f"got {window_s:g}")
+        return _smooth_window(source, window_s, imu, lat_deg, use_encoder, model, opts,
+                              update_s, progress, read)
+    from northfinder.graph.batch import smooth_batch
+
+    log = _checked(source, use_encoder=use_encoder, progress=progress, **read)
+    noise = _noise(imu, log.site)
+    lat = latitude_rad(lat_deg, log.site)
+    return smooth_batch(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat)
+
+
+def _smooth_window(source: Any, window_s: float, imu: Any, lat_deg: float | None,
+                   use_encoder: bool, model: dict[str, Any], opts: ModelOptions | None,
+                   update_s: float | None, progress: bool, read: dict[str, Any]) -> Estimate:
+    """The sliding window on a streamed file or a checked log."""
+    from northfinder.graph.window import smooth_window
+
+    if _is_path(source):
+        checked = _stream(source, use_encoder, read)
+        first, rest = _first(source, checked)
+        data: Any = itertools.chain([first], rest)
+    else:
+        checked, first = None, _checked(source)
+        data = first
+    noise = _noise(imu, first.site)
+    lat = latitude_rad(lat_deg, first.site)
+    res = smooth_window(data, noise, _options(first, opts, use_encoder, model),
+                        window_s=window_s, update_s=update_s, lat_rad=lat, progress=progress,
+                        prefetch=checked is not None)
+    if checked is not None:
+        _warn_all(checked.warnings)
+    return res.estimate
+
+
+def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
+              lat_deg: float | None = None, use_encoder: bool = True,
+              keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
+              tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+              bias_segment_s: float | None = None, extended_model: bool = False,
+              opts: ModelOptions | None = None,
+              **read: Any) -> tuple[ArmCalibration, Estimate]:
+    """Arm self-calibration: ``northfinder calibrate``.
+
+    Parameters are those of :func:`smooth` (batch only).
+
+    Returns
+    -------
+    ArmCalibration
+        r1, r2, outer arm and z-gyro scale with their covariance; ``.to_dict()`` is the file
+        ``northfinder calibrate`` writes, which ``smooth(..., calib=FILE)`` reads.
+    Estimate
+        The batch estimate it comes from (method ``fg-calibrate``).
+
+    Raises
+    ------
+    NorthfinderError
+        Bad input, or neither inner arm is observable from the log.
+    """
+    from northfinder.graph.calibrate import calibrate as _calibrate
+
+    log = _checked(source, use_encoder=use_encoder, **read)
+    noise = _noise(imu, log.site)
+    lat = latitude_rad(lat_deg, log.site)
+    model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
+             "robust": robust, "bias_segment_s": bias_segment_s,
+             "extended_model": extended_model}
+    return _calibrate(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat,
+                      source=str(source) if _is_path(source) else "")
+
+
+def _kf_arms(arms: Any) -> Any:
+    """``"none"``, a calibration (or its file), ``(r1, r2[, d_x, d_y])`` [m]."""
+    if _is_path(arms) and str(arms).strip().lower() != "none":
+        from northfinder.graph.cli.options import load_calibration_arg
+
+        if not Path(arms).is_file():
+            raise NorthfinderError(f"arms {str(arms)!r}: no such calibration file (use 'none', "
+                                   "a file, an ArmCalibration or (r1, r2[, d_x, d_y]) in metres)")
+        return load_calibration_arg("--arms", str(arms))
+    return "none" if _is_path(arms) else arms
+
+
+def kf(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
+       lat_deg: float | None = None, arms: Any = "none", augment: bool = False,
+       kf_rate_hz: float = 10.0, use_encoder: bool = True, **read: Any) -> Estimate:
+    """The paper's baseline, coarse + fine-alignment Kalman filter: ``northfinder kf``.
+
+    Parameters
+    ----------
+    source : str, path or ImuLog
+        The log file (streamed in pieces, as the command reads it) or a log.
+    imu, lat_deg
+        As for :func:`smooth`.
+    arms : 'none', str, path, ArmCalibration or tuple
+        Arms to compensate: none, a calibration (or its file), or ``(r1, r2[, d_x, d_y])``
+        [m]; with ``augment`` the prior mean.
+    augment : bool
+        Carry the arms as filter states (``--augment``).
+    kf_rate_hz : float
+        Zero-velocity update rate [Hz] (``--kf-rate``).
+    use_encoder : bool
+        Use the encoder (without it: the IMU's heading at the first sample).
+    **read
+        :func:`read_log`'s topic keywords.
+
+    Returns
+    -------
+    Estimate
+        With the filter's convergence ``series``.
+    """
+    from northfinder.graph.kf import run_kf
+
+    if not (kf_rate_hz > 0 and kf_rate_hz < float("inf")):
+        raise NorthfinderError(f"--kf-rate must be a positive number of Hz, got {kf_rate_hz}")
+    arm_spec = _kf_arms(arms)
+    reread = None
+    if _is_path(source):
+        checked = _stream(source, use_encoder, read)
+        first, rest = _first(source, checked)
+        data: Any = itertools.chain([first], rest)
+
+        def reread() -> Any:
+            return _stream(source, use_encoder, read)
+    else:
+        checked, first = None, _checked(source)
+        data = first
+    noise = _noise(imu, first.site)
+    lat = latitude_deg(lat_deg, first.site)
+    try:
+        est = run_kf(data, noise, arm_spec, augment=augment, kf_rate_hz=kf_rate_hz,
+                     latitude_deg=lat, reread=reread)
+    except ValueError as e:
+        raise NorthfinderError(str(e).splitlines()[0]) from None
+    if checked is not None:
+        _warn_all(checked.warnings)
+    return est
+
+
+def plan(scenario: Scenario, *, imu: Any = None, keyframe_s: float = DEFAULT_KEYFRAME_S,
+         extended_model: bool = False, opts: ModelOptions | None = None) -> Plan:
+    """Predicted sigmas of a planned experiment, without a log: ``northfinder plan``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The planned run (profile, duration, rate, IMU, arms, site).
+    imu : str, path, ImuNoise or mapping, optional
+        The estimator's noise model; default the scenario IMU's.
+    keyframe_s : float
+        Keyframe spacing [s].
+    extended_model : bool
+        Plan for the extended model.
+    opts : ModelOptions, optional
+        Model options in full; overrides the keywords.
+
+    Returns
+    -------
+    Plan
+        ``.estimate`` holds the predicted sigmas; ``.to_json_dict()`` is ``plan --json``.
+    """
+    from northfinder.graph.analysis.plan import plan_experiment
+
+    noise = None if imu is None else _noise(imu, None)
+    if opts is None:
+        opts = model_options(keyframe_s=keyframe_s, extended_model=extended_model)
+    try:
+        return plan_experiment(scenario, noise=noise, opts=opts)
+    except ValueError as e:
+        raise NorthfinderError(str(e).splitlines()[0]) from None
+
+
+def allan(source: str | os.PathLike[str] | ImuLog, *, per_decade: int = 10, decimate: int = 1,
+          **read: Any) -> AllanResult:
+    """Overlapping Allan deviation and noise fits of every channel: ``northfinder allan``.
+
+    Parameters
+    ----------
+    source : str, path or ImuLog
+        A static log (file streamed in pieces) or a log.
+    per_decade : int
+        Averaging times per decade (1-100).
+    decimate : int
+        Average this many consecutive samples first (>= 1).
+
+    Returns
+    -------
+    AllanResult
+        Per channel: tau, ADEV and the fitted densities; ``kalibr_yaml_text`` of it is
+        ``allan -o``.
+    """
+    from northfinder.graph.analysis.allan import allan_of_pieces
+
+    if not 1 <= per_decade <= 100:
+        raise NorthfinderError(f"--per-decade must be 1-100, got {per_decade}")
+    if decimate < 1:
+        raise NorthfinderError(f"--decimate must be >= 1, got {decimate}")
+    if _is_path(source):
+        checked = _stream(source, True, read)
+        pieces: Any = checked
+    else:
+        checked, pieces = None, [_checked(source)]
+    try:
+        res = allan_of_pieces(pieces, per_decade, decimate)
+    except ValueError as e:
+        raise NorthfinderError(str(e).splitlines()[0]) from None
+    if checked is not None:
+        _warn_all(checked.warnings)
+    return res
+
+
+def simulate(scenario: Scenario, path: str | os.PathLike[str] | None = None) -> ImuLog:
+    """Simulate a scenario's readings from the rigid-body motion of every proof mass.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Profile, duration, rate, IMU errors, arms, site and truth.
+    path : str or path, optional
+        Also write the log there as a ROS 2 MCAP file (atomically), as ``northfinder
+        simulate -o`` does: the site and truth in its metadata.
+
+    Returns
+    -------
+    ImuLog
+        The simulated log (its ``truth`` holds what the estimators should find); with
+        ``path``, the file read back, as an estimator would read it.
+    """
+    if path is None:
+        from northfinder.sim.simulator import simulate as _simulate
+
+        return _simulate(scenario)
+    from northfinder.graph.cli.simulate import write_scenario_log
+    from northfinder.graph.io.atomic import atomic_path
+
+    with atomic_path(Path(path), suffix=".mcap") as tmp:
+        write_scenario_log(scenario, tmp, False)
+    return read_log(path)
+
+
+__all__ = ["read_log", "check_log", "smooth", "calibrate", "kf", "plan", "allan", "simulate"]
