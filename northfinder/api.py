@@ -78,7 +78,7 @@ def read_log(path: str | os.PathLike[str], *, imu_topic: str | None = None,
         A ROS 2 MCAP file (``sensor_msgs/msg/Imu`` + optional ``JointState`` encoder), a ROS 1
         bag or a rosbag2 folder (docs/formats.md); never modified.
     imu_topic, encoder_topic : str, optional
-        Topic names (default ``/imu/data`` and ``/table/joint_states``).
+        Topic names (default ``/imu/data_raw`` and ``/turntable/joint_states``).
     joint : str, optional
         The JointState joint that is the table.
     use_encoder : bool
