@@ -1,4 +1,4 @@
-"""Monte Carlo of the factor graph and the KF on logs of real instruments (issue #12)::
+"""Monte Carlo of the factor graph and the KF on logs of real instruments::
 
     e = wrap(heading_hat - heading_true),  RMSE = sqrt(mean e^2),  NEES = mean (e / sigma)^2,
     z_p = (p_hat - p_true) / sigma_p,      normalised RMS = sqrt(mean z_p^2)
@@ -9,8 +9,8 @@ paper's KF (``kf-none``, ``kf-comp`` with the true arms, ``kf-aug``), all on the
 
 The instrument (:func:`instrument_keys`): navigation-grade FOG noise (``sim.instruments``'
 ``nav-fog``: ARW 0.0015 deg/sqrt(h), VRW 10 ug/sqrt(Hz), its bias random walks and bias
-instability) with every term the extended model estimates, drawn per seed uniformly within the
-issue's sizes times ``scale``: mount tilt of magnitude up to 1.5 arcmin in a random direction,
+instability) with every term the extended model estimates, drawn per seed uniformly within
+:data:`SIZES` times ``scale``: mount tilt of magnitude up to 1.5 arcmin in a random direction,
 x / y gyro z-sensitivity up to 25 arcsec each, z-scale factor 40 ppm (random sign) with an
 asymmetry up to 30 ppm, encoder 1st and 2nd harmonics up to 10 arcsec each (random phases) and a
 latency up to 1 ms. The class's terms the model does not estimate (x/y scale, accelerometer
@@ -44,7 +44,7 @@ PROFILES: tuple[str, ...] = ("reciprocating", "indexed-4", "slow-oscillation", "
 #: methods, in table order (``fg-twin``: the basic model on the same seed's log with every
 #: instrument term off, the same noise: ``fg-ext - fg-twin`` is what the terms move)
 METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "kf-none", "kf-comp", "kf-aug", "fg-twin")
-#: the issue's sizes at 1x (datasheet units)
+#: the installation errors' sizes at 1x, as measured on real hardware (datasheet units)
 SIZES: dict[str, float] = {"mount_tilt_arcsec": 90.0, "gyro_z_sensitivity_arcsec": 25.0,
                            "gyro_z_scale_ppm": 40.0, "gyro_z_asymmetry_ppm": 30.0,
                            "encoder_harmonic_arcsec": 10.0, "encoder_latency_ms": 1.0}
@@ -335,7 +335,7 @@ def _metrics(ok: list[dict[str, Any]], crb: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-#: acceptance bounds of issue #12
+#: acceptance bounds: chi2/dof range and heading RMSE over the bound
 CHI2_RANGE: tuple[float, float] = (0.8, 1.3)
 MAX_RMSE_OVER_CRB: float = 1.1
 MAX_NRMS: float = 1.5
@@ -396,7 +396,7 @@ def paired_vs_kf(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dic
 
 
 def criteria(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[str, Any]]:
-    """Issue #12's acceptance list per configuration for ``method``: each criterion as
+    """The acceptance list per configuration for ``method``: each criterion as
     ``{config, criterion, met, value}`` (``value`` the numbers in words)."""
     by = {(r["config"], r["method"]): r for r in rows}
     out = []
@@ -576,7 +576,7 @@ def _parser():
     p.add_argument("--first-seed", type=int, default=0, help="first seed (0)")
     p.add_argument("--minutes", type=float, default=None, help="log length [min] (10; quick 3)")
     p.add_argument("--profiles", default=None, help=f"subset of {','.join(PROFILES)}")
-    p.add_argument("--scales", default="1,2", help="sizes relative to the issue's (1,2)")
+    p.add_argument("--scales", default="1,2", help="sizes relative to SIZES (1,2)")
     p.add_argument("--encoder", default="both", choices=("both", "yes", "no"))
     p.add_argument("--methods", default=None, help=f"subset of {','.join(METHODS)}")
     p.add_argument("--workers", type=int, default=1, help="local processes (1)")

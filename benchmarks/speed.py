@@ -1,4 +1,4 @@
-"""Speed to the floor (issue #13): every stage and every command as a ratio to reading the log.
+"""Speed against the floor: every stage and every command as a ratio to reading the log.
 
 For a navgrade reciprocating log (200 Hz, with encoder) of each size it measures, in one run:
 
@@ -17,7 +17,7 @@ For a navgrade reciprocating log (200 Hz, with encoder) of each size it measures
   each estimator's call in process (without the interpreter's fixed start).
 
 ``--memory`` instead runs ``smooth --window 60`` on a 24 h log and ``smooth`` on a 4 h log
-and prints their peak RSS against issue #13's targets (300 MB, 2 GB). ``--gtsam`` adds the
+and prints their peak RSS against the memory targets (300 MB, 2 GB). ``--gtsam`` adds the
 cross-check with gtsam's C++ ImuFactor chain (:mod:`.gtsam_chain`; off by default: it feeds
 the samples one Python call each).
 
@@ -48,9 +48,9 @@ STAGES = ("validate", "preintegrate", "build", "solve", "covariances", "integrat
 COMMANDS: dict[str, list[str]] = {"info": ["info"], "smooth": ["smooth"],
                                   "smooth --window 60": ["smooth", "--window", "60"],
                                   "kf": ["kf"]}
-#: issue #13's targets, end to end on the 1 h log (ratio to info)
+#: the speed targets, end to end on the 1 h log (ratio to info)
 TARGETS = {"smooth": 3.0, "smooth --window 60": 4.0, "kf": 3.0}
-#: issue #13's memory targets [MB]: the window on 24 h, the batch on 4 h
+#: the memory targets [MB]: the window on 24 h, the batch on 4 h
 MEMORY_TARGETS_MB = {"smooth --window 60": (1440.0, 300.0), "smooth": (240.0, 2000.0)}
 
 
@@ -304,7 +304,7 @@ def _sizes(text: str) -> list[float]:
 
 def _parser() -> Any:
     p = C.base_parser("speed", "Every stage and command of batch, window and KF as a ratio "
-                               "to reading the log (issue #13).")
+                               "to reading the log.")
     p.add_argument("--sizes", default=None, help="log lengths [min], comma-separated "
                                                  "(10,60,240; quick 0.3,0.6)")
     p.add_argument("--repeat", type=int, default=None,

@@ -4,11 +4,11 @@ validator, :func:`validate`. Each kind of document has a version its writers put
 (``python -m northfinder.graph.schema --write docs/schema``; docs/schema/README.md says which
 command writes which kind).
 
-Estimate version history: "2.0" adds ``schema_version``, the full ``covariance`` of the 14
-reported parameters with their names and units, ``at_prior`` (reasons) and the optional
-``series``; the unversioned contract before it counts as version 1. The optional
-``timing_s`` (seconds per stage, #13) came later within 2.0: readers of 2.0 may ignore it.
-The other kinds start at "1.0" (their unversioned output before counts as version 0).
+An estimate's version "2.0" has ``schema_version``, the full ``covariance`` of the 14 reported
+parameters with their names and units, ``at_prior`` (reasons), and the optional ``series`` and
+``timing_s`` (seconds per stage, which readers may ignore); a document without
+``schema_version`` is version 1. The other kinds start at "1.0" (a document of theirs without a
+version is version 0).
 """
 from __future__ import annotations
 

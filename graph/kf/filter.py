@@ -582,12 +582,10 @@ def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float
 
 def _overlap() -> bool:
     """Run the first read on a producer thread (:mod:`.pipeline`): only when
-    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: on the shared
-    2-vCPU machine of its measurement (load average 4-5) the overlapped run of the 1 h h1 log
-    took 7.3 s against 5.9 s sequential (min of 4 alternating in-process runs; the read slowed
-    from 1.4 to 4.5 s waiting for GIL hand-offs). The first read holds the GIL ~27 % of its
-    time (py-spy --gil), so with a CPU to spare the overlap may hide most of it behind pass 1:
-    not measured (no idle machine)."""
+    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: on a 2-CPU machine
+    already busy with other work the overlapped run of a 1 h log is slower than the sequential
+    one (the read waits for GIL hand-offs; it holds the GIL about a quarter of its time), so the
+    overlap can pay only with a CPU to spare."""
     return (requested_threads() or 1) > 1
 
 
