@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 try:
     __version__ = version("northfinder")
@@ -58,19 +58,6 @@ __all__ = [
     "simulate", "Estimate", "estimate_document", "ImuNoise", "PRESETS", "ImuLog", "ModelOptions",
     "ArmCalibration", "NorthfinderError", "LogWarning", "Scenario", "ImuErrors",
 ]
-
-if TYPE_CHECKING:
-    from northfinder.api import allan, calibrate, check_log, kf, plan, read_log, simulate, smooth
-    from northfinder.factors.imu_log import ImuLog
-    from northfinder.factors.imu_noise import PRESETS, ImuNoise
-    from northfinder.graph.calibration import ArmCalibration
-    from northfinder.graph.errors import NorthfinderError
-    from northfinder.graph.io.errors import LogWarning
-    from northfinder.graph.model import ModelOptions
-    from northfinder.graph.results import Estimate, estimate_document
-    from northfinder.sim.imu_model import ImuErrors
-    from northfinder.sim.scenario import Scenario
-
 
 def __getattr__(name: str) -> Any:
     """Import a public name's module on first access (keeps ``import northfinder`` cheap)."""

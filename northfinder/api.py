@@ -132,7 +132,7 @@ def check_log(source: str | os.PathLike[str] | ImuLog, *,
     """
     from northfinder.graph.io.validate import check_log as _check
 
-    log = read_log(source, **read) if _is_path(source) else source
+    log = read_log(source, **read) if isinstance(source, (str, os.PathLike)) else source
     return _check(log, nominal_rate_hz=nominal_rate_hz)
 
 
