@@ -144,8 +144,25 @@ def _checked(source: Any, *, use_encoder: bool = True, **read: Any) -> ImuLog:
     return log
 
 
-def _stream(path: Any, use_encoder: bool, read: dict[str, Any]) -> Any:
-    """The file as checked pieces of :data:`PIECE_S`, as the streaming commands read it."""
+def stream_log(path: str | os.PathLike[str], *, use_encoder: bool = True,
+               **read: Any) -> Any:
+    """The log file as checked pieces of :data:`PIECE_S`, as the streaming commands read it.
+
+    Parameters
+    ----------
+    path : str or path
+        The log file.
+    use_encoder : bool
+        Read the encoder channel.
+    **read
+        :func:`read_log`'s topic keywords.
+
+    Returns
+    -------
+    graph.io.CheckedStream
+        Iterates over the pieces, each checked as :func:`check_log` checks a whole log; its
+        ``warnings`` once it is exhausted. Memory: one piece.
+    """
     from northfinder.graph.io import iter_checked_log, iter_log
     from northfinder.graph.io.atomic import check_input_file
 
@@ -155,7 +172,14 @@ def _stream(path: Any, use_encoder: bool, read: dict[str, Any]) -> Any:
     return iter_checked_log(iter_log(path, chunk_s=PIECE_S, **opts))
 
 
-def _first(path: Any, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
+def first_piece(path: Any, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
+    """The first piece of a :func:`stream_log` stream and an iterator over the rest.
+
+    Raises
+    ------
+    NorthfinderError
+        The log has no IMU samples.
+    """
     pieces = iter(stream)
     first = next(pieces, None)
     if first is None:
@@ -273,8 +297,8 @@ def _smooth_window(source: Any, window_s: float, imu: Any, lat_deg: float | None
     from northfinder.graph.window import smooth_window
 
     if _is_path(source):
-        checked = _stream(source, use_encoder, read)
-        first, rest = _first(source, checked)
+        checked = stream_log(source, use_encoder=use_encoder, **read)
+        first, rest = first_piece(source, checked)
         data: Any = itertools.chain([first], rest)
     else:
         checked, first = None, _checked(source)
@@ -372,12 +396,12 @@ def kf(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
     arm_spec = _kf_arms(arms)
     reread = None
     if _is_path(source):
-        checked = _stream(source, use_encoder, read)
-        first, rest = _first(source, checked)
+        checked = stream_log(source, use_encoder=use_encoder, **read)
+        first, rest = first_piece(source, checked)
         data: Any = itertools.chain([first], rest)
 
         def reread() -> Any:
-            return _stream(source, use_encoder, read)
+            return stream_log(source, use_encoder=use_encoder, **read)
     else:
         checked, first = None, _checked(source)
         data = first
@@ -452,7 +476,7 @@ def allan(source: str | os.PathLike[str] | ImuLog, *, per_decade: int = 10, deci
     if decimate < 1:
         raise NorthfinderError(f"--decimate must be >= 1, got {decimate}")
     if _is_path(source):
-        checked = _stream(source, True, read)
+        checked = stream_log(source, **read)
         pieces: Any = checked
     else:
         checked, pieces = None, [_checked(source)]

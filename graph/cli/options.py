@@ -194,49 +194,38 @@ def guard_outputs(args: argparse.Namespace, outputs: Mapping[str, str | None], *
     check_outputs(ins, outputs, dir_outputs=dir_outputs)
 
 
-#: length [s] of the pieces a streaming command reads the log in
-STREAM_PIECE_S = 60.0
-
-
 def _log_reading_options(args: argparse.Namespace, use_encoder: bool | None) -> dict[str, Any]:
-    """The reader's keyword arguments from the topic options a command has."""
+    """:func:`northfinder.api.read_log`'s keywords from the topic options a command has."""
     enc = not getattr(args, "no_encoder", False) if use_encoder is None else use_encoder
-    return {"imu_topic": args.imu_topic,
-            "encoder_topic": getattr(args, "encoder_topic", DEFAULT_ENCODER_TOPIC),
-            "instantaneous": True if getattr(args, "instantaneous", False) else None,
-            "use_encoder": enc, "joint_name": getattr(args, "joint", None)}
+    return {"imu_topic": args.imu_topic, "encoder_topic": getattr(args, "encoder_topic", None),
+            "instantaneous": bool(getattr(args, "instantaneous", False)),
+            "use_encoder": enc, "joint": getattr(args, "joint", None)}
 
 
 def read_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None) -> ImuLog:
     """Read ``args.log`` with the topic options (no validation: see :func:`load_log`)."""
-    from northfinder.graph.io import read_log
-    from northfinder.graph.io.atomic import check_input_file
+    from northfinder.api import read_log
 
-    check_input_file("LOG", args.log, bag_dir=True)
     return read_log(args.log, progress=show_progress(args),
                     **_log_reading_options(args, use_encoder))
 
 
 def stream_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None) -> Any:
-    """``args.log`` as :func:`graph.io.iter_checked_log` pieces of :data:`STREAM_PIECE_S` with
-    the topic options of :func:`read_args_log`: every piece validated as the batch validates a
-    whole log, the warnings in the stream's ``.warnings`` once it is read; memory one piece."""
-    from northfinder.graph.io import iter_checked_log, iter_log
-    from northfinder.graph.io.atomic import check_input_file
+    """``args.log`` as :func:`northfinder.api.stream_log` pieces with the topic options of
+    :func:`read_args_log`: every piece validated as the batch validates a whole log, the
+    warnings in the stream's ``.warnings`` once it is read; memory one piece."""
+    from northfinder.api import stream_log
 
-    check_input_file("LOG", args.log, bag_dir=True)
-    return iter_checked_log(iter_log(args.log, chunk_s=STREAM_PIECE_S,
-                                     **_log_reading_options(args, use_encoder)))
+    kw = _log_reading_options(args, use_encoder)
+    return stream_log(args.log, use_encoder=kw.pop("use_encoder"), **kw)
 
 
 def first_piece(args: argparse.Namespace, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
     """The first piece of a :func:`stream_args_log` stream and an iterator over the rest; a
     log without IMU samples is a one-line error."""
-    pieces = iter(stream)
-    first = next(pieces, None)
-    if first is None:
-        raise NorthfinderError(f"{args.log}: no IMU samples")
-    return first, pieces
+    from northfinder.api import first_piece as _first_piece
+
+    return _first_piece(args.log, stream)
 
 
 def load_log(args: argparse.Namespace, *, use_encoder: bool | None = None) -> ImuLog:
