@@ -16,7 +16,7 @@ import os
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.inputs import (
@@ -51,7 +51,8 @@ def _warn_all(messages: list[str]) -> None:
         warnings.warn(m, LogWarning, stacklevel=3)
 
 
-def _is_path(source: Any) -> bool:
+def _is_path(source: Any) -> TypeGuard[str | os.PathLike[str]]:
+    """A log given by its file's path (else a log already read)."""
     return isinstance(source, (str, os.PathLike))
 
 
@@ -187,6 +188,18 @@ def first_piece(path: Any, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
     return first, pieces
 
 
+def _pieces(source: Any, use_encoder: bool, read: dict[str, Any]
+            ) -> tuple[Any, ImuLog, Any]:
+    """A streaming estimator's input: (the checked stream or None, the first piece, the data):
+    a file streamed as its command streams it, a log checked whole."""
+    if _is_path(source):
+        checked = stream_log(source, use_encoder=use_encoder, **read)
+        first, rest = first_piece(source, checked)
+        return checked, first, itertools.chain([first], rest)
+    log = _checked(source)
+    return None, log, log
+
+
 def _noise(imu: Any, site: Any) -> ImuNoise:
     """The noise precedence (:func:`graph.inputs.resolve_noise`), a site problem as a warning."""
     from northfinder.graph.cli.options import load_structured
@@ -296,13 +309,7 @@ def _smooth_window(source: Any, window_s: float, imu: Any, lat_deg: float | None
     """The sliding window on a streamed file or a checked log."""
     from northfinder.graph.window import smooth_window
 
-    if _is_path(source):
-        checked = stream_log(source, use_encoder=use_encoder, **read)
-        first, rest = first_piece(source, checked)
-        data: Any = itertools.chain([first], rest)
-    else:
-        checked, first = None, _checked(source)
-        data = first
+    checked, first, data = _pieces(source, use_encoder, read)
     noise = _noise(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
     res = smooth_window(data, noise, _options(first, opts, use_encoder, model),
@@ -394,17 +401,13 @@ def kf(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
     if not (kf_rate_hz > 0 and kf_rate_hz < float("inf")):
         raise NorthfinderError(f"--kf-rate must be a positive number of Hz, got {kf_rate_hz}")
     arm_spec = _kf_arms(arms)
+    checked, first, data = _pieces(source, use_encoder, read)
     reread = None
     if _is_path(source):
-        checked = stream_log(source, use_encoder=use_encoder, **read)
-        first, rest = first_piece(source, checked)
-        data: Any = itertools.chain([first], rest)
+        path = source
 
         def reread() -> Any:
-            return stream_log(source, use_encoder=use_encoder, **read)
-    else:
-        checked, first = None, _checked(source)
-        data = first
+            return stream_log(path, use_encoder=use_encoder, **read)
     noise = _noise(imu, first.site)
     lat = latitude_deg(lat_deg, first.site)
     try:
