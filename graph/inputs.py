@@ -43,7 +43,8 @@ TILT_ARCSEC_RANGE = (1e-6, 3600.0)
 ROBUST_K_MAX = 1e3
 #: default keyframe spacing [s], arm prior [mm] and wobble tolerance [arcsec]
 DEFAULT_KEYFRAME_S, DEFAULT_ARM_PRIOR_MM, DEFAULT_TILT_ARCSEC = 1.0, 100.0, 0.01
-#: default Huber threshold k, ``ModelOptions().robust_k`` (tests/test_api.py holds them equal)
+#: default Huber threshold k of the command line and the Python API (a bare ``ModelOptions()``
+#: is Gaussian, ``robust_k=None``: :func:`model_options` is the way to the users' defaults)
 DEFAULT_ROBUST_K = 1.5
 #: largest plausible value of each noise key (SI); beyond it the numbers overflow the solver
 NOISE_LIMITS = {

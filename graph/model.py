@@ -90,8 +90,7 @@ class ModelOptions:
     robust_k : float or None
         Huber loss on the accelerometer blocks and encoder readings, with its threshold at
         ``robust_k * sqrt(dim)`` on the whitened residual norm (a block's norm is about
-        ``sqrt(dim)`` when the data fit): shocks on the base lose their weight. None: Gaussian
-        (default 1.5, the command line's ``--robust``).
+        ``sqrt(dim)`` when the data fit): shocks on the base lose their weight. None: Gaussian.
     alpha_cutoff_hz : float or None
         Low-pass cutoff of the gyro-derived angular acceleration [Hz]; above any real angular
         vibration of the table. None: unfiltered.
@@ -124,7 +123,7 @@ class ModelOptions:
     arm_prior_sigma_m: float = 0.1
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
     calib: ArmCalibration | None = None
-    robust_k: float | None = 1.5
+    robust_k: float | None = None
     alpha_cutoff_hz: float | None = 10.0
     bias_segment_s: float | None = None
     instrument_model: str = "basic"

@@ -15,6 +15,7 @@ import itertools
 import os
 import warnings
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeGuard
 
@@ -42,6 +43,32 @@ if TYPE_CHECKING:
 
 #: length [s] of the pieces a log file is streamed in (the window, the KF, allan)
 PIECE_S = 60.0
+
+
+@dataclass(frozen=True)
+class Run:
+    """A streaming estimator's result with what the command line prints and writes beside it.
+
+    Attributes
+    ----------
+    estimate : Estimate
+        The result.
+    noise : ImuNoise
+        The IMU noise model it used.
+    noise_source : str
+        Where that model came from (``--imu ...``, ``log metadata``, ``default navgrade ...``).
+    head : ImuLog
+        The log's first piece (its site, truth and first stamp ``t0_ns``).
+    series : dict or None
+        The window's time series (one row per update); None for the KF (its series is in the
+        estimate).
+    """
+
+    estimate: Estimate
+    noise: ImuNoise
+    noise_source: str
+    head: ImuLog
+    series: dict[str, Any] | None = None
 
 
 def _warn_all(messages: list[str]) -> None:
@@ -200,15 +227,21 @@ def _pieces(source: Any, use_encoder: bool, read: dict[str, Any]
     return None, log, log
 
 
-def _noise(imu: Any, site: Any) -> ImuNoise:
-    """The noise precedence (:func:`graph.inputs.resolve_noise`), a site problem as a warning."""
+def _noise_of(imu: Any, site: Any) -> tuple[ImuNoise, str]:
+    """The noise precedence (:func:`graph.inputs.resolve_noise`) and where the model came
+    from; a site model that cannot be used is a warning."""
     from northfinder.graph.cli.options import load_structured
 
     spec = str(imu) if isinstance(imu, os.PathLike) else imu
-    noise, _, problem = resolve_noise(spec, site, read=load_structured)
+    noise, source, problem = resolve_noise(spec, site, read=load_structured)
     if problem:
-        warnings.warn(problem, UserWarning, stacklevel=3)
-    return noise
+        warnings.warn(problem, UserWarning, stacklevel=4)
+    return noise, source
+
+
+def _noise(imu: Any, site: Any) -> ImuNoise:
+    """:func:`_noise_of`'s model."""
+    return _noise_of(imu, site)[0]
 
 
 def _calibration(calib: Any) -> ArmCalibration | None:
@@ -290,11 +323,9 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "calib": calib}
     if window_s is not None:
-        if not (window_s > 0 and window_s < float("inf")):
-            raise NorthfinderError(f"--window must be a positive number of seconds, "
-                                   f"got {window_s:g}")
-        return _smooth_window(source, window_s, imu, lat_deg, use_encoder, model, opts,
-                              update_s, progress, read)
+        return window_run(source, window_s=window_s, imu=imu, lat_deg=lat_deg,
+                          use_encoder=use_encoder, opts=opts, update_s=update_s,
+                          progress=progress, **model, **read).estimate
     from northfinder.graph.batch import smooth_batch
 
     log = _checked(source, use_encoder=use_encoder, progress=progress, **read)
@@ -303,21 +334,32 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     return smooth_batch(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat)
 
 
-def _smooth_window(source: Any, window_s: float, imu: Any, lat_deg: float | None,
-                   use_encoder: bool, model: dict[str, Any], opts: ModelOptions | None,
-                   update_s: float | None, progress: bool, read: dict[str, Any]) -> Estimate:
-    """The sliding window on a streamed file or a checked log."""
+def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu: Any = None,
+               lat_deg: float | None = None, use_encoder: bool = True,
+               keyframe_s: float = DEFAULT_KEYFRAME_S,
+               arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
+               tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+               bias_segment_s: float | None = None, extended_model: bool = False,
+               calib: Any = None, opts: ModelOptions | None = None,
+               update_s: float | None = None, progress: bool = False, **read: Any) -> Run:
+    """:func:`smooth` with ``window_s`` (what ``smooth --window`` runs), as a :class:`Run`:
+    a file is streamed in checked pieces, a log is checked whole."""
     from northfinder.graph.window import smooth_window
 
+    if not (window_s > 0 and window_s < float("inf")):
+        raise NorthfinderError(f"--window must be a positive number of seconds, got {window_s:g}")
+    model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
+             "robust": robust, "bias_segment_s": bias_segment_s,
+             "extended_model": extended_model, "calib": calib}
     checked, first, data = _pieces(source, use_encoder, read)
-    noise = _noise(imu, first.site)
+    noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
     res = smooth_window(data, noise, _options(first, opts, use_encoder, model),
                         window_s=window_s, update_s=update_s, lat_rad=lat, progress=progress,
                         prefetch=checked is not None)
     if checked is not None:
         _warn_all(checked.warnings)
-    return res.estimate
+    return Run(res.estimate, noise, noise_source, first, res.series)
 
 
 def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
@@ -396,6 +438,14 @@ def kf(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
     Estimate
         With the filter's convergence ``series``.
     """
+    return kf_run(source, imu=imu, lat_deg=lat_deg, arms=arms, augment=augment,
+                  kf_rate_hz=kf_rate_hz, use_encoder=use_encoder, **read).estimate
+
+
+def kf_run(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
+           lat_deg: float | None = None, arms: Any = "none", augment: bool = False,
+           kf_rate_hz: float = 10.0, use_encoder: bool = True, **read: Any) -> Run:
+    """:func:`kf` as a :class:`Run` (what ``northfinder kf`` runs)."""
     from northfinder.graph.kf import run_kf
 
     if not (kf_rate_hz > 0 and kf_rate_hz < float("inf")):
@@ -408,7 +458,7 @@ def kf(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
 
         def reread() -> Any:
             return stream_log(path, use_encoder=use_encoder, **read)
-    noise = _noise(imu, first.site)
+    noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_deg(lat_deg, first.site)
     try:
         est = run_kf(data, noise, arm_spec, augment=augment, kf_rate_hz=kf_rate_hz,
@@ -417,7 +467,7 @@ def kf(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
         raise NorthfinderError(str(e).splitlines()[0]) from None
     if checked is not None:
         _warn_all(checked.warnings)
-    return est
+    return Run(est, noise, noise_source, first)
 
 
 def plan(scenario: Scenario, *, imu: Any = None, keyframe_s: float = DEFAULT_KEYFRAME_S,
@@ -443,10 +493,15 @@ def plan(scenario: Scenario, *, imu: Any = None, keyframe_s: float = DEFAULT_KEY
         ``.estimate`` holds the predicted sigmas; ``.to_json_dict()`` is ``plan --json``.
     """
     from northfinder.graph.analysis.plan import plan_experiment
+    from northfinder.graph.model import ModelOptions
 
     noise = None if imu is None else _noise(imu, None)
-    if opts is None:
-        opts = model_options(keyframe_s=keyframe_s, extended_model=extended_model)
+    if opts is None:            # as ``northfinder plan`` builds them (a Gaussian loss)
+        try:
+            opts = ModelOptions(keyframe_s=keyframe_s,
+                                instrument_model="extended" if extended_model else "basic")
+        except ValueError as e:
+            raise NorthfinderError(f"--keyframe-s: {e}") from None
     try:
         return plan_experiment(scenario, noise=noise, opts=opts)
     except ValueError as e:
@@ -521,4 +576,5 @@ def simulate(scenario: Scenario, path: str | os.PathLike[str] | None = None) -> 
     return read_log(path)
 
 
-__all__ = ["read_log", "check_log", "smooth", "calibrate", "kf", "plan", "allan", "simulate"]
+__all__ = ["read_log", "check_log", "smooth", "calibrate", "kf", "plan", "allan", "simulate",
+           "stream_log", "first_piece", "window_run", "kf_run", "Run", "PIECE_S"]

@@ -111,16 +111,20 @@ def test_a_log_object_gives_the_path_s_batch(log_path):
 
 
 def test_defaults_are_the_cli_s(log_path):
-    """The model options of `smooth LOG`, of graph.inputs.model_options() and ModelOptions() are
-    one and the same, and the API's keyword defaults are the parser's."""
+    """The model options of `smooth LOG` are graph.inputs.model_options()'s, which are
+    ModelOptions()'s but for the Huber threshold (the CLI's 1.5; a bare ModelOptions() is
+    Gaussian), and the API's keyword defaults are the parser's."""
+    from dataclasses import replace
+
     from northfinder.graph.cli.options import model_options_from_args
     from northfinder.graph.inputs import DEFAULT_ROBUST_K, model_options
 
     args = build_parser().parse_args(["smooth", str(log_path)])
     log = nf.read_log(log_path)
-    assert model_options_from_args(args, log) == model_options(rate_hz=log.rate_hz) \
-        == nf.ModelOptions()
-    assert nf.ModelOptions().robust_k == DEFAULT_ROBUST_K == args.robust
+    cli = model_options_from_args(args, log)
+    assert cli == model_options(rate_hz=log.rate_hz) == model_options()
+    assert cli == replace(nf.ModelOptions(), robust_k=DEFAULT_ROBUST_K)
+    assert DEFAULT_ROBUST_K == args.robust == 1.5
     sig = inspect.signature(nf.smooth).parameters
     for kw, dest in (("keyframe_s", "keyframe_s"), ("arm_prior_mm", "arm_prior_mm"),
                      ("tilt_arcsec", "tilt_arcsec"), ("robust", "robust"),

@@ -1,17 +1,16 @@
-"""``northfinder kf LOG``: the paper's method as a baseline, SINS coarse + fine-alignment Kalman filter.
+"""``northfinder kf LOG``: the paper's method as a baseline, SINS coarse + fine-alignment KF.
 
 Inertial-frame coarse alignment, then a 12-state zero-velocity KF (``graph.kf``); the
 accelerometers are optionally compensated with given arms, ``a0 = ap - w x (w x r) - dw/dt x r``
 (paper eq. 20 plus the tangential term), or the arms are carried as filter states (``--augment``).
 The log is read once while its KF-interval integrals fit 128 MB (about 9 h at 10 Hz), else
-three times (summary, two filter passes), so memory stops growing with its length there. Prints a summary and writes the estimators' common JSON (plus a convergence ``series``)
+three times (summary, two filter passes), so memory stops growing with its length there.
+Prints a summary and writes the estimators' common JSON (plus a convergence ``series``)
 atomically.
 """
 from __future__ import annotations
 
 import argparse
-import itertools
-from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,15 +21,11 @@ from northfinder.graph.cli.options import (
     add_quiet_argument,
     add_topic_arguments,
     effective_config,
-    first_piece,
     guard_outputs,
-    resolve_noise,
-    stream_args_log,
+    log_reading_options,
     usable_truth,
-    warn,
 )
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.inputs import latitude_deg
 from northfinder.graph.results import estimate_document
 
 
@@ -40,8 +35,8 @@ def register(subparsers: Any) -> None:
         "kf", help="baseline: coarse + fine-alignment Kalman filter (paper's method)",
         description="North-finding with the classic SINS alignment: inertial-frame coarse "
                     "alignment, then a 12-state zero-velocity Kalman filter (PSINS alignvn). "
-                    "Accelerometer arms: ignored (none), compensated (FILE or R1_MM,R2_MM[,DX_MM,DY_MM]) or "
-                    "estimated (--augment).")
+                    "Accelerometer arms: ignored (none), compensated (FILE or "
+                    "R1_MM,R2_MM[,DX_MM,DY_MM]) or estimated (--augment).")
     p.add_argument("log", metavar="LOG", help="ROS 2 MCAP log (never modified)")
     p.add_argument("--arms", default="none", metavar="none|FILE|R1_MM,R2_MM[,DX_MM,DY_MM]",
                    help="arms to compensate: none (default), a calibration file from "
@@ -86,47 +81,23 @@ def _arms_file(text: str) -> str | None:
     return text if text.strip().lower() != "none" and Path(text).is_file() else None
 
 
-def _stream(args: argparse.Namespace) -> tuple[Any, Any, Iterator[Any], Callable[[], Any]]:
-    """The log as checked pieces (graph.io.iter_checked_log: each piece validated as the whole
-    log would be; memory bounded by a piece): (the checked stream, its first piece, the rest,
-    a function that reads the log again from the start)."""
-    def read() -> Any:
-        return stream_args_log(args)
-
-    checked = read()
-    first, pieces = first_piece(args, checked)
-    return checked, first, pieces, read
-
-
 def run(args: argparse.Namespace) -> int:
-    """Run the KF baseline on one log; returns the exit code."""
+    """Run the KF baseline on one log (:func:`northfinder.api.kf_run`); returns the exit code."""
+    from northfinder.api import kf_run
     from northfinder.graph.io.atomic import write_json
-    from northfinder.graph.kf import run_kf
 
     guard_outputs(args, {"--json": args.json}, inputs={"--arms": _arms_file(args.arms)})
     if not (args.kf_rate > 0 and args.kf_rate < float("inf")):
         raise NorthfinderError(f"--kf-rate must be a positive number of Hz, got {args.kf_rate}")
-    arms = _arms(args.arms)
-    checked, first, pieces, read_again = _stream(args)
-    log = first
-    noise, noise_src, problem = resolve_noise(args.imu, log.site)
-    if problem:
-        warn(args, problem)
-    lat_deg = latitude_deg(args.lat, log.site)
-    try:
-        res = run_kf(itertools.chain([first], pieces), noise, arms, augment=args.augment,
-                     kf_rate_hz=args.kf_rate, latitude_deg=lat_deg, reread=read_again)
-    except ValueError as e:
-        raise NorthfinderError(str(e).splitlines()[0]) from None
-    for m in checked.warnings:
-        warn(args, m)
+    res = kf_run(args.log, imu=args.imu, lat_deg=args.lat, arms=_arms(args.arms),
+                 augment=args.augment, kf_rate_hz=args.kf_rate, **log_reading_options(args))
     if args.json:
-        write_json(args.json, estimate_document(res, noise, args.log,
+        write_json(args.json, estimate_document(res.estimate, res.noise, args.log,
                                                 config=effective_config(args)))
     if not args.quiet:
-        print(f"{Path(args.log).name}: IMU noise {noise.name} ({noise_src})")
-        truth = usable_truth(args, log)
-        print(res.summary(truth))
+        print(f"{Path(args.log).name}: IMU noise {res.noise.name} ({res.noise_source})")
+        truth = usable_truth(args, res.head)
+        print(res.estimate.summary(truth))
         if truth is not None:
             print("truth: from the log's simulator metadata (the filter did not read it)")
         if args.json:

@@ -194,7 +194,8 @@ def guard_outputs(args: argparse.Namespace, outputs: Mapping[str, str | None], *
     check_outputs(ins, outputs, dir_outputs=dir_outputs)
 
 
-def _log_reading_options(args: argparse.Namespace, use_encoder: bool | None) -> dict[str, Any]:
+def log_reading_options(args: argparse.Namespace, use_encoder: bool | None = None
+                        ) -> dict[str, Any]:
     """:func:`northfinder.api.read_log`'s keywords from the topic options a command has."""
     enc = not getattr(args, "no_encoder", False) if use_encoder is None else use_encoder
     return {"imu_topic": args.imu_topic, "encoder_topic": getattr(args, "encoder_topic", None),
@@ -207,7 +208,7 @@ def read_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None) 
     from northfinder.api import read_log
 
     return read_log(args.log, progress=show_progress(args),
-                    **_log_reading_options(args, use_encoder))
+                    **log_reading_options(args, use_encoder))
 
 
 def stream_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None) -> Any:
@@ -216,7 +217,7 @@ def stream_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None
     warnings in the stream's ``.warnings`` once it is read; memory one piece."""
     from northfinder.api import stream_log
 
-    kw = _log_reading_options(args, use_encoder)
+    kw = log_reading_options(args, use_encoder)
     return stream_log(args.log, use_encoder=kw.pop("use_encoder"), **kw)
 
 

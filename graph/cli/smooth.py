@@ -20,16 +20,14 @@ from northfinder.graph.cli.options import (
     check_model_arguments,
     check_window,
     effective_config,
-    first_piece,
     guard_outputs,
     lat_from_args,
     load_log,
+    log_reading_options,
     model_options_from_args,
     noise_from_args,
     show_progress,
-    stream_args_log,
     usable_truth,
-    warn,
 )
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.atomic import atomic_dir, write_json
@@ -144,36 +142,24 @@ def _with_model_uncertainty(args: argparse.Namespace, est: Any, log: Any, noise:
     return replace(est, extra={**est.extra, **part})
 
 
-#: the window reads and checks the file's next pieces on a thread while it estimates
-PREFETCH = True
-
-
 def _run_window_streaming(args: argparse.Namespace) -> int:
-    """``--window``: stream the file slice by slice (memory bounded by the lag, not the log)."""
-    from northfinder.graph.window import smooth_window
+    """``--window``: :func:`northfinder.api.window_run` streams the file slice by slice, every
+    piece checked as the batch checks the whole log (memory bounded by the lag, not the log)."""
+    from northfinder.api import window_run
 
-    # every piece is checked as the batch checks the whole log; warnings are printed at the end
-    checked = stream_args_log(args)
-    first, pieces = first_piece(args, checked)
-    noise = noise_from_args(args, first)
-    lat = lat_from_args(args, first)
-    opts = model_options_from_args(args, first)
-
-    def stream():
-        yield first
-        yield from pieces
-
-    res = smooth_window(stream(), noise, opts, window_s=args.window, lat_rad=lat,
-                        progress=show_progress(args), prefetch=PREFETCH)
-    for m in checked.warnings:
-        warn(args, m)
+    res = window_run(args.log, window_s=args.window, imu=args.imu, lat_deg=args.lat,
+                     keyframe_s=args.keyframe_s, arm_prior_mm=args.arm_prior_mm,
+                     tilt_arcsec=args.tilt_arcsec, robust=args.robust,
+                     bias_segment_s=args.bias_segment_s, extended_model=args.extended_model,
+                     calib=args.calib, progress=show_progress(args),
+                     **log_reading_options(args))
     est = res.estimate
     if args.json:
-        write_json(args.json, _result(args, est, noise, res.series))
+        write_json(args.json, _result(args, est, res.noise, res.series))
     if args.mcap_out:
-        _write_mcap_out(args, _result(args, est, noise, None), first, res.series, None)
+        _write_mcap_out(args, _result(args, est, res.noise, None), res.head, res.series, None)
     if not args.quiet:
-        sys.stdout.write(est.summary(usable_truth(args, first)) + "\n")
+        sys.stdout.write(est.summary(usable_truth(args, res.head)) + "\n")
         sys.stdout.write(instrument_summary(est.extra))
     if est.extra.get("interrupted"):
         sys.stderr.write("northfinder: interrupted: wrote the estimate from the data so far\n")
