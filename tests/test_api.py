@@ -197,3 +197,11 @@ def test_simulate_writes_what_the_cli_writes(tmp_path):
     log = nf.simulate(sc, tmp_path / "s.mcap")
     assert log.n == sc.n_samples and log.truth["heading_deg"] == pytest.approx(30.0)
     assert nf.simulate(sc).n == sc.n_samples
+
+
+def test_allan_is_the_cli(log_path, tmp_path):
+    """nf.allan(path) gives `allan --json`'s document (the same streamed, checked pieces)."""
+    cli = _cli_json(tmp_path, ["allan", str(log_path)])
+    got = json.loads(json.dumps(nf.allan(log_path).to_json_dict()))
+    cli.pop("log")
+    _same(cli, got)
