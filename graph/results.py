@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from northfinder.factors.attitude import euler_from_C, euler_jacobian, wrap_pi
+from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.units import ARCSEC, DEG
 from northfinder.graph import parameters as P
 
@@ -30,6 +31,12 @@ SCHEMA_VERSION = "2.0"
 _H, _PI, _RO = P.index("heading"), P.index("pitch"), P.index("roll")
 _R1, _R2, _SZ = P.index("r1"), P.index("r2"), P.index("gyro_z_scale")
 _OUTER = slice(P.index("outer_arm_x"), P.index("outer_arm_y") + 1)
+
+
+def display_unit(p: P.Parameter) -> tuple[str, float]:
+    """The unit a parameter is shown in and its SI value: degrees for the attitude, else the
+    parameter table's display unit (:meth:`Estimate.summary` and :meth:`Estimate.to_dataframe`)."""
+    return ("deg", DEG) if p.group == "attitude" else (p.display_unit, p.per_display)
 
 
 def _floats(x: np.ndarray) -> list[float]:
@@ -167,9 +174,10 @@ class Estimate:
     def to_dataframe(self) -> Any:
         """One row per parameter of :mod:`graph.parameters`, for pandas users.
 
-        Columns: ``name``, ``value`` and ``sigma`` in the table's display unit ``unit``
-        (heading wrapped to [0, 360 deg)), ``observable`` (bool), ``at_prior`` (the reason
-        when not observable, else None), and ``value_si``, ``sigma_si``, ``si_unit``.
+        Columns: ``name``, ``value`` and ``sigma`` in the unit ``unit`` of :meth:`summary`
+        (:func:`display_unit`: attitude in degrees, heading wrapped to [0, 360 deg)),
+        ``observable`` (bool), ``at_prior`` (the reason when not observable, else None), and
+        ``value_si``, ``sigma_si``, ``si_unit``.
 
         Raises
         ------
@@ -186,8 +194,8 @@ class Estimate:
             v_si, s_si = float(self.values[p.index]), float(self.sigmas[p.index])
             if p.name == "heading":
                 v_si %= 2.0 * np.pi
-            rows.append({"name": p.name, "value": p.to_display(v_si),
-                         "sigma": p.to_display(s_si), "unit": p.display_unit,
+            unit, per = display_unit(p)
+            rows.append({"name": p.name, "value": v_si / per, "sigma": s_si / per, "unit": unit,
                          "observable": self.observable[p.name],
                          "at_prior": None if self.observable[p.name]
                          else self.at_prior.get(p.name, "at prior"),
@@ -208,7 +216,7 @@ class Estimate:
                  + ("base (encoder)" if self.heading_of == "base" else "IMU at the first sample"),
                  head]
         for p in P.PARAMETERS:
-            unit, per = ("deg", DEG) if p.group == "attitude" else (p.display_unit, p.per_display)
+            unit, per = display_unit(p)
             v, s = self.values[p.index] / per, self.sigmas[p.index] / per
             if p.name == "heading":
                 v %= 360.0
@@ -248,10 +256,48 @@ def truth_vector(truth: dict[str, Any] | None) -> np.ndarray:
     return x
 
 
+def estimate_document(est: Estimate, noise: ImuNoise | None = None, log_path: Any = None,
+                      series: dict[str, Any] | None = None, *,
+                      config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The JSON document of an estimate as every command writes it (``smooth``, ``kf``,
+    ``report``; docs/schema/estimate.schema.json) and the Python API returns it.
+
+    Parameters
+    ----------
+    est : Estimate
+        The result.
+    noise : ImuNoise, optional
+        The IMU model it was made with: ``imu_model`` (its name) and ``imu_noise`` (its Kalibr
+        keys and bias instabilities, SI).
+    log_path : str or path, optional
+        The log it was made from (``log``).
+    series : dict, optional
+        Time series replacing ``est.series`` (``series``, key -> array, one row per epoch).
+    config : dict, optional
+        The options it ran with, by option name (``config``; omitted when empty).
+
+    Returns
+    -------
+    dict
+        JSON-ready (floats, lists, strings).
+    """
+    out = est.to_json_dict()
+    if noise is not None:
+        out["imu_model"] = noise.name
+        out["imu_noise"] = noise.to_dict()
+    if log_path is not None:
+        out["log"] = str(log_path)
+    if series is not None:
+        out["series"] = {k: np.asarray(v).tolist() for k, v in series.items()}
+    if config:
+        out["config"] = dict(config)
+    return out
+
+
 def heading_error(est_rad: float, true_rad: float) -> float:
     """Wrapped heading error [rad] in [-pi, pi)."""
     return float(wrap_pi(est_rad - true_rad))
 
 
-__all__ = ["Estimate", "attitude_with_sigma", "euler_jacobian", "heading_error", "SCHEMA_VERSION",
-           "truth_vector"]
+__all__ = ["Estimate", "attitude_with_sigma", "display_unit", "estimate_document",
+           "euler_jacobian", "heading_error", "SCHEMA_VERSION", "truth_vector"]
