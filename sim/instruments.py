@@ -38,7 +38,7 @@ adds the installation errors found on real turntables, so a Monte Carlo can sepa
     15 min and breathes thermally by 20 / 10 arcsec with a 1 h period (the recording's pitch
     crept 0.2 deg in 30 min).
 
-``-installed`` adds (sizes of the real-instruments issue): IMU mount tilt 1.5 arcmin (72, -54
+``-installed`` adds (a realistic installation): IMU mount tilt 1.5 arcmin (72, -54
 arcsec), x / y gyros sensing the z rate by 25 / -18 arcsec, z-gyro scale factor 40 ppm (or the
 class's own figure when larger; also the prior sigma written to the site metadata) with an
 asymmetry of 30 ppm, encoder harmonics 10 arcsec (1st) and 6 arcsec (2nd), encoder latency 1 ms,
@@ -158,7 +158,7 @@ _Z_SCALE_PPM: dict[str, float] = {"tactical-mems": 500.0, "nav-fog": 10.0, "rlg-
 _INSTALLED_BASE: dict[str, dict[str, Any]] = {
     "rlg-lab": {"base_settle_arcsec": (720.0, 290.0), "base_settle_time_min": 15.0,
                 "base_tilt_amplitude_arcsec": (20.0, 10.0), "base_tilt_period_h": 1.0}}
-#: the installation errors of the real-instruments issue (see the module docstring)
+#: the installation errors of the ``-installed`` presets (see the module docstring)
 INSTALLED_Z_SCALE_PPM: float = 40.0
 INSTALLED_SENSOR: dict[str, Any] = {"gyro_z_sensitivity_arcsec": (25.0, -18.0),
                                     "gyro_z_asymmetry_ppm": 30.0}

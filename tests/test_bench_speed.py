@@ -1,4 +1,4 @@
-"""benchmarks/speed.py (issue #13): the quick run writes the stage table (ratios to the read),
+"""benchmarks/speed.py: the quick run writes the stage table (ratios to the read),
 the end-to-end table with peak RSS, and the linearity check; bad options are one-line errors."""
 from __future__ import annotations
 

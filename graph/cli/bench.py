@@ -33,7 +33,7 @@ _HELP = {
     "speed": "throughput of read / preintegrate / batch / window / KF vs gtsam's ImuFactor",
     "io": "MCAP write/read throughput",
     "real_instruments": "Monte Carlo on real-instrument logs: basic and extended factor graph, "
-                        "KF variants, the extended model's CRB, issue #12's criteria",
+                        "KF variants, the extended model's CRB, the real-instrument criteria",
 }
 
 
