@@ -13,6 +13,9 @@ Frames, signs and units: ``docs/conventions.md``.
 """
 from __future__ import annotations
 
+# first: in the ``northfinder`` command, signals exit cleanly from here on (northfinder/_startup.py)
+from northfinder import _startup  # noqa: F401, I001
+
 from importlib.metadata import PackageNotFoundError, version
 
 try:

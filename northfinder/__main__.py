@@ -1,4 +1,8 @@
-"""``python -m northfinder``: the same as the ``northfinder`` command."""
+"""``python -m northfinder``: the same as the ``northfinder`` command.
+
+Importing :mod:`northfinder.graph.cli.main` installs its signal handlers before anything
+heavy is imported: a Ctrl-C during start-up exits 130 without a traceback.
+"""
 from __future__ import annotations
 
 import sys

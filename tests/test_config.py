@@ -70,7 +70,10 @@ def test_command_line_overrides_file(log_path: Path, tmp_path: Path) -> None:
                                            "window"]),
     ("no-encoder = 1\n", ["no-encoder must be true or false"]),
     ("keyframe-s = [1, 2]\n", ["keyframe-s must be a number"]),
-    ('keyframe-s = "fast"\n', ["invalid float value: 'fast'"]),
+    ('keyframe-s = "fast"\n', ["bad.toml", "keyframe-s must be a number, got 'fast'"]),
+    ('window = "abc"\n', ["bad.toml", "window must be a number, got 'abc'"]),
+    ("x = " + "[" * 5000 + "]" * 5000 + "\n", ["bad.toml", "nested more than"]),
+    ("a = {b = " * 3000 + "1" + "}" * 3000 + "\n", ["bad.toml", "nested more than"]),
     ("keyframe-s = 2.0\nkeyframe_s = 3.0\n", ["given twice"]),
     ("keyframe-s = \n", ["not TOML"]),
     ('config = "other.toml"\n', ["unknown key 'config'"]),
@@ -164,3 +167,31 @@ def test_documented_example_runs(log_path: Path, tmp_path: Path) -> None:
     d = json.loads(out.read_text())
     assert d["method"] == "fg-window" and d["config"]["window"] == 60.0
     assert d["config"]["keyframe-s"] == 2.0 and d["imu_model"] == "navgrade"
+
+
+@pytest.mark.parametrize("command", ["smooth", "kf", "calibrate"])
+def test_binary_config_is_one_line(command: str, log_path: Path, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """A --config of random bytes (not UTF-8) is one error line naming the file, for each
+    command with --config (it was a UnicodeDecodeError traceback)."""
+    import random
+
+    cfg = tmp_path / "binary.toml"
+    rnd = random.Random(5)
+    cfg.write_bytes(b"\xa9" + bytes(rnd.randrange(256) for _ in range(4999)))
+    out = tmp_path / "o.yaml"
+    assert run([command, str(log_path), "--config", str(cfg), "-o" if command == "calibrate"
+                else "--json", str(out)]) == 2
+    line = one_error_line(capsys)
+    assert "binary.toml" in line and "not a UTF-8 text file" in line, line
+    assert not out.exists()
+
+
+def test_config_with_byte_order_mark(log_path: Path, tmp_path: Path) -> None:
+    """A valid config saved with a UTF-8 byte-order mark (Windows editors) is read as TOML."""
+    cfg = tmp_path / "bom.toml"
+    cfg.write_bytes("\ufeffkeyframe-s = 2.0\n".encode())
+    out = tmp_path / "o.json"
+    assert main(["smooth", str(log_path), "--config", str(cfg), "--json", str(out),
+                 "--quiet"]) == 0
+    assert json.loads(out.read_text())["keyframe_s"] == 2.0

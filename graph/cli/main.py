@@ -2,9 +2,20 @@
 
 Every error the user can cause ends as one line ``northfinder: error: ...`` on stderr and exit
 code 2 (a bug in northfinder: one line and exit 1, the traceback with ``NORTHFINDER_DEBUG=1``);
-Python warnings become single ``northfinder: warning: ...`` lines (silenced by
-``--quiet``). Ctrl-C exits 130, SIGTERM 143 and SIGHUP 129, after the command has removed its
-temporary files (outputs are atomic, :mod:`northfinder.graph.io.atomic`).
+Python warnings become single ``northfinder: warning: ...`` lines (silenced by ``--quiet``).
+
+**Signals** (docs/cli-behaviour.md), handled from the first line of this module on:
+
+- Ctrl-C (SIGINT) exits 130. A command with a useful partial result keeps it and says so
+  (``smooth --window`` writes the estimate of the last completed update, ``simulate`` closes
+  the log with the samples so far); every other command writes nothing.
+- SIGTERM and SIGHUP exit 143 and 129 and write nothing: no output, no ``.part`` file, an
+  existing output file untouched.
+- Before the command has started (imports, argument parsing) any of them exits at once with
+  the same code; nothing has been written yet.
+
+A signal that arrives while an extension module initialises surfaces as an ImportError; the
+signal is recorded by the handler, so it is still reported as the interruption it is.
 """
 from __future__ import annotations
 
@@ -15,9 +26,8 @@ import sys
 import warnings
 from typing import Any, Sequence
 
-from northfinder.graph.errors import NorthfinderError
-
 from northfinder import __version__
+from northfinder.graph.errors import NorthfinderError
 
 #: sub-command modules, in the order of ``northfinder --help``
 COMMAND_MODULES = (
@@ -104,25 +114,26 @@ def _run(args: argparse.Namespace) -> int:
             return int(args.func(args) or 0)
 
 
+def _interrupted(signum: int) -> int:
+    sys.stderr.write(f"northfinder: interrupted ({signal.Signals(signum).name}): no output "
+                     "written (outputs are atomic)\n")
+    return 128 + int(signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
-    from northfinder.graph.cli.options import parse_args_with_config
+    from northfinder.graph.io import atomic
 
-    parser = build_parser()
-    args = parse_args_with_config(parser, None if argv is None else list(argv))
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+    atomic.received_signal = None
     try:
-        return _run(args)
+        return _main(argv)
     except NorthfinderError as e:
         sys.stderr.write(f"northfinder: error: {_first_line(e)}\n")
         return e.exit_code
-    except KeyboardInterrupt as e:
-        signum = getattr(e, "signum", signal.SIGINT)
-        sys.stderr.write(f"northfinder: interrupted ({signal.Signals(signum).name}): no output "
-                         "written (outputs are atomic)\n")
-        return 128 + int(signum)
+    except atomic.Interrupted as e:            # SIGTERM / SIGHUP: nothing written
+        return _interrupted(e.signum)
+    except KeyboardInterrupt:
+        return _interrupted(signal.SIGINT)
     except RecursionError:
         sys.stderr.write("northfinder: error: an input is nested too deeply to be read\n")
         return 2
@@ -131,15 +142,33 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "(a shorter log, a lower rate or a longer --keyframe-s)\n")
         return 2
     except (ValueError, OSError, ArithmeticError) as e:
+        if atomic.received_signal is not None:
+            return _interrupted(atomic.received_signal)
         sys.stderr.write(f"northfinder: error: {_explain(e)}\n")
         return 2
     except RuntimeError as e:      # gtsam reports bad graphs as plain RuntimeError
+        if atomic.received_signal is not None:
+            return _interrupted(atomic.received_signal)
         if type(e) is not RuntimeError:
             return _internal_error(e)
         sys.stderr.write(f"northfinder: error: {_explain(e)}\n")
         return 2
     except Exception as e:  # noqa: BLE001 - a bug: still one line, the traceback on request
+        if atomic.received_signal is not None:   # e.g. ImportError from an interrupted import
+            return _interrupted(atomic.received_signal)
         return _internal_error(e)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    """Parse (the --config file read here, inside main's error handling) and run."""
+    from northfinder.graph.cli.options import parse_args_with_config
+
+    parser = build_parser()
+    args = parse_args_with_config(parser, None if argv is None else list(argv))
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return _run(args)
 
 
 def _internal_error(e: BaseException) -> int:

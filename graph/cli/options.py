@@ -532,14 +532,29 @@ def _config_value(key: str, value: Any, action: argparse.Action, where: str) -> 
     elif not isinstance(value, str):
         kind = "a number" if action.type in (float, int) else "a string"
         raise NorthfinderError(f"{where}: {key} must be {kind}, got {value!r}")
+    elif callable(action.type):
+        try:                          # what argparse would do, with the file named
+            value = action.type(value)
+        except (TypeError, ValueError, argparse.ArgumentTypeError):
+            kind = {float: "a number", int: "an integer"}.get(action.type, "a valid value")
+            raise NorthfinderError(f"{where}: {key} must be {kind}, got {value!r}") from None
     if action.choices is not None and value not in action.choices:
         raise NorthfinderError(f"{where}: {key} must be one of "
                                f"{', '.join(map(str, action.choices))}, got {value!r}")
     return value
 
 
-def _load_config(sub: argparse.ArgumentParser, path: str) -> dict[str, Any]:
-    """The TOML file as ``{dest: value}``; unknown keys and wrong kinds are refused."""
+#: most deeply nested TOML value accepted in a --config file (tables and arrays)
+MAX_CONFIG_NESTING = 50
+
+
+def _read_toml(path: str) -> dict[str, Any]:
+    """The TOML file's table; every failure one :class:`NorthfinderError` naming the file.
+
+    A UTF-8 byte-order mark is accepted (editors on Windows write one); bytes that are not
+    UTF-8 and arrays nested deeper than :data:`MAX_CONFIG_NESTING` are refused before the
+    parser sees them (a deep nest would exhaust Python's recursion limit).
+    """
     import tomllib
 
     from northfinder.graph.io.atomic import check_input_file
@@ -547,11 +562,30 @@ def _load_config(sub: argparse.ArgumentParser, path: str) -> dict[str, Any]:
     check_input_file("--config", path)
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            raw = fh.read()
     except OSError as e:
         raise NorthfinderError(f"--config {path}: cannot read it ({e.strerror})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise NorthfinderError(f"--config {path}: not TOML ({str(e).splitlines()[0]})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise NorthfinderError(f"--config {path}: not a UTF-8 text file (byte {e.start}); a "
+                               "config is TOML text: `key = value` lines") from None
+    depth = 0
+    for ch in text:                 # brackets, strings included: an upper bound of the depth
+        depth = depth + 1 if ch in "[{" else max(depth - 1, 0) if ch in "]}" else depth
+        if depth > MAX_CONFIG_NESTING:
+            raise NorthfinderError(f"--config {path}: nested more than {MAX_CONFIG_NESTING} "
+                                   "levels deep; a config is flat `key = value` lines")
+    try:
+        return tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise NorthfinderError(f"--config {path}: not TOML ({first})") from None
+
+
+def _load_config(sub: argparse.ArgumentParser, path: str) -> dict[str, Any]:
+    """The TOML file as ``{dest: value}``; unknown keys and wrong kinds are refused."""
+    data = _read_toml(path)
     options = _config_options(sub)
     out: dict[str, Any] = {}
     for raw_key, value in data.items():

@@ -46,12 +46,23 @@ _RENAME_EXCHANGE = 2            #: renameat2 flag (Linux >= 3.15): swap two path
 _AT_FDCWD = -100
 
 
-class Interrupted(KeyboardInterrupt):
-    """A terminating signal (SIGTERM, SIGHUP) turned into a KeyboardInterrupt."""
+class Interrupted(BaseException):
+    """A terminating signal (SIGTERM, SIGHUP) as an exception.
+
+    It unwinds like Ctrl-C, so every temporary file is removed, but it is not a
+    KeyboardInterrupt: code that keeps a partial result on Ctrl-C (the sliding window, a
+    simulation) does not catch it, and the command writes nothing.
+    """
 
     def __init__(self, signum: int) -> None:
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
+
+
+#: the last signal :func:`signals_as_interrupt` caught (None: none); an exception raised while
+#: an extension module initialises replaces the KeyboardInterrupt, and the CLI reads this to
+#: report it as the interruption it is
+received_signal: int | None = None
 
 
 # --------------------------------------------------------------------------------------------
@@ -363,19 +374,24 @@ def _json_default(o: Any) -> Any:
 # signals
 # --------------------------------------------------------------------------------------------
 def _raise_interrupted(signum: int, frame: Any) -> None:
+    global received_signal
+    received_signal = signum
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Interrupted(signum)
 
 
 @contextlib.contextmanager
 def signals_as_interrupt() -> Iterator[None]:
-    """While active, SIGTERM and SIGHUP raise :class:`Interrupted` (a KeyboardInterrupt), so
-    they clean up temporary files exactly like Ctrl-C. A no-op outside the main thread."""
+    """While active, Ctrl-C raises KeyboardInterrupt and SIGTERM / SIGHUP raise
+    :class:`Interrupted`, so both clean up temporary files; each signal is recorded in
+    :data:`received_signal`. A no-op outside the main thread."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = {s: signal.signal(s, _raise_interrupted) for s in TERMINATING_SIGNALS}
+    old = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, *TERMINATING_SIGNALS)}
     try:
         yield
     finally:
