@@ -206,7 +206,7 @@ def test_cli_refuses_to_overwrite_input(tmp_path: Path, capsys: pytest.CaptureFi
     src.write_text(text)
     rc = main(["convert", str(src), "-o", str(tmp_path / "." / "imu0.csv"),
                "--format", "kalibr-csv"])
-    assert rc == 2 and "is the input file" in capsys.readouterr().err
+    assert rc == 2 and "it would overwrite the input file" in capsys.readouterr().err
     assert src.read_text() == text
 
 

@@ -105,7 +105,7 @@ def test_late_nonfinite_dropped_like_batch(tmp_path, bad):
     w[LATE:LATE + 3, 1] = bad
     f[EDGE - 1, 2] = bad                    # the last sample of a piece too
     warn = assert_same_as_batch(write(tmp_path / "nan.mcap", t, w, f, th))
-    assert warn[0] == "dropped 4 IMU sample(s) with NaN/Inf (0.029 %)"
+    assert warn[0] == "dropped 4 IMU sample(s) with NaN/Inf or values beyond any IMU's range (0.029 %)"
     assert len(warn) == 2 and warn[1].startswith("bridged 2 short dropout(s)")  # the holes left
 
 

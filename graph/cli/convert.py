@@ -48,6 +48,9 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Convert; print one summary line."""
+    from northfinder.graph.cli.options import guard_outputs
+
+    guard_outputs(args, {"-o": args.output}, inputs={"IN": args.input})
     opts = io_convert.ConvertOptions(
         fmt=args.fmt, rate_hz=args.rate, lat_deg=args.lat, height_m=args.height,
         encoder_column=args.encoder_column, encoder_unit=args.encoder_unit,

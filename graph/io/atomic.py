@@ -35,8 +35,9 @@ from typing import IO, Any
 
 from northfinder.graph.errors import NorthfinderError
 
-__all__ = ["check_outputs", "check_input_file", "atomic_open", "atomic_path", "atomic_dir",
-           "write_json", "signals_as_interrupt", "Interrupted"]
+__all__ = ["check_outputs", "check_output_file", "check_input_file", "atomic_open",
+           "atomic_path", "atomic_dir", "temp_beside", "commit_temp", "write_json",
+           "signals_as_interrupt", "Interrupted"]
 
 #: a file in an existing folder that marks it as a previous report (replaced as a whole)
 REPORT_MARKER = "index.html"
@@ -261,31 +262,59 @@ def _is_char_device(path: str) -> bool:
     return st is not None and stat.S_ISCHR(st.st_mode)
 
 
-def _missing_folder(folder: str) -> NorthfinderError:
-    return NorthfinderError(f"output folder {folder} does not exist (create it first)")
+def check_output_file(path: str | Path, flag: str = "output") -> None:
+    """The kind checks of one file output (no inputs to compare with): refuse a directory, a
+    FIFO, a socket or a block device, and a folder that does not exist or is not writable;
+    a character device passes (written through). For writers used from Python."""
+    if not os.fspath(path):
+        raise NorthfinderError(f"{flag}: empty output path")
+    _check_one_output(flag, os.fspath(path), False)
+
+
+def temp_beside(path: str | Path, suffix: str = "") -> str:
+    """Create an empty temporary ``.NAME.XXXX[suffix].part`` file in the folder of ``path``
+    (which must exist) and return its name."""
+    real = _real(path)
+    folder = os.path.dirname(real)
+    if not os.path.isdir(folder):
+        raise NorthfinderError(f"output folder {os.path.dirname(os.path.abspath(path))} does "
+                               "not exist (create it first)")
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(real)}.", suffix=suffix + ".part",
+                               dir=folder)
+    os.close(fd)
+    return tmp
+
+
+def commit_temp(tmp: str | Path, path: str | Path) -> None:
+    """Put the finished temporary file ``tmp`` in place of ``path``, signals deferred.
+
+    A character device (``/dev/null``) is written through and the device stays; anything else
+    is replaced by ``os.replace`` with the mode of the file it replaces, else
+    ``0o666 & ~umask``. A FIFO, socket or block device is refused (never replaced).
+    """
+    real = _real(path)
+    st = _stat(real)
+    with _signals_blocked():
+        if st is not None and stat.S_ISCHR(st.st_mode):
+            with open(tmp, "rb") as src, open(real, "wb") as dst:
+                shutil.copyfileobj(src, dst)
+            os.unlink(tmp)
+            return
+        if st is not None and not (stat.S_ISREG(st.st_mode)):
+            raise NorthfinderError(f"{path} is not a regular file (a directory, FIFO, socket or "
+                                   "block device): refusing to replace it")
+        os.chmod(tmp, _new_mode(real, 0o666))
+        os.replace(tmp, real)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
     """A temporary path beside ``path`` for writers that open files by name; on clean exit it
-    replaces ``path`` (or is copied into it when ``path`` is a character device)."""
-    real = _real(path)
-    folder = os.path.dirname(real)
-    if not os.path.isdir(folder):
-        raise _missing_folder(os.path.dirname(os.path.abspath(path)))
-    name = os.path.basename(real)
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix + ".part", dir=folder)
-    os.close(fd)
+    replaces ``path`` (see :func:`commit_temp`)."""
+    tmp = temp_beside(path, suffix)
     try:
         yield Path(tmp)
-        with _signals_blocked():
-            if _is_char_device(real):
-                with open(tmp, "rb") as src, open(real, "wb") as dst:
-                    shutil.copyfileobj(src, dst)
-                os.unlink(tmp)
-            else:
-                os.chmod(tmp, _new_mode(real, 0o666))
-                os.replace(tmp, real)
+        commit_temp(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -333,7 +362,8 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
     real = _real(path)
     parent = os.path.dirname(real)
     if not os.path.isdir(parent):
-        raise _missing_folder(os.path.dirname(os.path.abspath(path)))
+        raise NorthfinderError(f"output folder {os.path.dirname(os.path.abspath(path))} does "
+                               "not exist (create it first)")
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(real)}.", suffix=".part", dir=parent)
     try:
         yield Path(tmp)

@@ -29,9 +29,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from northfinder.factors.imu_log import ImuLog
+from northfinder.factors.imu_log import GAP_FACTOR, ImuLog
 from northfinder.factors.units import DEG, G0
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.io.validate import PHYSICAL_ACCEL_LIMIT, PHYSICAL_RATE_LIMIT, unusable_rows
 
 __all__ = [
     "FORMATS",
@@ -169,21 +170,50 @@ def parse_column_map(text: str) -> dict[str, str]:
 # ----------------------------------------------------------------------------------------------
 
 def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
-    """Header names and data rows of a CSV file (comma, semicolon or tab separated)."""
+    """Header names and data rows of a CSV file (comma, semicolon or tab separated).
+
+    The header must name every column once: an empty or repeated name is refused, since
+    columns are found by name (``csv``) and a repeated name hides which column is meant.
+    """
+    line = 1
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             head = fh.readline()
+            if len(head) > csv.field_size_limit():
+                raise csv.Error("field larger than field limit")
             try:
                 dialect: Any = csv.Sniffer().sniff(head, delimiters=",;\t")
             except csv.Error:
                 dialect = csv.excel
-            header = [h.strip() for h in next(csv.reader([head], dialect))]
-            rows = [r for r in csv.reader(fh, dialect) if r and any(c.strip() for c in r)]
+            header = [h.strip() for h in next(csv.reader([head], dialect), [])]
+            rows = []
+            reader = csv.reader(fh, dialect)
+            for r in reader:
+                line = reader.line_num + 1
+                if r and any(c.strip() for c in r):
+                    rows.append(r)
     except UnicodeDecodeError:
         raise ConvertError(f"{path.name} is not a text CSV file") from None
+    except csv.Error as e:
+        raise ConvertError(f"{path.name}: line {line} is not a CSV line of numbers ({e}); is "
+                           "this an IMU CSV file?") from None
     if not header or not rows:
         raise ConvertError(f"{path.name}: no header line and data rows")
+    empty = [j + 1 for j, h in enumerate(header) if not h]
+    if empty:
+        raise ConvertError(f"{path.name}: header column {empty[0]} has no name; name every "
+                           "column in the header line (columns are matched by name)")
+    seen: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if h in seen:
+            raise ConvertError(f"{path.name}: header name {h!r} is repeated (columns "
+                               f"{seen[h] + 1} and {j + 1}); give each column its own name")
+        seen[h] = j
     return header, rows
+
+
+#: largest |ns stamp| that fits the log's int64 nanoseconds (about year 2262)
+MAX_STAMP_NS = 2**63 - 1
 
 
 def _column(header: list[str], rows: list[list[str]], name: str, path: Path,
@@ -196,7 +226,13 @@ def _column(header: list[str], rows: list[list[str]], name: str, path: Path,
                            f"{', '.join(header)}") from None
     try:
         if as_int:
-            return np.array([int(r[j].strip()) for r in rows], np.int64)
+            vals = [int(r[j].strip()) for r in rows]
+            big = next((k for k, v in enumerate(vals) if abs(v) > MAX_STAMP_NS), None)
+            if big is not None:
+                raise ConvertError(f"{path.name}: data row {big + 1} column {name!r} = "
+                                   f"{rows[big][j].strip()[:30]} does not fit 64-bit nanoseconds "
+                                   "(beyond the year 2262): not a time stamp in ns")
+            return np.array(vals, np.int64)
         return np.array([float(r[j]) if r[j].strip() else np.nan for r in rows], np.float64)
     except (ValueError, IndexError):
         bad = next(k for k, r in enumerate(rows) if not _parses(r, j, as_int))
@@ -217,7 +253,7 @@ def _kalibr(path: Path, opts: ConvertOptions) -> dict[str, Any]:
     if len(header) < 7:
         raise ConvertError(f"{path.name}: a Kalibr imu0.csv has 7 columns (timestamp [ns], "
                            f"omega x/y/z [rad/s], alpha x/y/z [m/s^2]); found {len(header)}")
-    ns = _column(header, rows, header[0], path, as_int=True)
+    ns = _column(header, rows, header[0], path, as_int=True)     # by position (names unique)
     vals = np.column_stack([_column(header, rows, h, path) for h in header[1:7]])
     return {"ns": ns, "omega": vals[:, :3], "f": vals[:, 3:], "g_inc": False, "a_inc": False,
             "interval_mean": False, "encoder": _encoder(header, rows, path, opts)}
@@ -238,7 +274,8 @@ def _generic(path: Path, opts: ConvertOptions) -> dict[str, Any]:
                                                                      and opts.time_unit == "ns"))
             for k in COLUMN_KEYS}
     t = cols["t"]
-    ns = t if opts.time_unit == "ns" else np.round(t * (TIME_UNITS[opts.time_unit] * NS_PER_S))
+    ns = t if opts.time_unit == "ns" else _float_stamps_ns(t * TIME_UNITS[opts.time_unit],
+                                                           path.name, opts.columns["t"])
     gk, g_inc = GYRO_UNITS[opts.gyro_unit]
     ak, a_inc = ACCEL_UNITS[opts.accel_unit]
     omega = np.column_stack([cols[k] for k in ("gx", "gy", "gz")]) * gk
@@ -248,6 +285,35 @@ def _generic(path: Path, opts: ConvertOptions) -> dict[str, Any]:
             "encoder": _encoder(header, rows, path, opts)}
 
 
+def _float_stamps_ns(t_s: np.ndarray, name: str, column: str) -> np.ndarray:
+    """Stamps [s] as int64 ns; a NaN or a stamp beyond int64 ns is refused with its row."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        bad = ~(np.abs(t_s) < MAX_STAMP_NS / NS_PER_S)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ConvertError(f"{name}: data row {k + 1} time {column!r} = {t_s[k]:.6g} s is empty "
+                           "or beyond 64-bit nanoseconds (the year 2262): not a time stamp")
+    return np.round(t_s * NS_PER_S).astype(np.int64)
+
+
+def _mat_array(v: Any, name: str, var: str) -> np.ndarray:
+    """A .mat variable as a real float64 array; anything else (complex, struct, cell, sparse,
+    text, logical) is refused: its meaning as ``[wm vm t]`` is not known."""
+    import scipy.sparse
+
+    kind = ("a sparse matrix" if scipy.sparse.issparse(v)
+            else None if isinstance(v, np.ndarray) else type(v).__name__)
+    if kind is None:
+        dk = v.dtype.kind
+        kind = ("a complex array" if dk == "c" else "a struct" if v.dtype.names
+                else "a cell array" if dk == "O" else "text" if dk in "US"
+                else "a logical array" if dk == "b" else None if dk in "iuf" else str(v.dtype))
+    if kind is not None:
+        raise ConvertError(f"{name}: variable {var!r} is {kind}, not a real numeric N x 7 "
+                           "array [wm vm t]; save imu as a plain double matrix")
+    return np.asarray(v, np.float64)
+
+
 def _psins_array(path: Path, opts: ConvertOptions) -> np.ndarray:
     """The PSINS ``imu`` array, shape (N, 6 or 7)."""
     if opts.fmt == "psins-mat":
@@ -255,12 +321,13 @@ def _psins_array(path: Path, opts: ConvertOptions) -> np.ndarray:
 
         try:
             mat = scipy.io.loadmat(str(path))
-        except (ValueError, OSError, TypeError, NotImplementedError) as e:
-            raise ConvertError(f"{path.name} is not a readable .mat file "
-                               f"({str(e).splitlines()[0] if str(e) else type(e).__name__})"
-                               ) from None
+        except (ValueError, OSError, TypeError, NotImplementedError, AttributeError,
+                IndexError, KeyError, EOFError, MemoryError, scipy.io.matlab.MatReadError) as e:
+            raise ConvertError(f"{path.name} is not a readable MATLAB .mat file "
+                               f"({str(e).splitlines()[0] if str(e) else type(e).__name__}); "
+                               "save it with MATLAB's save (-v7 or older)") from None
         if "imu" in mat:
-            arr = np.asarray(mat["imu"], np.float64)
+            arr = _mat_array(mat["imu"], path.name, "imu")
         else:
             cands = [k for k, v in mat.items() if not k.startswith("__")
                      and isinstance(v, np.ndarray) and v.ndim == 2 and v.shape[1] == 7]
@@ -268,12 +335,15 @@ def _psins_array(path: Path, opts: ConvertOptions) -> np.ndarray:
                 names = ", ".join(k for k in mat if not k.startswith("__")) or "none"
                 raise ConvertError(f"{path.name}: no variable 'imu' and {len(cands)} 7-column "
                                    f"arrays (variables: {names})")
-            arr = np.asarray(mat[cands[0]], np.float64)
+            arr = _mat_array(mat[cands[0]], path.name, cands[0])
     else:
-        raw = np.fromfile(path, dtype=np.dtype(opts.bin_dtype).newbyteorder("<"))
-        if raw.size == 0 or raw.size % 7:
-            raise ConvertError(f"{path.name}: {raw.size} {opts.bin_dtype} values is not a whole "
-                               "number of 7-column rows [wm vm t] (wrong --bin-dtype?)")
+        dtype = np.dtype(opts.bin_dtype).newbyteorder("<")
+        size = path.stat().st_size
+        if size == 0 or size % (7 * dtype.itemsize):
+            raise ConvertError(f"{path.name}: {size} bytes is not a whole number of 7-column "
+                               f"{opts.bin_dtype} rows [wm vm t] ({size % (7 * dtype.itemsize)} "
+                               "bytes left over: a cut file, or the wrong --bin-dtype?)")
+        raw = np.fromfile(path, dtype=dtype)
         arr = raw.reshape(-1, 7).astype(np.float64)
     if arr.ndim != 2 or arr.shape[1] not in (6, 7):
         raise ConvertError(f"{path.name}: imu must be N x 7 [wm vm t] (or N x 6 with --rate), "
@@ -292,7 +362,7 @@ def _psins(path: Path, opts: ConvertOptions) -> dict[str, Any]:
     hint = " (float32 file? pass --bin-dtype float32)" if opts.fmt == "psins-bin" else ""
     if not np.all(np.isfinite(arr)):
         raise ConvertError(f"{path.name}: NaN or Inf in the imu array{hint}")
-    return {"ns": np.round(t * NS_PER_S).astype(np.int64), "t_s": t, "omega": arr[:, :3],
+    return {"ns": _float_stamps_ns(t, path.name, "t"), "t_s": t, "omega": arr[:, :3],
             "f": arr[:, 3:6], "g_inc": True, "a_inc": True, "interval_mean": True,
             "encoder": None, "hint": hint}
 
@@ -321,6 +391,14 @@ def _intervals(d: dict[str, Any], opts: ConvertOptions, name: str) -> tuple[np.n
         return grid, slice(0, len(ns)), np.full(len(ns), dt)
     t_s = d.get("t_s")
     step = np.diff(t_s) if t_s is not None else np.diff(ns) / NS_PER_S
+    typical = float(np.median(step))
+    gap = np.nonzero(step > GAP_FACTOR * typical)[0]
+    if len(gap):
+        k = int(gap[0])
+        raise ConvertError(f"{name}: the time column steps {step[k]:.6g} s at data row {k + 2} "
+                           f"against a typical {typical:.6g} s: a gap, and the interval of the "
+                           "increment after it is unknown (lost rows, or one long interval?); "
+                           "split the file at the gap and convert each part")
     return ns[1:], slice(1, len(ns)), step
 
 
@@ -335,10 +413,12 @@ def table_to_log(d: dict[str, Any], opts: ConvertOptions, name: str) -> ImuLog:
     if len(back):
         raise ConvertError(f"{name}: time does not increase at data row {int(back[0]) + 2}"
                            + d.get("hint", ""))
-    bad = ~(np.all(np.isfinite(omega), axis=1) & np.all(np.isfinite(f), axis=1))
+    bad = unusable_rows(omega, f) if not (d["g_inc"] or d["a_inc"]) else \
+        ~(np.all(np.isfinite(omega), axis=1) & np.all(np.isfinite(f), axis=1))
     if bad.any():
-        raise ConvertError(f"{name}: empty or non-finite IMU value at data row "
-                           f"{int(np.argmax(bad)) + 1}")
+        raise ConvertError(f"{name}: empty, non-finite or impossible IMU value at data row "
+                           f"{int(np.argmax(bad)) + 1} (|w| <= {PHYSICAL_RATE_LIMIT:g} rad/s, "
+                           f"|f| <= {PHYSICAL_ACCEL_LIMIT:g} m/s^2)")
     enc = d["encoder"]
     if d["g_inc"] or d["a_inc"]:
         ns, keep, dt = _intervals(d, opts, name)
@@ -346,6 +426,12 @@ def table_to_log(d: dict[str, Any], opts: ConvertOptions, name: str) -> ImuLog:
         enc = enc[keep] if enc is not None else None
         omega = omega / dt[:, None] if d["g_inc"] else omega
         f = f / dt[:, None] if d["a_inc"] else f
+        bad = unusable_rows(omega, f)
+        if bad.any():
+            raise ConvertError(f"{name}: impossible IMU value at data row "
+                               f"{int(np.argmax(bad)) + 1 + keep.start} (an increment over its "
+                               f"interval beyond |w| {PHYSICAL_RATE_LIMIT:g} rad/s or |f| "
+                               f"{PHYSICAL_ACCEL_LIMIT:g} m/s^2)")
     elif opts.rate_hz is not None:
         raise ConvertError("--rate is for increment data (PSINS, or csv in rad / m/s); rate "
                            "samples carry their own stamps")
@@ -382,13 +468,17 @@ def convert_file(src: str | os.PathLike[str], dst: str | os.PathLike[str],
     Raises
     ------
     ConvertError
-        Bad input, a unit or option missing, or ``dst`` is ``src``.
+        Bad input, a unit or option missing.
+    NorthfinderError
+        ``dst`` is ``src`` or cannot be written (missing folder, a directory, FIFO or device
+        but a character device; :func:`graph.io.atomic.check_outputs`).
     """
+    from northfinder.graph.io.atomic import check_input_file, check_outputs
     from northfinder.graph.io.writer import LogWriter
 
     s, d = Path(src), Path(dst)
-    if s.resolve() == d.resolve() or (d.exists() and s.exists() and os.path.samefile(s, d)):
-        raise ConvertError(f"output {d} is the input file; choose another -o")
+    check_input_file("IN", s)
+    check_outputs({"IN": s}, {"-o": d})      # the same output rules as every command
     log = read_foreign_table(s, opts)
     with LogWriter(d, site=log.site, t0_ns=log.t0_ns, interval_mean=log.interval_mean) as w:
         w.write_imu(log.t, log.omega_ib_b, log.f_ib_b)

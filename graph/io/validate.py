@@ -59,6 +59,10 @@ STATIONARY_RATE = 1e-2         #: |w| or encoder rate below this is "not turning
 MIN_STATIONARY_S = 0.5         #: stationary segments shorter than this are ignored [s]
 DEGPS_RATIO_BAND = (0.5 / DEG, 2.0 / DEG)  #: |mean w| / OMEGA_IE in this band means deg/s
 MAX_PLAUSIBLE_RATE = 10.0      #: a 99th-percentile |w| above this [rad/s] means deg/s
+#: no IMU reads beyond these; a sample past them is corrupt and treated like NaN (its squares
+#: would overflow the solver: "overflow encountered in multiply")
+PHYSICAL_RATE_LIMIT = 1e4      #: |w| per axis [rad/s]
+PHYSICAL_ACCEL_LIMIT = 1e5     #: |f| per axis [m/s^2]
 
 _AXES = ("x", "y", "z")
 
@@ -307,10 +311,19 @@ def _check_rate_arg(nominal_rate_hz: float | None) -> None:
         raise ValueError(f"nominal_rate_hz must be a positive number, got {nominal_rate_hz}")
 
 
+def unusable_rows(omega_ib_b: np.ndarray, f_ib_b: np.ndarray) -> np.ndarray:
+    """Rows (bool, shape (N,)) with a NaN/Inf or a value beyond :data:`PHYSICAL_RATE_LIMIT` /
+    :data:`PHYSICAL_ACCEL_LIMIT`: not a reading of any IMU."""
+    with np.errstate(invalid="ignore"):
+        ok_w = np.all(np.abs(omega_ib_b) <= PHYSICAL_RATE_LIMIT, axis=1)
+        ok_f = np.all(np.abs(f_ib_b) <= PHYSICAL_ACCEL_LIMIT, axis=1)
+    return ~(ok_w & ok_f)
+
+
 def drop_nonfinite(log: ImuLog) -> tuple[ImuLog, int, int]:
-    """The log without NaN/Inf IMU rows and encoder samples; how many of each were dropped."""
-    bad = ~np.isfinite(log.t) | ~np.all(np.isfinite(log.omega_ib_b), axis=1) \
-        | ~np.all(np.isfinite(log.f_ib_b), axis=1)
+    """The log without NaN/Inf (or physically impossible, :func:`unusable_rows`) IMU rows and
+    NaN/Inf encoder samples; how many of each were dropped."""
+    bad = ~np.isfinite(log.t) | unusable_rows(log.omega_ib_b, log.f_ib_b)
     nbad = int(bad.sum())
     if nbad:
         log = _take(log, ~bad)
@@ -326,12 +339,15 @@ def drop_nonfinite(log: ImuLog) -> tuple[ImuLog, int, int]:
 def refuse_nonfinite(nbad: int, n: int) -> None:
     """Refuse more than ``MAX_BAD_FRACTION`` of ``n`` IMU samples with NaN/Inf."""
     if nbad and nbad / n > MAX_BAD_FRACTION:
-        raise NorthfinderError(f"{nbad} of {n} IMU samples ({100 * nbad / n:.2g} %) are NaN/Inf; "
+        raise NorthfinderError(f"{nbad} of {n} IMU samples ({100 * nbad / n:.2g} %) are NaN/Inf "
+                               f"or beyond any IMU's range (|w| > {PHYSICAL_RATE_LIMIT:g} rad/s, "
+                               f"|f| > {PHYSICAL_ACCEL_LIMIT:g} m/s^2); "
                                f"more than {100 * MAX_BAD_FRACTION:g} % is refused")
 
 
 def nonfinite_warning(nbad: int, n: int) -> str:
-    return f"dropped {nbad} IMU sample(s) with NaN/Inf ({100 * nbad / n:.2g} %)"
+    return (f"dropped {nbad} IMU sample(s) with NaN/Inf or values beyond any IMU's range "
+            f"({100 * nbad / n:.2g} %)")
 
 
 def encoder_nonfinite_warning(nbad: int) -> str:

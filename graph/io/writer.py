@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import os
 import struct
-import tempfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,7 +110,9 @@ class LogWriter:
     ----------
     path : str or Path
         Output file; written to a temporary file beside it and moved into place by
-        ``os.replace`` on success. On an exception (or KeyboardInterrupt) inside the ``with``
+        ``os.replace`` on success, with the mode of the file it replaces, else
+        ``0o666 & ~umask``. Its folder must exist; a directory, FIFO, socket or block device is
+        refused, a character device (``/dev/null``) written through. On an exception (or KeyboardInterrupt) inside the ``with``
         block the temporary file is removed and ``path`` is left untouched.
     site : dict
         Site description (``latitude_deg``, ``height_m``, ``imu`` ...), metadata
@@ -198,10 +199,11 @@ class LogWriter:
         """Create the temporary file and write header, schemas, channels and metadata."""
         if self._fh is not None:
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part",
-                                         dir=self.path.parent)
-        self._fh = os.fdopen(fd, "wb")
+        from northfinder.graph.io.atomic import check_output_file, temp_beside
+
+        check_output_file(self.path)          # never a FIFO / device / folder, no mkdir
+        self._tmp = temp_beside(self.path)
+        self._fh = open(self._tmp, "wb")
         from mcap_ros2 import __version__ as ros2_version
 
         library = f"northfinder-graph-io mcap-ros2-support/{ros2_version}"
@@ -408,7 +410,9 @@ class LogWriter:
             self._fh.flush()
             os.fsync(self._fh.fileno())
             self._fh.close()
-            os.replace(self._tmp, self.path)
+            from northfinder.graph.io.atomic import commit_temp
+
+            commit_temp(self._tmp, self.path)   # the user's umask; /dev/null written through
             self._closed = True
         except BaseException:
             self.abort()
