@@ -511,13 +511,60 @@ def _saturation(x: np.ndarray) -> int:
 
 def _stationary_mask(log: ImuLog) -> np.ndarray:
     """IMU samples where the table is not turning (encoder rate, else raw |w|)."""
-    if log.has_encoder:
-        te, th = log.t_encoder, np.unwrap(log.theta_encoder)
-        rate = np.gradient(th, te) if len(te) > 2 else np.full(len(te), (th[1] - th[0]) /
-                                                              max(te[1] - te[0], 1e-12))
-        r = np.interp(log.t, te, np.abs(rate))
-        return r < STATIONARY_RATE
+    rate = _table_rate(log)
+    if rate is not None:
+        return np.abs(rate) < STATIONARY_RATE
     return np.linalg.norm(log.omega_ib_b, axis=1) < STATIONARY_RATE
+
+
+def _table_rate(log: ImuLog) -> np.ndarray | None:
+    """The encoder's table rate [rad/s] at the IMU stamps, or None without an encoder."""
+    if not log.has_encoder:
+        return None
+    te, th = log.t_encoder, np.unwrap(log.theta_encoder)
+    rate = np.gradient(th, te) if len(te) > 2 else np.full(len(te), (th[1] - th[0]) /
+                                                          max(te[1] - te[0], 1e-12))
+    return np.interp(log.t, te, rate)
+
+
+def _stationary_rate_ratio(log: ImuLog) -> float | None:
+    """The median (by duration) over stationary stretches of ``|mean w|``, in earth rates.
+
+    What the gyros read beyond the table: with an encoder its rate is taken off ``w_z``, so a
+    table that is still speeding up (below :data:`STATIONARY_RATE`) is not read as a gyro bias.
+    Without one, a stretch whose ``w_z`` drifts by more than half its mean across the stretch
+    is a slow turn, not rest, and is left out. None when no stretch is long enough.
+    """
+    w = log.omega_ib_b.copy()
+    rate = _table_rate(log)
+    if rate is not None:
+        w[:, 2] -= rate
+    s, e = _runs(_stationary_mask(log))
+    T = float(np.median(np.diff(log.t)))
+    long = (e - s) * T >= MIN_STATIONARY_S
+    s, e = s[long], e[long]
+    if not len(s):
+        return None
+    # the sums of each long run in one reduceat (a per-run Python loop cost ~1 s per hour of a
+    # reciprocating log, whose stationary mask flickers into thousands of runs)
+    bounds = np.column_stack([s, e]).ravel()
+    tt = log.t - log.t[0]
+    cols = np.column_stack([w, tt, tt * tt, tt * w[:, 2], np.ones(len(tt))])
+    sums = np.add.reduceat(np.vstack([cols, np.zeros((1, cols.shape[1]))]), bounds, axis=0)[::2]
+    n = sums[:, 6]
+    mean_w = sums[:, :3] / n[:, None]
+    norms = np.linalg.norm(mean_w, axis=1)
+    if rate is None:        # least-squares slope of w_z over each run, times its duration
+        var_t = sums[:, 4] / n - (sums[:, 3] / n) ** 2
+        cov = sums[:, 5] / n - (sums[:, 3] / n) * mean_w[:, 2]
+        slope = np.divide(cov, var_t, out=np.zeros_like(cov), where=var_t > 0)
+        still = np.abs(slope) * (e - s) * T <= 0.5 * norms
+        if not still.any():
+            return None
+        norms, s, e = norms[still], s[still], e[still]
+    order = np.argsort(norms)
+    cw = np.cumsum((e - s)[order])
+    return float(norms[order[int(np.searchsorted(cw, cw[-1] / 2))]] / OMEGA_IE)
 
 
 def check_units(log: ImuLog, warn: list[str]) -> None:
@@ -544,21 +591,8 @@ def check_units(log: ImuLog, warn: list[str]) -> None:
         raise NorthfinderError(f"gyro looks like deg/s, expected rad/s (99th percentile |w| = "
                                f"{p99:.4g}, implausible on a lab table in rad/s)")
     # norm of the mean over each stationary stretch, against earth rate
-    stat = _stationary_mask(log)
-    s, e = _runs(stat)
-    T = float(np.median(np.diff(log.t)))
-    long = (e - s) * T >= MIN_STATIONARY_S
-    s, e = s[long], e[long]
-    if len(s):
-        # the mean of each long run in one reduceat (a per-run Python loop cost ~1 s per hour
-        # of a reciprocating log, whose stationary mask flickers into thousands of runs)
-        bounds = np.column_stack([s, e]).ravel()
-        sums = np.add.reduceat(np.vstack([w, np.zeros((1, 3))]), bounds, axis=0)[::2]
-        norms = np.linalg.norm(sums / (e - s)[:, None], axis=1)
-        order = np.argsort(norms)
-        cw = np.cumsum((e - s)[order])
-        m = norms[order[int(np.searchsorted(cw, cw[-1] / 2))]]
-        ratio = m / OMEGA_IE
+    ratio = _stationary_rate_ratio(log)
+    if ratio is not None:
         if DEGPS_RATIO_BAND[0] <= ratio <= DEGPS_RATIO_BAND[1]:
             raise NorthfinderError(f"gyro looks like deg/s, expected rad/s: the stationary mean "
                                    f"|w| is {ratio:.3g} x earth rate (~57 x means deg/s)")
