@@ -95,17 +95,20 @@ def test_info_missing_topic_one_line_error(tmp_path, capsys):
 
 
 def test_info_reports_refused_log_as_problem(tmp_path, capsys):
-    """A log the estimators would refuse (accelerometer in g) is still summarised, with a problem."""
+    """A log the estimators would refuse (accelerometer in g) is still summarised, with a problem,
+    and info exits 2 with the reason as its one error line."""
     p = tmp_path / "g.mcap"
     n = 1000
     t = np.arange(n) / 200.0
     with LogWriter(p, SITE) as wr:
         wr.write_imu(t, np.tile(omega_ie_n(0.7), (n, 1)), np.tile([0.0, 0.0, 1.0], (n, 1)))
     js = tmp_path / "g.json"
-    assert main(["info", str(p), "--json", str(js)]) == 0
+    assert main(["info", str(p), "--json", str(js)]) == 2
     d = json.loads(js.read_text())
     assert "in g" in d["problem"] and d["samples"] == n
-    assert "problem" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "problem" in out
+    assert err.count("\n") == 1 and err.startswith("northfinder: error: ") and "in g" in err
 
 
 def test_info_json_refuses_to_overwrite_log(tmp_path, capsys):

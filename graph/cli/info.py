@@ -7,8 +7,10 @@ a bag's topic counts are those of its index. ``size_bytes`` of a folder is the s
 The means ``mean_gyro_radps`` and ``mean_accel_mps2`` are plain averages over all finite IMU
 samples (SI units); ``gaps`` are dropouts longer than the bridgeable 5 samples (see
 :mod:`graph.validate`), as ``[t_start, t_end]`` seconds from the first sample. The log is also run
-through :func:`graph.validate.inspect_log`; its findings are listed under ``warnings`` (a log
-the estimators would refuse is reported under ``problem``, and ``info`` still succeeds).
+through :func:`graph.validate.inspect_log`, the checks every estimator runs; its findings are
+listed under ``warnings``. A log the estimators would refuse is still summarised (and the
+``--json`` written) with the reason under ``problem``, and ``info`` then exits 2 with that
+reason as its one error line, as ``smooth`` would.
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
     """
     from northfinder.graph.io import LogWarning, read_log_scan
     from northfinder.graph.io.foreign import describe_format
-    from northfinder.graph.io.validate import find_gaps, inspect_log
+    from northfinder.graph.io.validate import find_gaps, inspect_log, unusable_rows
 
     p = Path(path)
     with warnings.catch_warnings(record=True) as caught:
@@ -62,7 +64,7 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
         log, scan = read_log_scan(p, imu_topic, encoder_topic, joint_name=joint_name)
     read_warnings = [str(w.message) for w in caught if issubclass(w.category, LogWarning)]
 
-    finite = np.all(np.isfinite(log.omega_ib_b), axis=1) & np.all(np.isfinite(log.f_ib_b), axis=1)
+    finite = ~unusable_rows(log.omega_ib_b, log.f_ib_b)
     mean_w = log.omega_ib_b[finite].mean(axis=0) if finite.any() else np.full(3, np.nan)
     mean_f = log.f_ib_b[finite].mean(axis=0) if finite.any() else np.full(3, np.nan)
     problem = None
@@ -75,7 +77,8 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
         problem = str(e)
         ordered = np.all(np.diff(log.t) > 0)
         gaps = find_gaps(log) if ordered else []
-        rate, bridged = log.rate_hz, 0
+        step = float(np.median(np.diff(log.t))) if log.n > 1 else 0.0
+        rate, bridged = (1.0 / step if step > 0 else 0.0), 0   # all stamps equal: no rate
     out: dict[str, Any] = {
         "file": str(p),
         "size_bytes": _size_bytes(p),
@@ -168,4 +171,6 @@ def run(args: argparse.Namespace) -> int:
         from northfinder.graph.schema import VERSIONS
 
         write_json(args.json, {"schema_version": VERSIONS["info"], **info})
+    if "problem" in info:
+        raise NorthfinderError(f"{args.log}: the estimators refuse this log: {info['problem']}")
     return 0

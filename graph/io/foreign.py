@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 from northfinder.factors.imu_log import ImuLog
 from northfinder.graph.io.container import LogScan
-from northfinder.graph.io.errors import LogReadError
+from northfinder.graph.io.errors import LogReadError, LogWarning
 from northfinder.graph.io.reader import PieceMaker
 from northfinder.graph.io.rosdecode import (
     NS_PER_S,
@@ -252,6 +253,15 @@ def _bag_paths(p: Path) -> list[Path]:
     bags = sorted(f for f in p.iterdir() if f.suffix == ".bag")
     if not bags:
         raise LogReadError(f"{p} is a folder with neither metadata.yaml (rosbag2) nor .bag files")
+    others = sorted(f.name for f in p.iterdir() if f.suffix != ".bag" and not f.name.startswith("."))
+    logs = [n for n in others if n.lower().endswith((".mcap", ".db3", *_ZSTD_SUFFIXES))]
+    if logs:
+        raise LogReadError(f"{p} holds ROS 1 bags ({bags[0].name}) and other logs ({logs[0]}): "
+                           "which recording is meant is ambiguous; pass one file")
+    if others:
+        warnings.warn(f"{p.name}: reading the {len(bags)} .bag file(s) as one split recording "
+                      f"(ignoring {', '.join(others[:3])}{' ...' if len(others) > 3 else ''})",
+                      LogWarning, stacklevel=2)
     return bags
 
 
@@ -260,16 +270,7 @@ def _metadata(paths: list[Path]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if len(paths) != 1 or not paths[0].is_dir():
         return out                                  # ROS 1 bags have no metadata
-    import yaml
-
-    with contextlib.suppress(OSError, yaml.YAMLError, AttributeError, TypeError):
-        info = yaml.safe_load((paths[0] / "metadata.yaml").read_text())
-        custom = info["rosbag2_bagfile_information"].get("custom_data") or {}
-        for name in (META_SITE, META_LOG, META_TRUTH):
-            with contextlib.suppress(ValueError, TypeError, KeyError):
-                val = json.loads(custom[name])
-                if isinstance(val, dict):
-                    out[name] = val
+    out.update(custom_metadata(paths[0]))
     if out:
         return out
     from mcap.reader import make_reader
@@ -279,6 +280,33 @@ def _metadata(paths: list[Path]) -> dict[str, Any]:
             for rec in make_reader(fh).iter_metadata():
                 if rec.name in (META_SITE, META_LOG, META_TRUTH):
                     out[rec.name] = _decode_values(rec.metadata)
+    return out
+
+
+def custom_metadata(folder: Path) -> dict[str, Any]:
+    """The ``northfinder.*`` entries of a rosbag2 folder's ``metadata.yaml`` ``custom_data``,
+    each a JSON object; one that is not is a :class:`LogWarning` and ignored."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    custom: Any = {}
+    with contextlib.suppress(OSError, yaml.YAMLError, AttributeError, TypeError, KeyError):
+        info = yaml.safe_load((folder / "metadata.yaml").read_text())
+        custom = info["rosbag2_bagfile_information"].get("custom_data") or {}
+    for name in (META_SITE, META_LOG, META_TRUTH):
+        if not isinstance(custom, dict) or name not in custom:
+            continue
+        try:
+            val = json.loads(custom[name])
+        except (ValueError, TypeError, RecursionError):
+            val = None
+        if isinstance(val, dict):
+            out[name] = val
+        else:
+            warnings.warn(f"{folder.name}/metadata.yaml: custom_data {name} is not a JSON "
+                          f"object ({str(custom[name])[:40]!r}): ignored"
+                          + ("; pass --lat" if name == META_SITE else ""),
+                          LogWarning, stacklevel=2)
     return out
 
 

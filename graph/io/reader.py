@@ -250,6 +250,10 @@ class _LogStream(PieceMaker):
         # did is taken as stalled
         self.stall_ns = int(round(chunk_s * NS_PER_S))
         meta = scan.metadata
+        if (p.parent / "metadata.yaml").is_file():     # the .mcap of a rosbag2 folder
+            from northfinder.graph.io.foreign import custom_metadata
+
+            meta = custom_metadata(p.parent) | dict(meta)
         log_meta = meta.get(META_LOG, {})
         self.interval_mean = (bool(log_meta.get("interval_mean", True)) if instantaneous is None
                               else not instantaneous)
