@@ -1,5 +1,7 @@
 """The ROS 2 CDR codec of ``sensor_msgs/msg/Imu`` and ``sensor_msgs/msg/JointState``: fixed-size
 numpy layouts, vectorised encode and decode, and the standard ``mcap_ros2`` decoder as fallback.
+The layouts also describe the ROS 1 serialisation (no alignment, no NUL, ``seq`` first), which
+:mod:`graph.io.rosdecode` decodes for bags with them.
 
 A message whose variable-length fields (``frame_id``, joint names, sequence counts) are the same
 in every message is a *fixed-size CDR record*: with ``L = len(frame_id) + 1`` the Imu layout
@@ -29,7 +31,8 @@ from northfinder.graph.io.joints import select_joint
 from northfinder.graph.io.topics import IMU_TYPE, JOINT_STATE_TYPE, TABLE_JOINT
 
 __all__ = ["IMU_MSGDEF", "JOINT_STATE_MSGDEF", "IMU_TYPES", "JOINT_STATE_TYPES", "NS_PER_S",
-           "encode_imu_cdr", "encode_joint_state_cdr", "imu_data_dtype", "ChannelDecoder"]
+           "encode_imu_cdr", "encode_joint_state_cdr", "imu_data_dtype", "imu_layout",
+           "joint_layout", "ChannelDecoder"]
 
 NS_PER_S = 1_000_000_000
 #: schema names accepted for each kind (ROS 2 and the ROS 1 spelling other tools write)
@@ -63,44 +66,51 @@ JOINT_STATE_MSGDEF = (
     + _SEP + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
     + _SEP + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
 )
-def _align(pos: int, n: int) -> int:
-    """Next CDR-aligned position; CDR alignment counts from the byte after the encapsulation."""
-    return 4 + ((pos - 4 + n - 1) // n) * n
+def _align(pos: int, n: int, ros1: bool = False) -> int:
+    """Next aligned position: CDR alignment counts from the byte after the 4-byte
+    encapsulation; ROS 1 serialisation has no alignment."""
+    return pos if ros1 else 4 + ((pos - 4 + n - 1) // n) * n
 
 
-def imu_data_dtype(frame_len: int) -> np.dtype:
-    """Structured dtype of one Imu CDR payload with a ``frame_len``-byte frame_id (incl. NUL)."""
-    p = _align(16 + frame_len, 8)
+def imu_data_dtype(frame_len: int, ros1: bool = False) -> np.dtype:
+    """Structured dtype of one Imu payload with a ``frame_len``-byte frame_id.
+
+    CDR: ``frame_len`` includes the NUL and ``encap`` is the encapsulation header; ROS 1: the
+    string has no NUL, nothing is aligned and the first word is ``header.seq`` (still named
+    ``encap``). The stamp, the length word and the frame id sit at the same offsets in both.
+    """
+    p = _align(16 + frame_len, 8, ros1)
     return np.dtype({
         "names": ["encap", "sec", "nanosec", "strlen", "frame_id", "orientation",
                   "orientation_covariance", "angular_velocity", "angular_velocity_covariance",
                   "linear_acceleration", "linear_acceleration_covariance"],
-        "formats": ["V4", "<i4", "<u4", "<u4", f"V{frame_len}", ("<f8", 4), ("<f8", 9),
-                    ("<f8", 3), ("<f8", 9), ("<f8", 3), ("<f8", 9)],
+        "formats": ["V4", "<u4" if ros1 else "<i4", "<u4", "<u4", f"V{frame_len}", ("<f8", 4),
+                    ("<f8", 9), ("<f8", 3), ("<f8", 9), ("<f8", 3), ("<f8", 9)],
         "offsets": [0, 4, 8, 12, 16, p, p + 32, p + 104, p + 128, p + 200, p + 224],
         "itemsize": p + 296,
     })
 
 
 def _joint_data_dtype(frame_len: int, name_lens: tuple[int, ...], n_pos: int, n_vel: int,
-                      n_eff: int) -> np.dtype:
-    """Structured dtype of one JointState CDR payload with the given string / sequence sizes."""
+                      n_eff: int, ros1: bool = False) -> np.dtype:
+    """Structured dtype of one JointState payload with the given string / sequence sizes (CDR,
+    or ROS 1 as in :func:`imu_data_dtype`)."""
     names: list[str] = ["encap", "sec", "nanosec", "strlen", "frame_id"]
-    formats: list[Any] = ["V4", "<i4", "<u4", "<u4", f"V{frame_len}"]
+    formats: list[Any] = ["V4", "<u4" if ros1 else "<i4", "<u4", "<u4", f"V{frame_len}"]
     offsets = [0, 4, 8, 12, 16]
-    pos = _align(16 + frame_len, 4)
+    pos = _align(16 + frame_len, 4, ros1)
     names.append("n_name"); formats.append("<u4"); offsets.append(pos); pos += 4
     for i, ln in enumerate(name_lens):
-        pos = _align(pos, 4)
+        pos = _align(pos, 4, ros1)
         names += [f"name_len{i}", f"name{i}"]
         formats += ["<u4", f"V{ln}"]
         offsets += [pos, pos + 4]
         pos += 4 + ln
     for key, cnt in (("position", n_pos), ("velocity", n_vel), ("effort", n_eff)):
-        pos = _align(pos, 4)
+        pos = _align(pos, 4, ros1)
         names.append(f"n_{key}"); formats.append("<u4"); offsets.append(pos); pos += 4
         if cnt:
-            pos = _align(pos, 8)
+            pos = _align(pos, 8, ros1)
             names.append(key); formats.append(("<f8", cnt)); offsets.append(pos)
             pos += 8 * cnt
     return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": pos})
@@ -188,36 +198,46 @@ def encode_joint_state_cdr(stamp_ns: np.ndarray, theta: np.ndarray, frame_id: st
 # ---- decoding ------------------------------------------------------------------------------
 
 class _Cursor:
-    """Bounds-checked reading of a CDR payload with CDR alignment (counted from byte 4)."""
+    """Bounds-checked reading of a payload with CDR alignment (counted from byte 4), or none
+    for ROS 1."""
 
-    def __init__(self, payload: bytes, pos: int) -> None:
-        self.b, self.p = payload, pos
+    def __init__(self, payload: bytes, pos: int, ros1: bool = False) -> None:
+        self.b, self.p, self.ros1 = payload, pos, ros1
 
     def u32(self) -> int:
-        self.p = _align(self.p, 4)
+        self.p = _align(self.p, 4, self.ros1)
         if self.p + 4 > len(self.b):
-            raise ValueError("CDR field runs past the payload")
+            raise ValueError("field runs past the payload")
         (v,) = struct.unpack_from("<I", self.b, self.p)
         self.p += 4
         return v
 
     def skip(self, n: int, align: int = 1) -> None:
-        self.p = _align(self.p, align) + n
+        self.p = _align(self.p, align, self.ros1) + n
         if self.p > len(self.b):
-            raise ValueError("CDR field runs past the payload")
+            raise ValueError("field runs past the payload")
 
 
-def _joint_layout(payload: bytes, strlen: int) -> tuple[np.dtype, list[str]] | None:
-    """Fixed JointState layout of one payload, or None (too many names, cut short ...)."""
+def joint_layout(payload: bytes, ros1: bool = False
+                 ) -> tuple[np.dtype, list[str], list[str]] | None:
+    """Fixed JointState layout of one payload: its dtype, the fields that must be equal in
+    every message of that layout, and the joint names; None when it has none (too many
+    names, cut short, not little-endian CDR ...)."""
+    if len(payload) < 16 or (not ros1 and payload[:2] != b"\x00\x01"):
+        return None
+    (strlen,) = struct.unpack_from("<I", payload, 12)
+    if 16 + strlen > len(payload) or (strlen < 1 and not ros1):
+        return None
     try:
-        c = _Cursor(payload, _align(16 + strlen, 4))
+        c = _Cursor(payload, _align(16 + strlen, 4, ros1), ros1)
         nn = c.u32()
         if nn > _MAX_FIXED_COUNT:
             return None
-        lens = []
+        lens, names = [], []
         for _ in range(nn):
             ln = c.u32()
             lens.append(ln)
+            names.append(payload[c.p:c.p + ln].rstrip(b"\0").decode("utf-8", "replace"))
             c.skip(ln)
         counts = []
         for _ in range(3):
@@ -229,12 +249,23 @@ def _joint_layout(payload: bytes, strlen: int) -> tuple[np.dtype, list[str]] | N
                 c.skip(8 * k, 8)
     except ValueError:
         return None
-    dt = _joint_data_dtype(strlen, tuple(lens), *counts)
+    dt = _joint_data_dtype(strlen, tuple(lens), *counts, ros1=ros1)
     if dt.itemsize != len(payload):
         return None
     checks = ["strlen", "n_name", "n_position", "n_velocity", "n_effort"] + \
         [f"name_len{i}" for i in range(nn)]
-    return dt, checks
+    return dt, checks, names
+
+
+def imu_layout(payload: bytes, ros1: bool = False) -> tuple[np.dtype, list[str]] | None:
+    """Fixed Imu layout of one payload and the fields every message of it shares, or None."""
+    if len(payload) < 16 or (not ros1 and payload[:2] != b"\x00\x01"):
+        return None
+    (strlen,) = struct.unpack_from("<I", payload, 12)
+    if 16 + strlen > len(payload) or (strlen < 1 and not ros1):
+        return None
+    dt = imu_data_dtype(strlen, ros1)
+    return (dt, ["strlen"]) if dt.itemsize == len(payload) else None
 
 
 class ChannelDecoder:
@@ -288,23 +319,18 @@ class ChannelDecoder:
             self._std = dec if dec is not None else False
         return self._std or None
 
-    def _layout(self, payload: bytes) -> tuple[np.dtype, list[str]] | None:
+    def _layout(self, payload: bytes) -> tuple[np.dtype, list[str], list[str]] | None:
         """Fixed layout of a (little-endian CDR) payload, or None."""
-        if len(payload) < 16 or payload[:2] != b"\x00\x01":
-            return None
-        (strlen,) = struct.unpack_from("<I", payload, 12)
-        if strlen < 1 or 16 + strlen > len(payload):
-            return None
         if self.kind == "imu":
-            dt = imu_data_dtype(strlen)
-            return (dt, ["strlen"]) if dt.itemsize == len(payload) else None
-        return _joint_layout(payload, strlen)
+            got = imu_layout(payload)
+            return None if got is None else (*got, [])
+        return joint_layout(payload)
 
-    def _fast(self, buf: bytes, payload0: bytes, lay: tuple[np.dtype, list[str]],
+    def _fast(self, buf: bytes, payload0: bytes, lay: tuple[np.dtype, list[str], list[str]],
               data_start: np.ndarray, data_len: np.ndarray, stamp: np.ndarray,
               vals: np.ndarray, done: np.ndarray) -> None:
         """Decode, in bulk, every message with the first message's fixed layout."""
-        dt, checks = lay
+        dt, checks, names = lay
         ref = np.frombuffer(payload0, dt, 1)[0]
         cand = np.nonzero(data_len == dt.itemsize)[0]
         if not len(cand):
@@ -314,8 +340,6 @@ class ChannelDecoder:
         if self.kind == "imu":
             fields += ["angular_velocity", "linear_acceleration"]
         else:
-            names = [ref[f"name{i}"].tobytes().rstrip(b"\0").decode("utf-8", "replace")
-                     for i in range(int(ref["n_name"]))]
             found = select_joint(names, int(ref["n_position"]), self.joint_name)
             if found is None:
                 return

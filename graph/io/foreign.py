@@ -184,15 +184,18 @@ def _bag_scan(p: Path) -> LogScan:
     from rosbags.highlevel import AnyReader
 
     paths = _bag_paths(p)
+    counts: dict[tuple[str, str], int] = {}
     try:
         with AnyReader(paths) as reader:
-            counts: dict[tuple[str, str], int] = {}
-            for c in reader.connections:
-                key = (c.topic, c.msgtype)
-                counts[key] = counts.get(key, 0) + int(c.msgcount or 0)
-            ros2 = bool(reader.is2)
+            conns, ros2 = list(reader.connections), bool(reader.is2)
     except Exception as e:  # noqa: BLE001 - rosbags raises many types for unreadable bags
-        raise LogReadError(f"{p.name}: cannot read as a bag ({_one_line(e)})") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", LogWarning)     # said once, by the read itself
+            salvaged = _salvaged(p, paths, e)
+        conns, ros2 = salvaged.connections, False
+    for c in conns:
+        key = (c.topic, c.msgtype)
+        counts[key] = counts.get(key, 0) + int(c.msgcount or 0)
     scan = LogScan(str(p), profile="ros2" if ros2 else "ros1")
     encoding = "cdr" if ros2 else "ros1"
     for cid, ((topic, typ), n) in enumerate(sorted(counts.items()), start=1):
@@ -372,13 +375,14 @@ def _pieces(path: str | os.PathLike[str], chunk_s: float, imu_topic: str, encode
     from rosbags.highlevel import AnyReader
 
     paths = _bag_paths(p)
+    reader: Any
     try:
         reader = AnyReader(paths)
         reader.open()
     except LogReadError:
         raise
     except Exception as e:  # noqa: BLE001 - rosbags raises many types for unreadable bags
-        raise LogReadError(f"{p.name}: cannot read as a bag ({_one_line(e)})") from None
+        reader = _salvaged(p, paths, e)
     try:
         yield from _bag_pieces(reader, paths, p.name, chunk_s, imu_topic,
                                encoder_topic if use_encoder and encoder_topic != imu_topic
@@ -386,6 +390,28 @@ def _pieces(path: str | os.PathLike[str], chunk_s: float, imu_topic: str, encode
     finally:
         with contextlib.suppress(Exception):
             reader.close()
+
+
+def _salvaged(p: Path, paths: list[Path], error: BaseException) -> Any:
+    """ROS 1 bags that ``rosbags`` cannot open (a cut or unfinished file: no index) read record
+    by record (:mod:`graph.io.ros1_salvage`), with one :class:`LogWarning`; anything else, or
+    nothing readable, is the one-line refusal of ``error``."""
+    from northfinder.graph.io.ros1_salvage import salvage_ros1
+
+    refusal = LogReadError(f"{p.name}: cannot read as a bag ({_one_line(error)})")
+    if not all(f.is_file() and f.suffix == ".bag" for f in paths):
+        raise refusal from None
+    try:
+        bag = salvage_ros1(paths)
+    except (OSError, ValueError):
+        raise refusal from None
+    if not bag.records:
+        raise refusal from None
+    warnings.warn(f"{p.name}: the bag's index is damaged or missing (a cut or unfinished "
+                  f"recording): read {len(bag.records)} message(s) in file order, up to byte "
+                  f"{bag.read_bytes} of {bag.size_bytes}; the rest is lost", LogWarning,
+                  stacklevel=3)
+    return bag
 
 
 def _one_line(e: BaseException) -> str:
