@@ -158,7 +158,9 @@ def calibration_schema() -> dict[str, Any]:
                     {"northfinder": {"type": "object", "required": list(section),
                                      "properties": section}},
                     extra=False)
-    out["additionalProperties"] = _NUM      # the top level is Kalibr's noise keys
+    out["properties"]["rostopic"] = _STR                                 # Kalibr's topic
+    out["properties"]["update_rate"] = {"type": "number", "exclusiveMinimum": 0}   # [Hz]
+    out["additionalProperties"] = _NUM      # the rest of the top level is Kalibr's noise keys
     return out
 
 

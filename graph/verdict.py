@@ -154,11 +154,19 @@ def data_only_covariance(info_data: np.ndarray, info_prior: np.ndarray,
     return np.linalg.pinv(A / np.outer(d, d), rcond=1e-15, hermitian=True) / np.outer(d, d)
 
 
-def reason(name: str, motion: Motion, estimated: bool = True, extended: bool = False) -> str:
-    """Why ``name`` is not observable, in words (``extended``: the extended instrument model)."""
+#: the reason of a parameter a calibration file holds (no weak prior: the file is its prior)
+CALIBRATED_REASON = "held by the calibration file; this log adds little to it"
+
+
+def reason(name: str, motion: Motion, estimated: bool = True, extended: bool = False,
+           calibrated: bool = False) -> str:
+    """Why ``name`` is not observable, in words (``extended``: the extended instrument model;
+    ``calibrated``: a calibration file gives its prior)."""
     group = P.EXTENDED_BY_NAME[name].group
     if not estimated:
         return "not estimated by this method (held at its given value)"
+    if calibrated:
+        return CALIBRATED_REASON
     if extended:
         words = _extended_reason(name, group, motion)
         if words:
@@ -255,13 +263,16 @@ def judge(info_data: np.ndarray, info_prior: np.ndarray, euler_jacobian: np.ndar
     sd[~est] = np.nan
     obs: dict[str, bool] = {}
     reasons: dict[str, str] = {}
+    # a calibration file's entries have no weak prior (their prior counts with the data)
+    no_weak_prior = np.diag(info_prior) == 0.0
     for p in table:
         ref, ratio = RULE[p.group]
         ref_sigma = posterior_sigma[p.index] if ref == "posterior" else prior_sigma[p.index]
         ok = bool(est[p.index] and sd[p.index] < ratio * max(float(ref_sigma), 1e-300))
         obs[p.name] = ok
         if not ok:
-            reasons[p.name] = reason(p.name, motion, bool(est[p.index]), n > P.N_PARAMS)
+            reasons[p.name] = reason(p.name, motion, bool(est[p.index]), n > P.N_PARAMS,
+                                     p.group != "attitude" and bool(no_weak_prior[p.index]))
     return Verdict(obs, sd, reasons)
 
 
@@ -285,7 +296,11 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
     """Plain-word notes for the reader on what the motion leaves unobservable."""
     obs = verdict.observable
     out = []
-    arms_bad = [n for n in P.ARM_NAMES if not obs[n]]
+    held = [n for n, r in verdict.reasons.items() if r == CALIBRATED_REASON]
+    if held:
+        out.append(f"{', '.join(held)} held by the calibration file (this log does not improve "
+                   "on it)")
+    arms_bad = [n for n in P.ARM_NAMES if not obs[n] and n not in held]
     if not motion.turns:
         out.append("the table does not turn: horizontal gyro biases cannot be separated from "
                    "heading, whose sigma then rests on the gyro-bias prior "
@@ -297,7 +312,7 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
                    "(reciprocating, indexed, oscillating) and pass --calib")
     if arms_bad and motion.varies:
         out.append(f"{', '.join(arms_bad)} not observable from this motion: held at the prior")
-    if not obs["gyro_z_scale"]:
+    if not obs["gyro_z_scale"] and "gyro_z_scale" not in held:
         out.append("the z-gyro scale factor is not observable here (no encoder, or the rate "
                    "does not reverse): held at its prior")
     bad_b = [n for n in P.NAMES if P.BY_NAME[n].group in ("gyro_bias", "accel_bias")

@@ -23,7 +23,6 @@ from northfinder.graph.cli.options import (
     model_options_from_args,
     noise_from_args,
 )
-from northfinder.graph.io.atomic import write_json
 from northfinder.graph.io.calibfile import save_calibration
 
 
@@ -39,16 +38,6 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def calibration_json(cal: Any) -> dict[str, Any]:
-    """``calibrate --json``: the calibration file's layout (``smooth --calib`` reads it too) with
-    ``northfinder.schema_version`` (docs/schema/calibration.schema.json)."""
-    from northfinder.graph.schema import VERSIONS
-
-    d = cal.to_dict()
-    d["northfinder"] = {"schema_version": VERSIONS["calibration"], **d["northfinder"]}
-    return d
-
-
 def run(args: argparse.Namespace) -> int:
     """Calibrate and write the files."""
     from northfinder.graph.calibrate import calibrate
@@ -61,12 +50,8 @@ def run(args: argparse.Namespace) -> int:
     opts = model_options_from_args(args, log)
     cal, est = calibrate(log, noise, opts, lat_rad=lat, source=str(args.log))
     config = effective_config(args)
-    save_calibration(cal, args.output, config=config)
-    if args.json:
-        d = calibration_json(cal)
-        if config:
-            d["northfinder"]["config"] = dict(config)
-        write_json(args.json, d)
+    save_calibration(cal, args.output, args.json, config=config, rostopic=args.imu_topic,
+                     update_rate_hz=log.rate_hz)
     if not args.quiet:
         s = cal.sigmas
         lines = [f"wrote {args.output}" + (f" and {args.json}" if args.json else ""),
