@@ -5,7 +5,7 @@ estimators, return the records) submitted to a Dask scheduler; the results come 
 finish. Here a ``dask.distributed.LocalCluster`` on this machine stands in for the cluster.
 
 To use a real cluster, start a scheduler and workers on machines that have northfinder
-installed (``pip install 'northfinder[bench]'``; the workers import it)::
+installed (``pip install 'northfinder[dask]'``; the workers import it)::
 
     dask scheduler                          # on the head node, prints tcp://HOST:8786
     dask worker tcp://HOST:8786 --nthreads 1 --nworkers 8     # on each compute node
@@ -14,7 +14,8 @@ and pass its address: ``python examples/monte_carlo_dask.py --scheduler tcp://HO
 (no LocalCluster is started then). One thread per worker process: the estimators are numpy /
 GTSAM code that holds the GIL, and each keeps one BLAS thread.
 
-Usage: ``python examples/monte_carlo_dask.py [--seeds 2] [--minutes 1] [--workers 2]``.
+Usage: ``python examples/monte_carlo_dask.py [--seeds 2] [--minutes 1] [--workers 2]``; without
+Dask it says in one line what to install (exit 2).
 """
 from __future__ import annotations
 
@@ -39,6 +40,12 @@ def run(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.seeds < 1 or args.workers < 1 or not args.minutes > 0:
         p.error("--seeds and --workers must be >= 1 and --minutes > 0")
+    try:
+        import dask.distributed  # noqa: F401 - only to say what to install when it is missing
+    except ImportError:
+        sys.stderr.write("monte_carlo_dask.py: error: this example needs Dask: "
+                         "pip install 'northfinder[dask]'\n")
+        return 2
     todo = tasks(args.seeds, args.minutes)
     if args.scheduler is not None:
         records = execute(todo, 1, args.scheduler)

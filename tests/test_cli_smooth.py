@@ -78,10 +78,13 @@ def test_calibrate_cli_writes_yaml_and_json(log_path, tmp_path, capsys):
 
 
 def test_demo_runs(capsys):
-    """demo simulates, writes and reads a log, and prints the estimate beside the truth."""
-    assert main(["demo", "--duration", "60", "--quiet"]) == 0
+    """demo simulates, writes and reads a log, and prints the estimate beside the truth;
+    with --quiet it prints nothing (errors only, as every command)."""
+    assert main(["demo", "--duration", "60"]) == 0
     out = capsys.readouterr().out
     assert "fg-batch" in out and "err/sigma" in out
+    assert main(["demo", "--duration", "60", "--quiet"]) == 0
+    assert capsys.readouterr() == ("", "")
 
 
 def test_simulate_json(tmp_path):

@@ -249,13 +249,18 @@ def test_docs_list_one_command_per_example_format() -> None:
 @pytest.mark.parametrize("cmd", _documented_commands())
 def test_documented_example_converts(cmd: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
                                      ) -> None:
-    """Each command of docs/formats.md converts its example file to a 300-row log at 45 deg."""
+    """Each command of docs/formats.md converts its example file to a 3000-row log at 45 deg
+    whose heading is observable (the example shows the tool working, not the priors)."""
     monkeypatch.chdir(ROOT)
     argv = cmd.split()[1:]
     argv[argv.index("-o") + 1] = str(tmp_path / "out.mcap")
     assert main([*argv, "--quiet"]) == 0
     log = read_log(tmp_path / "out.mcap")
-    assert log.n in (299, 300) and abs(log.rate_hz - 100.0) < 1e-6
+    assert log.n in (2999, 3000) and abs(log.rate_hz - 100.0) < 1e-6
     assert log.site["latitude_deg"] == 45.0
     # the table is level: the z accelerometer reads about +g in every format
     assert abs(np.mean(log.f_ib_b[:, 2]) - 9.806) < 0.01
+    est = smooth_batch(log, NAVGRADE, lat_rad=np.deg2rad(45.0))
+    assert est.observable["heading"], est.notes
+    assert abs((np.rad2deg(est.heading) - 30.0 + 180) % 360 - 180) < 4 * np.rad2deg(
+        est.heading_sigma)

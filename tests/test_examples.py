@@ -56,7 +56,7 @@ def test_convert_psins_given_file(tmp_path: Path) -> None:
     script refuses with exit 2."""
     src = str(EXAMPLES / "data" / "psins_imu.mat")
     r = run_example("convert_psins.py", tmp_path, src, "--rate", "100", "--lat", "45")
-    assert "wrote psins_imu.mcap: 300 samples" in r.stdout
+    assert "wrote psins_imu.mcap: 3000 samples" in r.stdout
     bad = run_example("convert_psins.py", tmp_path, src, ok=False)
     assert bad.returncode == 2 and "--lat" in bad.stderr
 
@@ -76,3 +76,19 @@ def test_monte_carlo_laptop_and_dask_agree(tmp_path: Path) -> None:
         cols = line.split()
         assert cols[1] == "2" and float(cols[-1]) > 0   # 2 runs, a NEES
     assert dask == local
+
+
+def test_monte_carlo_dask_without_dask(tmp_path: Path) -> None:
+    """Without Dask installed the example says in one line what to install (exit 2), not a
+    ModuleNotFoundError traceback."""
+    import os
+
+    fake = tmp_path / "nodask"
+    (fake / "dask").mkdir(parents=True)
+    (fake / "dask" / "__init__.py").write_text("raise ImportError(\"No module named 'dask'\")\n")
+    env = {**os.environ, "PYTHONPATH": str(fake) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    r = subprocess.run([sys.executable, str(EXAMPLES / "monte_carlo_dask.py")], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'northfinder[dask]'" in lines[0]

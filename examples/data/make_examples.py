@@ -1,8 +1,11 @@
-"""Write the small example input files of docs/formats.md (300 rows each, 3 s at 100 Hz).
+"""Write the example input files of docs/formats.md (3000 rows each, 30 s at 100 Hz).
 
 Run from the repository root: ``python examples/data/make_examples.py``. The data is a seeded
-simulated turntable run (navgrade IMU, 45 deg latitude, table reciprocating at 30 deg/s), so
-the files are the same on every run. Each file is written with a plain writer (csv module,
+simulated turntable run (navgrade IMU, 45 deg latitude, table reciprocating one turn each way
+at 30 deg/s), so the files are the same on every run. 30 s is the shortest such run whose
+heading is observable (``smooth`` gives about 30.02 +- 0.12 deg, not "determined mainly by the
+priors" as a 3 s run did); the CSV values carry 10 significant digits, far below the noise, to
+keep the files small (about 1 MB in all). Each file is written with a plain writer (csv module,
 numpy, scipy.io), independent of northfinder's own log writer.
 """
 from __future__ import annotations
@@ -19,12 +22,15 @@ from northfinder.sim.profiles import reciprocate
 HERE = Path(__file__).resolve().parent
 RATE_HZ = 100.0
 DT_S = 1.0 / RATE_HZ
+DURATION_S = 30.0
+#: significant digits of the CSV values
+DIGITS = 10
 
 
 def simulated_log():
-    """The seeded 3 s run behind every example file."""
+    """The seeded 30 s run behind every example file."""
     sc = Scenario(45.0 * DEG, 50.0, 30.0 * DEG, 0.5 * DEG, -0.3 * DEG,
-                  reciprocate(30.0 * DEG, 0.05, 2.99, ramp_s=0.5),
+                  reciprocate(30.0 * DEG, 1.0, DURATION_S - DT_S, ramp_s=0.5),
                   ImuErrors.preset("navgrade", seed=1), rate_hz=RATE_HZ, seed=1)
     return simulate(sc)
 
@@ -37,9 +43,9 @@ def write_kalibr(log, path: Path) -> None:
         w.writerow(["timestamp", "omega_x", "omega_y", "omega_z", "alpha_x", "alpha_y",
                     "alpha_z", "table_deg"])
         for k in range(log.n):
-            w.writerow([int(ns[k]), *(f"{v:.17g}" for v in log.omega_ib_b[k]),
-                        *(f"{v:.17g}" for v in log.f_ib_b[k]),
-                        f"{log.theta_encoder[k] / DEG:.17g}"])
+            w.writerow([int(ns[k]), *(f"{v:.{DIGITS}g}" for v in log.omega_ib_b[k]),
+                        *(f"{v:.{DIGITS}g}" for v in log.f_ib_b[k]),
+                        f"{log.theta_encoder[k] / DEG:.{DIGITS}g}"])
 
 
 def psins_imu(log) -> np.ndarray:
@@ -50,7 +56,7 @@ def psins_imu(log) -> np.ndarray:
 def write_generic(log, path: Path) -> None:
     """A lab CSV: time in ms, accelerometers in g, gyros in deg/s, semicolon separated."""
     data = np.column_stack([1000.0 * log.t, log.f_ib_b / G0, log.omega_ib_b / DEG])
-    np.savetxt(path, data, delimiter=";", fmt="%.17g", comments="",
+    np.savetxt(path, data, delimiter=";", fmt=f"%.{DIGITS}g", comments="",
                header="time_ms;acc_x_g;acc_y_g;acc_z_g;gyro_x_dps;gyro_y_dps;gyro_z_dps")
 
 

@@ -331,19 +331,29 @@ TOLERANCE_KEYS: dict[str, tuple[int, ...]] = {
     "base_tilt_rate_arcsec_per_h": (2,)}
 
 
+def _limit_kind(shape: tuple[int, ...]) -> str:
+    """What a tolerance key takes, in words: "one number >= 0", "one number or a list of 3" ..."""
+    if not shape:
+        return "one number >= 0"
+    if len(shape) == 1:
+        return f"one number >= 0 (for every component) or a list of {shape[0]} of them"
+    return (f"one number >= 0 (for every element) or a {shape[0]} x {shape[1]} matrix as "
+            f"{shape[0]} lists of {shape[1]}")
+
+
 def _limit_array(key: str, value: Any) -> np.ndarray:
     shape = TOLERANCE_KEYS[key]
+    wrong = ValueError(f"{key} must be {_limit_kind(shape)}, in datasheet units; got {value!r}")
     if isinstance(value, bool):
-        raise ValueError(f"{key} must be a number or {shape} numbers >= 0, got {value!r}")
+        raise wrong
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{key} must be a number or {shape} numbers >= 0, got {value!r}") from None
+        raise wrong from None
     if a.ndim == 0 and shape:
         a = np.full(shape, float(a))
     if a.shape != shape or not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f"{key} must be one number or a {'x'.join(map(str, shape)) or 'scalar'}"
-                         f" of finite limits >= 0 (datasheet units), got {value!r}")
+        raise wrong
     return a
 
 

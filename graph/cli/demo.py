@@ -77,7 +77,7 @@ def _estimate_all(args: argparse.Namespace, parser: argparse.ArgumentParser, pat
     from northfinder.graph.cli.kf import run as run_kf
     from northfinder.graph.cli.smooth import run as run_smooth
 
-    quiet = ["--no-progress"] if args.quiet else []
+    quiet = ["--quiet"] if args.quiet else []      # errors only, as every command
     runs: list[tuple[str, Any, list[str]]] = [("fg-batch", run_smooth, ["smooth", *quiet])]
     if args.window is not None:
         runs.append(("fg-window", run_smooth, ["smooth", "--window", str(args.window), *quiet]))
@@ -87,10 +87,12 @@ def _estimate_all(args: argparse.Namespace, parser: argparse.ArgumentParser, pat
         tr = read_metadata(path).get("northfinder.truth", {})
         dx, dy = tr["outer_arm_m"]
         arms = f"{tr['r1_m'] * 1e3},{tr['r2_m'] * 1e3},{dx * 1e3},{dy * 1e3}"
-        runs += [("kf (none)", run_kf, ["kf"]), ("kf (truth)", run_kf, ["kf", "--arms", arms])]
+        runs += [("kf (none)", run_kf, ["kf", *quiet]),
+                 ("kf (truth)", run_kf, ["kf", "--arms", arms, *quiet])]
     estimates: dict[str, Any] = {}
     for i, (name, run_cmd, argv) in enumerate(runs):
-        sys.stdout.write(f"\n== {name} ==\n")
+        if not args.quiet:
+            sys.stdout.write(f"\n== {name} ==\n")
         json_path = tmp / f"estimate-{i}.json"
         run_cmd(parser.parse_args([argv[0], str(path), *argv[1:], "--json", str(json_path)]))
         estimates[name] = json.loads(json_path.read_text())

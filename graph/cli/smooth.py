@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 from northfinder.graph.analysis.instrument_table import instrument_summary
@@ -107,7 +108,17 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(format_model_uncertainty(est.extra["model_uncertainty"],
                                                       est.extra["model_uncertainty_budget"])
                              + "\n")
+        _say_written(args)
     return 0
+
+
+def _say_written(args: argparse.Namespace) -> None:
+    """One "wrote ..." line per output file, as every command prints them."""
+    for out in (args.json, getattr(args, "mcap_out", None)):
+        if out:
+            sys.stdout.write(f"wrote {out}\n")
+    if getattr(args, "report", None):
+        sys.stdout.write(f"wrote report {Path(args.report) / 'index.html'}\n")
 
 
 def _read_tolerances(args: argparse.Namespace) -> dict[str, Any] | None:
@@ -175,6 +186,7 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
     if not args.quiet:
         sys.stdout.write(est.summary(usable_truth(args, first)) + "\n")
         sys.stdout.write(instrument_summary(est.extra))
+        _say_written(args)
     if est.extra.get("interrupted"):
         sys.stderr.write("northfinder: interrupted: wrote the estimate from the data so far\n")
         return 130
