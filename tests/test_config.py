@@ -195,3 +195,71 @@ def test_config_with_byte_order_mark(log_path: Path, tmp_path: Path) -> None:
     assert main(["smooth", str(log_path), "--config", str(cfg), "--json", str(out),
                  "--quiet"]) == 0
     assert json.loads(out.read_text())["keyframe_s"] == 2.0
+
+
+# -- fuzz: random TOML configs through the config layer ----------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_KEYS = ["keyframe-s", "keyframe_s", "window", "imu", "lat", "robust", "no-encoder", "calib",
+         "arm-prior-mm", "json", "config", "x", "", "a.b", "tilt-arcsec", "extended-model"]
+_VALUES = st.one_of(st.integers(-10**30, 10**30), st.floats(allow_nan=True), st.booleans(),
+                    st.text(max_size=12), st.lists(st.integers(), max_size=3),
+                    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2))
+
+
+def _toml_value(v: object) -> str:
+    import json as _json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float) and v != v:
+        return "nan"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return _json.dumps(v) if isinstance(v, str) else repr(v)
+
+
+@st.composite
+def config_files(draw: st.DrawFn) -> bytes:
+    """A config: key = value lines (valid, wrong-kind, unknown, duplicated), sometimes with a
+    BOM, random bytes, deep nesting or a broken line."""
+    lines = [f"{draw(st.sampled_from(_KEYS))} = {_toml_value(draw(_VALUES))}"
+             for _ in range(draw(st.integers(0, 4)))]
+    kind = draw(st.sampled_from(["plain", "bom", "bytes", "deep", "broken"]))
+    text = "\n".join(lines) + "\n"
+    if kind == "deep":
+        n = draw(st.integers(1, 3000))
+        text += "deep = " + "[" * n + "]" * n + "\n"
+    if kind == "broken":
+        text += draw(st.text(max_size=20)) + "\n"
+    raw = text.encode("utf-8", "surrogatepass") if kind != "bom" else b"\xef\xbb\xbf" + \
+        text.encode("utf-8", "surrogatepass")
+    if kind == "bytes":
+        raw = draw(st.binary(max_size=64)) + raw
+    return raw
+
+
+@settings(max_examples=400, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(raw=config_files())
+def test_fuzz_config_is_read_or_one_line(raw: bytes, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """Random configs through parse_args_with_config (what every command with --config runs
+    before its work): parsed, or exit 2 with one error line naming the file; never a
+    traceback."""
+    from northfinder.graph.cli.main import build_parser
+    from northfinder.graph.cli.options import parse_args_with_config
+
+    cfg = tmp_path / "fz.toml"
+    cfg.write_bytes(raw)
+    try:
+        parse_args_with_config(build_parser(), ["smooth", "x.mcap", "--config", str(cfg)])
+    except SystemExit as e:
+        assert e.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("northfinder: error: "), err
+        assert "fz.toml" in err[0], err[0]
+    assert cfg.read_bytes() == raw

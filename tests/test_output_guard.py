@@ -172,9 +172,9 @@ def test_folder_write_swaps_in_whole(tmp_path, umask):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_signal_during_simulate_leaves_no_part_file(tmp_path, sig):
-    """SIGTERM / SIGHUP to a running ten-hour simulate: it stops like Ctrl-C (the samples so far
-    as a complete log, exit 128+signal) and leaves no .part file. (Ten hours, not one: an hour
-    is written in ~3.6 s, and once, in CI, it had ended before the signal came, rc 0.)"""
+    """SIGTERM / SIGHUP to a running ten-hour simulate: exit 128+signal, no log written and no
+    .part file (only Ctrl-C keeps the samples so far, docs/cli-behaviour.md). (Ten hours, not
+    one: an hour is written in ~3.6 s, and once, in CI, it had ended before the signal came.)"""
     out = tmp_path / "x.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "northfinder.graph.cli.main", "simulate",
                              "-o", str(out), "--duration", "36000", "--quiet"],
@@ -187,6 +187,7 @@ def test_signal_during_simulate_leaves_no_part_file(tmp_path, sig):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + sig, err
     assert not list(tmp_path.glob(".*part*")), list(tmp_path.iterdir())
+    assert not out.exists()
     assert "interrupted" in err and "Traceback" not in err
 
 

@@ -4,7 +4,8 @@ Every error the user can cause ends as one line ``northfinder: error: ...`` on s
 code 2 (a bug in northfinder: one line and exit 1, the traceback with ``NORTHFINDER_DEBUG=1``);
 Python warnings become single ``northfinder: warning: ...`` lines (silenced by ``--quiet``).
 
-**Signals** (docs/cli-behaviour.md), handled from the first line of this module on:
+**Signals** (docs/cli-behaviour.md), handled from the first line of the package on
+(:mod:`northfinder._startup`):
 
 - Ctrl-C (SIGINT) exits 130. A command with a useful partial result keeps it and says so
   (``smooth --window`` writes the estimate of the last completed update, ``simulate`` closes
