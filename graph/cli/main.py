@@ -90,6 +90,11 @@ def _explain(e: BaseException) -> str:
     return msg
 
 
+#: numpy's floating-point warnings, which name an operation, not the cause
+_NUMPY_FP_WARNINGS = ("overflow encountered", "divide by zero encountered",
+                      "invalid value encountered", "underflow encountered")
+
+
 def _show_warning(quiet: bool) -> Any:
     seen: set[str] = set()
 
@@ -97,6 +102,10 @@ def _show_warning(quiet: bool) -> Any:
              line: Any = None) -> None:
         text = _first_line(message) if isinstance(message, BaseException) else \
             str(message).strip().splitlines()[0] if str(message).strip() else category.__name__
+        if issubclass(category, RuntimeWarning) and text.startswith(_NUMPY_FP_WARNINGS):
+            text = (f"a computation met numbers out of range ({text}): an input holds values "
+                    "far outside an IMU's (check the log with 'northfinder info' and the noise "
+                    "model's units)")
         if quiet or text in seen:
             return
         seen.add(text)
