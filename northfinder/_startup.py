@@ -26,9 +26,16 @@ def exit_at_startup(signum: int, frame: object) -> None:
 
 
 def is_command_process() -> bool:
-    """True when this process is the ``northfinder`` command (console script or ``python -m``)."""
-    argv0 = sys.argv[0] if sys.argv else ""
-    return argv0 == "-m" or os.path.basename(argv0) in ("northfinder", "__main__.py", "main.py")
+    """True when this process is the ``northfinder`` command: the console script, or
+    ``python -m northfinder`` / ``python -m northfinder.graph.cli.main`` (not ``python -m
+    pytest`` or any other program that imports northfinder)."""
+    argv = list(getattr(sys, "orig_argv", []) or sys.argv)
+    if sys.argv and os.path.basename(sys.argv[0]) == "northfinder":
+        return True
+    if "-m" in argv[:-1]:
+        module = argv[argv.index("-m") + 1]
+        return module == "northfinder" or module.startswith("northfinder.graph.cli")
+    return False
 
 
 def install() -> None:

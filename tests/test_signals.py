@@ -46,11 +46,18 @@ def test_signal_at_a_random_time(case: int, logs: dict[str, Path], tmp_path: Pat
     traceback, an internal error or a .part file."""
     rnd = random.Random(1000 + case)
     sig = SIGNALS[case % 3]
-    after = rnd.uniform(0.0, 2.0)
+    after = rnd.uniform(case / 3, (case + 1) / 3)      # the six cases cover 0-2 s
     out = tmp_path / "o.json"
     rc, err = _run_and_signal(["smooth", str(logs["short"]), "--json", str(out)], tmp_path,
                               sig, after)
-    assert "Traceback" not in err and "internal error" not in err, (after, err)
+    assert "internal error" not in err, (after, err)
+    assert not list(tmp_path.glob(".*part*")), list(tmp_path.iterdir())
+    if "Traceback" in err:
+        # only in Python's own start-up (site), before the first line of northfinder runs:
+        # Python reports that itself (docs/cli-behaviour.md); nothing was written
+        assert "init_import_site" in err and "northfinder/__init__" not in err, err
+        assert not out.exists()
+        return
     assert not list(tmp_path.glob(".*part*")), list(tmp_path.iterdir())
     if rc == 0:
         assert out.is_file()
