@@ -26,16 +26,22 @@ N_ROWS = 400
 
 
 def _rows(n: int = N_ROWS) -> list[str]:
-    """Kalibr rows: 100 Hz ns stamps, small rates, gravity on z."""
+    """Kalibr rows: 100 Hz ns stamps, a resting IMU (earth rate and gravity) with seeded noise."""
+    rng = np.random.default_rng(3)
     t0 = 1_767_225_600_000_000_000
-    return [f"{t0 + k * 10_000_000},1e-5,-2e-5,3e-5,0.01,0.02,9.806" for k in range(n)]
+    w = np.array([1e-5, -2e-5, 5e-5]) + 1e-6 * rng.standard_normal((n, 3))
+    f = np.array([0.01, 0.02, 9.806]) + 1e-3 * rng.standard_normal((n, 3))
+    return [f"{t0 + k * 10_000_000}," + ",".join(f"{v:.10g}" for v in (*w[k], *f[k]))
+            for k in range(n)]
 
 
 def _psins(n: int = 3000) -> np.ndarray:
-    """A PSINS imu array [wm vm t] at 100 Hz."""
+    """A PSINS imu array [wm vm t] at 100 Hz: a resting IMU with seeded noise."""
+    rng = np.random.default_rng(4)
     t = np.arange(1, n + 1) / 100.0
-    return np.column_stack([np.tile([1e-7, 0.0, 7e-7], (n, 1)),
-                            np.tile([0.0, 0.0, 0.098], (n, 1)), t])
+    w = np.array([1e-5, -2e-5, 5e-5]) + 1e-6 * rng.standard_normal((n, 3))
+    f = np.array([0.01, 0.02, 9.806]) + 1e-3 * rng.standard_normal((n, 3))
+    return np.column_stack([w / 100.0, f / 100.0, t])
 
 
 def _csv(text: str) -> Callable[[Path], tuple[Path, str]]:
@@ -270,7 +276,7 @@ def _fuzz_one(tmp: Path, name: str, data: bytes | str, fmt: str,
     assert src.read_bytes() == before
 
 
-_FUZZ = settings(max_examples=250, deadline=None, database=None,
+_FUZZ = settings(max_examples=280, deadline=None, database=None,
                  suppress_health_check=[HealthCheck.function_scoped_fixture,
                                         HealthCheck.too_slow])
 
@@ -287,3 +293,18 @@ def test_fuzz_kalibr_csv(text: str, tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_fuzz_psins_bin(data: bytes, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Random PSINS .bin files: exit 0, or 2 with one line naming the file; never a traceback."""
     _fuzz_one(tmp_path, "fz.bin", data, "psins-bin", capsys)
+
+
+def test_estimators_checks_run_at_convert(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """A lab CSV in g declared as m/s^2 is refused by convert with the estimators' own units
+    message (naming the file), instead of being written for smooth to refuse later."""
+    src = Path(__file__).resolve().parents[1] / "examples" / "data" / "lab_imu.csv"
+    out = tmp_path / "o.mcap"
+    argv = ["convert", str(src), "-o", str(out), "--format", "csv", "--lat", "45", "--columns",
+            "t=time_ms,gx=gyro_x_dps,gy=gyro_y_dps,gz=gyro_z_dps,ax=acc_x_g,ay=acc_y_g,az=acc_z_g",
+            "--time-unit", "ms", "--gyro-unit", "deg/s", "--samples", "mean", "--accel-unit"]
+    assert main([*argv, "m/s^2"]) == 2
+    assert "looks like it is in g" in _one_error(capsys, "lab_imu.csv")
+    assert not out.exists()
+    assert main([*argv, "g", "--quiet"]) == 0

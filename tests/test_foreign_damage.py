@@ -135,7 +135,25 @@ def test_custom_data_not_json_is_a_warning(bags: dict[str, Path], tmp_path: Path
     assert "latitude_deg" not in log.site
 
 
-_DAMAGE = settings(max_examples=12, deadline=None, database=None,
+@pytest.fixture(scope="module")
+def small_bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """An 8 s seeded run in the same three layouts, for the fuzz (a damaged batch is decoded
+    message by message)."""
+    from rosbags.rosbag2 import StoragePlugin
+
+    from northfinder.sim import ImuErrors, simulate
+    from tests.sim_cases import scenario
+
+    log = simulate(scenario("reciprocate", 8.0, ImuErrors.preset("navgrade", seed=5)))
+    d = tmp_path_factory.mktemp("small")
+    out = {"ros1": d / "run.bag", "lz4": d / "lz4.bag", "ros2": d / "r2"}
+    write_ros1(log, out["ros1"])
+    write_ros1(log, out["lz4"], compression="LZ4")
+    write_ros2(log, out["ros2"], StoragePlugin.MCAP)
+    return out
+
+
+_DAMAGE = settings(max_examples=60, deadline=None, database=None,
                    suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
@@ -144,18 +162,19 @@ _DAMAGE = settings(max_examples=12, deadline=None, database=None,
                                                          st.integers(1, 255)), max_size=20),
        kind=st.sampled_from(["ros1", "lz4", "ros2"]))
 def test_fuzz_damaged_foreign_logs(cut: float, flips: list[tuple[float, int]], kind: str,
-                                   bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory,
+                                   small_bags: dict[str, Path],
+                                   tmp_path_factory: pytest.TempPathFactory,
                                    capsys: pytest.CaptureFixture[str]) -> None:
     """A foreign log cut anywhere and with random bytes flipped: info exits 0 or 2 (one error
     line), never a traceback or an internal error."""
     d = tmp_path_factory.mktemp("fz")
     if kind == "ros2":
         target_dir = d / "r2"
-        shutil.copytree(bags["ros2"], target_dir)
+        shutil.copytree(small_bags["ros2"], target_dir)
         f, arg = next(target_dir.glob("*.mcap")), target_dir
     else:
         f = d / "x.bag"
-        shutil.copy(bags[kind], f)
+        shutil.copy(small_bags[kind], f)
         arg = f
     data = bytearray(f.read_bytes())
     for pos, x in flips:

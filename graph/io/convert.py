@@ -461,6 +461,23 @@ def read_foreign_table(path: str | os.PathLike[str], opts: ConvertOptions) -> Im
     return table_to_log(_READERS[opts.fmt](p, opts), opts, p.name)
 
 
+def _refuse_what_estimators_refuse(log: ImuLog, name: str) -> None:
+    """Run the estimators' log checks (:func:`graph.io.validate.check_log`) on the converted
+    table: what they would refuse (units, scrambled stamps ...) is refused now, naming the
+    input; their findings are :class:`graph.io.LogWarning` warnings."""
+    import warnings
+
+    from northfinder.graph.io.errors import LogWarning
+    from northfinder.graph.io.validate import check_log
+
+    try:
+        _, findings = check_log(log)
+    except NorthfinderError as e:
+        raise ConvertError(f"{name}: {e}") from None
+    for m in findings:
+        warnings.warn(f"{name}: {m}", LogWarning, stacklevel=3)
+
+
 def convert_file(src: str | os.PathLike[str], dst: str | os.PathLike[str],
                  opts: ConvertOptions) -> ImuLog:
     """Convert ``src`` to the MCAP log ``dst`` (written atomically); returns what was written.
@@ -468,7 +485,7 @@ def convert_file(src: str | os.PathLike[str], dst: str | os.PathLike[str],
     Raises
     ------
     ConvertError
-        Bad input, a unit or option missing.
+        Bad input, a unit or option missing, or a table the estimators' log checks refuse.
     NorthfinderError
         ``dst`` is ``src`` or cannot be written (missing folder, a directory, FIFO or device
         but a character device; :func:`graph.io.atomic.check_outputs`).
@@ -480,6 +497,7 @@ def convert_file(src: str | os.PathLike[str], dst: str | os.PathLike[str],
     check_input_file("IN", s)
     check_outputs({"IN": s}, {"-o": d})      # the same output rules as every command
     log = read_foreign_table(s, opts)
+    _refuse_what_estimators_refuse(log, s.name)
     with LogWriter(d, site=log.site, t0_ns=log.t0_ns, interval_mean=log.interval_mean) as w:
         w.write_imu(log.t, log.omega_ib_b, log.f_ib_b)
         if log.t_encoder is not None:
