@@ -112,8 +112,9 @@ class LogWriter:
         Output file; written to a temporary file beside it and moved into place by
         ``os.replace`` on success, with the mode of the file it replaces, else
         ``0o666 & ~umask``. Its folder must exist; a directory, FIFO, socket or block device is
-        refused, a character device (``/dev/null``) written through. On an exception (or KeyboardInterrupt) inside the ``with``
-        block the temporary file is removed and ``path`` is left untouched.
+        refused, a character device (``/dev/null``) written through. On an exception (or
+        KeyboardInterrupt) inside the ``with`` block the temporary file is removed and ``path``
+        is left untouched.
     site : dict
         Site description (``latitude_deg``, ``height_m``, ``imu`` ...), metadata
         ``northfinder.site``.
