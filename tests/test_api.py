@@ -174,7 +174,7 @@ def test_bad_input_is_the_cli_s_error(log_path, kw, msg):
 
 def test_every_public_name_resolves_and_import_is_cheap():
     """Each name of northfinder.__all__ resolves, and `import northfinder` alone loads no
-    estimator, GTSAM or numpy (checked in a fresh interpreter)."""
+    estimator, GTSAM or numpy, only the signal set-up (checked in a fresh interpreter)."""
     for name in nf.__all__:
         assert getattr(nf, name) is not None, name
     assert dir(nf) == sorted(nf.__all__)
@@ -183,7 +183,7 @@ def test_every_public_name_resolves_and_import_is_cheap():
             "'numpy'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120).stdout.strip()
-    assert out == "[]"
+    assert out == "['northfinder._startup']"
 
 
 def test_simulate_writes_what_the_cli_writes(tmp_path):

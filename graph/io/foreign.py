@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 from northfinder.factors.imu_log import ImuLog
 from northfinder.graph.io.container import LogScan
-from northfinder.graph.io.errors import LogReadError
+from northfinder.graph.io.errors import LogReadError, LogWarning
 from northfinder.graph.io.reader import PieceMaker
 from northfinder.graph.io.rosdecode import (
     NS_PER_S,
@@ -183,15 +184,18 @@ def _bag_scan(p: Path) -> LogScan:
     from rosbags.highlevel import AnyReader
 
     paths = _bag_paths(p)
+    counts: dict[tuple[str, str], int] = {}
     try:
         with AnyReader(paths) as reader:
-            counts: dict[tuple[str, str], int] = {}
-            for c in reader.connections:
-                key = (c.topic, c.msgtype)
-                counts[key] = counts.get(key, 0) + int(c.msgcount or 0)
-            ros2 = bool(reader.is2)
+            conns, ros2 = list(reader.connections), bool(reader.is2)
     except Exception as e:  # noqa: BLE001 - rosbags raises many types for unreadable bags
-        raise LogReadError(f"{p.name}: cannot read as a bag ({_one_line(e)})") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", LogWarning)     # said once, by the read itself
+            salvaged = _salvaged(p, paths, e)
+        conns, ros2 = salvaged.connections, False
+    for c in conns:
+        key = (c.topic, c.msgtype)
+        counts[key] = counts.get(key, 0) + int(c.msgcount or 0)
     scan = LogScan(str(p), profile="ros2" if ros2 else "ros1")
     encoding = "cdr" if ros2 else "ros1"
     for cid, ((topic, typ), n) in enumerate(sorted(counts.items()), start=1):
@@ -252,6 +256,15 @@ def _bag_paths(p: Path) -> list[Path]:
     bags = sorted(f for f in p.iterdir() if f.suffix == ".bag")
     if not bags:
         raise LogReadError(f"{p} is a folder with neither metadata.yaml (rosbag2) nor .bag files")
+    others = sorted(f.name for f in p.iterdir() if f.suffix != ".bag" and not f.name.startswith("."))
+    logs = [n for n in others if n.lower().endswith((".mcap", ".db3", *_ZSTD_SUFFIXES))]
+    if logs:
+        raise LogReadError(f"{p} holds ROS 1 bags ({bags[0].name}) and other logs ({logs[0]}): "
+                           "which recording is meant is ambiguous; pass one file")
+    if others:
+        warnings.warn(f"{p.name}: reading the {len(bags)} .bag file(s) as one split recording "
+                      f"(ignoring {', '.join(others[:3])}{' ...' if len(others) > 3 else ''})",
+                      LogWarning, stacklevel=2)
     return bags
 
 
@@ -260,16 +273,7 @@ def _metadata(paths: list[Path]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if len(paths) != 1 or not paths[0].is_dir():
         return out                                  # ROS 1 bags have no metadata
-    import yaml
-
-    with contextlib.suppress(OSError, yaml.YAMLError, AttributeError, TypeError):
-        info = yaml.safe_load((paths[0] / "metadata.yaml").read_text())
-        custom = info["rosbag2_bagfile_information"].get("custom_data") or {}
-        for name in (META_SITE, META_LOG, META_TRUTH):
-            with contextlib.suppress(ValueError, TypeError, KeyError):
-                val = json.loads(custom[name])
-                if isinstance(val, dict):
-                    out[name] = val
+    out.update(custom_metadata(paths[0]))
     if out:
         return out
     from mcap.reader import make_reader
@@ -279,6 +283,33 @@ def _metadata(paths: list[Path]) -> dict[str, Any]:
             for rec in make_reader(fh).iter_metadata():
                 if rec.name in (META_SITE, META_LOG, META_TRUTH):
                     out[rec.name] = _decode_values(rec.metadata)
+    return out
+
+
+def custom_metadata(folder: Path) -> dict[str, Any]:
+    """The ``northfinder.*`` entries of a rosbag2 folder's ``metadata.yaml`` ``custom_data``,
+    each a JSON object; one that is not is a :class:`LogWarning` and ignored."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    custom: Any = {}
+    with contextlib.suppress(OSError, yaml.YAMLError, AttributeError, TypeError, KeyError):
+        info = yaml.safe_load((folder / "metadata.yaml").read_text())
+        custom = info["rosbag2_bagfile_information"].get("custom_data") or {}
+    for name in (META_SITE, META_LOG, META_TRUTH):
+        if not isinstance(custom, dict) or name not in custom:
+            continue
+        try:
+            val = json.loads(custom[name])
+        except (ValueError, TypeError, RecursionError):
+            val = None
+        if isinstance(val, dict):
+            out[name] = val
+        else:
+            warnings.warn(f"{folder.name}/metadata.yaml: custom_data {name} is not a JSON "
+                          f"object ({str(custom[name])[:40]!r}): ignored"
+                          + ("; pass --lat" if name == META_SITE else ""),
+                          LogWarning, stacklevel=2)
     return out
 
 
@@ -344,13 +375,14 @@ def _pieces(path: str | os.PathLike[str], chunk_s: float, imu_topic: str, encode
     from rosbags.highlevel import AnyReader
 
     paths = _bag_paths(p)
+    reader: Any
     try:
         reader = AnyReader(paths)
         reader.open()
     except LogReadError:
         raise
     except Exception as e:  # noqa: BLE001 - rosbags raises many types for unreadable bags
-        raise LogReadError(f"{p.name}: cannot read as a bag ({_one_line(e)})") from None
+        reader = _salvaged(p, paths, e)
     try:
         yield from _bag_pieces(reader, paths, p.name, chunk_s, imu_topic,
                                encoder_topic if use_encoder and encoder_topic != imu_topic
@@ -358,6 +390,28 @@ def _pieces(path: str | os.PathLike[str], chunk_s: float, imu_topic: str, encode
     finally:
         with contextlib.suppress(Exception):
             reader.close()
+
+
+def _salvaged(p: Path, paths: list[Path], error: BaseException) -> Any:
+    """ROS 1 bags that ``rosbags`` cannot open (a cut or unfinished file: no index) read record
+    by record (:mod:`graph.io.ros1_salvage`), with one :class:`LogWarning`; anything else, or
+    nothing readable, is the one-line refusal of ``error``."""
+    from northfinder.graph.io.ros1_salvage import salvage_ros1
+
+    refusal = LogReadError(f"{p.name}: cannot read as a bag ({_one_line(error)})")
+    if not all(f.is_file() and f.suffix == ".bag" for f in paths):
+        raise refusal from None
+    try:
+        bag = salvage_ros1(paths)
+    except (OSError, ValueError):
+        raise refusal from None
+    if not bag.records:
+        raise refusal from None
+    warnings.warn(f"{p.name}: the bag's index is damaged or missing (a cut or unfinished "
+                  f"recording): read {len(bag.records)} message(s) in file order, up to byte "
+                  f"{bag.read_bytes} of {bag.size_bytes}; the rest is lost", LogWarning,
+                  stacklevel=3)
+    return bag
 
 
 def _one_line(e: BaseException) -> str:

@@ -59,6 +59,10 @@ STATIONARY_RATE = 1e-2         #: |w| or encoder rate below this is "not turning
 MIN_STATIONARY_S = 0.5         #: stationary segments shorter than this are ignored [s]
 DEGPS_RATIO_BAND = (0.5 / DEG, 2.0 / DEG)  #: |mean w| / OMEGA_IE in this band means deg/s
 MAX_PLAUSIBLE_RATE = 10.0      #: a 99th-percentile |w| above this [rad/s] means deg/s
+#: no IMU reads beyond these; a sample past them is corrupt and treated like NaN (its squares
+#: would overflow the solver: "overflow encountered in multiply")
+PHYSICAL_RATE_LIMIT = 1e4      #: |w| per axis [rad/s]
+PHYSICAL_ACCEL_LIMIT = 1e5     #: |f| per axis [m/s^2]
 
 _AXES = ("x", "y", "z")
 
@@ -307,10 +311,19 @@ def _check_rate_arg(nominal_rate_hz: float | None) -> None:
         raise ValueError(f"nominal_rate_hz must be a positive number, got {nominal_rate_hz}")
 
 
+def unusable_rows(omega_ib_b: np.ndarray, f_ib_b: np.ndarray) -> np.ndarray:
+    """Rows (bool, shape (N,)) with a NaN/Inf or a value beyond :data:`PHYSICAL_RATE_LIMIT` /
+    :data:`PHYSICAL_ACCEL_LIMIT`: not a reading of any IMU."""
+    with np.errstate(invalid="ignore"):
+        ok_w = np.all(np.abs(omega_ib_b) <= PHYSICAL_RATE_LIMIT, axis=1)
+        ok_f = np.all(np.abs(f_ib_b) <= PHYSICAL_ACCEL_LIMIT, axis=1)
+    return ~(ok_w & ok_f)
+
+
 def drop_nonfinite(log: ImuLog) -> tuple[ImuLog, int, int]:
-    """The log without NaN/Inf IMU rows and encoder samples; how many of each were dropped."""
-    bad = ~np.isfinite(log.t) | ~np.all(np.isfinite(log.omega_ib_b), axis=1) \
-        | ~np.all(np.isfinite(log.f_ib_b), axis=1)
+    """The log without NaN/Inf (or physically impossible, :func:`unusable_rows`) IMU rows and
+    NaN/Inf encoder samples; how many of each were dropped."""
+    bad = ~np.isfinite(log.t) | unusable_rows(log.omega_ib_b, log.f_ib_b)
     nbad = int(bad.sum())
     if nbad:
         log = _take(log, ~bad)
@@ -326,12 +339,15 @@ def drop_nonfinite(log: ImuLog) -> tuple[ImuLog, int, int]:
 def refuse_nonfinite(nbad: int, n: int) -> None:
     """Refuse more than ``MAX_BAD_FRACTION`` of ``n`` IMU samples with NaN/Inf."""
     if nbad and nbad / n > MAX_BAD_FRACTION:
-        raise NorthfinderError(f"{nbad} of {n} IMU samples ({100 * nbad / n:.2g} %) are NaN/Inf; "
+        raise NorthfinderError(f"{nbad} of {n} IMU samples ({100 * nbad / n:.2g} %) are NaN/Inf "
+                               f"or beyond any IMU's range (|w| > {PHYSICAL_RATE_LIMIT:g} rad/s, "
+                               f"|f| > {PHYSICAL_ACCEL_LIMIT:g} m/s^2); "
                                f"more than {100 * MAX_BAD_FRACTION:g} % is refused")
 
 
 def nonfinite_warning(nbad: int, n: int) -> str:
-    return f"dropped {nbad} IMU sample(s) with NaN/Inf ({100 * nbad / n:.2g} %)"
+    return (f"dropped {nbad} IMU sample(s) with NaN/Inf or values beyond any IMU's range "
+            f"({100 * nbad / n:.2g} %)")
 
 
 def encoder_nonfinite_warning(nbad: int) -> str:
@@ -495,13 +511,60 @@ def _saturation(x: np.ndarray) -> int:
 
 def _stationary_mask(log: ImuLog) -> np.ndarray:
     """IMU samples where the table is not turning (encoder rate, else raw |w|)."""
-    if log.has_encoder:
-        te, th = log.t_encoder, np.unwrap(log.theta_encoder)
-        rate = np.gradient(th, te) if len(te) > 2 else np.full(len(te), (th[1] - th[0]) /
-                                                              max(te[1] - te[0], 1e-12))
-        r = np.interp(log.t, te, np.abs(rate))
-        return r < STATIONARY_RATE
+    rate = _table_rate(log)
+    if rate is not None:
+        return np.abs(rate) < STATIONARY_RATE
     return np.linalg.norm(log.omega_ib_b, axis=1) < STATIONARY_RATE
+
+
+def _table_rate(log: ImuLog) -> np.ndarray | None:
+    """The encoder's table rate [rad/s] at the IMU stamps, or None without an encoder."""
+    if not log.has_encoder:
+        return None
+    te, th = log.t_encoder, np.unwrap(log.theta_encoder)
+    rate = np.gradient(th, te) if len(te) > 2 else np.full(len(te), (th[1] - th[0]) /
+                                                          max(te[1] - te[0], 1e-12))
+    return np.interp(log.t, te, rate)
+
+
+def _stationary_rate_ratio(log: ImuLog) -> float | None:
+    """The median (by duration) over stationary stretches of ``|mean w|``, in earth rates.
+
+    What the gyros read beyond the table: with an encoder its rate is taken off ``w_z``, so a
+    table that is still speeding up (below :data:`STATIONARY_RATE`) is not read as a gyro bias.
+    Without one, a stretch whose ``w_z`` drifts by more than half its mean across the stretch
+    is a slow turn, not rest, and is left out. None when no stretch is long enough.
+    """
+    w = log.omega_ib_b.copy()
+    rate = _table_rate(log)
+    if rate is not None:
+        w[:, 2] -= rate
+    s, e = _runs(_stationary_mask(log))
+    T = float(np.median(np.diff(log.t)))
+    long = (e - s) * T >= MIN_STATIONARY_S
+    s, e = s[long], e[long]
+    if not len(s):
+        return None
+    # the sums of each long run in one reduceat (a per-run Python loop cost ~1 s per hour of a
+    # reciprocating log, whose stationary mask flickers into thousands of runs)
+    bounds = np.column_stack([s, e]).ravel()
+    tt = log.t - log.t[0]
+    cols = np.column_stack([w, tt, tt * tt, tt * w[:, 2], np.ones(len(tt))])
+    sums = np.add.reduceat(np.vstack([cols, np.zeros((1, cols.shape[1]))]), bounds, axis=0)[::2]
+    n = sums[:, 6]
+    mean_w = sums[:, :3] / n[:, None]
+    norms = np.linalg.norm(mean_w, axis=1)
+    if rate is None:        # least-squares slope of w_z over each run, times its duration
+        var_t = sums[:, 4] / n - (sums[:, 3] / n) ** 2
+        cov = sums[:, 5] / n - (sums[:, 3] / n) * mean_w[:, 2]
+        slope = np.divide(cov, var_t, out=np.zeros_like(cov), where=var_t > 0)
+        still = np.abs(slope) * (e - s) * T <= 0.5 * norms
+        if not still.any():
+            return None
+        norms, s, e = norms[still], s[still], e[still]
+    order = np.argsort(norms)
+    cw = np.cumsum((e - s)[order])
+    return float(norms[order[int(np.searchsorted(cw, cw[-1] / 2))]] / OMEGA_IE)
 
 
 def check_units(log: ImuLog, warn: list[str]) -> None:
@@ -528,21 +591,8 @@ def check_units(log: ImuLog, warn: list[str]) -> None:
         raise NorthfinderError(f"gyro looks like deg/s, expected rad/s (99th percentile |w| = "
                                f"{p99:.4g}, implausible on a lab table in rad/s)")
     # norm of the mean over each stationary stretch, against earth rate
-    stat = _stationary_mask(log)
-    s, e = _runs(stat)
-    T = float(np.median(np.diff(log.t)))
-    long = (e - s) * T >= MIN_STATIONARY_S
-    s, e = s[long], e[long]
-    if len(s):
-        # the mean of each long run in one reduceat (a per-run Python loop cost ~1 s per hour
-        # of a reciprocating log, whose stationary mask flickers into thousands of runs)
-        bounds = np.column_stack([s, e]).ravel()
-        sums = np.add.reduceat(np.vstack([w, np.zeros((1, 3))]), bounds, axis=0)[::2]
-        norms = np.linalg.norm(sums / (e - s)[:, None], axis=1)
-        order = np.argsort(norms)
-        cw = np.cumsum((e - s)[order])
-        m = norms[order[int(np.searchsorted(cw, cw[-1] / 2))]]
-        ratio = m / OMEGA_IE
+    ratio = _stationary_rate_ratio(log)
+    if ratio is not None:
         if DEGPS_RATIO_BAND[0] <= ratio <= DEGPS_RATIO_BAND[1]:
             raise NorthfinderError(f"gyro looks like deg/s, expected rad/s: the stationary mean "
                                    f"|w| is {ratio:.3g} x earth rate (~57 x means deg/s)")
