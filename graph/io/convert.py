@@ -8,6 +8,12 @@ Formats:
   [m/s] increments over each sample interval and the interval's end time [s]; ENU, body
   right-forward-up as ours. ``.mat`` via scipy (variable ``imu``, else the only 6/7-column
   array); ``.bin`` as PSINS's ``binfile`` writes it: row-major float64 (or float32) rows.
+- ``psins-imu``: PSINS's text ``.imu`` (``imufile``): ``%`` comment lines, three header rows
+  (``pitch roll yaw [deg] VE VN VU``; ``lat lon [deg] height [m] t0 [s] interval [ms] g``;
+  ``gyro count [arcsec] x3, accel count [ug s] x3``), then one row of integer counts
+  ``gx gy gz ax ay az`` per interval: ``dtheta = count x arcsec``, ``dv = count x 1e-6 g s``.
+  The header's interval is the rate and its latitude and height the site, unless ``--rate``,
+  ``--lat`` or ``--height`` say otherwise.
 - ``csv``: any CSV with a header line and a column map ``t=...,gx=...,gy=...,gz=...,ax=...,
   ay=...,az=...``; the time, gyro and accelerometer units must be stated (rates or increments),
   never guessed.
@@ -24,13 +30,14 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from northfinder.factors.imu_log import GAP_FACTOR, ImuLog
-from northfinder.factors.units import DEG, G0
+from northfinder.factors.units import ARCSEC, DEG, G0
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.validate import PHYSICAL_ACCEL_LIMIT, PHYSICAL_RATE_LIMIT, unusable_rows
 
@@ -43,7 +50,7 @@ __all__ = [
     "read_foreign_table",
 ]
 
-FORMATS = ("kalibr-csv", "psins-mat", "psins-bin", "csv")
+FORMATS = ("kalibr-csv", "psins-mat", "psins-bin", "psins-imu", "csv")
 #: seconds per unit of a time column
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 #: gyro unit -> (SI factor, is an increment)
@@ -367,7 +374,66 @@ def _psins(path: Path, opts: ConvertOptions) -> dict[str, Any]:
             "encoder": None, "hint": hint}
 
 
-_READERS = {"kalibr-csv": _kalibr, "psins-mat": _psins, "psins-bin": _psins, "csv": _generic}
+#: the rows of a PSINS text ``.imu`` header: attitude + velocity, site + timing, count weights
+_PSINS_TEXT_HEADER = ((6, "pitch roll yaw VE VN VU"), (6, "lat lon height t0 interval_ms g"),
+                      (6, "gyro arcsec x3, accel ug*s x3"))
+
+
+def _psins_text_rows(path: Path) -> tuple[list[np.ndarray], np.ndarray, int]:
+    """The three header rows and the count rows (N, 6) of a PSINS text ``.imu``, and the file
+    line number of the first count row."""
+    try:
+        lines = path.read_text(encoding="ascii").splitlines()
+    except UnicodeDecodeError:
+        raise ConvertError(f"{path.name} is not a PSINS text .imu file (not plain text); for a "
+                           "binary [wm vm t] file use --format psins-bin") from None
+    rows = [(i + 1, ln.split()) for i, ln in enumerate(lines)
+            if ln.strip() and not ln.lstrip().startswith("%")]
+    if len(rows) < 5:
+        raise ConvertError(f"{path.name}: {len(rows)} data line(s); a PSINS text .imu has three "
+                           "header rows and at least two rows of counts")
+    head = []
+    for (line, words), (n, what) in zip(rows[:3], _PSINS_TEXT_HEADER, strict=True):
+        try:
+            vals = np.array([float(w) for w in words], np.float64)
+        except ValueError:
+            vals = np.zeros(0)
+        if len(vals) < n or not np.all(np.isfinite(vals[:n])):
+            raise ConvertError(f"{path.name} line {line}: the header row '{what}' needs {n} "
+                               "numbers")
+        head.append(vals)
+    widths = {len(w) for _, w in rows[3:]}
+    if widths != {6}:
+        bad = next(line for line, w in rows[3:] if len(w) != 6)
+        raise ConvertError(f"{path.name} line {bad}: a count row needs 6 integers "
+                           "(gx gy gz ax ay az)")
+    try:
+        counts = np.array([w for _, w in rows[3:]], dtype=np.int64)
+    except (ValueError, OverflowError):
+        bad = next(line for line, w in rows[3:] if not all(x.lstrip("+-").isdigit() for x in w))
+        raise ConvertError(f"{path.name} line {bad}: counts must be integers") from None
+    return head, counts.astype(np.float64), rows[3][0]
+
+
+def _psins_text(path: Path, opts: ConvertOptions) -> dict[str, Any]:
+    head, counts, _ = _psins_text_rows(path)
+    interval_s, g = head[1][4] / 1000.0, head[1][5]
+    if not (interval_s > 0 and 1.0 < g < 100.0):
+        raise ConvertError(f"{path.name}: header interval {head[1][4]:g} ms and g {g:g} m/s^2 "
+                           "must be positive (g in m/s^2)")
+    if not np.all(head[2][:6] > 0):
+        raise ConvertError(f"{path.name}: the count weights (third header row) must be > 0")
+    dt = 1.0 / opts.rate_hz if opts.rate_hz is not None else interval_s
+    t = head[1][3] + dt * np.arange(1, len(counts) + 1)
+    return {"ns": _float_stamps_ns(t, path.name, "t"), "t_s": t,
+            "omega": counts[:, :3] * (head[2][:3] * ARCSEC),
+            "f": counts[:, 3:6] * (head[2][3:6] * 1e-6 * g),
+            "g_inc": True, "a_inc": True, "interval_mean": True, "encoder": None,
+            "rate_hz": 1.0 / dt, "lat_deg": float(head[1][0]), "height_m": float(head[1][2])}
+
+
+_READERS = {"kalibr-csv": _kalibr, "psins-mat": _psins, "psins-bin": _psins,
+            "psins-imu": _psins_text, "csv": _generic}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -458,7 +524,11 @@ def read_foreign_table(path: str | os.PathLike[str], opts: ConvertOptions) -> Im
     p = Path(path)
     if not p.is_file():
         raise ConvertError(f"{p}: no such file")
-    return table_to_log(_READERS[opts.fmt](p, opts), opts, p.name)
+    d = _READERS[opts.fmt](p, opts)
+    # a file whose header states its rate and site (PSINS text) fills what the flags left open
+    opts = replace(opts, **{k: d[k] for k in ("rate_hz", "lat_deg", "height_m")
+                            if k in d and getattr(opts, k) is None})
+    return table_to_log(d, opts, p.name)
 
 
 def _refuse_what_estimators_refuse(log: ImuLog, name: str) -> None:
