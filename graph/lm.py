@@ -3,11 +3,12 @@
     (J^T J + lambda I) dx = -J^T e,   x <- x (+) dx  if E(x (+) dx) <= E(x),
 
 one loop for every solver of the library: the batch (:func:`levenberg_marquardt_bulk`, a
-:class:`~northfinder.graph.stack.FactorStack`), the fixed-lag window (graph.fixed_lag), or any
-``gtsam.NonlinearFactorGraph`` (:class:`GraphProblem`). Damping ``lambda I`` is one prior-like
-JacobianFactor per variable. A rejected step whose predicted decrease on the linear system is
-below the stopping tolerance ends the run (:func:`nothing_to_gain`) instead of raising lambda to
-1e12 on a converged state.
+:class:`~northfinder.graph.stack.FactorStack`) and the fixed-lag window (graph.fixed_lag); any
+other object with the :class:`Problem` methods can be minimised the same way (a GTSAM graph of
+the same problem, graph.gtsam_graph.to_gtsam, is solved with GTSAM's own optimisers). Damping
+``lambda I`` is one prior-like JacobianFactor per variable. A rejected step whose predicted
+decrease on the linear system is below the stopping tolerance ends the run
+(:func:`nothing_to_gain`) instead of raising lambda to 1e12 on a converged state.
 """
 from __future__ import annotations
 
@@ -230,47 +231,7 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
                                refresh=renewed if refresh is not None else None)
 
 
-@dataclass
-class GraphProblem:
-    """A ``gtsam.NonlinearFactorGraph`` over ``gtsam.Values`` as a :class:`Problem` (a user's
-    own graph, or the CustomFactor graph of graph.stack.custom_graph); ``dims`` the tangent
-    dimension of every variable (:meth:`of`)."""
-
-    graph: gtsam.NonlinearFactorGraph
-    dims: dict[int, int]
-
-    @classmethod
-    def of(cls, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> GraphProblem:
-        """The problem of ``graph`` over the variables of ``values``."""
-        zero = values.zeroVectors()
-        return cls(graph, {k: len(zero.at(k)) for k in values.keys()})
-
-    def error(self, x: gtsam.Values) -> float:
-        """``graph.error(x)``."""
-        return float(self.graph.error(x))
-
-    def linearize(self, x: gtsam.Values) -> gtsam.GaussianFactorGraph:
-        """``graph.linearize(x)``."""
-        return self.graph.linearize(x)
-
-    def retract(self, x: gtsam.Values, delta: gtsam.VectorValues) -> tuple[gtsam.Values, float]:
-        """``x.retract(delta)``."""
-        return x.retract(delta), float(np.max(np.abs(delta.vector()), initial=0.0))
-
-    def damping(self, lam: float) -> gtsam.GaussianFactorGraph:
-        """``sqrt(lam) I`` on every variable."""
-        g = gtsam.GaussianFactorGraph()
-        sq = np.sqrt(lam)
-        for key, d in self.dims.items():
-            g.add(gtsam.JacobianFactor(key, sq * np.eye(d), np.zeros(d),
-                                       gtsam.noiseModel.Unit.Create(d)))
-        return g
-
-    def ordering(self) -> None:
-        """GTSAM's default (COLAMD)."""
-        return None
-
 
 __all__ = ["levenberg_marquardt", "levenberg_marquardt_bulk", "LMResult", "BulkLMResult",
-           "Problem", "LayoutProblem", "StackProblem", "GraphProblem", "accepted_step",
+           "Problem", "LayoutProblem", "StackProblem", "accepted_step",
            "nothing_to_gain", "chain_ordering", "damping", "LM_GROUP"]

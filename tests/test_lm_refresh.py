@@ -3,12 +3,55 @@ after an accepted step is the one LM goes on minimising, and a step that changed
 the run."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
-from northfinder.graph.lm import GraphProblem, levenberg_marquardt
+from northfinder.graph.lm import levenberg_marquardt
 
 KEY = gtsam.symbol("q", 0)
+
+
+@dataclass
+class GraphProblem:
+    """A ``gtsam.NonlinearFactorGraph`` over ``gtsam.Values`` as a :class:`Problem` (a user's
+    own graph, or the CustomFactor graph of graph.stack.custom_graph); ``dims`` the tangent
+    dimension of every variable (:meth:`of`)."""
+
+    graph: gtsam.NonlinearFactorGraph
+    dims: dict[int, int]
+
+    @classmethod
+    def of(cls, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> GraphProblem:
+        """The problem of ``graph`` over the variables of ``values``."""
+        zero = values.zeroVectors()
+        return cls(graph, {k: len(zero.at(k)) for k in values.keys()})
+
+    def error(self, x: gtsam.Values) -> float:
+        """``graph.error(x)``."""
+        return float(self.graph.error(x))
+
+    def linearize(self, x: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """``graph.linearize(x)``."""
+        return self.graph.linearize(x)
+
+    def retract(self, x: gtsam.Values, delta: gtsam.VectorValues) -> tuple[gtsam.Values, float]:
+        """``x.retract(delta)``."""
+        return x.retract(delta), float(np.max(np.abs(delta.vector()), initial=0.0))
+
+    def damping(self, lam: float) -> gtsam.GaussianFactorGraph:
+        """``sqrt(lam) I`` on every variable."""
+        g = gtsam.GaussianFactorGraph()
+        sq = np.sqrt(lam)
+        for key, d in self.dims.items():
+            g.add(gtsam.JacobianFactor(key, sq * np.eye(d), np.zeros(d),
+                                       gtsam.noiseModel.Unit.Create(d)))
+        return g
+
+    def ordering(self) -> None:
+        """GTSAM's default (COLAMD)."""
+        return None
 
 
 def _graph(mean: np.ndarray) -> gtsam.NonlinearFactorGraph:
