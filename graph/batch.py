@@ -434,9 +434,9 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
              "converged": sol.converged,
              "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG,
              "timing_s": dict(sol.timing_s)}
+    extra["instrument_model"] = opts.instrument_model
     basic = slice(0, P.N_PARAMS)
     if opts.extended:
-        extra["instrument_model"] = "extended"
         extra["instrument"] = instrument_dict(values, cov, verdict)
     return Estimate(
         values[basic], np.sqrt(np.clip(np.diag(cov), 0.0, None))[basic], cov[basic, basic],

@@ -7,8 +7,9 @@ z-gyro scale factor, accelerometer bias and the arms ``[r1, r2, d_x, d_y]``. Bui
 from preintegrated blocks (in chunks, so memory stays bounded) at a linearisation point of the
 gyro bias, scale factor and attitudes.
 
-``ModelOptions(instrument_model="extended")`` adds what single-axis rotation can observe of a real
-installation (off by default; the basic model's factors are then exactly as before): the mount
+``ModelOptions(instrument_model="extended")`` (the default) adds what single-axis rotation can
+observe of a real installation; ``instrument_model="basic"`` leaves it out (the IMU z axis is the
+table axis, the gyros perfect but for bias and z scale). The extended terms are the mount
 tilt of the case on the rotor in the encoder / axis factors (factors.mount), and the x/y gyros'
 z-rate sensitivity and the z-scale asymmetry as first-order preintegration terms, and, with an
 encoder, its harmonics and latency in the encoder factors, each with a prior (graph.parameters'
@@ -100,9 +101,10 @@ class ModelOptions:
         with the IMU's bias random-walk densities ``K`` and bias instabilities ``B``
         (``ImuNoise.bias_segment_sigmas``; built-in ``BetweenFactorVector``).
     instrument_model : str
-        ``basic`` (the IMU z axis is the table axis; gyros perfect but for bias and z scale) or
-        ``extended`` (also mount tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder
-        harmonics and latency).
+        ``extended`` (default: what a real installation needs, the basic model's terms and mount
+        tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder
+        harmonics and latency) or ``basic`` (the IMU z axis is the table axis; gyros perfect
+        but for bias and z scale).
     mount_tilt_sigma_rad : float
         Extended model: prior 1-sigma of each mount tilt component about 0 [rad].
     gyro_z_sensitivity_sigma_rad : float
@@ -126,7 +128,7 @@ class ModelOptions:
     robust_k: float | None = None
     alpha_cutoff_hz: float | None = 10.0
     bias_segment_s: float | None = None
-    instrument_model: str = "basic"
+    instrument_model: str = "extended"
     mount_tilt_sigma_rad: float = 5.0 * ARCMIN
     gyro_z_sensitivity_sigma_rad: float = 60.0 * ARCSEC
     gyro_z_asymmetry_sigma: float = 100.0 * PPM

@@ -207,6 +207,8 @@ class Estimate:
                  f"solved in {self.runtime_s:.2f} s; heading of the "
                  + ("base (encoder)" if self.heading_of == "base" else "IMU at the first sample"),
                  head]
+        if "instrument_model" in self.extra:
+            lines.insert(1, f"instrument model: {self.extra['instrument_model']}")
         for p in P.PARAMETERS:
             unit, per = ("deg", DEG) if p.group == "attitude" else (p.display_unit, p.per_display)
             v, s = self.values[p.index] / per, self.sigmas[p.index] / per

@@ -14,7 +14,11 @@ heading/pitch/roll. Parameter ``i`` with data-only sigma ``s_i`` is **observable
 - bias (gyro, accelerometer): ``s_i < prior_sigma_i`` -- the data pin it at least as well as its
   prior (information from the data >= information from the prior);
 - arm or z-gyro scale: ``s_i < 0.25 prior_sigma_i`` -- their priors are placeholders (a few cm,
-  hundreds of ppm), so the data must beat them 4x;
+  hundreds of ppm), so the data must beat them 4x; an arm, moreover, only when the table moves
+  (:attr:`Motion.moves`: it turns, or its rate varies far above any gyro's noise): the lever terms ``K = [alpha]x + [omega]x^2`` of a table at rest are
+  the gyro noise's (differenced into ``alpha``), a regressor with errors whose apparent
+  information is not motion the proof masses performed (errors in variables), so it must not
+  count as seeing the arms;
 - attitude (heading, pitch, roll; no prior of its own): ``s_i < 3 posterior_sigma_i`` -- the data
   alone come within 3x of the full answer, i.e. the priors on the other parameters are not what
   pins it.
@@ -87,6 +91,10 @@ MOUNT_TILT_INCLUDES: str = ("the estimated mount tilt includes the co-rotating r
 TURN_RANGE_RAD: float = 10 * DEG
 #: the rate varies when std(w^2) exceeds this fraction of mean(w^2)
 RATE_VARIATION: float = 0.02
+#: the table moves (an oscillation too small to count as a turn) when the standard deviation of
+#: the z rate exceeds this [rad/s] (0.57 deg/s): ten times the per-sample noise of a consumer
+#: MEMS gyro at 100 Hz, far above a navigation gyro's
+TABLE_MOTION_RATE_RAD_S: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,8 @@ class Motion:
     varies: bool   #: w^2 varies (reciprocating, indexed, oscillating)
     #: span of the table angle over the log [rad] (inf: not known)
     angle_range_rad: float = math.inf
+    #: standard deviation of the z rate over the log [rad/s] (inf: not known)
+    rate_std_rad_s: float = math.inf
 
     @classmethod
     def of(cls, log: ImuLog) -> Motion:
@@ -107,7 +117,14 @@ class Motion:
         turns = angle_range > TURN_RANGE_RAD
         varies = turns and float(np.std(wz ** 2)) > RATE_VARIATION * max(
             float(np.mean(wz ** 2)), 1e-12)
-        return cls(bool(turns), bool(varies), angle_range)
+        rate_std = float(np.std(wz)) if len(wz) else 0.0
+        return cls(bool(turns), bool(varies), angle_range, rate_std)
+
+    @property
+    def moves(self) -> bool:
+        """The table performs motion that moves the proof masses: it turns, or its rate varies
+        by more than :data:`TABLE_MOTION_RATE_RAD_S` (a small fast oscillation)."""
+        return self.turns or self.rate_std_rad_s > TABLE_MOTION_RATE_RAD_S
 
     @property
     def constant_rate(self) -> bool:
@@ -164,8 +181,9 @@ def reason(name: str, motion: Motion, estimated: bool = True, extended: bool = F
         if words:
             return words
     if group == "arms":
-        if not motion.turns:
-            return "the table does not turn: the arms are not seen"
+        if not motion.moves:
+            return ("the table does not turn: the arms are not seen (the lever terms come from "
+                    "gyro noise, not from motion)")
         if not motion.varies:
             return "a constant table rate merges the arms with the accelerometer bias"
         return "this motion does not excite it beyond its prior"
@@ -258,7 +276,8 @@ def judge(info_data: np.ndarray, info_prior: np.ndarray, euler_jacobian: np.ndar
     for p in table:
         ref, ratio = RULE[p.group]
         ref_sigma = posterior_sigma[p.index] if ref == "posterior" else prior_sigma[p.index]
-        ok = bool(est[p.index] and sd[p.index] < ratio * max(float(ref_sigma), 1e-300))
+        ok = bool(est[p.index] and sd[p.index] < ratio * max(float(ref_sigma), 1e-300)
+                  and (p.group != "arms" or motion.moves))
         obs[p.name] = ok
         if not ok:
             reasons[p.name] = reason(p.name, motion, bool(est[p.index]), n > P.N_PARAMS)
@@ -281,10 +300,21 @@ def hold_at_prior(values: np.ndarray, cov: np.ndarray, verdict: Verdict, prior_m
     return x, C
 
 
+#: what the estimated z accelerometer bias stands for (the table axis, and so the z
+#: accelerometer, stays vertical: its specific force is g throughout)
+ACCEL_BIAS_Z_INCLUDES: str = ("accel_bias_z is what the log shows of the z accelerometer: its bias "
+                              "+ its scale error x g + its quadratic term x g^2 (the z axis stays "
+                              "vertical on a single-axis table, so the three cannot be told "
+                              "apart; the sigma is that of the sum)")
+
+
 def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> list[str]:
-    """Plain-word notes for the reader on what the motion leaves unobservable."""
+    """Plain-word notes for the reader on what the motion leaves unobservable, and on what the
+    z accelerometer bias stands for (:data:`ACCEL_BIAS_Z_INCLUDES`)."""
     obs = verdict.observable
     out = []
+    if obs.get("accel_bias_z", False):
+        out.append(ACCEL_BIAS_Z_INCLUDES)
     arms_bad = [n for n in P.ARM_NAMES if not obs[n]]
     if not motion.turns:
         out.append("the table does not turn: horizontal gyro biases cannot be separated from "
@@ -316,8 +346,10 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
 
 
 __all__ = [
+    "ACCEL_BIAS_Z_INCLUDES",
     "PRIOR_INFLATION",
     "RULE",
+    "TABLE_MOTION_RATE_RAD_S",
     "SPLIT_BY_PRIORS",
     "CONSTANT_RATE_MERGES",
     "MOUNT_TILT_INCLUDES",

@@ -490,8 +490,8 @@ class WindowSmoother:
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
             "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
             "bias_segments": self.segment_biases(self.good.fit.fw)}
+        extra["instrument_model"] = opts.instrument_model
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
-            extra["instrument_model"] = "extended"
             extra["instrument"] = instrument_dict(values, cov, verdict)
         basic = slice(0, P.N_PARAMS)
         return Estimate(

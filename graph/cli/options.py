@@ -127,10 +127,35 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help="Huber loss on accelerometer blocks and encoder readings, threshold K "
                         "x the residual norm of a fitting block (1.5; 0: plain Gaussian; "
                         f"0-{ROBUST_K_MAX:g})")
-    p.add_argument("--extended-model", action="store_true",
-                   help="also estimate the installation: mount tilt of the IMU on the rotor, "
-                        "x/y gyro z-rate sensitivity and z-scale asymmetry, each with a prior "
-                        "(5 arcmin, 60 arcsec, 100 ppm); batch only")
+    add_instrument_model_argument(p)
+
+
+#: instrument model of ``--model`` when none is given
+DEFAULT_INSTRUMENT_MODEL = "extended"
+
+
+def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
+    """``--model basic|extended`` (default extended) and ``--extended-model``, accepted as an
+    alias of the default so that older command lines still run."""
+    p.add_argument("--model", choices=("basic", "extended"), default=DEFAULT_INSTRUMENT_MODEL,
+                   dest="instrument_model",
+                   help="instrument model: 'extended' (default) also estimates the "
+                        "installation (mount tilt of the IMU on the rotor, x/y gyro z-rate "
+                        "sensitivity, z-scale asymmetry, encoder harmonics and latency, each "
+                        "with a prior: 5 arcmin, 60 arcsec, 100 ppm, 30 arcsec, 5 ms); 'basic' "
+                        "takes the IMU z axis as the table axis and the gyros perfect but for "
+                        "bias and z scale")
+    p.add_argument("--extended-model", action="store_true", help=argparse.SUPPRESS)
+
+
+def instrument_model_from_args(args: argparse.Namespace) -> str:
+    """The instrument model the command line asks for (``--model``; ``--extended-model`` is
+    the default's alias and cannot be combined with ``--model basic``)."""
+    model = str(getattr(args, "instrument_model", DEFAULT_INSTRUMENT_MODEL))
+    if getattr(args, "extended_model", False) and model != "extended":
+        raise NorthfinderError("--extended-model and --model basic contradict each other: "
+                               "give one of them")
+    return model
 
 
 def add_window_argument(p: argparse.ArgumentParser) -> None:
@@ -473,8 +498,7 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
                             tilt_sigma_rad=args.tilt_arcsec * ARCSEC, calib=calib,
                             robust_k=args.robust if args.robust > 0 else None,
                             bias_segment_s=getattr(args, "bias_segment_s", None),
-                            instrument_model=("extended" if getattr(args, "extended_model", False)
-                                              else "basic"))
+                            instrument_model=instrument_model_from_args(args))
     except ValueError as e:
         raise NorthfinderError(str(e)) from None
 

@@ -7,8 +7,8 @@ lengths side by side so a lab can choose one. ``--budget`` prints the error budg
 instrument terms the model does not estimate instead (:mod:`graph.analysis.budget`): per unit of
 each term, the heading, arm and accelerometer-bias error, from short noise-free simulations
 (180 s at 100 Hz and 5-s keyframes unless --duration / --rate / --keyframe-s say otherwise).
-``--extended-model`` plans with smooth's extended instrument model: its ten terms get rows,
-observable or at their prior with graph.verdict's reason.
+It plans with smooth's instrument model (``--model``, default extended: its ten terms get rows,
+observable or at their prior with graph.verdict's reason; ``--budget`` then estimates them).
 """
 from __future__ import annotations
 
@@ -16,8 +16,14 @@ import argparse
 import sys
 from typing import Any
 
-from northfinder.graph.cli.options import (KEYFRAME_S_RANGE, add_quiet_argument, guard_outputs,
-                                           show_progress)
+from northfinder.graph.cli.options import (
+    KEYFRAME_S_RANGE,
+    add_instrument_model_argument,
+    add_quiet_argument,
+    guard_outputs,
+    instrument_model_from_args,
+    show_progress,
+)
 from northfinder.graph.errors import NorthfinderError
 
 
@@ -43,11 +49,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--budget", action="store_true",
                    help="error budget: heading / arms / accel-bias error per unit of each "
                         "instrument term the model does not estimate (noise-free simulations)")
-    p.add_argument("--extended-model", action="store_true",
-                   help="plan with smooth's extended instrument model: its mount tilt, x/y gyro "
-                        "z-sensitivity, z-scale asymmetry, encoder harmonics and latency get "
-                        "rows (observable or at prior, with the reason); with --budget they are "
-                        "estimated, not budgeted")
+    add_instrument_model_argument(p)   # extended: its ten terms get rows; --budget estimates them
     p.add_argument("--json", metavar="OUT",
                    help="write the plan as JSON (smooth's key names; a list for several)")
     add_quiet_argument(p)
@@ -72,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     profiles = list(dict.fromkeys(profiles)) or [None]
     try:
         opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s,
-                            instrument_model="extended" if args.extended_model else "basic")
+                            instrument_model=instrument_model_from_args(args))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
@@ -135,7 +137,7 @@ def _run_budget(args: argparse.Namespace) -> int:
     try:
         opts = ModelOptions(keyframe_s=BUDGET_KEYFRAME_S if args.keyframe_s is None
                             else args.keyframe_s,
-                            instrument_model="extended" if args.extended_model else "basic")
+                            instrument_model=instrument_model_from_args(args))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     over: dict[str, Any] = {}
