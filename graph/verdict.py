@@ -15,10 +15,10 @@ heading/pitch/roll. Parameter ``i`` with data-only sigma ``s_i`` is **observable
   prior (information from the data >= information from the prior);
 - arm or z-gyro scale: ``s_i < 0.25 prior_sigma_i`` -- their priors are placeholders (a few cm,
   hundreds of ppm), so the data must beat them 4x; an arm, moreover, only when the table moves
-  (:attr:`Motion.moves`: it turns, or its rate varies far above any gyro's noise): the lever terms ``K = [alpha]x + [omega]x^2`` of a table at rest are
-  the gyro noise's (differenced into ``alpha``), a regressor with errors whose apparent
-  information is not motion the proof masses performed (errors in variables), so it must not
-  count as seeing the arms;
+  (:attr:`Motion.moves`: it turns, or its rate varies far above any gyro's noise): the lever
+  terms ``K = [alpha]x + [omega]x^2`` of a table at rest are the gyro noise's (differenced
+  into ``alpha``), a regressor with errors whose apparent information is not motion the proof
+  masses performed (errors in variables), so it must not count as seeing the arms;
 - attitude (heading, pitch, roll; no prior of its own): ``s_i < 3 posterior_sigma_i`` -- the data
   alone come within 3x of the full answer, i.e. the priors on the other parameters are not what
   pins it.
