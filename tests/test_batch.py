@@ -111,7 +111,7 @@ def test_constant_rate_arms_not_observable():
     from northfinder.graph.io.validate import check_log
 
     log, _ = check_log(simulate(sc).slice_time(5.0, 300.0))  # leave out the ramp-up
-    est = smooth_batch(log, NAVGRADE)
+    est = smooth_batch(log, NAVGRADE, ModelOptions(instrument_model="basic"))
     assert not est.observable["r1"] and not est.observable["r2"]
     assert est.arms[0] == 0.0 and est.arms_sigma[0] == pytest.approx(0.1)
     assert any("constant rate" in n for n in est.notes)

@@ -10,6 +10,7 @@ import pytest
 from northfinder.factors.units import ARCSEC, DEG, G0, UG
 from northfinder.graph.analysis import budget as B
 from northfinder.graph.cli.main import main
+from northfinder.graph.model import ModelOptions
 from northfinder.graph.schema import validate
 
 
@@ -26,7 +27,8 @@ def recip_budget() -> B.Budget:
     names = ("accel_misalignment_xz", "accel_misalignment_yz", "gyro_misalignment_xz",
              "gyro_misalignment_yz", "mount_tilt_x", "mount_tilt_y", "mount_azimuth",
              "angle_quantum")
-    return B.sensitivities(sc, terms=tuple(B.TERMS_BY_NAME[n] for n in names))
+    basic = ModelOptions(keyframe_s=B.BUDGET_KEYFRAME_S, instrument_model="basic")
+    return B.sensitivities(sc, opts=basic, terms=tuple(B.TERMS_BY_NAME[n] for n in names))
 
 
 def test_accel_misalignment_to_z_is_a_bias_one_to_one(recip_budget):
@@ -146,8 +148,9 @@ def test_cli_smooth_tolerances_adds_a_model_part(short_log, tmp_path, capsys):
     tol = tmp_path / "tol.toml"
     tol.write_text("accel_misalignment_arcsec = 20\ngyro_scale_ppm = 50\n")
     plain, extra = tmp_path / "a.json", tmp_path / "b.json"
-    assert main(["smooth", short_log, "--quiet", "--json", str(plain)]) == 0
-    assert main(["smooth", short_log, "--tolerances", str(tol), "--json", str(extra)]) == 0
+    assert main(["smooth", short_log, "--model", "basic", "--quiet", "--json", str(plain)]) == 0
+    assert main(["smooth", short_log, "--model", "basic", "--tolerances", str(tol), "--json",
+                 str(extra)]) == 0
     assert "largest model term" in capsys.readouterr().out
     a, b = json.loads(plain.read_text()), json.loads(extra.read_text())
     validate("estimate", b)

@@ -338,18 +338,19 @@ BASIC_BEFORE = {
 
 @pytest.mark.parametrize("profile", sorted(BASIC_BEFORE))
 def test_basic_model_unchanged(profile):
-    """The default (basic) model gives the numbers it gave before the extended model (encoder
+    """The basic model gives the numbers it gave before the extended model (encoder
     log and no-encoder log, seeded): heading, arms and their sigmas to 1e-7 relative (1e-12
     until the factors' SO(3) maps became numpy's batched ones (#13): the no-encoder log's
     stiff rigid-axis rows then moved the numbers by 1.3e-8 relative, 1e-7 sigma)."""
     from northfinder.factors.imu_noise import NAVGRADE
     from northfinder.graph.batch import smooth_batch
+    from northfinder.graph.model import ModelOptions
     from northfinder.sim import ImuErrors
     from tests.sim_cases import simulate_case
 
     sc, log = simulate_case(profile, 120.0, ImuErrors.preset("navgrade", seed=2),
                             encoder=profile == "reciprocate", seed=2)
-    est = smooth_batch(log, NAVGRADE, lat_rad=sc.latitude_rad)
+    est = smooth_batch(log, NAVGRADE, ModelOptions(instrument_model="basic"), lat_rad=sc.latitude_rad)
     got = [est.heading, est.heading_sigma, *est.arms, *est.arms_sigma]
     np.testing.assert_allclose(got, BASIC_BEFORE[profile], rtol=1e-7, atol=0)
     assert "instrument" not in est.extra
@@ -389,7 +390,7 @@ def test_calibration_carries_the_instrument_terms(tmp_path):
     i = P.EXTENDED_BY_NAME["mount_tilt_x"].index
     assert prior_information(NAVGRADE, opts)[i, i] == 0.0
     assert calibration_information(opts)[i, i] == pytest.approx(1.0 / want[0, 1] ** 2)
-    assert prior_vectors(NAVGRADE, ModelOptions(calib=back))[0].shape == (P.N_PARAMS,)
+    assert prior_vectors(NAVGRADE, ModelOptions(calib=back, instrument_model="basic"))[0].shape == (P.N_PARAMS,)
 
 
 def test_cli_extended_model(tmp_path):

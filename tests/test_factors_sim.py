@@ -20,7 +20,7 @@ def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0,
     kf = keyframe_indices(log.t, keyframe_s)
     v, lin = truth_values(sc, kf, log.t)
     opts = ModelOptions(use_encoder=encoder, keyframe_s=keyframe_s,
-                        alpha_cutoff_hz=alpha_cutoff_hz)
+                        alpha_cutoff_hz=alpha_cutoff_hz, instrument_model="basic")
     b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
     n = b.n_rot
     graph = custom_graph(b.stack)

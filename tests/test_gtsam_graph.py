@@ -36,15 +36,15 @@ CALIB = ArmCalibration(0.030, 0.030, np.array([0.010, -0.008]), 1e-5,
 
 #: name -> (options, encoder, IMU gap, shock on the base)
 CASES = {
-    "basic": (ModelOptions(), True, False, False),
+    "basic": (ModelOptions(instrument_model="basic"), True, False, False),
     "extended": (ModelOptions(instrument_model="extended"), True, False, False),
-    "no_encoder": (ModelOptions(), False, False, False),
+    "no_encoder": (ModelOptions(instrument_model="basic"), False, False, False),
     "extended_no_encoder": (ModelOptions(instrument_model="extended"), False, False, False),
-    "robust_shock": (ModelOptions(robust_k=1.5), True, False, True),
-    "bias_segments": (ModelOptions(bias_segment_s=20.0), True, False, False),
-    "imu_gap": (ModelOptions(), True, True, False),
-    "imu_gap_no_encoder": (ModelOptions(), False, True, False),
-    "calib_prior": (ModelOptions(calib=CALIB), True, False, False),
+    "robust_shock": (ModelOptions(robust_k=1.5, instrument_model="basic"), True, False, True),
+    "bias_segments": (ModelOptions(bias_segment_s=20.0, instrument_model="basic"), True, False, False),
+    "imu_gap": (ModelOptions(instrument_model="basic"), True, True, False),
+    "imu_gap_no_encoder": (ModelOptions(instrument_model="basic"), False, True, False),
+    "calib_prior": (ModelOptions(calib=CALIB, instrument_model="basic"), True, False, False),
 }
 
 

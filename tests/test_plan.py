@@ -9,9 +9,10 @@ import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.units import DEG
+from northfinder.graph.analysis.plan import gyrocompass_bound, plan_experiment
 from northfinder.graph.cli.main import main
 from northfinder.graph.cli.simulate import DEFAULTS, build_scenario
-from northfinder.graph.analysis.plan import gyrocompass_bound, plan_experiment
+from northfinder.graph.model import ModelOptions
 
 OMEGA_IE_WGS84 = 7.2921151467e-5  # rad/s, written out so the test does not share the constant
 
@@ -59,7 +60,7 @@ def test_constant_rate_plan_leaves_arms_unobservable():
     from dataclasses import replace
 
     sc = replace(sc0, profile=custom_table(t, w * t))
-    p = plan_experiment(sc)
+    p = plan_experiment(sc, opts=ModelOptions(instrument_model="basic"))
     assert not p.estimate.observable["r1"] and not p.estimate.observable["r2"]
     assert p.estimate.arms_sigma[0] == pytest.approx(0.1)  # at the prior
     assert any("constant rate" in n for n in p.estimate.notes)

@@ -104,7 +104,7 @@ def test_cli_plan_extended_model(tmp_path, capsys):
     assert all(x["instrument_model"] == "extended" and set(x["instrument"]) ==
                set(P.INSTRUMENT_NAMES) for x in d)
     basic = tmp_path / "b.json"
-    assert main(["plan", "--duration", "60", "--json", str(basic), "--quiet"]) == 0
+    assert main(["plan", "--duration", "60", "--model", "basic", "--json", str(basic), "--quiet"]) == 0
     assert "instrument" not in json.loads(basic.read_text())
 
 

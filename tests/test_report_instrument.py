@@ -50,7 +50,7 @@ def test_report_shows_the_extended_terms(installed_log, tmp_path):
     assert float(lat[4]) == pytest.approx(1.0) and float(asym[4]) == pytest.approx(30.0)
     assert abs(float(lat[5])) < 3.0 and abs(float(asym[5])) < 3.0
     basic = tmp_path / "basic"
-    assert main(["report", str(installed_log), "-o", str(basic), "--quiet"]) == 0
+    assert main(["report", str(installed_log), "-o", str(basic), "--model", "basic", "--quiet"]) == 0
     assert "extended instrument model" not in (basic / "index.md").read_text()
 
 
@@ -84,5 +84,5 @@ def test_smooth_prints_the_extended_terms(installed_log, capsys):
     assert [line[:26].strip() for line in block[:10]] == [p.label for p in
                                                           P.INSTRUMENT_PARAMETERS]
     assert all(" +- " in line for line in block[:10])
-    assert main(["smooth", str(installed_log)]) == 0
+    assert main(["smooth", str(installed_log), "--model", "basic"]) == 0
     assert "extended instrument model" not in capsys.readouterr().out

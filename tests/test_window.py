@@ -16,11 +16,11 @@ from northfinder.graph.window import iter_chunks, smooth_window
 from northfinder.sim import ImuErrors
 from tests.sim_cases import simulate_case
 
-OPTIONS = {"basic": ModelOptions(), "huber": ModelOptions(robust_k=1.5),
-           "segments": ModelOptions(bias_segment_s=60.0),
+OPTIONS = {"basic": ModelOptions(instrument_model="basic"), "huber": ModelOptions(robust_k=1.5, instrument_model="basic"),
+           "segments": ModelOptions(bias_segment_s=60.0, instrument_model="basic"),
            "extended": ModelOptions(instrument_model="extended"),
            # a calibration prior (correlated arms and z scale: one Gaussian on (P, S))
-           "calib": ModelOptions(calib=ArmCalibration(
+           "calib": ModelOptions(instrument_model="basic", calib=ArmCalibration(
                0.03, 0.03, np.array([0.01, -0.008]), 1e-5,
                np.diag([4e-8, 4e-8, 1e-6, 1e-6, 1e-10]) + 1e-9 * np.ones((5, 5))))}
 #: heading tolerance against the batch [sigma]: the window's marginalised past keeps its

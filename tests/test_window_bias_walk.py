@@ -22,7 +22,7 @@ from tests.test_window_calib import _instrument
 #: bias random walks 10x navgrade's (the simulator draws them with these densities)
 WALKING = replace(NAVGRADE, accelerometer_random_walk=NAVGRADE.accelerometer_random_walk * 10,
                   gyroscope_random_walk=NAVGRADE.gyroscope_random_walk * 10)
-SEGMENTS = ModelOptions(bias_segment_s=60.0)
+SEGMENTS = ModelOptions(bias_segment_s=60.0, instrument_model="basic")
 
 
 @pytest.fixture(scope="module", params=[31, 32])

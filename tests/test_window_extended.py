@@ -53,9 +53,10 @@ def test_window_extended_reports_the_batch_instrument_block(pair):
 
 
 def test_window_basic_model_has_no_instrument_block():
-    """The basic window (default) reports no instrument terms and the 14 parameters only."""
+    """The basic window reports no instrument terms and the 14 parameters only."""
     sc, log, noise = _installed_log(5, 120.0)
-    w = smooth_window(iter_chunks(log, 60.0), noise, window_s=60.0,
+    w = smooth_window(iter_chunks(log, 60.0), noise, ModelOptions(instrument_model="basic"),
+                      window_s=60.0,
                       lat_rad=sc.latitude_rad).estimate
     assert "instrument" not in w.extra and w.values.shape == (P.N_PARAMS,)
 

@@ -10,6 +10,7 @@ import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.graph.batch import MAX_CHI2_PER_DOF, smooth_batch
+from northfinder.graph.model import ModelOptions
 from northfinder.graph.results import heading_error
 from northfinder.graph.window import iter_chunks, smooth_window
 from northfinder.sim import ImuErrors
@@ -62,8 +63,9 @@ def test_imu_gap_restarts_the_keyframe_chain(encoder):
     sc, log = simulate_case("reciprocate", 200.0, ImuErrors.preset("navgrade", seed=61),
                            seed=61, encoder=encoder)
     bad = _drop_imu(log, 100.0, 115.0)
-    clean, b = smooth_batch(log, NAVGRADE), smooth_batch(bad, NAVGRADE)
-    w = smooth_window(iter_chunks(bad, 60.0), NAVGRADE, window_s=60.0).estimate
+    basic = ModelOptions(instrument_model="basic")
+    clean, b = smooth_batch(log, NAVGRADE, basic), smooth_batch(bad, NAVGRADE, basic)
+    w = smooth_window(iter_chunks(bad, 60.0), NAVGRADE, basic, window_s=60.0).estimate
     assert abs(b.values[0] - clean.values[0]) < 0.2 * clean.sigmas[0]
     assert b.extra["stationary"] and not any("not to be trusted" in n for n in b.notes)
     assert w.extra["stationary"] and not any("not to be trusted" in n for n in w.notes)

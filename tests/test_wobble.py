@@ -99,5 +99,6 @@ def test_extended_model_absorbs_a_wobble_in_the_mount_tilt():
         assert abs(item["value"]) > 3.0 * item["sigma"]
         assert item["includes"] == MOUNT_TILT_INCLUDES
     assert any("rotor wobble" in n for n in est.notes)
-    basic = smooth_batch(log, NAVGRADE, ModelOptions(), lat_rad=sc.latitude_rad)
+    basic = smooth_batch(log, NAVGRADE, ModelOptions(instrument_model="basic"),
+                         lat_rad=sc.latitude_rad)
     assert basic.extra["chi2_per_dof"] > 1.3
