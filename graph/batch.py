@@ -435,6 +435,8 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
              "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG,
              "timing_s": dict(sol.timing_s)}
     extra["instrument_model"] = opts.instrument_model
+    if opts.model_choice:
+        extra["instrument_model_choice"] = opts.model_choice
     basic = slice(0, P.N_PARAMS)
     if opts.extended:
         extra["instrument"] = instrument_dict(values, cov, verdict)

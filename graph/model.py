@@ -52,6 +52,7 @@ from northfinder.graph.stack import (
     huber_threshold,
 )
 from northfinder.graph.threads import chunk_workers, map_ordered
+from northfinder.graph.verdict import Motion
 
 if TYPE_CHECKING:   # graph.calibration runs the batch, which builds this module's graph
     from northfinder.graph.calibration import ArmCalibration
@@ -115,6 +116,9 @@ class ModelOptions:
         Extended model: prior 1-sigma of each encoder harmonic coefficient about 0 [rad].
     encoder_latency_sigma_s : float
         Extended model: prior 1-sigma of the encoder latency about 0 [s].
+    model_choice : str or None
+        Why ``instrument_model`` was chosen for this log when the caller let the data choose
+        (:func:`instrument_model_for`), reported with the result; None: asked for by name.
     """
 
     keyframe_s: float = 1.0
@@ -134,6 +138,7 @@ class ModelOptions:
     gyro_z_asymmetry_sigma: float = 100.0 * PPM
     encoder_harmonic_sigma_rad: float = 30.0 * ARCSEC
     encoder_latency_sigma_s: float = 5.0 * MS
+    model_choice: str | None = None
 
     @property
     def extended(self) -> bool:
@@ -162,6 +167,22 @@ class ModelOptions:
                 raise ValueError(f"{name} must be finite and >= 0")
         if self.arm_prior_sigma_m <= 0:
             raise ValueError("arm_prior_sigma_m must be > 0")
+
+
+#: why the basic model serves a log whose table does not move
+AT_REST_CHOICE: str = ("chosen: the table does not move, so none of the extended model's "
+                       "installation terms is seen (mount tilt, z-sensitivity, asymmetry, "
+                       "encoder harmonics and latency all rest on their priors)")
+
+
+def instrument_model_for(log: ImuLog) -> tuple[str, str | None]:
+    """The instrument model a log needs when the caller does not name one, and why: the
+    extended model, except on a table that does not move (graph.verdict's ``Motion.moves``),
+    where its installation terms are unseen and merge with the base attitude (then the basic
+    model, with :data:`AT_REST_CHOICE`)."""
+    if Motion.of(log).moves:
+        return "extended", None
+    return "basic", AT_REST_CHOICE
 
 
 @dataclass(frozen=True)

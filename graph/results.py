@@ -208,7 +208,9 @@ class Estimate:
                  + ("base (encoder)" if self.heading_of == "base" else "IMU at the first sample"),
                  head]
         if "instrument_model" in self.extra:
-            lines.insert(1, f"instrument model: {self.extra['instrument_model']}")
+            why = self.extra.get("instrument_model_choice")
+            lines.insert(1, f"instrument model: {self.extra['instrument_model']}"
+                         + (f" ({why})" if why else ""))
         for p in P.PARAMETERS:
             unit, per = ("deg", DEG) if p.group == "attitude" else (p.display_unit, p.per_display)
             v, s = self.values[p.index] / per, self.sigmas[p.index] / per

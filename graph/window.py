@@ -491,6 +491,8 @@ class WindowSmoother:
             "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
             "bias_segments": self.segment_biases(self.good.fit.fw)}
         extra["instrument_model"] = opts.instrument_model
+        if opts.model_choice:
+            extra["instrument_model_choice"] = opts.model_choice
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument"] = instrument_dict(values, cov, verdict)
         basic = slice(0, P.N_PARAMS)

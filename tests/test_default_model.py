@@ -128,3 +128,18 @@ def test_accel_bias_z_is_what_the_log_shows():
     assert abs(v - shown) < 3.0 * s, f"{(v - shown) / s:.2f} sigma from bias + scale g + K2 g^2"
     assert abs(v - b_z) > 10.0 * s   # the bias alone is not what the log shows
     assert ACCEL_BIAS_Z_INCLUDES in est.notes
+
+
+def test_cli_default_at_rest_is_the_basic_model_with_its_reason(tmp_path, capsys):
+    """On a table that does not move, ``smooth`` without ``--model`` uses the basic model (the
+    extended terms are unseen there) and says why in the JSON and the summary."""
+    from northfinder.graph.model import AT_REST_CHOICE
+
+    path = tmp_path / "rest.mcap"
+    assert main(["simulate", "-o", str(path), "--profile", "dwell", "--duration", "120",
+                 "--rate", "100"]) == 0
+    out = tmp_path / "rest.json"
+    assert main(["smooth", str(path), "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["instrument_model"] == "basic" and d["instrument_model_choice"] == AT_REST_CHOICE
+    assert f"instrument model: basic ({AT_REST_CHOICE})" in capsys.readouterr().out

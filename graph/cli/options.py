@@ -137,9 +137,10 @@ DEFAULT_INSTRUMENT_MODEL = "extended"
 def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
     """``--model basic|extended`` (default extended) and ``--extended-model``, accepted as an
     alias of the default so that older command lines still run."""
-    p.add_argument("--model", choices=("basic", "extended"), default=DEFAULT_INSTRUMENT_MODEL,
+    p.add_argument("--model", choices=("basic", "extended"), default=None,
                    dest="instrument_model",
-                   help="instrument model: 'extended' (default) also estimates the "
+                   help="instrument model: 'extended' (default; 'basic' on a table that does "
+                        "not move, where the extended terms are not seen) also estimates the "
                         "installation (mount tilt of the IMU on the rotor, x/y gyro z-rate "
                         "sensitivity, z-scale asymmetry, encoder harmonics and latency, each "
                         "with a prior: 5 arcmin, 60 arcsec, 100 ppm, 30 arcsec, 5 ms); 'basic' "
@@ -149,13 +150,21 @@ def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
 
 
 def instrument_model_from_args(args: argparse.Namespace) -> str:
-    """The instrument model the command line asks for (``--model``; ``--extended-model`` is
-    the default's alias and cannot be combined with ``--model basic``)."""
-    model = str(getattr(args, "instrument_model", DEFAULT_INSTRUMENT_MODEL))
-    if getattr(args, "extended_model", False) and model != "extended":
-        raise NorthfinderError("--extended-model and --model basic contradict each other: "
-                               "give one of them")
-    return model
+    """The instrument model the command line asks for (``--model``, default
+    :data:`DEFAULT_INSTRUMENT_MODEL`; ``--extended-model`` is the extended model's alias and
+    cannot be combined with ``--model basic``)."""
+    return requested_instrument_model(args) or DEFAULT_INSTRUMENT_MODEL
+
+
+def requested_instrument_model(args: argparse.Namespace) -> str | None:
+    """The instrument model named on the command line, or None when none is named."""
+    model = getattr(args, "instrument_model", None)
+    if getattr(args, "extended_model", False):
+        if model == "basic":
+            raise NorthfinderError("--extended-model and --model basic contradict each other: "
+                                   "give one of them")
+        return "extended"
+    return None if model is None else str(model)
 
 
 def add_window_argument(p: argparse.ArgumentParser) -> None:
@@ -482,7 +491,7 @@ def check_model_arguments(args: argparse.Namespace) -> None:
 
 def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
     """:class:`graph.model.ModelOptions` from the command line."""
-    from northfinder.graph.model import ModelOptions
+    from northfinder.graph.model import ModelOptions, instrument_model_for
 
     check_model_arguments(args)
     rate = float(getattr(log, "rate_hz", 0.0) or 0.0)
@@ -492,13 +501,16 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
                                f"needs at least {MIN_SAMPLES_PER_KEYFRAME} (--keyframe-s >= "
                                f"{MIN_SAMPLES_PER_KEYFRAME / rate:.3g})")
     calib = load_calibration_arg("--calib", args.calib) if getattr(args, "calib", None) else None
+    model, choice = requested_instrument_model(args), None
+    if model is None:
+        model, choice = instrument_model_for(log)
     try:
         return ModelOptions(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
                             arm_prior_sigma_m=args.arm_prior_mm * MM,
                             tilt_sigma_rad=args.tilt_arcsec * ARCSEC, calib=calib,
                             robust_k=args.robust if args.robust > 0 else None,
                             bias_segment_s=getattr(args, "bias_segment_s", None),
-                            instrument_model=instrument_model_from_args(args))
+                            instrument_model=model, model_choice=choice)
     except ValueError as e:
         raise NorthfinderError(str(e)) from None
 
