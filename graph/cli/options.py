@@ -489,8 +489,10 @@ def check_model_arguments(args: argparse.Namespace) -> None:
         raise NorthfinderError(f"--bias-segment-s must be a positive number of seconds, got {b:g}")
 
 
-def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
-    """:class:`graph.model.ModelOptions` from the command line."""
+def model_options_from_args(args: argparse.Namespace, log: ImuLog, whole_log: bool = True) -> Any:
+    """:class:`graph.model.ModelOptions` from the command line. Without ``--model`` the whole
+    log's motion chooses the instrument model (graph.model.instrument_model_for); when ``log``
+    is only the first piece of a stream (``whole_log=False``) the extended model is used."""
     from northfinder.graph.model import ModelOptions, instrument_model_for
 
     check_model_arguments(args)
@@ -503,7 +505,8 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
     calib = load_calibration_arg("--calib", args.calib) if getattr(args, "calib", None) else None
     model, choice = requested_instrument_model(args), None
     if model is None:
-        model, choice = instrument_model_for(log)
+        model, choice = instrument_model_for(log) if whole_log else (DEFAULT_INSTRUMENT_MODEL,
+                                                                     None)
     try:
         return ModelOptions(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
                             arm_prior_sigma_m=args.arm_prior_mm * MM,

@@ -157,7 +157,7 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
     first, pieces = first_piece(args, checked)
     noise = noise_from_args(args, first)
     lat = lat_from_args(args, first)
-    opts = model_options_from_args(args, first)
+    opts = model_options_from_args(args, first, whole_log=False)   # motion of one piece only
 
     def stream():
         yield first
