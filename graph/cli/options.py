@@ -135,8 +135,8 @@ DEFAULT_INSTRUMENT_MODEL = "extended"
 
 
 def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
-    """``--model basic|extended`` (default extended) and ``--extended-model``, accepted as an
-    alias of the default so that older command lines still run."""
+    """``--model basic|extended`` (default: chosen from the log, :func:`model_options_from_args`)
+    and ``--extended-model``, an alias of ``--model extended``."""
     p.add_argument("--model", choices=("basic", "extended"), default=None,
                    dest="instrument_model",
                    help="instrument model: 'extended' (default; 'basic' on a table that does "
