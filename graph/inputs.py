@@ -23,6 +23,7 @@ from northfinder.factors.units import ARCSEC, DEG, MM
 from northfinder.graph.errors import NorthfinderError
 
 if TYPE_CHECKING:        # graph.model imports GTSAM, which the KF and info never need
+    from northfinder.factors.imu_log import ImuLog
     from northfinder.graph.calibration import ArmCalibration
     from northfinder.graph.model import ModelOptions
 
@@ -242,10 +243,15 @@ def check_model_values(*, keyframe_s: float = DEFAULT_KEYFRAME_S,
         raise NorthfinderError(f"--bias-segment-s must be a positive number of seconds, got {b:g}")
 
 
+#: the instrument model when none is named and no whole log chooses it
+DEFAULT_INSTRUMENT_MODEL = "extended"
+
+
 def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool = True,
                   arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
                   tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
                   bias_segment_s: float | None = None, extended_model: bool = False,
+                  instrument_model: str | None = None, motion_log: ImuLog | None = None,
                   calib: ArmCalibration | None = None,
                   rate_hz: float | None = None) -> ModelOptions:
     """The :class:`ModelOptions` of the estimators from the user's values, checked.
@@ -265,7 +271,13 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
     bias_segment_s : float, optional
         Biases as a random walk, one per segment of this length [s]; None: constant.
     extended_model : bool
-        Also estimate the installation terms (``instrument_model="extended"``).
+        The extended model's alias (``--extended-model``); contradicts ``instrument_model="basic"``.
+    instrument_model : {"basic", "extended"}, optional
+        The instrument model named by the user. None: chosen from ``motion_log``'s motion
+        (graph.model.instrument_model_for: extended, basic on a table that does not move, the
+        choice said in ``model_choice``), or extended without a log (a stream's first piece).
+    motion_log : ImuLog, optional
+        The whole log whose motion chooses the model when none is named.
     calib : ArmCalibration, optional
         Calibrated arms used as a prior.
     rate_hz : float, optional
@@ -284,15 +296,24 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
                                f"{keyframe_s * rate:.3g} samples at {rate:.4g} Hz; a keyframe "
                                f"needs at least {MIN_SAMPLES_PER_KEYFRAME} (--keyframe-s >= "
                                f"{MIN_SAMPLES_PER_KEYFRAME / rate:.3g})")
-    from northfinder.graph.model import ModelOptions
+    from northfinder.graph.model import ModelOptions, instrument_model_for
 
+    if extended_model:
+        if instrument_model == "basic":
+            raise NorthfinderError("--extended-model and --model basic contradict each other: "
+                                   "give one of them")
+        instrument_model = "extended"
+    choice = None
+    if instrument_model is None:
+        instrument_model, choice = (instrument_model_for(motion_log) if motion_log is not None
+                                    else (DEFAULT_INSTRUMENT_MODEL, None))
     try:
         return ModelOptions(keyframe_s=keyframe_s, use_encoder=use_encoder,
                             arm_prior_sigma_m=arm_prior_mm * MM,
                             tilt_sigma_rad=tilt_arcsec * ARCSEC, calib=calib,
                             robust_k=robust if robust > 0 else None,
                             bias_segment_s=bias_segment_s,
-                            instrument_model="extended" if extended_model else "basic")
+                            instrument_model=instrument_model, model_choice=choice)
     except ValueError as e:
         raise NorthfinderError(str(e)) from None
 
@@ -301,6 +322,7 @@ __all__ = [
     "DEFAULT_PRESET", "MAX_ABS_LATITUDE_DEG", "KEYFRAME_S_RANGE", "MIN_SAMPLES_PER_KEYFRAME",
     "ARM_PRIOR_MM_RANGE", "TILT_ARCSEC_RANGE", "ROBUST_K_MAX", "NOISE_LIMITS",
     "DEFAULT_KEYFRAME_S", "DEFAULT_ARM_PRIOR_MM", "DEFAULT_TILT_ARCSEC", "DEFAULT_ROBUST_K",
+    "DEFAULT_INSTRUMENT_MODEL",
     "FileReader",
     "noise_from_dict", "resolve_noise", "check_latitude_deg", "latitude_deg", "latitude_rad",
     "check_range", "check_model_values", "model_options",

@@ -7,8 +7,9 @@ z-gyro scale factor, accelerometer bias and the arms ``[r1, r2, d_x, d_y]``. Bui
 from preintegrated blocks (in chunks, so memory stays bounded) at a linearisation point of the
 gyro bias, scale factor and attitudes.
 
-``ModelOptions(instrument_model="extended")`` adds what single-axis rotation can observe of a real
-installation (off by default; the basic model's factors are then exactly as before): the mount
+``ModelOptions(instrument_model="extended")`` (the default) adds what single-axis rotation can
+observe of a real installation; ``instrument_model="basic"`` leaves it out (the IMU z axis is the
+table axis, the gyros perfect but for bias and z scale). The extended terms are the mount
 tilt of the case on the rotor in the encoder / axis factors (factors.mount), and the x/y gyros'
 z-rate sensitivity and the z-scale asymmetry as first-order preintegration terms, and, with an
 encoder, its harmonics and latency in the encoder factors, each with a prior (graph.parameters'
@@ -51,6 +52,7 @@ from northfinder.graph.stack import (
     huber_threshold,
 )
 from northfinder.graph.threads import chunk_workers, map_ordered
+from northfinder.graph.verdict import Motion
 
 if TYPE_CHECKING:   # graph.calibration runs the batch, which builds this module's graph
     from northfinder.graph.calibration import ArmCalibration
@@ -100,9 +102,10 @@ class ModelOptions:
         with the IMU's bias random-walk densities ``K`` and bias instabilities ``B``
         (``ImuNoise.bias_segment_sigmas``; built-in ``BetweenFactorVector``).
     instrument_model : str
-        ``basic`` (the IMU z axis is the table axis; gyros perfect but for bias and z scale) or
-        ``extended`` (also mount tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder
-        harmonics and latency).
+        ``extended`` (default: what a real installation needs, the basic model's terms and mount
+        tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder
+        harmonics and latency) or ``basic`` (the IMU z axis is the table axis; gyros perfect
+        but for bias and z scale).
     mount_tilt_sigma_rad : float
         Extended model: prior 1-sigma of each mount tilt component about 0 [rad].
     gyro_z_sensitivity_sigma_rad : float
@@ -113,6 +116,9 @@ class ModelOptions:
         Extended model: prior 1-sigma of each encoder harmonic coefficient about 0 [rad].
     encoder_latency_sigma_s : float
         Extended model: prior 1-sigma of the encoder latency about 0 [s].
+    model_choice : str or None
+        Why ``instrument_model`` was chosen for this log when the caller let the data choose
+        (:func:`instrument_model_for`), reported with the result; None: asked for by name.
     """
 
     keyframe_s: float = 1.0
@@ -126,12 +132,13 @@ class ModelOptions:
     robust_k: float | None = None
     alpha_cutoff_hz: float | None = 10.0
     bias_segment_s: float | None = None
-    instrument_model: str = "basic"
+    instrument_model: str = "extended"
     mount_tilt_sigma_rad: float = 5.0 * ARCMIN
     gyro_z_sensitivity_sigma_rad: float = 60.0 * ARCSEC
     gyro_z_asymmetry_sigma: float = 100.0 * PPM
     encoder_harmonic_sigma_rad: float = 30.0 * ARCSEC
     encoder_latency_sigma_s: float = 5.0 * MS
+    model_choice: str | None = None
 
     @property
     def extended(self) -> bool:
@@ -160,6 +167,22 @@ class ModelOptions:
                 raise ValueError(f"{name} must be finite and >= 0")
         if self.arm_prior_sigma_m <= 0:
             raise ValueError("arm_prior_sigma_m must be > 0")
+
+
+#: why the basic model serves a log whose table does not move
+AT_REST_CHOICE: str = ("chosen: the table does not move, so none of the extended model's "
+                       "installation terms is seen (mount tilt, z-sensitivity, asymmetry, "
+                       "encoder harmonics and latency all rest on their priors)")
+
+
+def instrument_model_for(log: ImuLog) -> tuple[str, str | None]:
+    """The instrument model a log needs when the caller does not name one, and why: the
+    extended model, except on a table that does not move (graph.verdict's ``Motion.moves``),
+    where its installation terms are unseen and merge with the base attitude (then the basic
+    model, with :data:`AT_REST_CHOICE`)."""
+    if Motion.of(log).moves:
+        return "extended", None
+    return "basic", AT_REST_CHOICE
 
 
 @dataclass(frozen=True)

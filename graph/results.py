@@ -215,6 +215,10 @@ class Estimate:
                  f"solved in {self.runtime_s:.2f} s; heading of the "
                  + ("base (encoder)" if self.heading_of == "base" else "IMU at the first sample"),
                  head]
+        if "instrument_model" in self.extra:
+            why = self.extra.get("instrument_model_choice")
+            lines.insert(1, f"instrument model: {self.extra['instrument_model']}"
+                         + (f" ({why})" if why else ""))
         for p in P.PARAMETERS:
             unit, per = display_unit(p)
             v, s = self.values[p.index] / per, self.sigmas[p.index] / per

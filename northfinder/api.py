@@ -254,12 +254,14 @@ def _calibration(calib: Any) -> ArmCalibration | None:
 
 
 def _options(log: ImuLog, opts: ModelOptions | None, use_encoder: bool,
-             model: dict[str, Any]) -> ModelOptions:
-    """``opts`` as given, else :func:`graph.inputs.model_options` of the keywords."""
+             model: dict[str, Any], whole_log: bool = True) -> ModelOptions:
+    """``opts`` as given, else :func:`graph.inputs.model_options` of the keywords (the
+    instrument model, when none is named, chosen from the motion of a whole ``log``)."""
     if opts is not None:
         return opts
     return model_options(use_encoder=use_encoder, rate_hz=getattr(log, "rate_hz", None),
-                         calib=_calibration(model.pop("calib", None)), **model)
+                         calib=_calibration(model.pop("calib", None)),
+                         motion_log=log if whole_log else None, **model)
 
 
 def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = None,
@@ -267,6 +269,7 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
            keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
            tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
            bias_segment_s: float | None = None, extended_model: bool = False,
+           instrument_model: str | None = None,
            calib: Any = None, opts: ModelOptions | None = None,
            update_s: float | None = None, progress: bool = False, **read: Any) -> Estimate:
     """Heading, biases, arms and z-gyro scale with sigmas: ``northfinder smooth``.
@@ -289,7 +292,10 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     keyframe_s, arm_prior_mm, tilt_arcsec, robust, bias_segment_s, extended_model
         The model options, with the command line's defaults and ranges
         (:func:`graph.inputs.model_options`): keyframe spacing [s], arm prior [mm], axis wobble
-        [arcsec], Huber threshold (0: Gaussian), bias segments [s], extended model.
+        [arcsec], Huber threshold (0: Gaussian), bias segments [s], extended model (alias).
+    instrument_model : {"basic", "extended"}, optional
+        The instrument model (``--model``); default chosen from the log's motion (extended,
+        basic on a table that does not move), extended for a streamed window.
     calib : str, path or ArmCalibration, optional
         Arm calibration used as a prior (``--calib``).
     opts : ModelOptions, optional
@@ -321,7 +327,8 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     """
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
-             "extended_model": extended_model, "calib": calib}
+             "extended_model": extended_model, "instrument_model": instrument_model,
+             "calib": calib}
     if window_s is not None:
         return window_run(source, window_s=window_s, imu=imu, lat_deg=lat_deg,
                           use_encoder=use_encoder, opts=opts, update_s=update_s,
@@ -340,6 +347,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
                arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
                tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
                bias_segment_s: float | None = None, extended_model: bool = False,
+               instrument_model: str | None = None,
                calib: Any = None, opts: ModelOptions | None = None,
                update_s: float | None = None, progress: bool = False, **read: Any) -> Run:
     """:func:`smooth` with ``window_s`` (what ``smooth --window`` runs), as a :class:`Run`:
@@ -350,11 +358,13 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
         raise NorthfinderError(f"--window must be a positive number of seconds, got {window_s:g}")
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
-             "extended_model": extended_model, "calib": calib}
+             "extended_model": extended_model, "instrument_model": instrument_model,
+             "calib": calib}
     checked, first, data = _pieces(source, use_encoder, read)
     noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
-    res = smooth_window(data, noise, _options(first, opts, use_encoder, model),
+    res = smooth_window(data, noise, _options(first, opts, use_encoder, model,
+                                              whole_log=checked is None),
                         window_s=window_s, update_s=update_s, lat_rad=lat, progress=progress,
                         prefetch=checked is not None)
     if checked is not None:
@@ -367,6 +377,7 @@ def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
               keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
               tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
               bias_segment_s: float | None = None, extended_model: bool = False,
+              instrument_model: str | None = None,
               opts: ModelOptions | None = None,
               **read: Any) -> tuple[ArmCalibration, Estimate]:
     """Arm self-calibration: ``northfinder calibrate``.
@@ -393,7 +404,7 @@ def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
     lat = latitude_rad(lat_deg, log.site)
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
-             "extended_model": extended_model}
+             "extended_model": extended_model, "instrument_model": instrument_model}
     return _calibrate(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat,
                       source=str(source) if _is_path(source) else "")
 
@@ -471,7 +482,8 @@ def kf_run(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
 
 
 def plan(scenario: Scenario, *, imu: Any = None, keyframe_s: float = DEFAULT_KEYFRAME_S,
-         extended_model: bool = False, opts: ModelOptions | None = None) -> Plan:
+         extended_model: bool = False, instrument_model: str | None = None,
+         opts: ModelOptions | None = None) -> Plan:
     """Predicted sigmas of a planned experiment, without a log: ``northfinder plan``.
 
     Parameters
@@ -483,7 +495,9 @@ def plan(scenario: Scenario, *, imu: Any = None, keyframe_s: float = DEFAULT_KEY
     keyframe_s : float
         Keyframe spacing [s].
     extended_model : bool
-        Plan for the extended model.
+        Plan for the extended model (alias of ``instrument_model="extended"``).
+    instrument_model : {"basic", "extended"}, optional
+        The instrument model planned for; default extended.
     opts : ModelOptions, optional
         Model options in full; overrides the keywords.
 
@@ -498,8 +512,9 @@ def plan(scenario: Scenario, *, imu: Any = None, keyframe_s: float = DEFAULT_KEY
     noise = None if imu is None else _noise(imu, None)
     if opts is None:            # as ``northfinder plan`` builds them (a Gaussian loss)
         try:
-            opts = ModelOptions(keyframe_s=keyframe_s,
-                                instrument_model="extended" if extended_model else "basic")
+            opts = ModelOptions(keyframe_s=keyframe_s, instrument_model="extended"
+                                if extended_model or instrument_model is None
+                                else instrument_model)
         except ValueError as e:
             raise NorthfinderError(f"--keyframe-s: {e}") from None
     try:

@@ -25,8 +25,10 @@ def run_example(name: str, cwd: Path, *args: str, ok: bool = True
 
 
 def test_calibrate_then_smooth(tmp_path: Path) -> None:
-    """The calibration file makes the constant-rate run's r1 and x bias tighter and keeps
-    them and the heading within 4 sigma of the truth."""
+    """The calibration file makes the constant-rate run's r1 at least 2x tighter and its x bias
+    tighter, and keeps them and the heading within 4 sigma of the truth. (Under the extended
+    model, the default, the x bias shares its direction with g x the mount tilt, so its sigma
+    stops at g x the calibrated mount tilt's sigma: ~26 ug here, against 49 ug without.)"""
     r = run_example("calibrate_then_smooth.py", tmp_path)
     assert "$ northfinder calibrate calibration_run.mcap -o arms.yaml" in r.stdout
     assert (tmp_path / "arms.yaml").is_file()
@@ -34,7 +36,7 @@ def test_calibrate_then_smooth(tmp_path: Path) -> None:
     w = json.loads((tmp_path / "with_calib.json").read_text())
     wo = json.loads((tmp_path / "without_calib.json").read_text())
     assert w["r1_sigma_m"] < 0.5 * wo["r1_sigma_m"]
-    assert w["accel_bias_sigma_mps2"][0] < 0.5 * wo["accel_bias_sigma_mps2"][0]
+    assert w["accel_bias_sigma_mps2"][0] < 0.6 * wo["accel_bias_sigma_mps2"][0]
     assert w["config"]["calib"] == "arms.yaml" and wo["config"]["calib"] is None
     assert abs(w["r1_m"] - truth["r1_m"]) < 4 * w["r1_sigma_m"]
     dh = (w["heading_deg"] - truth["heading_deg"] + 180) % 360 - 180

@@ -26,6 +26,7 @@ from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.inputs import (
     ARM_PRIOR_MM_RANGE,
     DEFAULT_ARM_PRIOR_MM,
+    DEFAULT_INSTRUMENT_MODEL,
     DEFAULT_KEYFRAME_S,
     DEFAULT_PRESET,
     DEFAULT_ROBUST_K,
@@ -125,10 +126,42 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                         f"x the residual norm of a fitting block ({DEFAULT_ROBUST_K:g}; 0: plain "
                         "Gaussian; "
                         f"0-{ROBUST_K_MAX:g})")
-    p.add_argument("--extended-model", action="store_true",
-                   help="also estimate the installation: mount tilt of the IMU on the rotor, "
-                        "x/y gyro z-rate sensitivity and z-scale asymmetry, each with a prior "
-                        "(5 arcmin, 60 arcsec, 100 ppm); batch only")
+    add_instrument_model_argument(p)
+
+
+
+
+def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
+    """``--model basic|extended`` (default: chosen from the log, :func:`model_options_from_args`)
+    and ``--extended-model``, an alias of ``--model extended``."""
+    p.add_argument("--model", choices=("basic", "extended"), default=None,
+                   dest="instrument_model",
+                   help="instrument model: 'extended' (default; 'basic' on a table that does "
+                        "not move, where the extended terms are not seen) also estimates the "
+                        "installation (mount tilt of the IMU on the rotor, x/y gyro z-rate "
+                        "sensitivity, z-scale asymmetry, encoder harmonics and latency, each "
+                        "with a prior: 5 arcmin, 60 arcsec, 100 ppm, 30 arcsec, 5 ms); 'basic' "
+                        "takes the IMU z axis as the table axis and the gyros perfect but for "
+                        "bias and z scale")
+    p.add_argument("--extended-model", action="store_true", help=argparse.SUPPRESS)
+
+
+def instrument_model_from_args(args: argparse.Namespace) -> str:
+    """The instrument model the command line asks for (``--model``, default
+    :data:`DEFAULT_INSTRUMENT_MODEL`; ``--extended-model`` is the extended model's alias and
+    cannot be combined with ``--model basic``)."""
+    return requested_instrument_model(args) or DEFAULT_INSTRUMENT_MODEL
+
+
+def requested_instrument_model(args: argparse.Namespace) -> str | None:
+    """The instrument model named on the command line, or None when none is named."""
+    model = getattr(args, "instrument_model", None)
+    if getattr(args, "extended_model", False):
+        if model == "basic":
+            raise NorthfinderError("--extended-model and --model basic contradict each other: "
+                                   "give one of them")
+        return "extended"
+    return None if model is None else str(model)
 
 
 def add_window_argument(p: argparse.ArgumentParser) -> None:
@@ -355,15 +388,17 @@ def check_model_arguments(args: argparse.Namespace) -> None:
                        bias_segment_s=getattr(args, "bias_segment_s", None))
 
 
-def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
-    """:class:`graph.model.ModelOptions` from the command line
-    (:func:`graph.inputs.model_options`)."""
+def model_options_from_args(args: argparse.Namespace, log: ImuLog, whole_log: bool = True) -> Any:
+    """:class:`graph.model.ModelOptions` from the command line (:func:`graph.inputs.model_options`).
+    Without ``--model`` the whole log's motion chooses the instrument model; when ``log`` is only
+    the first piece of a stream (``whole_log=False``) the extended model is used."""
     check_model_arguments(args)
     calib = load_calibration_arg("--calib", args.calib) if getattr(args, "calib", None) else None
     return model_options(keyframe_s=args.keyframe_s, use_encoder=not args.no_encoder,
                          arm_prior_mm=args.arm_prior_mm, tilt_arcsec=args.tilt_arcsec,
                          robust=args.robust, bias_segment_s=getattr(args, "bias_segment_s", None),
-                         extended_model=getattr(args, "extended_model", False), calib=calib,
+                         instrument_model=requested_instrument_model(args),
+                         motion_log=log if whole_log else None, calib=calib,
                          rate_hz=getattr(log, "rate_hz", None))
 
 

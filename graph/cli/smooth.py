@@ -27,6 +27,7 @@ from northfinder.graph.cli.options import (
     log_reading_options,
     model_options_from_args,
     noise_from_args,
+    requested_instrument_model,
     show_progress,
     usable_truth,
 )
@@ -161,7 +162,8 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
     res = window_run(args.log, window_s=args.window, imu=args.imu, lat_deg=args.lat,
                      keyframe_s=args.keyframe_s, arm_prior_mm=args.arm_prior_mm,
                      tilt_arcsec=args.tilt_arcsec, robust=args.robust,
-                     bias_segment_s=args.bias_segment_s, extended_model=args.extended_model,
+                     bias_segment_s=args.bias_segment_s,
+                     instrument_model=requested_instrument_model(args),
                      calib=args.calib, progress=show_progress(args),
                      **log_reading_options(args))
     est = res.estimate
