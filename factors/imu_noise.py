@@ -23,7 +23,7 @@ itself ("bias instability 0.5 deg/h", the minimum of the Allan curve):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -130,6 +130,23 @@ class ImuNoise:
                           + 2.0 * (FLICKER_FLOOR * self.gyroscope_bias_instability) ** 2),
                 math.sqrt(self.accelerometer_random_walk ** 2 * T
                           + 2.0 * (FLICKER_FLOOR * self.accelerometer_bias_instability) ** 2))
+
+    def scaled(self, *, gyro: float = 1.0, accel: float = 1.0, gyro_walk: float = 1.0,
+               accel_walk: float = 1.0) -> ImuNoise:
+        """This model with the white noise densities times ``gyro``, ``accel`` and each
+        sensor's bias random walk and instability times ``gyro_walk``, ``accel_walk``
+        (positive ratios; the bias priors unchanged)."""
+        for n, f in (("gyro", gyro), ("accel", accel), ("gyro_walk", gyro_walk),
+                     ("accel_walk", accel_walk)):
+            if not (math.isfinite(f) and f > 0):
+                raise ValueError(f"scale {n} must be a positive finite ratio, got {f!r}")
+        return replace(self, gyroscope_noise_density=self.gyroscope_noise_density * gyro,
+                       accelerometer_noise_density=self.accelerometer_noise_density * accel,
+                       gyroscope_random_walk=self.gyroscope_random_walk * gyro_walk,
+                       gyroscope_bias_instability=self.gyroscope_bias_instability * gyro_walk,
+                       accelerometer_random_walk=self.accelerometer_random_walk * accel_walk,
+                       accelerometer_bias_instability=(self.accelerometer_bias_instability
+                                                       * accel_walk))
 
     def gyro_sigma(self, dt: float) -> float:
         """Standard deviation [rad/s] of one interval-mean gyro sample of length ``dt`` [s]."""

@@ -1,0 +1,314 @@
+"""Noise levels and the bias random walk from the log itself, by variance components::
+
+    s_k^2  <-  s_k^2 * (e_k^T e_k) / r_k,        r_k = n_k - tr(A_k N^-1 A_k^T),
+
+for each factor kind ``k`` whose whitening comes from one noise figure: the rotation rows from
+``gyroscope_noise_density``, the accelerometer blocks (with what their compression set aside)
+from ``accelerometer_noise_density``, the bias-walk ties from the random walk and instability
+of each sensor. ``e_k`` are the kind's whitened residuals at the solution, ``A_k`` its whitened
+Jacobian rows, ``N = A^T A`` the information of all rows, and ``r_k`` the kind's redundancy: the
+degrees of freedom of its residual (Foerstner's estimator; the ``r_k`` of all kinds sum to
+``n_rows - n_params``, the denominator of graph.misfit). ``E[e_k^T e_k] = s_k^2 r_k`` when the
+kind's noise is ``s_k`` times the model's, so the update is unbiased; solve -> rescale is
+iterated to its fixed point (2-4 passes). The redundancy is the expectation of the kind's
+residual sum of squares for unit white noise on every row, ``r_k = E|P_k (I - A N^-1 A^T) w|^2``
+with ``w ~ N(0, I)``, taken from a few seeded draws through one sparse factorisation of ``N``
+(a relative error of ``sqrt(2 / (draws r_k))``, well under a percent at the row counts of a log).
+
+Why the residuals and not the Allan curve of the log's static stretches: the residuals are the
+noise at the keyframe scale, which is what the model weighs; the Allan curve at the sample
+rate is dominated by quantisation and dither on a real ring-laser gyro (a ``tau^-1`` slope below
+0.1 s), and a table that turns has no static stretch to read.
+
+The bias random walk is turned on where the data call for it: the whitened residuals of the
+rotation and accelerometer rows, summed over ``M`` consecutive stretches of the log, are
+``N(0, n_m)`` when white; their mean square per row over the kind's misfit
+
+    W = mean_m( (sum_{i in m} e_i)^2 / n_m ) / (e^T e / r),
+
+is about 1 for white residuals and grows with the stretch length for a drifting bias (a
+warm-up, a flicker floor). ``W > 1 + WHITE_Z sqrt(2 / (M d))`` (d the row width) or a bias
+instability in the noise model turns on bias segments of length ``T``, where the segment step
+equals the white noise's bias resolution over ``T``::
+
+    N^2 / T = K^2 T + 2 (0.664 B)^2,
+
+bounded to ``[MIN_SEGMENT_S, duration / MIN_SEGMENTS]``; the walk's size then comes from the
+variance components of its ties. A noise file (``--imu``) is never rescaled and an explicit
+``--bias-segment-s`` never changed; what was chosen is said in a note and ``extra["noise"]``,
+``extra["bias_walk"]``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
+from northfinder.graph.batch import Solution, chi2_per_dof, estimate_from_solution, solve
+from northfinder.graph.bulk import Layout, constant_rows, linear_system, rows_by_kind
+from northfinder.graph.misfit import MAX_CHI2_PER_DOF
+from northfinder.graph.model import ModelOptions
+from northfinder.graph.results import Estimate
+
+#: chi2/dof below which the noise model is too pessimistic to keep (the mirror of the misfit
+#: threshold graph.misfit.MAX_CHI2_PER_DOF)
+MIN_CHI2_PER_DOF = 1.0 / MAX_CHI2_PER_DOF
+#: most solve -> rescale passes after the first solve
+MAX_PASSES = 4
+#: a pass whose scales all change by less than this ends the iteration
+SCALE_TOL = 0.03
+#: unit-noise draws of the redundancy (module docstring)
+REDUNDANCY_DRAWS = 4
+#: stretches of the whiteness test
+WHITE_STRETCHES = 16
+#: z-score of the whiteness test (its statistic's sd is sqrt(2 / (M d)))
+WHITE_Z = 5.0
+#: shortest bias segment chosen [s] and fewest segments of a log
+MIN_SEGMENT_S = 60.0
+MIN_SEGMENTS = 8
+#: the scale kinds: factor kind -> the ImuNoise figure it sets
+KINDS = {"rotation": "gyro", "accelerometer": "accel", "walk_gyro": "gyro_walk",
+         "walk_accel": "accel_walk"}
+
+
+@dataclass(frozen=True)
+class AdaptiveFit:
+    """What :func:`smooth_adaptive` gives: the estimate, the last solution, and the noise
+    model and options it was solved with."""
+
+    estimate: Estimate
+    solution: Solution
+    noise: ImuNoise
+    opts: ModelOptions
+
+
+@dataclass(frozen=True)
+class Components:
+    """Whitened residual sum of squares ``chi2`` and redundancy ``dof`` of each kind."""
+
+    chi2: dict[str, float]
+    dof: dict[str, float]
+
+    def ratio(self, kind: str) -> float:
+        """``chi2 / dof`` of ``kind`` (1 when its noise figure is right)."""
+        return self.chi2[kind] / max(self.dof[kind], 1e-9)
+
+
+def _walk_split(sol: Solution, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the gyro and accelerometer bias-walk ties among the constant rows
+    (graph.bulk.constant_rows: per tie, three gyro rows then three accelerometer rows)."""
+    walk = sol.built.stack.walk
+    n = 0 if walk is None else len(walk.j)
+    base = 6 * np.arange(n)[:, None]
+    return (base + np.arange(3)).ravel(), (base + 3 + np.arange(3)).ravel()
+
+
+def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
+                        seed: int = 0) -> Components:
+    """Each kind's residual sum of squares and redundancy at ``sol`` (module docstring).
+
+    Returns
+    -------
+    Components
+        ``rotation``, ``accelerometer`` (with the compression's set-aside part), ``walk_gyro``,
+        ``walk_accel`` (zero rows without bias segments), and ``other`` (table rows, priors).
+    """
+    st, x = sol.built.stack, sol.state
+    lay = Layout.of(st)
+    kinds = rows_by_kind(st, x, lay)
+    A, _, has_j, A_c, _ = linear_system(st, x, lay)
+    n, m, w = A.shape
+    dim = lay.dim
+    # the per-keyframe rows of [R(k) | R(k+1) | C] as one sparse matrix over [R(0..n-1) | C]
+    kk, ii, cc = np.nonzero(A)
+    col = np.where(cc < 3, 3 * kk + cc, np.where(cc < 6, 3 * (kk + 1) + cc - 3, 3 * n + cc - 6))
+    keep = (cc >= 6) | (cc < 3) | has_j[kk]
+    rows = kk * m + ii
+    p = A_c.shape[0]
+    rc, cc_c = np.nonzero(A_c)
+    J = sp.csr_matrix((np.concatenate([A[kk, ii, cc][keep], A_c[rc, cc_c]]),
+                       (np.concatenate([rows[keep], n * m + rc]),
+                        np.concatenate([col[keep], 3 * n + cc_c]))),
+                      shape=(n * m + p, 3 * n + dim))
+    present = np.zeros((n, m), dtype=bool)
+    slices: dict[str, np.ndarray] = {}
+    o = 0
+    for name, r in kinds.items():
+        d = r.e.shape[-1]
+        present[r.k, o:o + d] = True
+        idx = np.zeros((n, m), dtype=bool)
+        idx[r.k, o:o + d] = True
+        slices[name] = np.flatnonzero(idx.ravel())
+        o += d
+    assert o == m, "rows_by_kind and linear_system disagree on the rows"
+    wg, wa = _walk_split(sol, lay)
+    slices["walk_gyro"], slices["walk_accel"] = n * m + wg, n * m + wa
+    mask = np.concatenate([present.ravel(), np.ones(p, dtype=bool)])
+    N = (J.T @ J).tocsc()
+    N = N + sp.identity(N.shape[0], format="csc") * (1e-12 * float(N.diagonal().max()))
+    lu = spla.splu(N)
+    rng = np.random.default_rng(seed)
+    dof = {k: 0.0 for k in (*kinds, "walk_gyro", "walk_accel")}
+    for _ in range(draws):
+        u = rng.standard_normal(J.shape[0]) * mask
+        e = u - J @ lu.solve(J.T @ u)
+        for k in dof:
+            dof[k] += float(np.sum(e[slices[k]] ** 2)) / draws
+    chi2 = {k: float(np.sum(r.e ** 2)) for k, r in kinds.items()}
+    e_c, _ = constant_rows(st, x, lay)
+    chi2["walk_gyro"], chi2["walk_accel"] = float(np.sum(e_c[wg] ** 2)), float(
+        np.sum(e_c[wa] ** 2))
+    if "accelerometer" in chi2:
+        chi2["accelerometer"] += sol.built.rest_chi2
+        dof["accelerometer"] += sol.built.rest_dof
+    return Components(chi2, dof)
+
+
+def whiteness(sol: Solution, kind: str, stretches: int = WHITE_STRETCHES) -> float | None:
+    """The whiteness statistic ``W`` of ``kind``'s rows (module docstring; about 1 when white,
+    larger for a drift), None with too few rows."""
+    st = sol.built.stack
+    rows = rows_by_kind(st, sol.state, Layout.of(st)).get(kind)
+    if rows is None or len(rows.k) < 4 * stretches:
+        return None
+    e = rows.e
+    level = float(np.mean(e ** 2))
+    if level <= 0.0:
+        return None
+    parts = np.array_split(e, stretches)
+    z2 = [np.sum(q, axis=0) ** 2 / len(q) for q in parts]
+    return float(np.mean(z2)) / level
+
+
+def drifting(sol: Solution) -> dict[str, float]:
+    """The kinds (``rotation``, ``accelerometer``) whose residuals drift: their ``W`` above the
+    white band (module docstring)."""
+    out: dict[str, float] = {}
+    for kind in ("rotation", "accelerometer"):
+        W = whiteness(sol, kind)
+        rows = rows_by_kind(sol.built.stack, sol.state, Layout.of(sol.built.stack)).get(kind)
+        if W is None or rows is None:
+            continue
+        band = 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * rows.e.shape[-1]))
+        if W > band:
+            out[kind] = W
+    return out
+
+
+def segment_length(noise: ImuNoise, duration_s: float, keyframe_s: float) -> float:
+    """Bias segment length [s]: where the gyro's segment step equals its white-noise bias
+    resolution (module docstring), within ``[MIN_SEGMENT_S, duration / MIN_SEGMENTS]``."""
+    N = noise.gyroscope_noise_density
+    K2 = noise.gyroscope_random_walk ** 2
+    c = 2.0 * (FLICKER_FLOOR * noise.gyroscope_bias_instability) ** 2
+    if K2 > 0.0:
+        T = (-c + math.sqrt(c * c + 4.0 * K2 * N * N)) / (2.0 * K2)
+    elif c > 0.0:
+        T = N * N / c
+    else:
+        T = math.inf
+    lo = max(MIN_SEGMENT_S, 10.0 * keyframe_s)
+    hi = max(lo, duration_s / MIN_SEGMENTS)
+    return float(min(max(T, lo), hi))
+
+
+def _scaled(noise: ImuNoise, scale: dict[str, float]) -> ImuNoise:
+    return noise.scaled(gyro=scale["gyro"], accel=scale["accel"],
+                        gyro_walk=scale["gyro_walk"], accel_walk=scale["accel_walk"])
+
+
+def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
+                    lat_rad: float, noise_fixed: bool = False, segment_fixed: bool = False,
+                    method: str = "fg-batch") -> AdaptiveFit:
+    """The batch estimate with the noise levels and the bias random walk taken from the log
+    where the given model does not fit it (module docstring).
+
+    Parameters
+    ----------
+    log : ImuLog
+        The recording.
+    noise : ImuNoise
+        The noise model (a file's, the log's metadata, or the default).
+    opts : ModelOptions
+        Model options; ``opts.bias_segment_s`` set or ``segment_fixed``: the bias model is kept.
+    lat_rad : float
+        Latitude [rad].
+    noise_fixed : bool
+        The noise model is the user's (``--imu``): never rescaled (its misfit note stays).
+    segment_fixed : bool
+        The bias segment length is the user's (``--bias-segment-s``): never changed.
+    method : str
+        The estimate's method name.
+
+    Returns
+    -------
+    AdaptiveFit
+        With ``estimate.extra["noise"]`` and ``estimate.extra["bias_walk"]``.
+    """
+    t_start = time.perf_counter()
+    sol = solve(log, noise, opts, lat_rad=lat_rad)
+    fit0 = chi2_per_dof(sol)
+    fits = MIN_CHI2_PER_DOF < fit0 < MAX_CHI2_PER_DOF
+    notes: list[str] = []
+    walk: dict[str, Any] = {"bias_segment_s": opts.bias_segment_s,
+                            "source": "options" if opts.bias_segment_s is not None else "off"}
+    walk_fixed = segment_fixed or opts.bias_segment_s is not None
+    drift = {} if walk_fixed else drifting(sol)
+    instability = noise.gyroscope_bias_instability > 0 or noise.accelerometer_bias_instability > 0
+    passes = 0
+    if not walk_fixed and (drift or (instability and not fits)):
+        T = segment_length(noise, log.duration_s, opts.keyframe_s)
+        why = (f"the residuals drift over the log ({', '.join(f'{k} W = {v:.3g}' for k, v in drift.items())})"
+               if drift else "the noise model has a bias instability and the constant bias "
+                             f"misfits (chi2/dof = {fit0:.3g})")
+        opts = dataclasses.replace(opts, bias_segment_s=T)
+        walk = {"bias_segment_s": T, "source": "log", "reason": why,
+                "whiteness": {k: float(v) for k, v in drift.items()}}
+        notes.append(f"bias random walk turned on ({T:.0f}-s bias segments): {why}")
+        sol = solve(log, noise, opts, lat_rad=lat_rad)
+        passes += 1
+    fit = chi2_per_dof(sol)
+    base = noise
+    scale = {"gyro": 1.0, "accel": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
+    estimated = False
+    if not noise_fixed and not (MIN_CHI2_PER_DOF < fit < MAX_CHI2_PER_DOF):
+        estimated = True
+        for _ in range(MAX_PASSES):
+            comp = variance_components(sol)
+            step = {fig: math.sqrt(comp.ratio(kind)) for kind, fig in KINDS.items()
+                    if comp.dof.get(kind, 0.0) >= 1.0}
+            for fig, f in step.items():
+                scale[fig] *= f
+            noise = _scaled(base, scale)
+            sol = solve(log, noise, opts, lat_rad=lat_rad)
+            passes += 1
+            if all(abs(f - 1.0) < SCALE_TOL for f in step.values()):
+                break
+        notes.append(f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of the "
+                     f"{base.name} model, accel {scale['accel']:.3g}x): the {base.name} model "
+                     f"gave chi2/dof = {fit0:.3g}")
+        noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
+    est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
+    info: dict[str, Any] = {
+        "source": "log" if estimated else ("file" if noise_fixed else "model"),
+        "model": base.name, "passes": passes, "chi2_per_dof_before": fit0,
+        "gyroscope_noise_density": noise.gyroscope_noise_density,
+        "accelerometer_noise_density": noise.accelerometer_noise_density,
+        "gyroscope_random_walk": noise.gyroscope_random_walk,
+        "accelerometer_random_walk": noise.accelerometer_random_walk,
+        "gyro_scale": scale["gyro"], "accel_scale": scale["accel"],
+        "gyro_walk_scale": scale["gyro_walk"], "accel_walk_scale": scale["accel_walk"]}
+    est = dataclasses.replace(est, notes=tuple(notes) + est.notes,
+                              extra={**est.extra, "noise": info, "bias_walk": walk})
+    return AdaptiveFit(est, sol, noise, opts)
+
+
+__all__ = ["AdaptiveFit", "Components", "smooth_adaptive", "variance_components", "whiteness",
+           "drifting", "segment_length", "MIN_CHI2_PER_DOF", "MAX_PASSES"]
