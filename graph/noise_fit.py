@@ -265,9 +265,10 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     passes = 0
     if not walk_fixed and (drift or (instability and not fits)):
         T = segment_length(noise, log.duration_s, opts.keyframe_s)
-        why = (f"the residuals drift over the log ({', '.join(f'{k} W = {v:.3g}' for k, v in drift.items())})"
-               if drift else "the noise model has a bias instability and the constant bias "
-                             f"misfits (chi2/dof = {fit0:.3g})")
+        ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
+        why = (f"the residuals drift over the log ({ws})" if drift
+               else "the noise model has a bias instability and the constant bias misfits "
+                    f"(chi2/dof = {fit0:.3g})")
         opts = dataclasses.replace(opts, bias_segment_s=T)
         walk = {"bias_segment_s": T, "source": "log", "reason": why,
                 "whiteness": {k: float(v) for k, v in drift.items()}}
@@ -278,7 +279,8 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     base = noise
     scale = {"gyro": 1.0, "accel": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
     estimated = False
-    if not noise_fixed and not (MIN_CHI2_PER_DOF < fit < MAX_CHI2_PER_DOF):
+    if not noise_fixed and (walk["source"] == "log"
+                            or not MIN_CHI2_PER_DOF < fit < MAX_CHI2_PER_DOF):
         estimated = True
         for _ in range(MAX_PASSES):
             comp = variance_components(sol)
@@ -292,8 +294,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
             if all(abs(f - 1.0) < SCALE_TOL for f in step.values()):
                 break
         notes.append(f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of the "
-                     f"{base.name} model, accel {scale['accel']:.3g}x): the {base.name} model "
-                     f"gave chi2/dof = {fit0:.3g}")
+                     f"{base.name} model, accel {scale['accel']:.3g}x, bias walks "
+                     f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
+                     f"{base.name} model gave chi2/dof = {fit0:.3g}")
         noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
     est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
     info: dict[str, Any] = {

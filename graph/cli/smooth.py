@@ -78,13 +78,11 @@ def run(args: argparse.Namespace) -> int:
                             progress=show_progress(args))
         est, series = res.estimate, res.series
     else:
-        import time
+        from northfinder.graph.noise_fit import smooth_adaptive
 
-        from northfinder.graph.batch import estimate_from_solution, solve
-
-        t0 = time.perf_counter()
-        sol = solve(log, noise, opts, lat_rad=lat)
-        est = estimate_from_solution(log, noise, opts, sol, lat, t0, "fg-batch")
+        fit = smooth_adaptive(log, noise, opts, lat_rad=lat, noise_fixed=args.imu is not None,
+                              segment_fixed=getattr(args, "bias_segment_s", None) is not None)
+        est, sol, noise, opts = fit.estimate, fit.solution, fit.noise, fit.opts
     if tolerances is not None:
         est = _with_model_uncertainty(args, est, log, noise, opts, lat, tolerances)
     truth = usable_truth(args, log)
