@@ -80,6 +80,35 @@ def instrument_schema(with_values: bool = True) -> dict[str, Any]:
             "properties": {n: item for n in P.INSTRUMENT_NAMES}, "additionalProperties": False}
 
 
+def noise_fit_schema() -> dict[str, Any]:
+    """``noise``: the noise levels the batch used and where they came from (graph.noise_fit):
+    ``source`` ``log`` (estimated from the residuals), ``file`` (``--imu``, never rescaled) or
+    ``model`` (the metadata's or default model, kept because it fits)."""
+    scales = ("gyro_scale", "accel_scale", "gyro_walk_scale", "accel_walk_scale")
+    dens = ("gyroscope_noise_density", "accelerometer_noise_density", "gyroscope_random_walk",
+            "accelerometer_random_walk")
+    return {"type": "object",
+            "required": ["source", "model", "passes", "chi2_per_dof_before", *dens, *scales],
+            "properties": {"source": {"enum": ["log", "file", "model"]},
+                           "model": {"type": "string"},
+                           "passes": {"type": "integer", "minimum": 0},
+                           "chi2_per_dof_before": _NONNEG,
+                           **{k: _NONNEG for k in dens + scales}},
+            "additionalProperties": False}
+
+
+def bias_walk_schema() -> dict[str, Any]:
+    """``bias_walk``: the bias segment length [s] the batch used (null: constant biases) and
+    who chose it: ``options`` (``--bias-segment-s``), ``log`` (the residuals or the noise model
+    called for it; with the ``reason`` and the whiteness statistics) or ``off``."""
+    return {"type": "object", "required": ["bias_segment_s", "source"],
+            "properties": {"bias_segment_s": {"type": ["number", "null"], "exclusiveMinimum": 0},
+                           "source": {"enum": ["options", "log", "off"]},
+                           "reason": {"type": "string"},
+                           "whiteness": {"type": "object", "additionalProperties": _NONNEG}},
+            "additionalProperties": False}
+
+
 def estimate_schema() -> dict[str, Any]:
     """The JSON Schema of :meth:`Estimate.to_json_dict` (extra top-level keys allowed)."""
     fields = _estimate_fields()
@@ -95,6 +124,8 @@ def estimate_schema() -> dict[str, Any]:
         "properties": {k: _NONNEG for k in TIMING_STAGES},
         "additionalProperties": _NONNEG,
     }
+    props["noise"] = noise_fit_schema()
+    props["bias_walk"] = bias_walk_schema()
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": "northfinder/estimate.schema.json",
