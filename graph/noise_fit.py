@@ -171,30 +171,28 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     return Components(chi2, dof)
 
 
-def whiteness(sol: Solution, kind: str, stretches: int = WHITE_STRETCHES) -> float | None:
-    """The whiteness statistic ``W`` of ``kind``'s rows (module docstring; about 1 when white,
-    larger for a drift), None with too few rows."""
-    st = sol.built.stack
-    rows = rows_by_kind(st, sol.state, Layout.of(st)).get(kind)
-    if rows is None or len(rows.k) < 4 * stretches:
+def whiteness(e: np.ndarray, stretches: int = WHITE_STRETCHES) -> float | None:
+    """The whiteness statistic ``W`` of whitened residual rows ``e`` (n, d) in time order
+    (module docstring; about 1 when white, larger for a drift), None with too few rows."""
+    if len(e) < 4 * stretches:
         return None
-    e = rows.e
     level = float(np.mean(e ** 2))
     if level <= 0.0:
         return None
-    parts = np.array_split(e, stretches)
-    z2 = [np.sum(q, axis=0) ** 2 / len(q) for q in parts]
+    z2 = [np.sum(q, axis=0) ** 2 / len(q) for q in np.array_split(e, stretches)]
     return float(np.mean(z2)) / level
 
 
 def drifting(sol: Solution) -> dict[str, float]:
     """The kinds (``rotation``, ``accelerometer``) whose residuals drift: their ``W`` above the
-    white band (module docstring)."""
+    white band ``1 + WHITE_Z sqrt(2 / (M d))`` (module docstring)."""
+    st = sol.built.stack
+    kinds = rows_by_kind(st, sol.state, Layout.of(st))
     out: dict[str, float] = {}
     for kind in ("rotation", "accelerometer"):
-        W = whiteness(sol, kind)
-        rows = rows_by_kind(sol.built.stack, sol.state, Layout.of(sol.built.stack)).get(kind)
-        if W is None or rows is None:
+        rows = kinds.get(kind)
+        W = None if rows is None else whiteness(rows.e)
+        if rows is None or W is None:
             continue
         band = 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * rows.e.shape[-1]))
         if W > band:

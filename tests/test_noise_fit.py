@@ -17,9 +17,12 @@ from northfinder.graph.model import ModelOptions
 from northfinder.graph.noise_fit import (
     MIN_SEGMENT_S,
     MIN_SEGMENTS,
+    WHITE_STRETCHES,
+    WHITE_Z,
     segment_length,
     smooth_adaptive,
     variance_components,
+    whiteness,
 )
 from northfinder.graph.results import heading_error
 from northfinder.sim import ImuErrors, simulate
@@ -65,6 +68,19 @@ def test_segment_length_balances_the_step_against_the_white_noise():
         b.bias_segment_sigmas(T)[0] ** 2, rel=1e-3)
     assert segment_length(NAVGRADE, 1200.0, 1.0) == 1200.0 / MIN_SEGMENTS     # N / K = 4 h
     assert segment_length(b, 100.0, 1.0) == MIN_SEGMENT_S
+
+
+def test_whiteness_is_one_for_white_rows_and_grows_with_a_drift():
+    """W of N(0, 1) rows (seeded, 20 draws) stays inside the white band; the same rows with a
+    slow drift of a fifth of their sigma are well outside it (1.5 x the band)."""
+    rng = np.random.default_rng(0)
+    band = WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * 3))
+    for _ in range(20):
+        e = rng.standard_normal((3000, 3))
+        assert abs(whiteness(e) - 1.0) < band
+    drift = e + 0.2 * np.linspace(-1.0, 1.0, 3000)[:, None]
+    assert whiteness(drift) > 1.0 + 1.5 * band
+    assert whiteness(e[:10]) is None
 
 
 def test_redundancies_make_each_kind_fit_with_the_true_noise():
