@@ -51,6 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
+from northfinder.graph import keys as K
 from northfinder.graph.batch import Solution, chi2_per_dof, estimate_from_solution, solve
 from northfinder.graph.bulk import Layout, constant_rows, linear_system, rows_by_kind
 from northfinder.graph.misfit import MAX_CHI2_PER_DOF
@@ -253,6 +254,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     t_start = time.perf_counter()
     sol = solve(log, noise, opts, lat_rad=lat_rad)
     fit0 = chi2_per_dof(sol)
+    # the re-solves start from the solved first attitude instead of a new coarse alignment
+    C0 = sol.values.atRot3(K.R(0)).matrix()
+    t_first = time.perf_counter()
     fits = MIN_CHI2_PER_DOF < fit0 < MAX_CHI2_PER_DOF
     notes: list[str] = []
     walk: dict[str, Any] = {"bias_segment_s": opts.bias_segment_s,
@@ -271,7 +275,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         walk = {"bias_segment_s": T, "source": "log", "reason": why,
                 "whiteness": {k: float(v) for k, v in drift.items()}}
         notes.append(f"bias random walk turned on ({T:.0f}-s bias segments): {why}")
-        sol = solve(log, noise, opts, lat_rad=lat_rad)
+        sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
         passes += 1
     fit = chi2_per_dof(sol)
     base = noise
@@ -287,7 +291,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
             for fig, f in step.items():
                 scale[fig] *= f
             noise = _scaled(base, scale)
-            sol = solve(log, noise, opts, lat_rad=lat_rad)
+            sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
             passes += 1
             if all(abs(f - 1.0) < SCALE_TOL for f in step.values()):
                 break
@@ -296,10 +300,12 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
                      f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
                      f"{base.name} model gave chi2/dof = {fit0:.3g}")
         noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
+    extra_s = time.perf_counter() - t_first
     est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
     info: dict[str, Any] = {
         "source": "log" if estimated else ("file" if noise_fixed else "model"),
         "model": base.name, "passes": passes, "chi2_per_dof_before": fit0,
+        "extra_passes_s": extra_s,
         "gyroscope_noise_density": noise.gyroscope_noise_density,
         "accelerometer_noise_density": noise.accelerometer_noise_density,
         "gyroscope_random_walk": noise.gyroscope_random_walk,

@@ -83,7 +83,8 @@ def instrument_schema(with_values: bool = True) -> dict[str, Any]:
 def noise_fit_schema() -> dict[str, Any]:
     """``noise``: the noise levels the batch used and where they came from (graph.noise_fit):
     ``source`` ``log`` (estimated from the residuals), ``file`` (``--imu``, never rescaled) or
-    ``model`` (the metadata's or default model, kept because it fits)."""
+    ``model`` (the metadata's or default model, kept because it fits); ``passes`` the solves
+    after the first and ``extra_passes_s`` their wall seconds (with the variance components)."""
     scales = ("gyro_scale", "accel_scale", "gyro_walk_scale", "accel_walk_scale")
     dens = ("gyroscope_noise_density", "accelerometer_noise_density", "gyroscope_random_walk",
             "accelerometer_random_walk")
@@ -92,7 +93,7 @@ def noise_fit_schema() -> dict[str, Any]:
             "properties": {"source": {"enum": ["log", "file", "model"]},
                            "model": {"type": "string"},
                            "passes": {"type": "integer", "minimum": 0},
-                           "chi2_per_dof_before": _NONNEG,
+                           "chi2_per_dof_before": _NONNEG, "extra_passes_s": _NONNEG,
                            **{k: _NONNEG for k in dens + scales}},
             "additionalProperties": False}
 
