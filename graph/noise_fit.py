@@ -154,7 +154,10 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     mask = np.concatenate([present.ravel(), np.ones(p, dtype=bool)])
     N = (J.T @ J).tocsc()
     N = N + sp.identity(N.shape[0], format="csc") * (1e-12 * float(N.diagonal().max()))
-    lu = spla.splu(N)
+    # [R(0..n-1) | C]: a block-banded matrix with a dense border last; the natural order keeps
+    # its fill inside the band and the border (N is positive definite: no pivoting)
+    lu = spla.splu(N, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
     rng = np.random.default_rng(seed)
     dof = {k: 0.0 for k in (*kinds, "walk_gyro", "walk_accel")}
     for _ in range(draws):
