@@ -4,16 +4,19 @@
 
 for each factor kind ``k`` whose whitening comes from one noise figure: the rotation rows from
 ``gyroscope_noise_density``, the accelerometer blocks (with what their compression set aside)
-from ``accelerometer_noise_density``, the bias-walk ties from the random walk and instability
-of each sensor. ``e_k`` are the kind's whitened residuals at the solution, ``A_k`` its whitened
+from ``accelerometer_noise_density``, the bias-walk ties from the random walk and instability of
+each sensor. ``e_k`` are the kind's whitened residuals at the solution, ``A_k`` its whitened
 Jacobian rows, ``N = A^T A`` the information of all rows, and ``r_k`` the kind's redundancy: the
-degrees of freedom of its residual (Foerstner's estimator; the ``r_k`` of all kinds sum to
-``n_rows - n_params``, the denominator of graph.misfit). ``E[e_k^T e_k] = s_k^2 r_k`` when the
-kind's noise is ``s_k`` times the model's, so the update is unbiased; solve -> rescale is
-iterated to its fixed point (2-4 passes). The redundancy is the expectation of the kind's
-residual sum of squares for unit white noise on every row, ``r_k = E|P_k (I - A N^-1 A^T) w|^2``
-with ``w ~ N(0, I)``, taken from a few seeded draws through one sparse factorisation of ``N``
-(a relative error of ``sqrt(2 / (draws r_k))``, well under a percent at the row counts of a log).
+degrees of freedom of its residual (Foerstner's estimator; the ``r_k`` of all rows, the priors'
+included, sum to ``n_rows - n_params``, as in graph.misfit's denominator). ``E[e_k^T e_k] =
+s_k^2 r_k`` when the kind's noise is ``s_k`` times the model's, so the update is unbiased; solve
+-> rescale is iterated to its fixed point (2-4 passes). The redundancy is the expectation of the
+kind's residual sum of squares for unit white noise on every row, ``r_k = E|P_k (I - A N^-1 A^T)
+w|^2`` with ``w ~ N(0, I)``, taken from a few seeded draws through one sparse factorisation of
+``N`` (a relative error of about ``sqrt(2 / (draws r_k))``: 1-2 % on a 10-minute log, less on
+longer ones). The table rows (encoder, axis, gauge) keep the sigmas of the model options: where
+those are far from the truth the rotation rows' share is biased (a 0.3x-navgrade gyro, whose
+axis rows are then loose, is read about 8 % low).
 
 Why the residuals and not the Allan curve of the log's static stretches: the residuals are the
 noise at the keyframe scale, which is what the model weighs; the Allan curve at the sample
@@ -24,19 +27,21 @@ The bias random walk is turned on where the data call for it: the whitened resid
 rotation and accelerometer rows, summed over ``M`` consecutive stretches of the log, are
 ``N(0, n_m)`` when white; their mean square per row over the kind's misfit
 
-    W = mean_m( (sum_{i in m} e_i)^2 / n_m ) / (e^T e / r),
+    W = mean_m( (sum_{i in m} e_i)^2 / n_m ) / mean_i(e_i^2),
 
 is about 1 for white residuals and grows with the stretch length for a drifting bias (a
-warm-up, a flicker floor). ``W > 1 + WHITE_Z sqrt(2 / (M d))`` (d the row width) or a bias
-instability in the noise model turns on bias segments of length ``T``, where the segment step
-equals the white noise's bias resolution over ``T``::
+warm-up, a flicker floor). ``W > 1 + WHITE_Z sqrt(2 / (M d))`` (d the row width), or a bias
+instability in the noise model together with a misfit, turns on bias segments of length ``T``,
+where the segment step equals the white noise's bias resolution over ``T``::
 
     N^2 / T = K^2 T + 2 (0.664 B)^2,
 
 bounded to ``[MIN_SEGMENT_S, duration / MIN_SEGMENTS]``; the walk's size then comes from the
-variance components of its ties. A noise file (``--imu``) is never rescaled and an explicit
-``--bias-segment-s`` never changed; what was chosen is said in a note and ``extra["noise"]``,
-``extra["bias_walk"]``.
+variance components of its ties (with the densities: the iteration runs whenever the walk was
+turned on here or the model misfits, ``chi2/dof`` outside ``[1/3, 3]``). A log the model fits
+with white residuals is solved once, as graph.batch would. A noise file (``--imu``) is never
+rescaled and an explicit ``--bias-segment-s`` never changed; what was chosen is said in a note
+and in ``extra["noise"]``, ``extra["bias_walk"]``.
 """
 from __future__ import annotations
 
