@@ -211,7 +211,8 @@ def test_allan_noise_file_makes_smooth_fit_a_quantised_dithered_warming_log(tmp_
     """rlg-lab at rest (0.1" / 1.2 mm/s counts, 0.5" dither residual, warm-up, bias
     instability), 900 s at 100 Hz: smooth --imu with the file allan writes from the same log
     converges with chi2/dof in [0.5, 1.5] and no 'not to be trusted'; the default navgrade
-    model on the same log is a misfit (chi2/dof > 10), so the file is what fixes it."""
+    model on the same log is a misfit (chi2/dof > 10 before plain smooth takes the noise levels
+    from the log, graph.noise_fit), so the file is what fixes it."""
     import json
 
     from northfinder.graph.cli.main import main
@@ -225,8 +226,9 @@ def test_allan_noise_file_makes_smooth_fit_a_quantised_dithered_warming_log(tmp_
         out = tmp_path / f"{tag}.json"
         assert main(["smooth", str(log), *extra, "--json", str(out), "--quiet"]) == 0
         d = json.loads(out.read_text())
-        chi2[tag] = d["chi2_per_dof"]
+        chi2[tag] = d["noise"]["chi2_per_dof_before"] if tag == "default" else d["chi2_per_dof"]
         if tag == "file":
+            assert d["noise"]["source"] == "file"
             assert d["converged"]
             assert not any("not to be trusted" in n for n in d["notes"]), d["notes"]
     assert 0.5 <= chi2["file"] <= 1.5, chi2
