@@ -39,7 +39,9 @@ where the segment step equals the white noise's bias resolution over ``T``::
 bounded to ``[MIN_SEGMENT_S, duration / MIN_SEGMENTS]``; the walk's size then comes from the
 variance components of its ties (with the densities: the iteration runs whenever the walk was
 turned on here or the model misfits, ``chi2/dof`` outside ``[1/3, 3]``). A log the model fits
-with white residuals is solved once, as graph.batch would. A noise file (``--imu``) is never
+with white residuals is solved once, as graph.batch would. Residuals that still drift after
+the last pass (``W`` above the band) are not noise: a note says the sigmas are not to be
+trusted. A noise file (``--imu``) is never
 rescaled and an explicit ``--bias-segment-s`` never changed; what was chosen is said in a note
 and in ``extra["noise"]``, ``extra["bias_walk"]``.
 """
@@ -308,12 +310,18 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
                      f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
                      f"{base.name} model gave chi2/dof = {fit0:.3g}")
         noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
+    after = drifting(sol) if passes else {}
+    if after:
+        notes.append("the residuals still drift after the noise fit ("
+                     + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())
+                     + "): unmodelled motion (a moving base) or a bias drift faster than the "
+                       "segments; the sigmas are not to be trusted")
     extra_s = time.perf_counter() - t_first
     est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
     info: dict[str, Any] = {
         "source": "log" if estimated else ("file" if noise_fixed else "model"),
         "model": base.name, "passes": passes, "chi2_per_dof_before": fit0,
-        "extra_passes_s": extra_s,
+        "extra_passes_s": extra_s, "whiteness_after": {k: float(v) for k, v in after.items()},
         "gyroscope_noise_density": noise.gyroscope_noise_density,
         "accelerometer_noise_density": noise.accelerometer_noise_density,
         "gyroscope_random_walk": noise.gyroscope_random_walk,

@@ -84,7 +84,8 @@ def noise_fit_schema() -> dict[str, Any]:
     """``noise``: the noise levels the batch used and where they came from (graph.noise_fit):
     ``source`` ``log`` (estimated from the residuals), ``file`` (``--imu``, never rescaled) or
     ``model`` (the metadata's or default model, kept because it fits); ``passes`` the solves
-    after the first and ``extra_passes_s`` their wall seconds (with the variance components)."""
+    after the first and ``extra_passes_s`` their wall seconds (with the variance components);
+    ``whiteness_after`` the kinds whose residuals still drift after them (graph.noise_fit)."""
     scales = ("gyro_scale", "accel_scale", "gyro_walk_scale", "accel_walk_scale")
     dens = ("gyroscope_noise_density", "accelerometer_noise_density", "gyroscope_random_walk",
             "accelerometer_random_walk")
@@ -94,6 +95,8 @@ def noise_fit_schema() -> dict[str, Any]:
                            "model": {"type": "string"},
                            "passes": {"type": "integer", "minimum": 0},
                            "chi2_per_dof_before": _NONNEG, "extra_passes_s": _NONNEG,
+                           "whiteness_after": {"type": "object",
+                                               "additionalProperties": _NONNEG},
                            **{k: _NONNEG for k in dens + scales}},
             "additionalProperties": False}
 

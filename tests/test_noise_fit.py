@@ -123,7 +123,8 @@ def test_a_noise_file_is_never_rescaled():
 def test_wrong_default_densities_are_recovered_from_the_log(factor):
     """Logs whose white noise is 3x (0.3x) navgrade's, three seeds each, solved with the
     navgrade default: the adaptive batch recovers both densities within 10 %, fits (chi2/dof in
-    [0.8, 1.3]), says so in a note, and its heading is within 3 sigma of the truth on each."""
+    [0.8, 1.3]), says so in a note without 'not to be trusted', and its heading is within 3
+    sigma of the truth on each."""
     for seed in range(3):
         sc, log = _case(factor, seed)
         fit = smooth_adaptive(log, NAVGRADE, lat_rad=sc.latitude_rad)
@@ -133,6 +134,7 @@ def test_wrong_default_densities_are_recovered_from_the_log(factor):
         assert info["accel_scale"] == pytest.approx(factor, rel=0.10), info
         assert 0.8 <= est.extra["chi2_per_dof"] <= 1.3, est.extra["chi2_per_dof"]
         assert any("noise levels estimated from the log" in n for n in est.notes), est.notes
+        assert not any("not to be trusted" in n for n in est.notes), est.notes
         z = heading_error(est.heading, sc.heading_rad) / est.heading_sigma
         assert abs(z) < 3.0, (seed, z)
 
@@ -145,6 +147,7 @@ WARMUP = SensorErrors(gyro_warmup=(0.05 * DPH, -0.05 * DPH, 0.025 * DPH),
 def test_a_bias_warm_up_turns_the_bias_walk_on_and_fits():
     """A 20-min log whose biases warm up exponentially (10-min time constant; navgrade noise):
     the residuals' drift turns bias segments on (note and JSON key), the fit is in [0.8, 1.3]
+    with white residuals after it (no 'not to be trusted')
     and the heading within 3 sigma; an explicit segment length is kept as given."""
     sc, log = _case(1.0, 1, duration_s=1200.0, sensor=WARMUP)
     fit = smooth_adaptive(log, NAVGRADE, lat_rad=sc.latitude_rad)
@@ -152,6 +155,7 @@ def test_a_bias_warm_up_turns_the_bias_walk_on_and_fits():
     assert walk["source"] == "log" and walk["bias_segment_s"] > 0, walk
     assert fit.opts.bias_segment_s == walk["bias_segment_s"]
     assert any("bias random walk turned on" in n for n in est.notes), est.notes
+    assert not any("not to be trusted" in n for n in est.notes), est.notes
     assert 0.8 <= est.extra["chi2_per_dof"] <= 1.3, est.extra["chi2_per_dof"]
     z = heading_error(est.heading, sc.heading_rad) / est.heading_sigma
     assert abs(z) < 3.0, z
