@@ -274,6 +274,10 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
            update_s: float | None = None, progress: bool = False, **read: Any) -> Estimate:
     """Heading, biases, arms and z-gyro scale with sigmas: ``northfinder smooth``.
 
+    The batch, as the command runs it: without ``imu`` the noise levels are estimated from the
+    log where the default model does not fit, and the bias random walk is turned on where the
+    residuals drift (graph.noise_fit; the estimate's notes and ``extra["noise"]`` say so).
+
     Parameters
     ----------
     source : str, path or ImuLog
@@ -333,12 +337,16 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
         return window_run(source, window_s=window_s, imu=imu, lat_deg=lat_deg,
                           use_encoder=use_encoder, opts=opts, update_s=update_s,
                           progress=progress, **model, **read).estimate
-    from northfinder.graph.batch import smooth_batch
+    from northfinder.graph.noise_fit import smooth_adaptive
 
     log = _checked(source, use_encoder=use_encoder, progress=progress, **read)
     noise = _noise(imu, log.site)
     lat = latitude_rad(lat_deg, log.site)
-    return smooth_batch(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat)
+    o = _options(log, opts, use_encoder, model)
+    # as the command: noise levels from the log unless an IMU model is given, the bias walk
+    # turned on where the residuals drift unless segments are given (graph.noise_fit)
+    return smooth_adaptive(log, noise, o, lat_rad=lat, noise_fixed=imu is not None,
+                           segment_fixed=o.bias_segment_s is not None).estimate
 
 
 def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu: Any = None,

@@ -17,7 +17,7 @@ from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.results import estimate_document
 
 #: keys that are not results: wall times, and the options the command echoes (``config``)
-TIMES = {"runtime_s", "timing_s", "config"}
+TIMES = {"runtime_s", "timing_s", "extra_passes_s", "config"}   #: wall times, not answers
 
 
 @pytest.fixture(scope="module")
