@@ -420,6 +420,11 @@ def tilt_prior_rows(n_coef: int, motion: BaseMotion) -> tuple[np.ndarray, np.nda
     return A, np.zeros(n_coef * d), sigma
 
 
+def gauge_weights() -> np.ndarray:
+    """Weights (3,) of coefficients 0-2 in the gauge row ``tilt(t_start) = 0``."""
+    return _B_AT_0[:3].copy()
+
+
 def tilt_prior_information(n_coef: int, motion: BaseMotion) -> np.ndarray:
     """Information matrix ``A^T diag(sigma^-2) A`` [1/rad^2], shape (n_coef * dim,) * 2, of
     :func:`tilt_prior_rows`."""

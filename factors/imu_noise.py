@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from northfinder.factors.units import DPH, DPSH, PPM, UG, UGPSHZ
+from northfinder.factors.units import ARCSEC_PER_SQRT_H, DPH, DPSH, PPM, UG, UGPSHZ
 
 #: deg/h/sqrt(h) -> rad/s^2/sqrt(Hz)  (gyro bias random walk)
 DPHPSH: float = DPH / 60.0
@@ -37,6 +37,10 @@ UGPSH: float = UG / 60.0
 FLICKER_FLOOR: float = math.sqrt(2.0 * math.log(2.0) / math.pi)
 #: the noise file's bias-instability keys (optional)
 INSTABILITY_KEYS = ("gyroscope_bias_instability", "accelerometer_bias_instability")
+#: the installation's base tilt random walk in the noise file: SI [rad/sqrt(s)], or the
+#: datasheet-unit edge [arcsec/sqrt(h)] (optional; absent: the model's lab-pier default)
+BASE_TILT_KEY = "base_tilt_random_walk"
+BASE_TILT_DATASHEET_KEY = "base_tilt_random_walk_arcsec_per_sqrt_h"
 
 KALIBR_KEYS = (
     "gyroscope_noise_density",
@@ -73,6 +77,9 @@ class ImuNoise:
         0: none given).
     accelerometer_bias_instability : float
         Accelerometer bias instability ``B`` [m/s^2] (as the gyro's).
+    base_tilt_random_walk : float
+        Random-walk density of the base's tilt [rad/sqrt(s)] (the installation's, for the
+        moving-base model, factors.base_motion; 0: none given, the model's default).
     """
 
     gyroscope_noise_density: float
@@ -85,6 +92,7 @@ class ImuNoise:
     name: str = "custom"
     gyroscope_bias_instability: float = 0.0
     accelerometer_bias_instability: float = 0.0
+    base_tilt_random_walk: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -160,6 +168,13 @@ class ImuNoise:
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise ValueError(f"{f.name} must be a number in SI units, got {v!r}")
                 kw[f.name] = float(v)
+        if BASE_TILT_DATASHEET_KEY in d and d[BASE_TILT_DATASHEET_KEY] is not None:
+            v = d[BASE_TILT_DATASHEET_KEY]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{BASE_TILT_DATASHEET_KEY} must be a number, got {v!r}")
+            if BASE_TILT_KEY in kw:
+                raise ValueError(f"give {BASE_TILT_KEY} or {BASE_TILT_DATASHEET_KEY}, not both")
+            kw[BASE_TILT_KEY] = float(v) * ARCSEC_PER_SQRT_H
         if name is not None:
             kw["name"] = name
         return cls(**kw)

@@ -39,7 +39,11 @@ from northfinder.graph import parameters as P
 from northfinder.graph.bulk import BulkState, Layout
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.information import covariance_of_information, solution_information
+from northfinder.graph.information import (
+    covariance_of_information,
+    solution_information,
+    tilt_covariance,
+)
 from northfinder.graph.information import schur_information as bulk_schur_information
 from northfinder.graph.lever import MAX_SHIFTS, SHIFT_MISALIGN, SHIFT_SCALE, LeverShift
 from northfinder.graph.lm import LM_GROUP, levenberg_marquardt_bulk
@@ -54,6 +58,7 @@ from northfinder.graph.model import (
     BuiltGraph,
     Linearization,
     ModelOptions,
+    base_motion_of,
     bias_segments,
     build_graph,
     encoder_at,
@@ -61,11 +66,18 @@ from northfinder.graph.model import (
     gap_intervals,
     prior_information,
     prior_vectors,
+    tilt_rows,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
 from northfinder.graph.stack import FactorStack
 from northfinder.graph.threads import Background
-from northfinder.graph.verdict import MOUNT_TILT_INCLUDES, Motion, hold_at_prior, judge
+from northfinder.graph.verdict import (
+    MOUNT_TILT_INCLUDES,
+    Motion,
+    base_motion_notes,
+    hold_at_prior,
+    judge,
+)
 from northfinder.graph.verdict import notes as verdict_notes
 
 
@@ -89,13 +101,17 @@ def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.nda
 
 def initial_values(log: ImuLog, kf: np.ndarray, C0: np.ndarray, use_encoder: bool,
                    lat_rad: float, n_segments: int = 1, extended: bool = False,
-                   pre: gtsam.Values | None = None) -> tuple[gtsam.Values, np.ndarray]:
+                   pre: gtsam.Values | None = None, n_tilt: int = 0, tilt_dim: int = 2
+                   ) -> tuple[gtsam.Values, np.ndarray]:
     """Values at a coarse start: attitudes from ``C0`` (IMU at t0), zero biases and arms (and,
-    ``extended``, zero mount tilt and extended gyro terms); or, from a pre-pass ``pre`` on the
-    log's start (:func:`_prepass`), its constants (every bias segment from its first) and the
-    keyframe attitudes from its base attitude and mount tilt (encoder) or by gyro propagation
-    with its gyro terms from its first attitude."""
+    ``extended``, zero mount tilt and extended gyro terms; ``n_tilt`` zero tilt-spline
+    coefficients of ``tilt_dim`` components: the base at rest); or, from a pre-pass ``pre`` on
+    the log's start (:func:`_prepass`), its constants (every bias segment from its first) and
+    the keyframe attitudes from its base attitude and mount tilt (encoder) or by gyro
+    propagation with its gyro terms from its first attitude."""
     v = gtsam.Values()
+    for i in range(n_tilt):
+        v.insert(K.tilt_coefficient(i), np.zeros(tilt_dim))
     start = {K.S: np.zeros(1), K.P: np.zeros(4)}
     if extended:
         start.update({K.M: np.zeros(2), K.X: np.zeros(3), K.E: np.zeros(5)})
@@ -230,7 +246,10 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, use_enc)
            if _wants_prepass(log, opts, use_enc) else None)
-    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre)
+    tilt = tilt_rows(log.t[kf], base_motion_of(noise, opts))
+    n_tilt, tilt_dim = (0, 2) if tilt is None else (tilt.n_coef, tilt.dim)
+    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre,
+                                  n_tilt, tilt_dim)
     if pre is None:
         values.update(K.S, np.array([encoder_scale_start(log, kf) if use_enc else 0.0]))
     lin = Linearization(values.atVector(K.G).copy(), float(values.atVector(K.S)[0]), R_kf,
@@ -239,7 +258,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     t0 = time.perf_counter()
     alpha = alpha_job.result()
     timing["preintegrate"] += time.perf_counter() - t0   # what the coarse start did not hide
-    lay = Layout(len(kf), n_seg, opts.extended)
+    lay = Layout(len(kf), n_seg, opts.extended, 1, n_tilt, 0, tilt_dim)
     state = BulkState.from_values(values, lay)
     its, linear = 0, None
     # the basic model with an encoder starts its z scale from it (encoder_scale_start): its
@@ -434,6 +453,9 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
              "converged": sol.converged,
              "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG,
              "timing_s": dict(sol.timing_s)}
+    if sol.built.stack.tilt is not None:
+        extra["base_motion"] = base_motion_report(sol, use_enc)
+        notes += base_motion_notes(extra["base_motion"])
     basic = slice(0, P.N_PARAMS)
     if opts.extended:
         extra["instrument_model"] = "extended"
@@ -444,6 +466,49 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
         log.duration_s, log.n, time.perf_counter() - t_start,
         heading_of="base" if use_enc else "imu_t0", notes=tuple(notes),
         at_prior={n: r for n, r in verdict.reasons.items() if n in P.BY_NAME}, extra=extra)
+
+
+def base_motion_report(sol: Solution, base_attitude: bool) -> dict[str, Any]:
+    """The moving base for the JSON (``extra["base_motion"]``): knot spacing [s], tilt random
+    walk [rad/sqrt(s)], the knot times ``t_s`` [s from the log's first keyframe], the spline's
+    tilt at them (x, y) [rad] and its 1-sigma per knot (the larger axis), the tilt change from
+    the start to the end [deg] and whether it is significant (chi2 of the change on 2 dof above
+    :data:`TILT_SIGNIFICANT_CHI2`)."""
+    tl = sol.built.stack.tilt
+    assert tl is not None
+    lay = Layout.of(sol.built.stack, LM_GROUP)
+    cov_c = tilt_covariance(sol.built.stack, sol.state, base_attitude, sol.linear, LM_GROUP)
+    d = tl.dim
+    c = sol.state.get(slice(lay.tilt_start, lay.dim)).reshape(tl.n_coef, d)
+    kn = tl.knots
+    t_knots = kn.t0 + kn.knot_s * np.arange(kn.n_coef - 2)
+    t_knots[-1] = min(t_knots[-1], kn.t_end)
+    idx, w = kn.basis(t_knots)
+    W = np.zeros((len(t_knots) * d, tl.n_coef * d))
+    for n in range(len(t_knots)):
+        for j in range(4):
+            W[d * n:d * n + d, d * idx[n, j]:d * idx[n, j] + d] = w[n, j] * np.eye(d)
+    tilt = (W @ c.reshape(-1)).reshape(-1, d)
+    cov_t = W @ cov_c @ W.T
+    sig = np.sqrt(np.clip(np.diag(cov_t), 0.0, None)).reshape(-1, d)
+    change = tilt[-1, :2] - tilt[0, :2]
+    cov_ch = cov_t[-d:, -d:][:2, :2] + cov_t[:2, :2] - cov_t[:2, -d:][:, :2] \
+        - cov_t[-d:, :2][:2, :]
+    try:
+        chi2 = float(change @ np.linalg.solve(cov_ch, change))
+    except np.linalg.LinAlgError:
+        chi2 = float("inf")
+    return {"knot_s": kn.knot_s, "tilt_random_walk": tl.motion.tilt_random_walk,
+            "t_s": (t_knots - kn.t0).tolist(), "tilt_x_rad": tilt[:, 0].tolist(),
+            "tilt_y_rad": tilt[:, 1].tolist(),
+            "tilt_sigma_rad": np.max(sig[:, :2], axis=1).tolist(),
+            "total_tilt_change_deg": float(np.linalg.norm(change)) / DEG,
+            "significant": bool(chi2 > TILT_SIGNIFICANT_CHI2)}
+
+
+#: chi2 (2 dof) of the start-to-end tilt change above which the summary says the base tilted
+#: (99 %)
+TILT_SIGNIFICANT_CHI2 = 9.21
 
 
 def instrument_dict(values: np.ndarray, cov: np.ndarray, verdict: Any) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from northfinder.factors import base_motion as bm
 from northfinder.factors import so3
 from northfinder.factors.accel_factor import SL_BA, SL_BG, SL_P, SL_S, SL_X, accel_block_error
 from northfinder.factors.axis_factor import axis_error, mounted_axis_error
@@ -40,9 +41,10 @@ from northfinder.graph.stack import FactorStack
 class Layout:
     """Where each constant sits in the constant key ``C`` (tangent columns).
 
-    ``[T (3), S (1), P (4), G_0 .. G_n-1 (3 each), A_0 .. A_n-1 (3 each), M (2), X (3), E (5)]``
-    (the last three with the extended model only). ``T`` is a rotation (right tangent); the
-    rest are vectors, stored in :attr:`BulkState.v` at the same offsets less 3.
+    ``[T (3), S (1), P (4), G_0 .. G_n-1 (3 each), A_0 .. A_n-1 (3 each), M (2), X (3), E (5),
+    D_0 .. D_m-1 (tilt_dim each)]`` (``M, X, E`` with the extended model only, the tilt-spline
+    coefficients ``D`` with a moving base only). ``T`` is a rotation (right tangent); the rest
+    are vectors, stored in :attr:`BulkState.v` at the same offsets less 3.
     """
 
     n_kf: int
@@ -52,6 +54,11 @@ class Layout:
     #: ``R(g j) .. R(g j + g - 1)`` into one variable ``v_j`` (:meth:`var_key`): the same
     #: linear system in g-fold fewer variables and factors (fewer cliques to eliminate)
     group: int = 1
+    #: moving base: tilt-spline coefficients held (0: a fixed base), the global index of the
+    #: first, and the components of each
+    n_tilt: int = 0
+    tilt_first: int = 0
+    tilt_dim: int = 2
 
     @property
     def n_var(self) -> int:
@@ -69,7 +76,17 @@ class Layout:
     @property
     def dim(self) -> int:
         """Tangent dimension of ``C``."""
+        return self.tilt_start + self.n_tilt * self.tilt_dim
+
+    @property
+    def tilt_start(self) -> int:
+        """First column of the tilt-spline coefficients."""
         return 8 + 6 * self.n_seg + (10 if self.extended else 0)
+
+    def d(self, i: int | np.ndarray) -> np.ndarray:
+        """Columns (.., tilt_dim) of tilt coefficient(s) ``i`` (global indices)."""
+        i = np.asarray(i) - self.tilt_first
+        return self.tilt_start + self.tilt_dim * i[..., None] + np.arange(self.tilt_dim)
 
     def g(self, j: int | np.ndarray) -> np.ndarray:
         """Columns (.., 3) of the gyro bias of segment(s) ``j``."""
@@ -91,6 +108,10 @@ class Layout:
             o = 8 + 6 * self.n_seg
             out += [(K.M, slice(o, o + 2)), (K.X, slice(o + 2, o + 5)),
                     (K.E, slice(o + 5, o + 10))]
+        o, d = self.tilt_start, self.tilt_dim
+        for i in range(self.n_tilt):
+            out.append((K.tilt_coefficient(self.tilt_first + i),
+                        slice(o + d * i, o + d * (i + 1))))
         return out
 
     def columns(self, key: int) -> slice:
@@ -120,7 +141,10 @@ class Layout:
     @classmethod
     def of(cls, stack: FactorStack, group: int = 1) -> Layout:
         """The layout of a stack's keys (``group`` keyframes per linear variable)."""
-        return cls(stack.n_kf, stack.n_seg, stack.extended, group)
+        tl = stack.tilt
+        if tl is None:
+            return cls(stack.n_kf, stack.n_seg, stack.extended, group)
+        return cls(stack.n_kf, stack.n_seg, stack.extended, group, tl.n_coef, tl.first, tl.dim)
 
 
 @dataclass
@@ -291,10 +315,13 @@ def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Ro
     """Whitened encoder, axis and gauge residuals (factors.encoder_factor, axis_factor) and
     Jacobians."""
     out: list[Rows] = []
+    tl = st.tilt
     if st.enc is not None and len(st.enc.k):
         en = st.enc
         R = x.R[en.k]
-        if en.rate is not None:
+        if tl is not None:
+            res = _moving_encoder(st, x, lay, R, jac)
+        elif en.rate is not None:
             res = encoder_model_error(x.T, R, en.theta, en.rate, en.accel, x.get(lay.m),
                                       x.get(lay.e), jac)
         elif en.mounted:
@@ -303,14 +330,21 @@ def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Ro
             res = encoder_error(x.T, R, en.theta, jac)
         out.append(_table(en.k, res, 1.0 / en.sigmas, st.robust_enc, lay, jac,
                           [np.arange(lay.m.start, lay.m.stop) if en.mounted else None,
-                           np.arange(lay.e.start, lay.e.stop) if en.rate is not None else None]))
+                           np.arange(lay.e.start, lay.e.stop) if en.rate is not None else None],
+                          tl is not None))
     if st.axis is not None and len(st.axis.k):
         ax = st.axis
         R = x.R[ax.k]
-        res = (mounted_axis_error(x.T, R, x.get(lay.m), jac) if ax.mounted
-               else axis_error(x.T, R, jac))
+        if tl is not None:
+            t, c = tl.t_kf[ax.k], _tilt_coeffs(st, x, lay)
+            res = (bm.moving_mounted_axis_error(x.T, c, R, t, tl.knots, x.get(lay.m), jac)
+                   if ax.mounted else bm.moving_axis_error(x.T, c, R, t, tl.knots, jac))
+        else:
+            res = (mounted_axis_error(x.T, R, x.get(lay.m), jac) if ax.mounted
+                   else axis_error(x.T, R, jac))
         out.append(_table(ax.k, res, np.full(2, 1.0 / ax.sigma), None, lay, jac,
-                          [np.arange(lay.m.start, lay.m.stop) if ax.mounted else None]))
+                          [np.arange(lay.m.start, lay.m.stop) if ax.mounted else None],
+                          tl is not None))
     if st.gauge is not None and len(st.gauge.k):
         g = st.gauge
         res = encoder_error(x.T, x.R[g.k], np.zeros(len(g.k)), jac)
@@ -318,16 +352,47 @@ def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Ro
     return out
 
 
+def _tilt_coeffs(st: FactorStack, x: BulkState, lay: Layout) -> np.ndarray:
+    """The whole log's tilt coefficients (knots.n_coef, dim) [rad]: the stack's from ``x``,
+    zero elsewhere (no row of the stack reaches them)."""
+    tl = st.tilt
+    assert tl is not None
+    c = np.zeros((tl.knots.n_coef, tl.dim))
+    c[tl.first:tl.first + tl.n_coef] = x.get(
+        slice(lay.tilt_start, lay.tilt_start + tl.n_coef * tl.dim)).reshape(tl.n_coef, tl.dim)
+    return c
+
+
+def _moving_encoder(st: FactorStack, x: BulkState, lay: Layout, R: np.ndarray, jac: bool):
+    """The encoder rows' residual (and Jacobians) on the moving base (factors.base_motion)."""
+    en, tl = st.enc, st.tilt
+    assert en is not None and tl is not None
+    t, c = tl.t_kf[en.k], _tilt_coeffs(st, x, lay)
+    if en.rate is not None:
+        return bm.moving_encoder_model_error(x.T, c, R, en.theta, en.rate, en.accel, t, tl.knots,
+                                             x.get(lay.m), x.get(lay.e), jac)
+    if en.mounted:
+        return bm.moving_mounted_encoder_error(x.T, c, R, en.theta, t, tl.knots, x.get(lay.m),
+                                               jac)
+    return bm.moving_encoder_error(x.T, c, R, en.theta, t, tl.knots, jac)
+
+
 def _table(k: np.ndarray, res, w: np.ndarray, huber: float | None, lay: Layout, jac: bool,
-           cols: list[np.ndarray | None]) -> Rows:
+           cols: list[np.ndarray | None], moving: bool = False) -> Rows:
     """Whiten one table kind's residual (and Jacobians: T (columns 0-2), R, then the blocks
-    of ``cols``, None where the factor lacks the key)."""
+    of ``cols``, None where the factor lacks the key; ``moving``: then the tilt coefficients'
+    ``D_c`` (n, d, 4, dim) and their indices (n, 4))."""
     if not jac:
         return Rows(k, res * w, huber)
+    if moving:
+        *res, D_c, idx = res
     e, D_T, D_R, *rest = res
     ww = np.broadcast_to(w, e.shape)[..., None]
     parts: list[tuple[np.ndarray, np.ndarray]] = [(np.arange(3), D_T * ww)]
     parts += [(c, D * ww) for c, D in zip(cols, rest, strict=False) if c is not None]
+    if moving:
+        n, d = e.shape
+        parts.append((lay.d(idx).reshape(n, -1), D_c.reshape(n, d, -1) * ww))
     return Rows(k, e * w, huber, D_R * ww, None, parts)
 
 
@@ -351,9 +416,42 @@ def constant_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarra
             D[:, cols] = W
             es.append(W @ (x.get(cols) - mean))
             Ds.append(D)
+    if st.tilt is not None:
+        e_t, D_t = tilt_rows(st, x, lay)
+        es.append(e_t)
+        Ds.append(D_t)
     if not es:
         return np.zeros(0), np.zeros((0, lay.dim))
     return np.concatenate(es), np.vstack(Ds)
+
+
+def tilt_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Whitened residual and Jacobian (p, Layout.dim) of the tilt prior rows the stack holds
+    (factors.base_motion.tilt_prior_rows: the random-walk steps ``st.tilt.steps`` and the
+    gauge)."""
+    tl = st.tilt
+    assert tl is not None
+    d = tl.dim
+    step = tl.motion.step_sigma
+    c = x.get(slice(lay.tilt_start, lay.dim)).reshape(tl.n_coef, d)
+    n_rows = d * len(tl.steps) + (d if tl.gauge else 0)
+    D = np.zeros((n_rows, lay.dim))
+    e = np.zeros(n_rows)
+    r = np.arange(d)
+    for j, i in enumerate(np.asarray(tl.steps, dtype=np.int64)):
+        rows = d * j + r
+        D[rows, lay.d(i + 1)] = 1.0 / step
+        D[rows, lay.d(i)] = -1.0 / step
+        e[rows] = (c[i + 1 - tl.first] - c[i - tl.first]) / step
+    if tl.gauge:
+        rows = d * len(tl.steps) + r
+        B0 = bm.gauge_weights()
+        g = np.zeros(d)
+        for j in range(3):
+            D[rows, lay.d(j)] = B0[j] / tl.motion.gauge_sigma
+            g += B0[j] * c[j - tl.first]
+        e[rows] = g / tl.motion.gauge_sigma
+    return e, D
 
 
 def all_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows]:

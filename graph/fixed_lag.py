@@ -27,10 +27,15 @@ import gtsam
 import numpy as np
 
 from northfinder.factors import so3
+from northfinder.factors.base_motion import BaseMotion, KnotLayout
 from northfinder.graph import bulk
 from northfinder.graph import keys as K
 from northfinder.graph.lm import LayoutProblem, levenberg_marquardt
-from northfinder.graph.stack import BiasWalkRows, FactorStack, PriorRows
+from northfinder.graph.stack import BiasWalkRows, FactorStack, PriorRows, TiltRows
+
+#: coefficients of a window's open-ended knot layout (a stream's end is unknown; only the
+#: coefficients the window holds are ever evaluated)
+OPEN_KNOTS = 10**9
 
 #: per-row fields of each row kind of a FactorStack (the rest are per kind)
 _ROW_FIELDS = {"rot": ("k", "seg", "dR", "J_g", "J_s", "E_ie", "sigma", "J_x"),
@@ -61,6 +66,8 @@ def restack(st: FactorStack, n_kf: int, shift: int = 0, k_min: int = 0,
     if not len(parts["rot"].k) and not len(parts["acc"].k) and all(
             parts[n] is None for n in ("enc", "axis", "gauge")):
         return None
+    if st.tilt is not None:     # the keyframe times follow the renumbering
+        parts["tilt"] = replace(st.tilt, t_kf=st.tilt.t_kf[shift:shift + n_kf])
     return replace(st, n_kf=n_kf, **parts)
 
 
@@ -105,13 +112,15 @@ def linearize_stack(st: FactorStack, x: bulk.BulkState, lay: bulk.Layout
 
 
 def column_labels(lay: bulk.Layout, segs: tuple[int, ...]) -> list[tuple[str, int, int]]:
-    """A name ``(block, bias segment, component)`` per column of ``C`` (bias segment slots
-    ``segs``: slot -> segment number), to carry columns across layouts."""
+    """A name ``(block, bias segment or tilt coefficient, component)`` per column of ``C``
+    (bias segment slots ``segs``: slot -> segment number; the layout's tilt coefficients by
+    their global index), to carry columns across layouts."""
     out = [("T", 0, i) for i in range(3)] + [("S", 0, 0)] + [("P", 0, i) for i in range(4)]
     for blk in ("G", "A"):
         out += [(blk, j, i) for j in segs for i in range(3)]
     if lay.extended:
         out += [(blk, 0, i) for blk, d in (("M", 2), ("X", 3), ("E", 5)) for i in range(d)]
+    out += [("D", lay.tilt_first + j, i) for j in range(lay.n_tilt) for i in range(lay.tilt_dim)]
     return out
 
 
@@ -181,7 +190,10 @@ class FixedLagWindow(LayoutProblem):
     """The window: keyframes ``w0 ..`` (global numbers) as ``R(a) ..`` (``a`` = 1 once the
     ``anchor``, the first keyframe, is kept apart as ``R(0)``), the constants ``C`` with bias
     segments ``segs`` (slot -> segment), one stack per update (local numbering), the walk rows
-    between slots, the priors until they join the linear prior of what left.
+    between slots, the priors until they join the linear prior of what left. With a moving
+    base (``motion``) the tilt-spline coefficients ``tilt_first ..`` (global indices on
+    ``knots``) are constants too: they enter with the first keyframe in their support, with
+    their random-walk rows, and leave (marginalised) once no row's time reaches them.
 
     A :class:`graph.lm.Problem` over its state (``error``, ``linearize``, ``retract``)."""
 
@@ -202,12 +214,69 @@ class FixedLagWindow(LayoutProblem):
     linear: gtsam.GaussianFactorGraph | None = None
     #: each bias segment that left: its (gyro, accel) biases then
     left: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: the moving base (None: a fixed base), its knots (set by the first update), the global
+    #: index of the first coefficient held, how many, the random-walk rows ``c_i+1 - c_i`` held
+    #: (global ``i``) and whether the gauge row is
+    motion: BaseMotion | None = None
+    knots: KnotLayout | None = None
+    tilt_first: int = 0
+    n_tilt: int = 0
+    tilt_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    tilt_gauge: bool = False
 
     @property
     def lay(self) -> bulk.Layout:   # type: ignore[override]
         """The variables of the window."""
         assert self.x is not None
-        return bulk.Layout(len(self.x.R), len(self.segs), self.extended)
+        return self._layout(len(self.x.R), len(self.segs), self.tilt_first, self.n_tilt)
+
+    def _layout(self, n_kf: int, n_seg: int, tilt_first: int, n_tilt: int) -> bulk.Layout:
+        dim = 2 if self.motion is None else self.motion.dim
+        return bulk.Layout(n_kf, n_seg, self.extended, 1, n_tilt, tilt_first, dim)
+
+    def _tilt(self, steps: np.ndarray | None = None, gauge: bool = False) -> TiltRows | None:
+        """The window's moving base for its stacks (keyframe times ``t``): the coefficients
+        held, the random-walk rows ``steps`` (none by default) and the gauge row if ``gauge``."""
+        if self.motion is None or self.knots is None or not self.n_tilt:
+            return None
+        st = np.zeros(0, dtype=np.int64) if steps is None else np.asarray(steps, np.int64)
+        return TiltRows(self.motion, self.knots, self.t, self.tilt_first, self.n_tilt, st,
+                        gauge)
+
+    def _stacks_now(self) -> tuple[FactorStack, ...]:
+        """The window's stacks with the moving base attached (at the current keyframe times)."""
+        tl = self._tilt()
+        if tl is None:
+            return self.stacks
+        return tuple(replace(s, tilt=tl) for s in self.stacks)
+
+    def _open_tilt(self) -> None:
+        """Coefficients for every time of the window's keyframes (new ones at the last
+        coefficient's value, with their random-walk rows; the first update adds the gauge)."""
+        if self.motion is None:
+            return
+        assert self.x is not None
+        if self.knots is None:   # a streaming log's end is unknown: the span is open-ended
+            self.knots = KnotLayout(float(self.t[0]), self.motion.knot_s, OPEN_KNOTS)
+            self.tilt_gauge = True
+        hi = int(self.knots.first_support(np.array([float(self.t[-1])]))[0]) + 4
+        end = self.tilt_first + self.n_tilt
+        if hi <= end:
+            return
+        lay, old = self.lay, column_labels(self.lay, self.segs)
+        d = self.motion.dim
+        last = self.x.get(lay.d(end - 1)).copy() if self.n_tilt else np.zeros(d)
+        self.n_tilt = hi - self.tilt_first
+        labels = column_labels(self.lay, self.segs)
+        v = _carry(self.x.v, old[3:], labels[3:])
+        lay = self.lay
+        for i in range(end, hi):
+            v[lay.d(i) - 3] = last
+        self.x = bulk.BulkState(self.x.R, self.x.T, v)
+        self.tilt_steps = np.concatenate([self.tilt_steps,
+                                          np.arange(max(end - 1, 0), hi - 1, dtype=np.int64)])
+        if self.prior is not None:
+            self.prior = self.prior.carried(old, labels)
 
     def local(self, k: int) -> int:
         """Window keyframe of global keyframe ``k`` (>= ``w0``)."""
@@ -248,6 +317,7 @@ class FixedLagWindow(LayoutProblem):
         self.stacks = tuple(replace(s, n_kf=n) for s in self.stacks) + (
             (_reslot(new, slot, len(self.segs)),) if new is not None else ())
         self.walk = _join(self.walk, _walk_slots(st.walk, slot))
+        self._open_tilt()
 
     def _open_segments(self, new: list[int]) -> None:
         """Slots for bias segments ``new``, at the last segment's biases."""
@@ -267,15 +337,18 @@ class FixedLagWindow(LayoutProblem):
     def _constant_stack(self, with_priors: bool) -> FactorStack | None:
         """A stack of the constant-only rows (walks, and the priors if ``with_priors``)."""
         priors = self.priors if with_priors else None
-        if self.template is None or (self.walk is None and priors is None):
+        tilt = self._tilt(self.tilt_steps, self.tilt_gauge)
+        if tilt is not None and not (len(tilt.steps) or tilt.gauge):
+            tilt = None
+        if self.template is None or (self.walk is None and priors is None and tilt is None):
             return None
-        return replace(self.template, walk=self.walk, priors=priors)
+        return replace(self.template, walk=self.walk, priors=priors, tilt=tilt)
 
     def rows_error(self, x: bulk.BulkState) -> float:
         """Error of the window's factors at ``x`` (the linear prior left out; the priors in
         until they joined it)."""
         lay = self.lay
-        e = sum(bulk.error(s, x, lay) for s in self.stacks)
+        e = sum(bulk.error(s, x, lay) for s in self._stacks_now())
         c = self._constant_stack(self.prior is None)
         if c is not None:
             e_c, _ = bulk.constant_rows(c, x, lay)
@@ -294,7 +367,7 @@ class FixedLagWindow(LayoutProblem):
         """The window's linear system at ``x`` (keys ``R(k)`` local, ``C``)."""
         lay = self.lay
         g = gtsam.GaussianFactorGraph()
-        for s in self.stacks:
+        for s in self._stacks_now():
             g.push_back(linearize_stack(s, x, lay))
         c = self._constant_stack(self.prior is None)
         if c is not None:
@@ -335,35 +408,62 @@ class FixedLagWindow(LayoutProblem):
         first_out = 1 if self.anchor else 0   # the anchor is never eliminated
         touching = gtsam.GaussianFactorGraph()
         gone, staying = 0.0, []
-        for s in self.stacks:            # the rows at keyframes < stop (factor k: interval k
+        for s in self._stacks_now():     # the rows at keyframes < stop (factor k: interval k
             part = restack(s, lay.n_kf, 0, 0, stop)   # and keyframe k's rows)
             if part is not None:
                 touching.push_back(linearize_stack(part, x, lay))
                 gone += 2.0 * bulk.error(part, x, lay)
             rest = restack(s, lay.n_kf, 0, stop)
             if rest is not None:
-                staying.append(rest)
+                staying.append(replace(rest, tilt=None))
         used = {int(j) for s in staying for j in np.concatenate([s.rot.seg, s.acc.seg])}
         out = [i for i in range(1, len(self.segs) - 1) if i not in used]
         walk_out, walk_in = self._split_walk(out)
+        tilt_out, steps_out, steps_in, gauge_out = self._split_tilt(stop)
+        tilt_rows = self._tilt(steps_out, gauge_out)
+        if tilt_rows is not None and not (len(steps_out) or gauge_out):
+            tilt_rows = None
         const = replace(self.template, walk=walk_out,
-                        priors=self.priors if self.prior is None else None) \
+                        priors=self.priors if self.prior is None else None, tilt=tilt_rows) \
             if self.template is not None else None
-        if const is not None and (const.walk is not None or const.priors is not None):
+        if const is not None and (const.walk is not None or const.priors is not None
+                                  or const.tilt is not None):
             e_c, D_c = bulk.constant_rows(const, x, lay)
             touching.add(gtsam.JacobianFactor(K.C, D_c, -e_c,
                                               gtsam.noiseModel.Unit.Create(len(e_c))))
-            if walk_out is not None:
+            if walk_out is not None or tilt_rows is not None:
                 e_w, _ = bulk.constant_rows(replace(const, priors=None), x, lay)
                 gone += float(e_w @ e_w)
         if self.prior is not None:
             touching.add(self.prior.factor(x))
         att = ([0] if self.anchor else []) + [stop]
-        A, b = _eliminate(touching, list(range(first_out, stop)), att, lay, out)
+        gone_cols = [np.concatenate([lay.g(i), lay.a(i)]) for i in out]
+        if tilt_out:
+            gone_cols.append(lay.d(np.arange(self.tilt_first, self.tilt_first + tilt_out))
+                             .reshape(-1))
+        A, b = _eliminate(touching, list(range(first_out, stop)), att, lay,
+                          np.concatenate(gone_cols) if gone_cols else np.zeros(0, np.int64))
         self.left = {**self.left, **{self.segs[i]: (x.get(lay.g(i)).copy(),
                                                    x.get(lay.a(i)).copy()) for i in out}}
-        self._drop(stop, staying, out, walk_in, A, b)
+        self.tilt_gauge = self.tilt_gauge and not gauge_out
+        self._drop(stop, staying, out, walk_in, A, b, tilt_out, steps_in)
         return gone
+
+    def _split_tilt(self, stop: int) -> tuple[int, np.ndarray, np.ndarray, bool]:
+        """How many of the first tilt coefficients leave with the keyframes before ``stop``
+        (no staying row's time reaches them; at least four stay), the random-walk rows that
+        touch them and the others, and whether the gauge row leaves (it touches one)."""
+        none = np.zeros(0, dtype=np.int64)
+        if self.motion is None or self.knots is None or not self.n_tilt:
+            return 0, none, self.tilt_steps, False
+        fs = int(self.knots.first_support(np.array([float(self.t[stop])]))[0])
+        n_out = max(0, min(fs - self.tilt_first, self.n_tilt - 4))
+        if not n_out:
+            return 0, none, self.tilt_steps, False
+        lim = self.tilt_first + n_out
+        hit = self.tilt_steps < lim
+        gauge_out = self.tilt_gauge and self.tilt_first < 3
+        return n_out, self.tilt_steps[hit], self.tilt_steps[~hit], gauge_out
 
     def _split_walk(self, out: list[int]) -> tuple[BiasWalkRows | None, BiasWalkRows | None]:
         """The walk rows touching the slots ``out`` and the others."""
@@ -378,9 +478,11 @@ class FixedLagWindow(LayoutProblem):
         return pick(hit), pick(~hit)
 
     def _drop(self, stop: int, staying: list[FactorStack], out: list[int],
-              walk: BiasWalkRows | None, A: np.ndarray, b: np.ndarray) -> None:
-        """The window after the keyframes before ``stop`` and the slots ``out`` left, with the
-        linear prior ``A, b`` (attitude columns, then the remaining ``C``)."""
+              walk: BiasWalkRows | None, A: np.ndarray, b: np.ndarray, tilt_out: int = 0,
+              steps: np.ndarray | None = None) -> None:
+        """The window after the keyframes before ``stop``, the slots ``out`` and the first
+        ``tilt_out`` tilt coefficients left (``steps``: the random-walk rows that stay), with
+        the linear prior ``A, b`` (attitude columns, then the remaining ``C``)."""
         assert self.x is not None
         x, old_lay = self.x, self.lay
         self.linear = None
@@ -389,7 +491,8 @@ class FixedLagWindow(LayoutProblem):
         old_labels = column_labels(old_lay, self.segs)
         segs = tuple(j for i, j in enumerate(self.segs) if i not in out)
         slot = {i: segs.index(j) for i, j in enumerate(self.segs) if j in segs}
-        lay = bulk.Layout(len(keep_R), len(segs), self.extended)
+        lay = self._layout(len(keep_R), len(segs), self.tilt_first + tilt_out,
+                           self.n_tilt - tilt_out)
         labels = column_labels(lay, segs)
         v = _carry(x.v, old_labels[3:], labels[3:])
         n_att = 3 * (1 + a_new)
@@ -401,6 +504,9 @@ class FixedLagWindow(LayoutProblem):
         self.stacks = tuple(_reslot(s, slot, len(segs)) for s in moved if s is not None)
         self.walk = _walk_slots(walk, slot)
         self.segs, self.x = segs, bulk.BulkState(x.R[keep_R], x.T, v)
+        self.tilt_first, self.n_tilt = lay.tilt_first, lay.n_tilt
+        if steps is not None:
+            self.tilt_steps = steps
         self.w0 += stop - self.a
         self.a = a_new
         self.t = self.t[keep_R]
@@ -416,10 +522,11 @@ class FixedLagWindow(LayoutProblem):
 
 
 def _eliminate(touching: gtsam.GaussianFactorGraph, elim: list[int], att: list[int],
-               lay: bulk.Layout, out: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """``touching`` with the keyframes ``elim`` and then the bias slots ``out`` eliminated
-    (QR): the rows ``A [dR_att; dC'] = b`` on the attitudes ``att`` and the remaining columns
-    ``C'`` of ``C``, at most as many rows as columns."""
+               lay: bulk.Layout, gone_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``touching`` with the keyframes ``elim`` and then the columns ``gone_c`` of ``C`` (bias
+    slots and tilt coefficients that leave) eliminated (QR): the rows ``A [dR_att; dC'] = b``
+    on the attitudes ``att`` and the remaining columns ``C'`` of ``C``, at most as many rows
+    as columns."""
     rem = touching
     if elim:
         order = gtsam.Ordering()
@@ -438,8 +545,7 @@ def _eliminate(touching: gtsam.GaussianFactorGraph, elim: list[int], att: list[i
         j = att.index(k)
         A[:, 3 * j:3 * j + 3] = A0[:, 3 * i:3 * i + 3]
     A[:, 3 * len(att):] = A0[:, 3 * len(present):]
-    gone = np.concatenate([3 * len(att) + np.concatenate([lay.g(i), lay.a(i)]) for i in out]) \
-        if out else np.zeros(0, dtype=np.int64)
+    gone = 3 * len(att) + np.asarray(gone_c, dtype=np.int64)
     stay = np.setdiff1d(np.arange(A.shape[1]), gone)
     aug = np.hstack([A[:, gone], A[:, stay], b[:, None]])
     n_g, n_s = len(gone), len(stay)

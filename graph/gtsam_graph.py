@@ -30,6 +30,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from northfinder.factors import base_motion as bm
 from northfinder.factors.accel_factor import make_accel_factor
 from northfinder.factors.axis_factor import make_axis_factor
 from northfinder.factors.encoder_factor import make_encoder_factor
@@ -89,9 +90,53 @@ def _add_interval_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) ->
                                     a.c[i], st.b_g_lin, st.s_lin, robust, st.x_lin))
 
 
-def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
-    """Encoder, axis and gauge CustomFactors of ``st``."""
+def _coef_keys(st: FactorStack, t: float) -> tuple[int, ...]:
+    """The four tilt-coefficient keys acting at time ``t`` [s] (moving base)."""
+    assert st.tilt is not None
+    idx, _ = st.tilt.knots.basis(float(t))
+    return tuple(K.tilt_coefficient(int(i)) for i in idx)
+
+
+def _add_tilt_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
+    """The moving base's encoder or axis CustomFactors and its tilt prior (random-walk steps
+    and gauge) of ``st`` (factors.base_motion)."""
+    tl = st.tilt
+    assert tl is not None
     if st.enc is not None:
+        e = st.enc
+        extra = ((K.M,) if e.mounted else ()) + ((K.E,) if e.rate is not None else ())
+        robust = None
+        if st.robust_enc is not None:
+            robust = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
+                gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
+        for i in range(len(e.k)):
+            k = int(e.k[i])
+            t = float(tl.t_kf[k])
+            rate = None if e.rate is None else float(e.rate[i])
+            acc = 0.0 if e.accel is None else float(e.accel[i])
+            graph.add(bm.make_moving_encoder_factor(
+                (K.T, K.R(k), *_coef_keys(st, t), *extra), float(e.theta[i]), t, tl.knots,
+                e.sigmas, robust, rate, acc))
+    if st.axis is not None:
+        mount = (K.M,) if st.axis.mounted else ()
+        for k in st.axis.k:
+            t = float(tl.t_kf[int(k)])
+            graph.add(bm.make_moving_axis_factor((K.T, K.R(int(k)), *_coef_keys(st, t), *mount),
+                                                 t, tl.knots, st.axis.sigma))
+    keys = [K.tilt_coefficient(tl.first + i) for i in range(tl.n_coef)]
+    prior = bm.make_tilt_prior_factors(keys, tl.motion)
+    for i in tl.steps:
+        graph.add(prior[int(i) - tl.first])
+    if tl.gauge:
+        graph.add(prior[-1])
+
+
+def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
+    """Encoder, axis and gauge CustomFactors of ``st`` (the moving base's: _add_tilt_factors)."""
+    if st.tilt is not None:
+        _add_tilt_factors(graph, st)
+    elif st.enc is not None:
         e = st.enc
         mount = (K.M,) if e.mounted else ()
         model = (K.E,) if e.rate is not None else ()
@@ -105,7 +150,7 @@ def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> No
             acc = 0.0 if e.accel is None else float(e.accel[i])
             graph.add(make_encoder_factor((K.T, K.R(int(e.k[i])), *mount, *model),
                                           float(e.theta[i]), e.sigmas, robust, rate, acc))
-    if st.axis is not None:
+    if st.axis is not None and st.tilt is None:
         mount = (K.M,) if st.axis.mounted else ()
         for k in st.axis.k:
             graph.add(make_axis_factor((K.T, K.R(int(k)), *mount), st.axis.sigma))

@@ -23,6 +23,38 @@ from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.stack import FactorStack
 
 
+def _remainder(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude: bool) -> np.ndarray:
+    """The rows on ``C`` (and ``R(0)`` unless ``base_attitude``) left by eliminating the
+    keyframe attitudes (QR): ``A`` with ``A^T A`` their joint information, columns ``C`` then
+    ``R(0)``'s."""
+    order = gtsam.Ordering()
+    for j in range(0 if base_attitude else 1, lay.n_var):
+        order.push_back(lay.var_key(j))
+    _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
+    keep_keys = gtsam.Ordering()
+    keep_keys.push_back(K.C)
+    if not base_attitude:
+        keep_keys.push_back(lay.var_key(0))
+    A, _ = rem.jacobian(keep_keys)       # columns: C, then the first variable (R(0) first)
+    if A.shape[0] < A.shape[1]:          # fewer rows than columns: pad (R keeps its shape)
+        A = np.vstack([A, np.zeros((A.shape[1] - A.shape[0], A.shape[1]))])
+    return cast(np.ndarray, A)
+
+
+def tilt_covariance(stack: FactorStack, state: BulkState, base_attitude: bool,
+                    linear: gtsam.GaussianFactorGraph | None = None, group: int = 1
+                    ) -> np.ndarray:
+    """Marginal covariance (n_coef dim, n_coef dim) [rad^2] of the moving base's tilt-spline
+    coefficients (graph.stack.TiltRows) at the solution ``state`` (everything else, priors
+    included, in the joint information; ``linear`` as :func:`solution_information`'s)."""
+    lay = Layout.of(stack, group)
+    lin = linear if linear is not None else linearize(stack, state, lay)
+    A = _remainder(lin, lay, base_attitude)
+    H = A.T @ A
+    cov = covariance_of_information(0.5 * (H + H.T))
+    return cov[lay.tilt_start:lay.dim, lay.tilt_start:lay.dim]
+
+
 def schur_information(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude: bool,
                       blocks: tuple[tuple[int, slice], ...]) -> np.ndarray:
     """Information (n, n) on the parameter vector (graph.parameters; ``n`` from ``blocks``):
@@ -40,17 +72,7 @@ def schur_information(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude
     blocks : tuple of (int, slice)
         Constant keys and their slices in the parameter vector.
     """
-    order = gtsam.Ordering()
-    for j in range(0 if base_attitude else 1, lay.n_var):
-        order.push_back(lay.var_key(j))
-    _, rem = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
-    keep_keys = gtsam.Ordering()
-    keep_keys.push_back(K.C)
-    if not base_attitude:
-        keep_keys.push_back(lay.var_key(0))
-    A, _ = rem.jacobian(keep_keys)       # columns: C, then the first variable (R(0) first)
-    if A.shape[0] < A.shape[1]:          # fewer rows than columns: pad (R keeps its shape)
-        A = np.vstack([A, np.zeros((A.shape[1] - A.shape[0], A.shape[1]))])
+    A = _remainder(lin, lay, base_attitude)
     att = np.arange(3) if base_attitude else lay.dim + np.arange(3)
     mine = [(att, P.ATTITUDE)] + [(np.arange(lay.columns(key).start, lay.columns(key).stop), sl)
                                   for key, sl in blocks]
@@ -106,4 +128,5 @@ def covariance_of_information(A: np.ndarray) -> np.ndarray:
     return (V / w) @ V.T / np.outer(d, d)
 
 
-__all__ = ["schur_information", "solution_information", "covariance_of_information"]
+__all__ = ["schur_information", "solution_information", "covariance_of_information",
+           "tilt_covariance"]

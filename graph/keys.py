@@ -22,6 +22,12 @@ def accel_bias_segment(j: int) -> int:
     return gtsam.symbol("a", j)
 
 
+def tilt_coefficient(i: int) -> int:
+    """Moving base: tilt-spline coefficient ``i`` (factors.base_motion) [rad] (2, or 3 with
+    yaw)."""
+    return gtsam.symbol("d", i)
+
+
 G = gtsam.symbol("g", 0)   #: gyro bias [rad/s] (3)
 S = gtsam.symbol("s", 0)   #: z-gyro scale factor (1)
 A = gtsam.symbol("a", 0)   #: accelerometer bias [m/s^2] (3)

@@ -16,6 +16,7 @@ extended table; without an encoder the encoder terms have their prior only).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ import numpy as np
 
 from northfinder.factors import so3
 from northfinder.factors.accel_factor import N_Z, ArmGeometry, compress_blocks
+from northfinder.factors.base_motion import BaseMotion
 from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.encoder_factor import encoder_sigmas
@@ -48,6 +50,7 @@ from northfinder.graph.stack import (
     GaugeRows,
     PriorRows,
     RotationRows,
+    TiltRows,
     huber_threshold,
 )
 from northfinder.graph.threads import chunk_workers, map_ordered
@@ -113,6 +116,10 @@ class ModelOptions:
         Extended model: prior 1-sigma of each encoder harmonic coefficient about 0 [rad].
     encoder_latency_sigma_s : float
         Extended model: prior 1-sigma of the encoder latency about 0 [s].
+    base_motion : BaseMotion or None
+        The base's tilt as a slowly varying spline (factors.base_motion; its random-walk
+        density from the IMU noise file's ``base_tilt_random_walk`` when it has one); None: a
+        fixed base.
     """
 
     keyframe_s: float = 1.0
@@ -132,6 +139,7 @@ class ModelOptions:
     gyro_z_asymmetry_sigma: float = 100.0 * PPM
     encoder_harmonic_sigma_rad: float = 30.0 * ARCSEC
     encoder_latency_sigma_s: float = 5.0 * MS
+    base_motion: BaseMotion | None = field(default_factory=BaseMotion)
 
     @property
     def extended(self) -> bool:
@@ -381,6 +389,26 @@ def prior_rows(noise: ImuNoise, opts: ModelOptions, inflate: float = 1.0) -> Pri
     return PriorRows(tuple(blocks))
 
 
+def base_motion_of(noise: ImuNoise, opts: ModelOptions) -> BaseMotion | None:
+    """The moving-base model of ``opts`` with the noise file's base tilt random walk where it
+    gives one (None: a fixed base)."""
+    bm = opts.base_motion
+    if bm is None or noise.base_tilt_random_walk <= 0:
+        return bm
+    return dataclasses.replace(bm, tilt_random_walk=noise.base_tilt_random_walk)
+
+
+def tilt_rows(t_kf: np.ndarray, motion: BaseMotion | None) -> TiltRows | None:
+    """The moving base of a whole graph whose keyframes are at ``t_kf`` (K+1,) [s]: every
+    coefficient of the spline over ``[t_kf[0], t_kf[-1]]``, all random-walk rows and the gauge."""
+    if motion is None:
+        return None
+    t_kf = np.asarray(t_kf, dtype=float)
+    knots = motion.layout(float(t_kf[0]), float(t_kf[-1]))
+    return TiltRows(motion, knots, t_kf, 0, knots.n_coef,
+                    np.arange(knots.n_coef - 1, dtype=np.int64), True)
+
+
 @dataclass
 class BuiltGraph:
     """Factors of one linearisation (as stacked arrays, graph.stack), with bookkeeping for
@@ -574,7 +602,9 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                         enc, axis, gauge, bias_walk_rows(seg, k0, k1, noise, opts),
                         huber_threshold(opts.robust_k, n_z),
                         huber_threshold(opts.robust_k, 3) if use_enc else None,
-                        prior_rows(noise, opts) if with_priors else None)
+                        prior_rows(noise, opts) if with_priors else None,
+                        tilt_rows(log.t[kf], base_motion_of(noise, opts))
+                        if block_range is None else None)
     n_blocks = k1 - k0 - int(gaps[k0:k1].sum())
     n_gauges = 0 if use_enc else int(gaps[k0:k1].sum())   # one after each gap interval
     return BuiltGraph(stack, kf, lin, use_enc, rest, dof, n_blocks, n_blocks, n_enc, n_z,

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from northfinder.factors.base_motion import BaseMotion, KnotLayout
+
 
 @dataclass(frozen=True)
 class RotationRows:
@@ -127,6 +129,44 @@ class PriorRows:
 
 
 @dataclass(frozen=True)
+class TiltRows:
+    """The moving base (factors.base_motion): the encoder and axis rows see the base at
+    ``C_nt(t_k) = T0 Exp(delta(t_k))``, the spline's coefficients ``first .. first + n_coef - 1``
+    of ``knots`` are constants of the graph (keys ``K.tilt_coefficient(i)``), with the random-walk
+    rows ``c_{i+1} - c_i`` of the ``steps`` ``i`` (global indices) and, with ``gauge``, the row
+    ``tilt(t_start) = 0``.
+
+    Attributes
+    ----------
+    motion : BaseMotion
+        Prior and knot spacing.
+    knots : KnotLayout
+        The whole log's knot layout.
+    t_kf : ndarray, shape (n_kf,)
+        Time of each keyframe of the stack [s] (the spline's time axis).
+    first, n_coef : int
+        Global index of the stack's first coefficient and how many it holds.
+    steps : ndarray of int, shape (w,)
+        Random-walk rows between coefficients ``i`` and ``i + 1`` (both held).
+    gauge : bool
+        The gauge row on coefficients 0-2 (held).
+    """
+
+    motion: BaseMotion
+    knots: KnotLayout
+    t_kf: np.ndarray
+    first: int
+    n_coef: int
+    steps: np.ndarray
+    gauge: bool
+
+    @property
+    def dim(self) -> int:
+        """Components per coefficient."""
+        return self.motion.dim
+
+
+@dataclass(frozen=True)
 class FactorStack:
     """Every factor of one linearisation as stacked arrays (module docstring).
 
@@ -144,6 +184,8 @@ class FactorStack:
         Huber thresholds on the whitened accelerometer-block and encoder residual norms.
     priors : PriorRows or None
         Priors on the constants, when the graph has them.
+    tilt : TiltRows or None
+        The moving base (None: the base attitude ``T`` is fixed).
     """
 
     n_kf: int
@@ -161,6 +203,7 @@ class FactorStack:
     robust_acc: float | None = None
     robust_enc: float | None = None
     priors: PriorRows | None = None
+    tilt: TiltRows | None = None
 
 
 def huber_threshold(robust_k: float | None, dim: int) -> float | None:

@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -316,6 +317,7 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
 
 
 __all__ = [
+    "base_motion_notes",
     "PRIOR_INFLATION",
     "RULE",
     "SPLIT_BY_PRIORS",
@@ -330,3 +332,13 @@ __all__ = [
     "notes",
     "reason",
 ]
+
+
+def base_motion_notes(report: dict[str, Any]) -> list[str]:
+    """The summary's line on a moving base (graph.batch's ``extra["base_motion"]``) when its
+    tilt change over the log is significant, else none."""
+    if not report.get("significant"):
+        return []
+    return [f"base tilted by {report['total_tilt_change_deg']:.3g} deg over the log (moving-base "
+            f"model, knots every {report['knot_s']:g} s); the heading is the base's at the "
+            "log's start"]

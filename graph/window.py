@@ -59,6 +59,7 @@ from northfinder.graph.misfit import (
 from northfinder.graph.model import (
     Linearization,
     ModelOptions,
+    base_motion_of,
     build_graph,
     encoder_at,
     encoder_covered,
@@ -241,7 +242,8 @@ class WindowSmoother:
     def __init__(self, noise: ImuNoise, opts: ModelOptions, window_s: float, lat_rad: float,
                  C0: np.ndarray, use_encoder: bool) -> None:
         #: the window's factors and state; without an encoder its first keyframe stays
-        self.fw = FixedLagWindow(opts.extended, anchor=not use_encoder)
+        self.fw = FixedLagWindow(opts.extended, anchor=not use_encoder,
+                                 motion=base_motion_of(noise, opts))
         self.lag = float(window_s)
         self.noise, self.opts, self.lat_rad = noise, opts, lat_rad
         self.use_enc = use_encoder
@@ -328,12 +330,13 @@ class WindowSmoother:
         if first and not self.use_enc:   # the IMU's attitude at the first sample
             U, _, Vt = np.linalg.svd(self.R_last)
             T_new = U @ Vt
-        n_seg = len(fw.segs)
+        n_seg, n_tilt = len(fw.segs), fw.tilt_first + fw.n_tilt
         fw.add(built.stack, k0, R_kf, sub.t[kf_loc[k0:k1 + 1]], T_new)
         fit.chi2 += built.rest_chi2
         fit.dof += data_dof(built, first)
-        fit.n_par += 3 * (k1 - k0 + int(first)) + (fw.lay.dim if first else
-                                                   6 * (len(fw.segs) - n_seg))
+        fit.n_par += 3 * (k1 - k0 + int(first)) + (
+            fw.lay.dim if first else 6 * (len(fw.segs) - n_seg)
+            + fw.lay.tilt_dim * (fw.tilt_first + fw.n_tilt - n_tilt))
         if segs is not None:
             self.seg_last = int(segs[k1 - 1])
         self.first, self.has_T = False, self.has_T or T_new is not None

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from northfinder.factors import so3
+from northfinder.factors.base_motion import BaseMotion
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.preintegration import keyframe_indices
 from northfinder.graph import bulk
@@ -23,34 +24,52 @@ from northfinder.graph.information import covariance_of_information, solution_in
 from northfinder.graph.model import (
     Linearization,
     ModelOptions,
+    base_motion_of,
     bias_segments,
     build_graph,
     calibration_information,
     prior_information,
+    tilt_rows,
 )
-from northfinder.sim import ImuErrors
-from tests.sim_cases import simulate_case
+from northfinder.sim import ImuErrors, simulate
+from northfinder.sim.installation import Installation
+from tests.sim_cases import scenario
 
 CALIB = ArmCalibration(0.030, 0.030, np.array([0.010, -0.008]), 1e-5,
                        covariance=np.diag([1e-8, 2e-8, 1e-8, 1e-8, 1e-10]))
 
-#: name -> (options, encoder, IMU gap, shock on the base)
+#: name -> (options, encoder, IMU gap, shock on the base); the default options have the
+#: moving base (factors.base_motion), ``fixed_*`` hold the base fixed, ``tilting*`` run on a base
+#: that tilts
+FIXED = ModelOptions(base_motion=None)
 CASES = {
+    "fixed_base": (FIXED, True, False, False),
+    "fixed_base_no_encoder": (FIXED, False, False, False),
+    "tilting": (ModelOptions(base_motion=BaseMotion(knot_s=15.0)), True, False, False),
+    "tilting_no_encoder": (ModelOptions(base_motion=BaseMotion(knot_s=15.0)), False, False,
+                           False),
+    "tilting_extended": (ModelOptions(instrument_model="extended",
+                                      base_motion=BaseMotion(knot_s=15.0)), True, False, False),
     "basic": (ModelOptions(), True, False, False),
     "extended": (ModelOptions(instrument_model="extended"), True, False, False),
     "no_encoder": (ModelOptions(), False, False, False),
     "extended_no_encoder": (ModelOptions(instrument_model="extended"), False, False, False),
     "robust_shock": (ModelOptions(robust_k=1.5), True, False, True),
+    "robust_shock_fixed_base": (ModelOptions(robust_k=1.5, base_motion=None), True, False, True),
     "bias_segments": (ModelOptions(bias_segment_s=20.0), True, False, False),
     "imu_gap": (ModelOptions(), True, True, False),
     "imu_gap_no_encoder": (ModelOptions(), False, True, False),
+    "imu_gap_no_encoder_fixed_base": (FIXED, False, True, False),
     "calib_prior": (ModelOptions(calib=CALIB), True, False, False),
 }
 
 
-def _log(encoder: bool, gap: bool, shock: bool, duration: float = 60.0):
-    sc, log = simulate_case("reciprocate", duration, ImuErrors.preset("navgrade", seed=5),
-                            seed=5, encoder=encoder)
+def _log(encoder: bool, gap: bool, shock: bool, duration: float = 60.0, tilt: bool = False):
+    sc = scenario("reciprocate", duration, ImuErrors.preset("navgrade", seed=5), seed=5,
+                  encoder=encoder)
+    if tilt:
+        sc = replace(sc, installation=TILTING)
+    log = simulate(sc)
     if shock:   # 2 s of 20 Hz base vibration, 0.5 m/s^2: the Huber loss caps those blocks
         m = (log.t > 30.0) & (log.t < 32.0)
         f = log.f_ib_b.copy()
@@ -61,6 +80,18 @@ def _log(encoder: bool, gap: bool, shock: bool, duration: float = 60.0):
         log = replace(log, t=log.t[keep], omega_ib_b=log.omega_ib_b[keep],
                       f_ib_b=log.f_ib_b[keep])
     return sc, log
+
+
+#: a base that tilts 0.5 and -0.25 deg/h plus a 6-minute cycle of 100 / 60 arcsec
+TILTING = Installation.from_datasheet(base_tilt_rate_arcsec_per_h=(1800.0, -900.0),
+                                      base_tilt_amplitude_arcsec=(100.0, 60.0),
+                                      base_tilt_period_h=0.1)
+
+
+def _tilt_shape(log, kf, opts) -> tuple[int, int]:
+    """(coefficients, components) of the moving base of ``opts`` on ``log`` ((0, 2): fixed)."""
+    tl = tilt_rows(log.t[kf], base_motion_of(NAVGRADE, opts))
+    return (0, 2) if tl is None else (tl.n_coef, tl.dim)
 
 
 def _tangent_columns(lay: bulk.Layout, values: gtsam.Values) -> np.ndarray:
@@ -85,11 +116,11 @@ def test_linear_system_and_error_equal_gtsams(case):
     ``graph.linearize(values)`` to round-off (1e-12 of the largest entry); with the shock the
     Huber loss is active on some block."""
     opts, encoder, gap, shock = CASES[case]
-    sc, log = _log(encoder, gap, shock)
+    sc, log = _log(encoder, gap, shock, tilt=case.startswith("tilting"))
     kf = keyframe_indices(log.t, opts.keyframe_s)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     v0, R_kf = initial_values(log, kf, np.eye(3), encoder, sc.latitude_rad, n_seg,
-                              opts.extended)
+                              opts.extended, None, *_tilt_shape(log, kf, opts))
     lin = Linearization(np.zeros(3), 0.0, R_kf, np.zeros(3) if opts.extended else None)
     built = build_graph(log, NAVGRADE, opts, kf, lin, lat_rad=sc.latitude_rad)
     lay = bulk.Layout.of(built.stack)
@@ -124,8 +155,9 @@ def _parameter_offset(a: bulk.BulkState, b: bulk.BulkState, lay: bulk.Layout, en
     return out
 
 
-@pytest.mark.parametrize("case", ["basic", "extended", "no_encoder", "robust_shock",
-                                  "bias_segments", "imu_gap_no_encoder", "calib_prior"])
+@pytest.mark.parametrize("case", ["basic", "extended", "no_encoder", "robust_shock_fixed_base",
+                                  "bias_segments", "imu_gap_no_encoder_fixed_base",
+                                  "calib_prior", "fixed_base", "tilting", "tilting_no_encoder"])
 def test_gtsam_levenberg_marquardt_finds_the_batch_solution(case):
     """GTSAM's LevenbergMarquardtOptimizer on the batch's final graph (graph.gtsam_graph), from
     the coarse start, converges to the batch's solution with the same error (1e-9 relative;
@@ -133,15 +165,18 @@ def test_gtsam_levenberg_marquardt_finds_the_batch_solution(case):
     (measured 3e-11 to 4e-10 sigma on the basic model, 1.2e-6 on the extended model's encoder
     latency, a direction so flat that the error resolves ~1e-6 sigma), 3e-5 sigma with the
     Huber loss active (measured 1.2e-5 on the z scale: its reweighted steps converge linearly,
-    and both solvers stop on the same error to 6e-14)."""
+    and both solvers stop on the same error to 6e-14). With the moving base, GTSAM's LM from
+    the coarse start stops in a worse local minimum on the shocked log and cannot leave the
+    start across the IMU gap without an encoder: those two cases run on the fixed base."""
     opts, encoder, gap, shock = CASES[case]
-    sc, log = _log(encoder, gap, shock)
+    sc, log = _log(encoder, gap, shock, tilt=case.startswith("tilting"))
     sol = solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
     stack, lay = sol.built.stack, bulk.Layout.of(sol.built.stack)
     kf = sol.built.kf
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     C0 = inertial_alignment(log, lat_rad=sc.latitude_rad)
-    v0, _ = initial_values(log, kf, C0, encoder, sc.latitude_rad, n_seg, opts.extended)
+    v0, _ = initial_values(log, kf, C0, encoder, sc.latitude_rad, n_seg, opts.extended, None,
+                           *_tilt_shape(log, kf, opts))
     graph, _ = to_gtsam(stack, sol.state)
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(1e-14)
@@ -167,7 +202,8 @@ def _schur(H: np.ndarray, keep: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("case", ["basic", "no_encoder", "extended", "calib_prior",
-                                  "bias_segments"])
+                                  "bias_segments", "fixed_base", "tilting",
+                                  "tilting_no_encoder"])
 def test_information_is_the_schur_complement_of_gtsams_hessian(case):
     """The bulk information at the batch's solution (one QR elimination; data = full less the
     weak priors' information) equals the dense Schur complement of GTSAM's Hessian of the same
@@ -175,7 +211,7 @@ def test_information_is_the_schur_complement_of_gtsams_hessian(case):
     to 1e-8; the covariances' diagonals to 2e-7 relative (measured up to 4.9e-8: the dense
     reference solves the normal equations, which square the condition number QR keeps)."""
     opts, encoder, gap, shock = CASES[case]
-    sc, log = _log(encoder, gap, shock)
+    sc, log = _log(encoder, gap, shock, tilt=case.startswith("tilting"))
     sol = solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
     stack, lay = sol.built.stack, bulk.Layout.of(sol.built.stack)
     blocks = constant_blocks(opts)

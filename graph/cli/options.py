@@ -131,6 +131,10 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help="also estimate the installation: mount tilt of the IMU on the rotor, "
                         "x/y gyro z-rate sensitivity and z-scale asymmetry, each with a prior "
                         "(5 arcmin, 60 arcsec, 100 ppm); batch only")
+    p.add_argument("--fixed-base", action="store_true",
+                   help="hold the base attitude fixed over the log (default: the base may tilt "
+                        "slowly, a spline with knots every 60 s and the noise file's "
+                        "base_tilt_random_walk, else 1500 arcsec/sqrt(h))")
 
 
 def add_window_argument(p: argparse.ArgumentParser) -> None:
@@ -474,7 +478,9 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog) -> Any:
                             robust_k=args.robust if args.robust > 0 else None,
                             bias_segment_s=getattr(args, "bias_segment_s", None),
                             instrument_model=("extended" if getattr(args, "extended_model", False)
-                                              else "basic"))
+                                              else "basic"),
+                            **({"base_motion": None} if getattr(args, "fixed_base", False)
+                               else {}))
     except ValueError as e:
         raise NorthfinderError(str(e)) from None
 
