@@ -88,6 +88,22 @@ def estimate_schema() -> dict[str, Any]:
                        "additionalProperties": {"type": "array"}}
     props["instrument_model"] = {"enum": ["basic", "extended"]}
     props["instrument"] = instrument_schema()
+    arr = {"type": "array", "items": _NUM}
+    props["base_motion"] = {
+        "type": "object",
+        "description": "the moving base (batch): a tilt spline with knots every knot_s [s] and "
+                       "random-walk density tilt_random_walk [rad/sqrt(s)]; at the knot times "
+                       "t_s [s from the first keyframe] the tilt about x and y [rad] and its "
+                       "1-sigma [rad]; the tilt change from the start to the end [deg] and "
+                       "whether it is significant (99 %); the heading is the base's at the start",
+        "required": ["knot_s", "tilt_random_walk", "t_s", "tilt_x_rad", "tilt_y_rad",
+                     "tilt_sigma_rad", "total_tilt_change_deg", "significant"],
+        "properties": {"knot_s": _NONNEG, "tilt_random_walk": _NONNEG, "t_s": arr,
+                       "tilt_x_rad": arr, "tilt_y_rad": arr,
+                       "tilt_sigma_rad": {"type": "array", "items": _NONNEG},
+                       "total_tilt_change_deg": _NONNEG, "significant": {"type": "boolean"}},
+        "additionalProperties": False,
+    }
     props["timing_s"] = {
         "type": "object",
         "description": "wall seconds per stage of the estimator (batch: coarse, preintegrate, "

@@ -16,7 +16,8 @@ from northfinder.graph.window import iter_chunks, smooth_window
 from northfinder.sim import ImuErrors
 from tests.sim_cases import simulate_case
 
-OPTIONS = {"basic": ModelOptions(), "huber": ModelOptions(robust_k=1.5),
+OPTIONS = {"basic": ModelOptions(), "fixed_base": ModelOptions(base_motion=None),
+           "huber": ModelOptions(robust_k=1.5),
            "segments": ModelOptions(bias_segment_s=60.0),
            "extended": ModelOptions(instrument_model="extended"),
            # a calibration prior (correlated arms and z scale: one Gaussian on (P, S))
@@ -24,11 +25,13 @@ OPTIONS = {"basic": ModelOptions(), "huber": ModelOptions(robust_k=1.5),
                0.03, 0.03, np.array([0.01, -0.008]), 1e-5,
                np.diag([4e-8, 4e-8, 1e-6, 1e-6, 1e-10]) + 1e-9 * np.ones((5, 5))))}
 #: heading tolerance against the batch [sigma]: the window's marginalised past keeps its
-#: linearisation; measured on these logs (lag 60 s): basic / huber / segments 3e-4 with an
-#: encoder, 7e-4 without; calib 3e-4 / 4e-3; extended 0.06 (its z asymmetry and z-sensitivity
-#: move between the window's updates while the marginalised rows stay where they were
-#: linearised)
-HEADING_TOL = {"basic": 1e-3, "huber": 1e-3, "segments": 1e-3, "calib": 1e-2, "extended": 0.1}
+#: linearisation; measured on these logs (lag 60 s) with the fixed base: 3e-4 with an encoder,
+#: 7e-4 without; calib 3e-4 / 4e-3; extended 0.06 (its z asymmetry and z-sensitivity move
+#: between the window's updates while the marginalised rows stay where they were linearised);
+#: the moving base (default) adds its marginalised tilt coefficients: basic 2.9e-3 with an
+#: encoder; extended without an encoder 0.13 (0.06 on the fixed base)
+HEADING_TOL = {"basic": 5e-3, "fixed_base": 1e-3, "huber": 5e-3, "segments": 5e-3,
+               "calib": 1e-2, "extended": 0.2}
 
 
 @pytest.fixture(scope="module", params=[True, False], ids=["encoder", "no-encoder"])
@@ -92,3 +95,30 @@ def test_window_is_minimised_by_the_one_levenberg_marquardt(log, monkeypatch):
     r = smooth_window(iter_chunks(log, 60.0), NAVGRADE, window_s=60.0)
     assert len(calls) >= len(r.series["t_s"]) > 3
     assert all(isinstance(p, fixed_lag.FixedLagWindow) for p in calls)
+
+
+def test_window_agrees_with_the_batch_on_a_tilting_base():
+    """On a reciprocating navigation-grade log whose base tilts (0.5 / -0.25 deg/h and a
+    6-minute cycle), window (lag 60 s) and batch with the moving base agree: heading within
+    5e-3 sigma, every sigma within 5 %, chi2/dof to 0.2 %; both within 3 sigma of the truth."""
+    from dataclasses import replace
+
+    from northfinder.sim import simulate
+    from northfinder.sim.installation import Installation
+    from tests.sim_cases import scenario
+
+    inst = Installation.from_datasheet(base_tilt_rate_arcsec_per_h=(1800.0, -900.0),
+                                       base_tilt_amplitude_arcsec=(100.0, 60.0),
+                                       base_tilt_period_h=0.1)
+    sc = replace(scenario("reciprocate", 240.0, ImuErrors.preset("navgrade", seed=8), seed=8),
+                 installation=inst)
+    log = simulate(sc)
+    opts = ModelOptions()
+    b = smooth_batch(log, NAVGRADE, opts)
+    w = smooth_window(iter_chunks(log, 60.0), NAVGRADE, opts, window_s=60.0).estimate
+    held = b.sigmas > 0
+    assert abs(w.values[0] - b.values[0]) < 5e-3 * b.sigmas[0]
+    np.testing.assert_allclose(w.sigmas[held], b.sigmas[held], rtol=0.05)
+    assert w.extra["chi2_per_dof"] == pytest.approx(b.extra["chi2_per_dof"], rel=2e-3)
+    err = (b.values[0] - sc.heading_rad + np.pi) % (2 * np.pi) - np.pi
+    assert abs(err) < 3 * b.sigmas[0]

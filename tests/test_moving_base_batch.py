@@ -1,0 +1,122 @@
+"""The moving base (factors.base_motion) in the batch on simulated tilting bases: the heading
+within 3 sigma and chi2/dof near 1 where the fixed base is many sigma off, a small Monte Carlo
+for the heading NEES, the JSON report of the tilt, and the noise file's base tilt figure."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from northfinder.factors.imu_noise import NAVGRADE, ImuNoise
+from northfinder.factors.units import ARCSEC_PER_SQRT_H
+from northfinder.graph.model import ModelOptions, base_motion_of
+
+#: the issue's scenario: a nav-FOG whose base tilts 480 / 180 arcsec/h, 34.25 deg latitude
+SCENARIO = """lat = 34.25
+duration = {duration}
+rate = 100
+profile = "{profile}"
+seed = {seed}
+heading = {heading}
+[instrument]
+preset = "nav-fog"
+base_tilt_rate_arcsec_per_h = [480, 180]
+"""
+
+
+def _run(tmp_path, profile: str, encoder: bool, *smooth_args: str, duration: float = 1800.0,
+         seed: int = 1, heading: float = 30.0) -> tuple[dict, float]:
+    """Simulate the scenario and smooth it through the CLI; (JSON, true heading [deg])."""
+    from northfinder.graph.cli.main import main
+
+    toml = tmp_path / f"{profile}{seed}.toml"
+    toml.write_text(SCENARIO.format(duration=duration, profile=profile, seed=seed,
+                                    heading=heading))
+    log = tmp_path / f"{profile}{seed}{int(encoder)}.mcap"
+    if not log.exists():
+        args = ["simulate", "--scenario", str(toml), "-o", str(log), "--quiet"]
+        assert main(args + ([] if encoder else ["--no-encoder"])) == 0
+    out = tmp_path / f"{log.stem}{len(smooth_args)}.json"
+    assert main(["smooth", str(log), *smooth_args, "--json", str(out), "--quiet"]) == 0
+    return json.loads(out.read_text()), heading
+
+
+def _heading_error_sigma(d: dict, truth_deg: float) -> float:
+    err = (d["heading_deg"] - truth_deg + 180.0) % 360.0 - 180.0
+    return err / d["heading_sigma_deg"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", ["dwell", "reciprocate"])
+@pytest.mark.parametrize("encoder", [True, False], ids=["encoder", "no-encoder"])
+def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path, profile,
+                                                                        encoder):
+    """30 min of nav-FOG at 100 Hz on a base tilting 480 / 180 arcsec/h: plain smooth (the
+    moving base) is within 3 sigma with chi2/dof in [0.8, 1.3] and reports the tilt change
+    (0.071 deg true) within 30 %; --fixed-base on the same log is more than 3 sigma off."""
+    d, truth = _run(tmp_path, profile, encoder)
+    z = _heading_error_sigma(d, truth)
+    assert abs(z) < 3.0, z
+    assert 0.8 <= d["chi2_per_dof"] <= 1.3
+    bm = d["base_motion"]
+    true_change = np.hypot(480.0, 180.0) * 0.5 / 3600.0
+    assert bm["total_tilt_change_deg"] == pytest.approx(true_change, rel=0.3)
+    assert not any("not to be trusted" in n for n in d["notes"])
+    f, _ = _run(tmp_path, profile, encoder, "--fixed-base")
+    assert abs(_heading_error_sigma(f, truth)) > 3.0
+
+
+@pytest.mark.slow
+def test_tilting_base_heading_nees_in_its_band(tmp_path):
+    """10 seeds of 10 min reciprocating with an encoder on the tilting base: the heading NEES
+    (mean of z^2) inside its 95 % chi2 band for 10 draws (0.33-2.05)."""
+    z = [_heading_error_sigma(_run(tmp_path, "reciprocate", True, duration=600.0, seed=s,
+                                   heading=30.0 + 17.0 * s)[0], 30.0 + 17.0 * s)
+         for s in range(10)]
+    nees = float(np.mean(np.square(z)))
+    assert 0.33 < nees < 2.05, (nees, z)
+
+
+def test_noise_file_base_tilt_figure_sets_the_prior(tmp_path):
+    """``base_tilt_random_walk_arcsec_per_sqrt_h`` in the IMU file sets the moving base's
+    random walk (SI key too); absent, the lab-pier default stays; both keys is an error."""
+    p = tmp_path / "imu.yaml"
+    p.write_text("gyroscope_noise_density: 1.0e-6\naccelerometer_noise_density: 1.0e-4\n"
+                 "base_tilt_random_walk_arcsec_per_sqrt_h: 300\n")
+    noise = ImuNoise.from_yaml(p)
+    assert noise.base_tilt_random_walk == pytest.approx(300 * ARCSEC_PER_SQRT_H)
+    bm = base_motion_of(noise, ModelOptions())
+    assert bm is not None and bm.tilt_random_walk == pytest.approx(300 * ARCSEC_PER_SQRT_H)
+    assert base_motion_of(NAVGRADE, ModelOptions()) == ModelOptions().base_motion
+    assert base_motion_of(noise, ModelOptions(base_motion=None)) is None
+    p.write_text("gyroscope_noise_density: 1.0e-6\naccelerometer_noise_density: 1.0e-4\n"
+                 "base_tilt_random_walk: 1.0e-5\nbase_tilt_random_walk_arcsec_per_sqrt_h: 300\n")
+    with pytest.raises(ValueError, match="not both"):
+        ImuNoise.from_yaml(p)
+
+
+def test_fixed_base_flag_reaches_the_model(tmp_path):
+    """``--fixed-base`` gives ModelOptions(base_motion=None); the default keeps the moving
+    base; the JSON of a short log holds the tilt report with per-knot times and sigmas."""
+    import argparse
+
+    from northfinder.graph.cli.options import add_model_arguments, model_options_from_args
+
+    p = argparse.ArgumentParser()
+    add_model_arguments(p)
+    p.add_argument("--no-encoder", action="store_true")
+
+    class _Log:
+        rate_hz = 100.0
+
+    assert model_options_from_args(p.parse_args(["--fixed-base"]), _Log()).base_motion is None
+    assert model_options_from_args(p.parse_args([]), _Log()).base_motion is not None
+    d, _ = _run(tmp_path, "reciprocate", True, duration=180.0)
+    bm = d["base_motion"]
+    n = len(bm["t_s"])
+    assert n == len(bm["tilt_x_rad"]) == len(bm["tilt_y_rad"]) == len(bm["tilt_sigma_rad"]) >= 4
+    assert bm["t_s"][0] == 0.0 and bm["knot_s"] == 60.0
+    assert bm["tilt_x_rad"][0] == pytest.approx(0.0, abs=1e-5)   # the gauge
+    assert all(s > 0 for s in bm["tilt_sigma_rad"][1:])
+    assert 0.0 <= bm["total_tilt_change_deg"] < 0.05   # 0.025 deg true over 3 min
