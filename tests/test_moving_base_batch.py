@@ -52,10 +52,12 @@ def _heading_error_sigma(d: dict, truth_deg: float) -> float:
 @pytest.mark.parametrize("encoder", [True, False], ids=["encoder", "no-encoder"])
 def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path, profile,
                                                                         encoder):
-    """30 min of nav-FOG at 100 Hz on a base tilting 480 / 180 arcsec/h: plain smooth (the
-    moving base) is within 3 sigma with chi2/dof in [0.8, 1.3] and reports the tilt change
+    """30 min of nav-FOG at 100 Hz on a base tilting 480 / 180 arcsec/h: smooth (the moving
+    base; on the turning table with the extended model, which the nav-FOG's installation
+    errors need) is within 3 sigma with chi2/dof in [0.8, 1.3] and reports the tilt change
     (0.071 deg true) within 30 %; --fixed-base on the same log is more than 3 sigma off."""
-    d, truth = _run(tmp_path, profile, encoder)
+    model = ("--extended-model",) if profile != "dwell" else ()
+    d, truth = _run(tmp_path, profile, encoder, *model)
     z = _heading_error_sigma(d, truth)
     assert abs(z) < 3.0, z
     assert 0.8 <= d["chi2_per_dof"] <= 1.3
@@ -63,16 +65,17 @@ def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path
     true_change = np.hypot(480.0, 180.0) * 0.5 / 3600.0
     assert bm["total_tilt_change_deg"] == pytest.approx(true_change, rel=0.3)
     assert not any("not to be trusted" in n for n in d["notes"])
-    f, _ = _run(tmp_path, profile, encoder, "--fixed-base")
+    f, _ = _run(tmp_path, profile, encoder, *model, "--fixed-base")
     assert abs(_heading_error_sigma(f, truth)) > 3.0
 
 
 @pytest.mark.slow
 def test_tilting_base_heading_nees_in_its_band(tmp_path):
-    """10 seeds of 10 min reciprocating with an encoder on the tilting base: the heading NEES
-    (mean of z^2) inside its 95 % chi2 band for 10 draws (0.33-2.05)."""
-    z = [_heading_error_sigma(_run(tmp_path, "reciprocate", True, duration=600.0, seed=s,
-                                   heading=30.0 + 17.0 * s)[0], 30.0 + 17.0 * s)
+    """10 seeds of 10 min reciprocating with an encoder on the tilting base (extended model):
+    the heading NEES (mean of z^2) inside its 95 % chi2 band for 10 draws (0.33-2.05)."""
+    z = [_heading_error_sigma(_run(tmp_path, "reciprocate", True, "--extended-model",
+                                   duration=600.0, seed=s, heading=30.0 + 17.0 * s)[0],
+                              30.0 + 17.0 * s)
          for s in range(10)]
     nees = float(np.mean(np.square(z)))
     assert 0.33 < nees < 2.05, (nees, z)
