@@ -111,10 +111,11 @@ def test_cli_compare_writes_a_list_of_plans(tmp_path, capsys):
 
 
 def test_cli_durations_compare_run_lengths(tmp_path, capsys):
-    """--durations plans each length; the heading sigma shrinks about as 1/sqrt(T)."""
+    """--durations plans each length; on a fixed base the heading sigma shrinks about as
+    1/sqrt(T) (the moving base's tilt freedom costs a 40 s run more than a 160 s one)."""
     out = tmp_path / "d.json"
     assert main(["plan", "--profile", "indexed", "--durations", "40", "160", "--quiet",
-                 "--json", str(out)]) == 0
+                 "--fixed-base", "--json", str(out)]) == 0
     d = json.loads(out.read_text())
     assert [r["duration_s"] for r in d] == [40.0, 160.0]
     ratio = d[0]["heading_sigma_deg"] / d[1]["heading_sigma_deg"]

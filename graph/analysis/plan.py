@@ -259,6 +259,9 @@ def plan_experiment(sc: Any, noise: ImuNoise | None = None,
         values.update(K.T, gtsam.Rot3(lin.R_kf[0]))
     step("build graph")
     built = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad)
+    tl = built.stack.tilt      # the moving base at rest: zero tilt coefficients
+    for i in range(0 if tl is None else tl.n_coef):
+        values.insert(K.tilt_coefficient(i), np.zeros(tl.dim if tl is not None else 2))
     state = BulkState.from_values(values, Layout.of(built.stack))
     sol = Solution(built, state, values, error(built.stack, state), 0, 0)
     step("marginals")

@@ -48,6 +48,8 @@ def register(subparsers: Any) -> None:
                         "z-sensitivity, z-scale asymmetry, encoder harmonics and latency get "
                         "rows (observable or at prior, with the reason); with --budget they are "
                         "estimated, not budgeted")
+    p.add_argument("--fixed-base", action="store_true",
+                   help="plan with smooth --fixed-base (the base attitude held fixed)")
     p.add_argument("--json", metavar="OUT",
                    help="write the plan as JSON (smooth's key names; a list for several)")
     add_quiet_argument(p)
@@ -72,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     profiles = list(dict.fromkeys(profiles)) or [None]
     try:
         opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s,
-                            instrument_model="extended" if args.extended_model else "basic")
+                            instrument_model="extended" if args.extended_model else "basic",
+                            **({"base_motion": None} if args.fixed_base else {}))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
@@ -135,7 +138,8 @@ def _run_budget(args: argparse.Namespace) -> int:
     try:
         opts = ModelOptions(keyframe_s=BUDGET_KEYFRAME_S if args.keyframe_s is None
                             else args.keyframe_s,
-                            instrument_model="extended" if args.extended_model else "basic")
+                            instrument_model="extended" if args.extended_model else "basic",
+                            **({"base_motion": None} if args.fixed_base else {}))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     over: dict[str, Any] = {}
