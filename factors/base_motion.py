@@ -51,12 +51,9 @@ from northfinder.factors.encoder_factor import (
 )
 from northfinder.factors.units import ARCSEC, ARCSEC_PER_SQRT_H
 
-#: default knot spacing [s]: resolves tilt motion on time scales of ten minutes and longer
-#: (settling over tens of minutes, slow thermal cycles) at 12 coefficients per hour. Every
-#: coefficient is a column of the batch's constant block, whose elimination grows with its
-#: square: on a 30-min tilting nav-FOG log 300 s knots gave the heading of 60 s knots to
-#: 0.02 sigma and the same tilt change (0.0717 deg) in 11.5 s instead of 18.3 s
-DEFAULT_KNOT_S: float = 300.0
+#: default knot spacing [s]: resolves tilt motion on time scales of minutes (settling, thermal
+#: and air-conditioning cycles of 10 min and longer) at ~60 coefficients per hour
+DEFAULT_KNOT_S: float = 60.0
 #: default base tilt random-walk density [arcsec/sqrt(h)]: 0.29 deg over 30 min at 1 sigma
 #: (lab piers settle 0.05-0.5 deg over tens of minutes)
 DEFAULT_TILT_RANDOM_WALK_ARCSEC_PER_SQRT_H: float = 1500.0

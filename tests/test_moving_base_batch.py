@@ -115,11 +115,11 @@ def test_fixed_base_flag_reaches_the_model(tmp_path):
 
     assert model_options_from_args(p.parse_args(["--fixed-base"]), _Log()).base_motion is None
     assert model_options_from_args(p.parse_args([]), _Log()).base_motion is not None
-    d, _ = _run(tmp_path, "reciprocate", True, "--extended-model", duration=180.0)
+    d, _ = _run(tmp_path, "reciprocate", True, duration=180.0)
     bm = d["base_motion"]
     n = len(bm["t_s"])
-    assert n == len(bm["tilt_x_rad"]) == len(bm["tilt_y_rad"]) == len(bm["tilt_sigma_rad"]) >= 2
-    assert bm["t_s"][0] == 0.0 and bm["knot_s"] == 300.0
+    assert n == len(bm["tilt_x_rad"]) == len(bm["tilt_y_rad"]) == len(bm["tilt_sigma_rad"]) >= 4
+    assert bm["t_s"][0] == 0.0 and bm["knot_s"] == 60.0
     assert bm["tilt_x_rad"][0] == pytest.approx(0.0, abs=1e-5)   # the gauge
     assert all(s > 0 for s in bm["tilt_sigma_rad"][1:])
     assert 0.0 <= bm["total_tilt_change_deg"] < 0.05   # 0.025 deg true over 3 min

@@ -133,7 +133,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                         "(5 arcmin, 60 arcsec, 100 ppm); batch only")
     p.add_argument("--fixed-base", action="store_true",
                    help="hold the base attitude fixed over the log (default: the base may tilt "
-                        "slowly, a spline with knots every 300 s and the noise file's "
+                        "slowly, a spline with knots every 60 s and the noise file's "
                         "base_tilt_random_walk, else 1500 arcsec/sqrt(h))")
 
 
