@@ -52,7 +52,10 @@ from northfinder.factors.encoder_factor import (
 from northfinder.factors.units import ARCSEC, ARCSEC_PER_SQRT_H
 
 #: default knot spacing [s]: resolves tilt motion on time scales of minutes (settling, thermal
-#: and air-conditioning cycles of 10 min and longer) at ~60 coefficients per hour
+#: and air-conditioning cycles of 10 min and longer) at ~60 coefficients per hour. Wider knots
+#: are cheaper (each coefficient is a column of the batch's constant block) but do not follow a
+#: real pier: on the 31-min RLG recording (lasergyro.imu) 60 s knots gave 90.63 deg (peer
+#: 90.6) and a 0.21 deg tilt change, 300 s knots 90.91 deg and 1.8 deg
 DEFAULT_KNOT_S: float = 60.0
 #: default base tilt random-walk density [arcsec/sqrt(h)]: 0.29 deg over 30 min at 1 sigma
 #: (lab piers settle 0.05-0.5 deg over tens of minutes)
