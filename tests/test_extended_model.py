@@ -187,7 +187,9 @@ def _extended_factors(sc, log, noise, alpha_cutoff_hz=None):
 
     kf = keyframe_indices(log.t, 1.0)
     v, lin = _true_extended(sc, kf, log.t)
-    opts = ModelOptions(instrument_model="extended", alpha_cutoff_hz=alpha_cutoff_hz)
+    # the truth holds the base fixed (the moving base's truth test: tests/test_base_motion.py)
+    opts = ModelOptions(instrument_model="extended", alpha_cutoff_hz=alpha_cutoff_hz,
+                        base_motion=None)
     b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
     n, g = b.n_rot, custom_graph(b.stack)
     return (v, [g.at(i) for i in range(0, 2 * n, 2)], [g.at(i) for i in range(1, 2 * n, 2)],
@@ -349,7 +351,10 @@ def test_basic_model_unchanged(profile):
 
     sc, log = simulate_case(profile, 120.0, ImuErrors.preset("navgrade", seed=2),
                             encoder=profile == "reciprocate", seed=2)
-    est = smooth_batch(log, NAVGRADE, lat_rad=sc.latitude_rad)
+    from northfinder.graph.model import ModelOptions
+
+    # the basic model on the fixed base (the moving base, the default, adds its nuisance terms)
+    est = smooth_batch(log, NAVGRADE, ModelOptions(base_motion=None), lat_rad=sc.latitude_rad)
     got = [est.heading, est.heading_sigma, *est.arms, *est.arms_sigma]
     np.testing.assert_allclose(got, BASIC_BEFORE[profile], rtol=1e-7, atol=0)
     assert "instrument" not in est.extra
