@@ -26,7 +26,11 @@ def recip_budget() -> B.Budget:
     names = ("accel_misalignment_xz", "accel_misalignment_yz", "gyro_misalignment_xz",
              "gyro_misalignment_yz", "mount_tilt_x", "mount_tilt_y", "mount_azimuth",
              "angle_quantum")
-    return B.sensitivities(sc, terms=tuple(B.TERMS_BY_NAME[n] for n in names))
+    from northfinder.graph.model import ModelOptions
+
+    # the closed forms are the fixed base's (the moving base absorbs part of a z-sensitivity)
+    return B.sensitivities(sc, terms=tuple(B.TERMS_BY_NAME[n] for n in names),
+                           opts=ModelOptions(keyframe_s=B.BUDGET_KEYFRAME_S, base_motion=None))
 
 
 def test_accel_misalignment_to_z_is_a_bias_one_to_one(recip_budget):
