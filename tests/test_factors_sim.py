@@ -19,8 +19,10 @@ def _factor_errors(sc, log, noise, encoder: bool, keyframe_s: float = 1.0,
                    alpha_cutoff_hz: float | None = 10.0):
     kf = keyframe_indices(log.t, keyframe_s)
     v, lin = truth_values(sc, kf, log.t)
+    # the simulated bases here do not move: the fixed base's factors (the moving base's truth
+    # test is tests/test_base_motion.py)
     opts = ModelOptions(use_encoder=encoder, keyframe_s=keyframe_s,
-                        alpha_cutoff_hz=alpha_cutoff_hz)
+                        alpha_cutoff_hz=alpha_cutoff_hz, base_motion=None)
     b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
     n = b.n_rot
     graph = custom_graph(b.stack)
