@@ -252,6 +252,7 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
                   tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
                   bias_segment_s: float | None = None, extended_model: bool = False,
                   instrument_model: str | None = None, motion_log: ImuLog | None = None,
+                  moving_base: bool = False,
                   calib: ArmCalibration | None = None,
                   rate_hz: float | None = None) -> ModelOptions:
     """The :class:`ModelOptions` of the estimators from the user's values, checked.
@@ -278,6 +279,8 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
         choice said in ``model_choice``), or extended without a log (a stream's first piece).
     motion_log : ImuLog, optional
         The whole log whose motion chooses the model when none is named.
+    moving_base : bool
+        Let the base tilt slowly (``ModelOptions.base_motion = BaseMotion()``); default fixed.
     calib : ArmCalibration, optional
         Calibrated arms used as a prior.
     rate_hz : float, optional
@@ -296,6 +299,7 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
                                f"{keyframe_s * rate:.3g} samples at {rate:.4g} Hz; a keyframe "
                                f"needs at least {MIN_SAMPLES_PER_KEYFRAME} (--keyframe-s >= "
                                f"{MIN_SAMPLES_PER_KEYFRAME / rate:.3g})")
+    from northfinder.factors.base_motion import BaseMotion
     from northfinder.graph.model import ModelOptions, instrument_model_for
 
     if extended_model:
@@ -313,7 +317,8 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
                             tilt_sigma_rad=tilt_arcsec * ARCSEC, calib=calib,
                             robust_k=robust if robust > 0 else None,
                             bias_segment_s=bias_segment_s,
-                            instrument_model=instrument_model, model_choice=choice)
+                            instrument_model=instrument_model, model_choice=choice,
+                            base_motion=BaseMotion() if moving_base else None)
     except ValueError as e:
         raise NorthfinderError(str(e)) from None
 

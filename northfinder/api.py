@@ -269,7 +269,7 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
            keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
            tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
            bias_segment_s: float | None = None, extended_model: bool = False,
-           instrument_model: str | None = None,
+           instrument_model: str | None = None, moving_base: bool = False,
            calib: Any = None, opts: ModelOptions | None = None,
            update_s: float | None = None, progress: bool = False, **read: Any) -> Estimate:
     """Heading, biases, arms and z-gyro scale with sigmas: ``northfinder smooth``.
@@ -300,6 +300,8 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     instrument_model : {"basic", "extended"}, optional
         The instrument model (``--model``); default chosen from the log's motion (extended,
         basic on a table that does not move), extended for a streamed window.
+    moving_base : bool
+        Let the base tilt slowly over the log (``--moving-base``); default a fixed base.
     calib : str, path or ArmCalibration, optional
         Arm calibration used as a prior (``--calib``).
     opts : ModelOptions, optional
@@ -332,7 +334,7 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
-             "calib": calib}
+             "moving_base": moving_base, "calib": calib}
     if window_s is not None:
         return window_run(source, window_s=window_s, imu=imu, lat_deg=lat_deg,
                           use_encoder=use_encoder, opts=opts, update_s=update_s,
@@ -355,7 +357,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
                arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
                tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
                bias_segment_s: float | None = None, extended_model: bool = False,
-               instrument_model: str | None = None,
+               instrument_model: str | None = None, moving_base: bool = False,
                calib: Any = None, opts: ModelOptions | None = None,
                update_s: float | None = None, progress: bool = False, **read: Any) -> Run:
     """:func:`smooth` with ``window_s`` (what ``smooth --window`` runs), as a :class:`Run`:
@@ -367,7 +369,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
-             "calib": calib}
+             "moving_base": moving_base, "calib": calib}
     checked, first, data = _pieces(source, use_encoder, read)
     noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
@@ -385,7 +387,7 @@ def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
               keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
               tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
               bias_segment_s: float | None = None, extended_model: bool = False,
-              instrument_model: str | None = None,
+              instrument_model: str | None = None, moving_base: bool = False,
               opts: ModelOptions | None = None,
               **read: Any) -> tuple[ArmCalibration, Estimate]:
     """Arm self-calibration: ``northfinder calibrate``.
@@ -412,7 +414,8 @@ def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
     lat = latitude_rad(lat_deg, log.site)
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
-             "extended_model": extended_model, "instrument_model": instrument_model}
+             "extended_model": extended_model, "instrument_model": instrument_model,
+             "moving_base": moving_base}
     return _calibrate(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat,
                       source=str(source) if _is_path(source) else "")
 

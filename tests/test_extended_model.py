@@ -187,7 +187,9 @@ def _extended_factors(sc, log, noise, alpha_cutoff_hz=None):
 
     kf = keyframe_indices(log.t, 1.0)
     v, lin = _true_extended(sc, kf, log.t)
-    opts = ModelOptions(instrument_model="extended", alpha_cutoff_hz=alpha_cutoff_hz)
+    # the truth holds the base fixed (the moving base's truth test: tests/test_base_motion.py)
+    opts = ModelOptions(instrument_model="extended", alpha_cutoff_hz=alpha_cutoff_hz,
+                        base_motion=None)
     b = build_graph(log, noise, opts, kf, lin, lat_rad=sc.latitude_rad, with_priors=False)
     n, g = b.n_rot, custom_graph(b.stack)
     return (v, [g.at(i) for i in range(0, 2 * n, 2)], [g.at(i) for i in range(1, 2 * n, 2)],

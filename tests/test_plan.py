@@ -112,7 +112,8 @@ def test_cli_compare_writes_a_list_of_plans(tmp_path, capsys):
 
 
 def test_cli_durations_compare_run_lengths(tmp_path, capsys):
-    """--durations plans each length; the heading sigma shrinks about as 1/sqrt(T)."""
+    """--durations plans each length; on a fixed base (the default) the heading sigma shrinks
+    about as 1/sqrt(T)."""
     out = tmp_path / "d.json"
     assert main(["plan", "--profile", "indexed", "--durations", "40", "160", "--quiet",
                  "--json", str(out)]) == 0

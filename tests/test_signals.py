@@ -22,11 +22,12 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """A 60 s log (batch runs of ~2 s) and a 1200 s log (a window run of many seconds)."""
+    """A 60 s log (batch runs of ~2 s) and a 3600 s log (a window run of ~10 s on an idle
+    2-core machine, so a signal 4 s in lands while it runs)."""
     d = tmp_path_factory.mktemp("sig")
     out = {"short": d / "short.mcap", "long": d / "long.mcap"}
     assert main(["simulate", "-o", str(out["short"]), "--duration", "60", "--quiet"]) == 0
-    assert main(["simulate", "-o", str(out["long"]), "--duration", "1200", "--quiet"]) == 0
+    assert main(["simulate", "-o", str(out["long"]), "--duration", "3600", "--quiet"]) == 0
     return out
 
 

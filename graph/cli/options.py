@@ -126,6 +126,11 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                         f"x the residual norm of a fitting block ({DEFAULT_ROBUST_K:g}; 0: plain "
                         "Gaussian; "
                         f"0-{ROBUST_K_MAX:g})")
+    p.add_argument("--moving-base", action="store_true",
+                   help="let the base tilt slowly over the log (a spline with knots every 60 s "
+                        "and the noise file's base_tilt_random_walk, else 1500 arcsec/sqrt(h)); "
+                        "default: the base attitude held fixed")
+    p.add_argument("--fixed-base", action="store_true", help=argparse.SUPPRESS)
     add_instrument_model_argument(p)
 
 
@@ -398,6 +403,7 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog, whole_log: bo
                          arm_prior_mm=args.arm_prior_mm, tilt_arcsec=args.tilt_arcsec,
                          robust=args.robust, bias_segment_s=getattr(args, "bias_segment_s", None),
                          instrument_model=requested_instrument_model(args),
+                         moving_base=getattr(args, "moving_base", False),
                          motion_log=log if whole_log else None, calib=calib,
                          rate_hz=getattr(log, "rate_hz", None))
 

@@ -24,6 +24,7 @@ from northfinder.graph.cli.options import (
     instrument_model_from_args,
     show_progress,
 )
+from northfinder.factors.base_motion import BaseMotion
 from northfinder.graph.errors import NorthfinderError
 
 
@@ -50,6 +51,9 @@ def register(subparsers: Any) -> None:
                    help="error budget: heading / arms / accel-bias error per unit of each "
                         "instrument term the model does not estimate (noise-free simulations)")
     add_instrument_model_argument(p)   # extended: its ten terms get rows; --budget estimates them
+    p.add_argument("--moving-base", action="store_true",
+                   help="plan with smooth --moving-base (the base may tilt slowly)")
+    p.add_argument("--fixed-base", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--json", metavar="OUT",
                    help="write the plan as JSON (smooth's key names; a list for several)")
     add_quiet_argument(p)
@@ -74,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
     profiles = list(dict.fromkeys(profiles)) or [None]
     try:
         opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s,
-                            instrument_model=instrument_model_from_args(args))
+                            instrument_model=instrument_model_from_args(args),
+                            **({"base_motion": BaseMotion()} if args.moving_base else {}))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
@@ -137,7 +142,8 @@ def _run_budget(args: argparse.Namespace) -> int:
     try:
         opts = ModelOptions(keyframe_s=BUDGET_KEYFRAME_S if args.keyframe_s is None
                             else args.keyframe_s,
-                            instrument_model=instrument_model_from_args(args))
+                            instrument_model=instrument_model_from_args(args),
+                            **({"base_motion": BaseMotion()} if args.moving_base else {}))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     over: dict[str, Any] = {}

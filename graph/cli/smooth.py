@@ -162,7 +162,8 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
                      tilt_arcsec=args.tilt_arcsec, robust=args.robust,
                      bias_segment_s=args.bias_segment_s,
                      instrument_model=requested_instrument_model(args),
-                     calib=args.calib, progress=show_progress(args),
+                     moving_base=args.moving_base, calib=args.calib,
+                     progress=show_progress(args),
                      **log_reading_options(args))
     est = res.estimate
     if args.json:
