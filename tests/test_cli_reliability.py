@@ -257,12 +257,12 @@ def test_simulate_and_demo_refusals(tmp_path, capsys, monkeypatch, argv, fragmen
 
 def test_unclear_library_errors_get_a_hint(sim_dir, capsys, monkeypatch):
     """An SVD failure inside the solver is one line saying what to check, not just numpy's."""
-    import northfinder.graph.batch as B
+    import northfinder.graph.noise_fit as NF
 
     def fail(*a, **k):
         raise np.linalg.LinAlgError("SVD did not converge")
 
-    monkeypatch.setattr(B, "solve", fail)
+    monkeypatch.setattr(NF, "solve", fail)   # the batch's solve, as smooth's batch calls it
     line = _one_error(capsys, main(["smooth", str(sim_dir / "x.mcap"), "--quiet"]))
     assert "check the log" in line and "SVD did not converge" in line
 

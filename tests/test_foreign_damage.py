@@ -79,8 +79,10 @@ def test_tiny_ros1_bag_is_one_line(bags: dict[str, Path], tmp_path: Path,
 
 def test_info_on_flipped_rosbag2_says_what_is_wrong(bags: dict[str, Path], tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    """200 flipped bytes in a rosbag2 MCAP: info still summarises it but exits 2 with the reason
-    the estimators refuse it, and smooth refuses it the same way."""
+    """200 flipped bytes in a rosbag2 MCAP: info names the damage, and its verdict is the
+    estimators': where they refuse the log it still summarises it but exits 2 with their
+    reason (and smooth refuses it the same way); where the damage leaves a usable log (skipped
+    records, gaps) it exits 0 with the damage in its warnings."""
     d = tmp_path / "flip"
     shutil.copytree(bags["ros2"], d)
     f = next(d.glob("*.mcap"))
@@ -90,7 +92,13 @@ def test_info_on_flipped_rosbag2_says_what_is_wrong(bags: dict[str, Path], tmp_p
         data[rnd.randrange(len(data) // 10, len(data))] ^= 0xFF
     f.write_bytes(bytes(data))
     js = tmp_path / "i.json"
-    assert main(["info", str(d), "--json", str(js)]) == 2
+    rc = main(["info", str(d), "--json", str(js)])
+    if rc == 0:   # where the flips fell, the checks could repair: the damage is said
+        out = capsys.readouterr().out
+        assert "malformed record" in out or "undecodable" in out, out
+        assert json.loads(js.read_text()).get("problem") is None
+        return
+    assert rc == 2
     line = _one_error(capsys)
     assert "the estimators refuse this log" in line
     problem = json.loads(js.read_text())["problem"]

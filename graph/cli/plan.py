@@ -24,7 +24,6 @@ from northfinder.graph.cli.options import (
     instrument_model_from_args,
     show_progress,
 )
-from northfinder.factors.base_motion import BaseMotion
 from northfinder.graph.errors import NorthfinderError
 
 
@@ -79,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s,
                             instrument_model=instrument_model_from_args(args),
-                            **({"base_motion": BaseMotion()} if args.moving_base else {}))
+                            **_base_motion(args))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
@@ -143,7 +142,7 @@ def _run_budget(args: argparse.Namespace) -> int:
         opts = ModelOptions(keyframe_s=BUDGET_KEYFRAME_S if args.keyframe_s is None
                             else args.keyframe_s,
                             instrument_model=instrument_model_from_args(args),
-                            **({"base_motion": BaseMotion()} if args.moving_base else {}))
+                            **_base_motion(args))
     except ValueError as e:
         raise NorthfinderError(f"--keyframe-s: {e}") from None
     over: dict[str, Any] = {}
@@ -168,3 +167,13 @@ def _run_budget(args: argparse.Namespace) -> int:
         if args.json:
             print(f"wrote {args.json}")
     return 0
+
+
+def _base_motion(args: argparse.Namespace) -> dict[str, Any]:
+    """``ModelOptions`` keywords of ``--moving-base`` (factors.base_motion imports GTSAM, which
+    the other commands' start-up never needs)."""
+    if not args.moving_base:
+        return {}
+    from northfinder.factors.base_motion import BaseMotion
+
+    return {"base_motion": BaseMotion()}
