@@ -107,9 +107,10 @@ def test_allan_curve_equals_allantools_and_drops_the_dither_bump(logs, tmp_path)
         assert g["bias_instability_radps"][c] < 10.0 * DPH
 
 
-@pytest.mark.xfail(strict=True, reason="the base tilts (pitch 0.8 -> 1.0 deg): with a fixed "
+@pytest.mark.xfail(run=False, reason="the base tilts (pitch 0.8 -> 1.0 deg): with a fixed "
                    "base smooth --imu gives 88-96 deg with sigma 7-9 deg (the tilt rate goes "
-                   "into the gyro biases) and may not converge; needs the moving-base model")
+                   "into the gyro biases) and does not converge (1600 iterations, over 10 min "
+                   "here): not run until the moving base is the default")
 def test_smooth_with_the_allan_file_matches_the_peer(logs, rec, tmp_path):
     """The natural route (convert, allan, smooth --imu): a converged heading without 'not to be
     trusted', sigma <= 1 deg, within 3 sigma of the peer's alignment on the same data."""
