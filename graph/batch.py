@@ -44,7 +44,6 @@ from northfinder.graph.information import (
     solution_information,
     tilt_covariance,
 )
-from northfinder.graph.information import schur_information as bulk_schur_information
 from northfinder.graph.lever import MAX_SHIFTS, SHIFT_MISALIGN, SHIFT_SCALE, LeverShift
 from northfinder.graph.lm import LM_GROUP, levenberg_marquardt_bulk
 from northfinder.graph.misfit import (
@@ -597,4 +596,4 @@ __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_att
            "EXTENDED_BLOCKS", "constant_blocks", "instrument_dict",
            "covariance_of_information", "constant_values", "data_dof", "misfit",
            "misfit_notes", "MAX_CHI2_PER_DOF", "convergence_notes", "MAX_LM_ITERATIONS",
-           "bulk_schur_information", "chi2_per_dof"]
+           "chi2_per_dof"]
