@@ -36,16 +36,17 @@ from northfinder.factors.preintegration import (
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
-from northfinder.graph.bulk import BulkState, Layout
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.factor_rows import FactorStack
 from northfinder.graph.information import (
     covariance_of_information,
     solution_information,
     tilt_covariance,
 )
 from northfinder.graph.lever import MAX_SHIFTS, SHIFT_MISALIGN, SHIFT_SCALE, LeverShift
-from northfinder.graph.lm import LM_GROUP, levenberg_marquardt_bulk
+from northfinder.graph.linearize import GraphState, Layout
+from northfinder.graph.lm import LM_GROUP, levenberg_marquardt_stack
 from northfinder.graph.misfit import (
     MAX_CHI2_PER_DOF,
     convergence_notes,
@@ -68,7 +69,6 @@ from northfinder.graph.model import (
     tilt_rows,
 )
 from northfinder.graph.results import Estimate, attitude_with_sigma, euler_jacobian
-from northfinder.graph.stack import FactorStack
 from northfinder.graph.threads import Background
 from northfinder.graph.verdict import (
     MOUNT_TILT_INCLUDES,
@@ -206,7 +206,7 @@ class Solution:
     of graph.keys too)."""
 
     built: BuiltGraph
-    state: BulkState
+    state: GraphState
     values: gtsam.Values
     error: float
     iterations: int
@@ -220,7 +220,7 @@ class Solution:
 def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           C0: np.ndarray | None = None, max_outer: int = 4,
           max_iterations: int = MAX_LM_ITERATIONS) -> Solution:
-    """Coarse-align (unless ``C0`` is given), then LM over the bulk linear system (graph.bulk)
+    """Coarse-align (unless ``C0`` is given), then LM over the bulk linear system (graph.linearize)
     with re-linearisation. BLAS runs on one thread: the matrices are small, and its idle
     threads would spin against the compression's (:func:`graph.threads.chunk_workers`).
     NorthfinderError on a log shorter than two keyframe intervals (:func:`check_duration`)."""
@@ -258,7 +258,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     alpha = alpha_job.result()
     timing["preintegrate"] += time.perf_counter() - t0   # what the coarse start did not hide
     lay = Layout(len(kf), n_seg, opts.extended, 1, n_tilt, 0, tilt_dim)
-    state = BulkState.from_values(values, lay)
+    state = GraphState.from_values(values, lay)
     its, linear = 0, None
     # the basic model with an encoder starts its z scale from it (encoder_scale_start): its
     # blocks' lever terms have nothing to follow, and the moments would cost ~6 % of the run
@@ -286,7 +286,7 @@ class _LMRun:
     the graph as LM left it, its blocks' lever terms shifted)."""
 
     built: BuiltGraph
-    state: BulkState
+    state: GraphState
     iterations: int
     error: float
     converged: bool
@@ -297,13 +297,13 @@ class _LMRun:
     x_g: np.ndarray | None
 
 
-def _lm(built: BuiltGraph, state: BulkState, opts: ModelOptions, lay: Layout,
+def _lm(built: BuiltGraph, state: GraphState, opts: ModelOptions, lay: Layout,
         max_iterations: int, shift: LeverShift | None) -> _LMRun:
     """LM over ``built`` from ``state``, the blocks' lever terms shifted to the estimate after
     every accepted step where ``shift`` says they are due (at most :data:`MAX_SHIFTS` times)."""
     current = built
 
-    def refresh(st: BulkState) -> FactorStack | None:
+    def refresh(st: GraphState) -> FactorStack | None:
         nonlocal current
         if shift is None or shift.count >= MAX_SHIFTS:
             return None
@@ -313,7 +313,7 @@ def _lm(built: BuiltGraph, state: BulkState, opts: ModelOptions, lay: Layout,
         current = dataclasses.replace(current, stack=shift.shifted(d, st.get(slice(4, 8))))
         return current.stack
 
-    res = levenberg_marquardt_bulk(built.stack, state, max_iterations=max_iterations,
+    res = levenberg_marquardt_stack(built.stack, state, max_iterations=max_iterations,
                                    refresh=refresh)
     st = res.state
     return _LMRun(current, st, res.iterations, res.error, res.converged,

@@ -1,9 +1,9 @@
-"""The fixed-lag window on bulk (vectorised) factors (graph.bulk)::
+"""The fixed-lag window on bulk (vectorised) factors (graph.linearize)::
 
     min_x  sum_{stacks in window} E_s(x)  +  |e_c(x)|^2 / 2  +  |A (x [-] x_lin) - b|^2 / 2,
     x = (R(0 .. n-1) keyframe attitudes of the window, C every constant),
 
-the window's factors kept as stacked arrays (one :class:`~northfinder.graph.stack.FactorStack`
+the window's factors kept as stacked arrays (one :class:`~northfinder.graph.factor_rows.FactorStack`
 per update, keyframes renumbered from the window's first, bias segments from the window's
 slots), linearised in one numpy pass per factor kind and minimised by graph.lm's
 Levenberg-Marquardt. ``e_c`` are the factors on constants only (the bias random walks and, until
@@ -28,10 +28,10 @@ import numpy as np
 
 from northfinder.factors import so3
 from northfinder.factors.base_motion import BaseMotion, KnotLayout
-from northfinder.graph import bulk
 from northfinder.graph import keys as K
+from northfinder.graph import linearize as lz
+from northfinder.graph.factor_rows import BiasWalkRows, FactorStack, PriorRows, TiltRows
 from northfinder.graph.lm import LayoutProblem, levenberg_marquardt
-from northfinder.graph.stack import BiasWalkRows, FactorStack, PriorRows, TiltRows
 
 #: coefficients of a window's open-ended knot layout (a stream's end is unknown; only the
 #: coefficients the window holds are ever evaluated)
@@ -86,9 +86,9 @@ def _row_keyframes(st: FactorStack) -> np.ndarray:
     return np.unique(np.concatenate(ks).astype(np.int64))
 
 
-def linearize_stack(st: FactorStack, x: bulk.BulkState, lay: bulk.Layout
+def linearize_stack(st: FactorStack, x: lz.GraphState, lay: lz.Layout
                     ) -> gtsam.GaussianFactorGraph:
-    """:func:`graph.bulk.linearize` of the rows of ``st`` (no walk or prior rows) over the
+    """:func:`graph.linearize.linearize` of the rows of ``st`` (no walk or prior rows) over the
     keyframes they span only: one ``JacobianFactor`` per keyframe that carries rows (on
     ``R(k)[, R(k+1)], C``), with the window's keys ``R(k)``."""
     g = gtsam.GaussianFactorGraph()
@@ -99,7 +99,7 @@ def linearize_stack(st: FactorStack, x: bulk.BulkState, lay: bulk.Layout
     n = min(hi, len(x.R) - 1) - lo + 1
     local = restack(st, n, shift=lo)
     assert local is not None
-    A, b, has_j, _, _ = bulk.linear_system(local, bulk.BulkState(x.R[lo:lo + n], x.T, x.v),
+    A, b, has_j, _, _ = lz.linear_system(local, lz.GraphState(x.R[lo:lo + n], x.T, x.v),
                                            replace(lay, n_kf=n))
     unit = gtsam.noiseModel.Unit.Create(A.shape[1])
     for k in ks - lo:
@@ -111,7 +111,7 @@ def linearize_stack(st: FactorStack, x: bulk.BulkState, lay: bulk.Layout
     return g
 
 
-def column_labels(lay: bulk.Layout, segs: tuple[int, ...]) -> list[tuple[str, int, int]]:
+def column_labels(lay: lz.Layout, segs: tuple[int, ...]) -> list[tuple[str, int, int]]:
     """A name ``(block, bias segment or tilt coefficient, component)`` per column of ``C``
     (bias segment slots ``segs``: slot -> segment number; the layout's tilt coefficients by
     their global index), to carry columns across layouts."""
@@ -145,13 +145,13 @@ class LinearPrior:
     T_lin: np.ndarray   #: (3, 3)
     v_lin: np.ndarray   #: (dim - 3,)
 
-    def residual(self, x: bulk.BulkState) -> np.ndarray:
+    def residual(self, x: lz.GraphState) -> np.ndarray:
         """Whitened residual (m,) at ``x``."""
         d = [so3.log1(R.T @ x.R[k]) for R, k in zip(self.R_lin, self.att, strict=True)]
         return self.A @ np.concatenate(d + [so3.log1(self.T_lin.T @ x.T), x.v - self.v_lin]) \
             - self.b
 
-    def factor(self, x: bulk.BulkState) -> gtsam.JacobianFactor:
+    def factor(self, x: lz.GraphState) -> gtsam.JacobianFactor:
         """The factor on ``R(att), C`` at ``x`` (the step from ``x``)."""
         parts: list[Any] = []
         for i, k in enumerate(self.att):
@@ -199,7 +199,7 @@ class FixedLagWindow(LayoutProblem):
 
     extended: bool
     anchor: bool = False
-    x: bulk.BulkState | None = None
+    x: lz.GraphState | None = None
     w0: int = 0
     a: int = 0
     segs: tuple[int, ...] = (0,)
@@ -225,14 +225,14 @@ class FixedLagWindow(LayoutProblem):
     tilt_gauge: bool = False
 
     @property
-    def lay(self) -> bulk.Layout:   # type: ignore[override]
+    def lay(self) -> lz.Layout:   # type: ignore[override]
         """The variables of the window."""
         assert self.x is not None
         return self._layout(len(self.x.R), len(self.segs), self.tilt_first, self.n_tilt)
 
-    def _layout(self, n_kf: int, n_seg: int, tilt_first: int, n_tilt: int) -> bulk.Layout:
+    def _layout(self, n_kf: int, n_seg: int, tilt_first: int, n_tilt: int) -> lz.Layout:
         dim = 2 if self.motion is None else self.motion.dim
-        return bulk.Layout(n_kf, n_seg, self.extended, 1, n_tilt, tilt_first, dim)
+        return lz.Layout(n_kf, n_seg, self.extended, 1, n_tilt, tilt_first, dim)
 
     def _tilt(self, steps: np.ndarray | None = None, gauge: bool = False) -> TiltRows | None:
         """The window's moving base for its stacks (keyframe times ``t``): the coefficients
@@ -272,7 +272,7 @@ class FixedLagWindow(LayoutProblem):
         lay = self.lay
         for i in range(end, hi):
             v[lay.d(i) - 3] = last
-        self.x = bulk.BulkState(self.x.R, self.x.T, v)
+        self.x = lz.GraphState(self.x.R, self.x.T, v)
         self.tilt_steps = np.concatenate([self.tilt_steps,
                                           np.arange(max(end - 1, 0), hi - 1, dtype=np.int64)])
         if self.prior is not None:
@@ -294,9 +294,9 @@ class FixedLagWindow(LayoutProblem):
         it enters now (the first update: its start, or a placeholder no row touches yet)."""
         self.linear = None
         if self.x is None:
-            lay = bulk.Layout(len(R_new), 1, self.extended)
+            lay = lz.Layout(len(R_new), 1, self.extended)
             T0 = np.array(R_new[0]) if T is None else np.array(T)
-            self.x = bulk.BulkState(np.array(R_new), T0, np.zeros(lay.dim - 3))
+            self.x = lz.GraphState(np.array(R_new), T0, np.zeros(lay.dim - 3))
             self.w0, self.t = k0, np.array(t_new, dtype=float)
             self.priors = st.priors
             self.template = replace(st, walk=None, priors=None, enc=None, axis=None, gauge=None,
@@ -304,7 +304,7 @@ class FixedLagWindow(LayoutProblem):
                                                   np.zeros(len(getattr(st, n).k), bool), 0,
                                                   True) for n in ("rot", "acc")})
         else:
-            self.x = bulk.BulkState(np.concatenate([self.x.R, R_new[1:]]),
+            self.x = lz.GraphState(np.concatenate([self.x.R, R_new[1:]]),
                                     self.x.T if T is None else np.array(T), self.x.v)
             self.t = np.concatenate([self.t, t_new[1:]])
         seen = {int(j) for j in st.rot.seg} | (
@@ -327,7 +327,7 @@ class FixedLagWindow(LayoutProblem):
         self.segs = self.segs + tuple(new)
         labels = column_labels(self.lay, self.segs)
         v = _carry(self.x.v, old[3:], labels[3:])
-        self.x = bulk.BulkState(self.x.R, self.x.T, v)
+        self.x = lz.GraphState(self.x.R, self.x.T, v)
         lay = self.lay
         for i in range(len(self.segs) - len(new), len(self.segs)):
             v[lay.g(i) - 3], v[lay.a(i) - 3] = g, a
@@ -344,18 +344,18 @@ class FixedLagWindow(LayoutProblem):
             return None
         return replace(self.template, walk=self.walk, priors=priors, tilt=tilt)
 
-    def rows_error(self, x: bulk.BulkState) -> float:
+    def rows_error(self, x: lz.GraphState) -> float:
         """Error of the window's factors at ``x`` (the linear prior left out; the priors in
         until they joined it)."""
         lay = self.lay
-        e = sum(bulk.error(s, x, lay) for s in self._stacks_now())
+        e = sum(lz.error(s, x, lay) for s in self._stacks_now())
         c = self._constant_stack(self.prior is None)
         if c is not None:
-            e_c, _ = bulk.constant_rows(c, x, lay)
+            e_c, _ = lz.constant_rows(c, x, lay)
             e += 0.5 * float(e_c @ e_c)
         return float(e)
 
-    def error(self, x: bulk.BulkState) -> float:
+    def error(self, x: lz.GraphState) -> float:
         """Total error at ``x``."""
         e = self.rows_error(x)
         if self.prior is not None:
@@ -363,7 +363,7 @@ class FixedLagWindow(LayoutProblem):
             e += 0.5 * float(r @ r)
         return float(e)
 
-    def linearize(self, x: bulk.BulkState) -> gtsam.GaussianFactorGraph:
+    def linearize(self, x: lz.GraphState) -> gtsam.GaussianFactorGraph:
         """The window's linear system at ``x`` (keys ``R(k)`` local, ``C``)."""
         lay = self.lay
         g = gtsam.GaussianFactorGraph()
@@ -371,7 +371,7 @@ class FixedLagWindow(LayoutProblem):
             g.push_back(linearize_stack(s, x, lay))
         c = self._constant_stack(self.prior is None)
         if c is not None:
-            e_c, D_c = bulk.constant_rows(c, x, lay)
+            e_c, D_c = lz.constant_rows(c, x, lay)
             g.add(gtsam.JacobianFactor(K.C, D_c, -e_c, gtsam.noiseModel.Unit.Create(len(e_c))))
         if self.prior is not None:
             g.add(self.prior.factor(x))
@@ -412,7 +412,7 @@ class FixedLagWindow(LayoutProblem):
             part = restack(s, lay.n_kf, 0, 0, stop)   # and keyframe k's rows)
             if part is not None:
                 touching.push_back(linearize_stack(part, x, lay))
-                gone += 2.0 * bulk.error(part, x, lay)
+                gone += 2.0 * lz.error(part, x, lay)
             rest = restack(s, lay.n_kf, 0, stop)
             if rest is not None:
                 staying.append(replace(rest, tilt=None))
@@ -428,11 +428,11 @@ class FixedLagWindow(LayoutProblem):
             if self.template is not None else None
         if const is not None and (const.walk is not None or const.priors is not None
                                   or const.tilt is not None):
-            e_c, D_c = bulk.constant_rows(const, x, lay)
+            e_c, D_c = lz.constant_rows(const, x, lay)
             touching.add(gtsam.JacobianFactor(K.C, D_c, -e_c,
                                               gtsam.noiseModel.Unit.Create(len(e_c))))
             if walk_out is not None or tilt_rows is not None:
-                e_w, _ = bulk.constant_rows(replace(const, priors=None), x, lay)
+                e_w, _ = lz.constant_rows(replace(const, priors=None), x, lay)
                 gone += float(e_w @ e_w)
         if self.prior is not None:
             touching.add(self.prior.factor(x))
@@ -503,7 +503,7 @@ class FixedLagWindow(LayoutProblem):
         moved = [restack(s, lay.n_kf, shift) for s in staying]
         self.stacks = tuple(_reslot(s, slot, len(segs)) for s in moved if s is not None)
         self.walk = _walk_slots(walk, slot)
-        self.segs, self.x = segs, bulk.BulkState(x.R[keep_R], x.T, v)
+        self.segs, self.x = segs, lz.GraphState(x.R[keep_R], x.T, v)
         self.tilt_first, self.n_tilt = lay.tilt_first, lay.n_tilt
         if steps is not None:
             self.tilt_steps = steps
@@ -516,13 +516,13 @@ class FixedLagWindow(LayoutProblem):
         prior once keyframes left; the misfit counts them at the final estimate)."""
         if self.priors is None or self.x is None or self.template is None:
             return 0.0
-        e, _ = bulk.constant_rows(replace(self.template, walk=None, priors=self.priors), self.x,
+        e, _ = lz.constant_rows(replace(self.template, walk=None, priors=self.priors), self.x,
                                   self.lay)
         return float(e @ e)
 
 
 def _eliminate(touching: gtsam.GaussianFactorGraph, elim: list[int], att: list[int],
-               lay: bulk.Layout, gone_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               lay: lz.Layout, gone_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``touching`` with the keyframes ``elim`` and then the columns ``gone_c`` of ``C`` (bias
     slots and tilt coefficients that leave) eliminated (QR): the rows ``A [dR_att; dC'] = b``
     on the attitudes ``att`` and the remaining columns ``C'`` of ``C``, at most as many rows

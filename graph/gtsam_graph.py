@@ -1,10 +1,10 @@
 """Any north-finder problem as a GTSAM graph: the factors of a
-:class:`~northfinder.graph.stack.FactorStack` as ``gtsam.CustomFactor`` s (the error functions
-and wrappers of factors.*_factor, the ones graph.bulk evaluates in bulk) and a solution
-:class:`~northfinder.graph.bulk.BulkState` as ``gtsam.Values``::
+:class:`~northfinder.graph.factor_rows.FactorStack` as ``gtsam.CustomFactor`` s (the error functions
+and wrappers of factors.*_factor, the ones graph.linearize evaluates in bulk) and a solution
+:class:`~northfinder.graph.linearize.GraphState` as ``gtsam.Values``::
 
-    graph.error(values) = bulk.error(stack, state),
-    graph.linearize(values) = bulk.linearize(stack, state)   (up to round-off and grouping),
+    graph.error(values) = linearize.error(stack, state),
+    graph.linearize(values) = linearize.linearize(stack, state)   (up to round-off and grouping),
 
 with the keys of graph.keys (``R(k)`` keyframe attitudes, ``T`` base attitude, ``G``/``A``
 bias segments, ``S``, ``P``, and ``M``, ``X``, ``E`` with the extended model). The library
@@ -21,7 +21,7 @@ of their own on the same keys and solve with any GTSAM optimiser::
     graph.add(gtsam.PriorFactorVector(K.G, b_g_known, gtsam.noiseModel.Isotropic.Sigma(3, s)))
     result = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
 
-(``BulkState.from_values(result, Layout.of(stack))`` takes the result back to numpy.) The
+(``GraphState.from_values(result, Layout.of(stack))`` takes the result back to numpy.) The
 CustomFactors call back into Python for every factor, so GTSAM's optimisers are slower than the
 bulk path by about the number of factors; fine for minutes of log.
 """
@@ -36,11 +36,11 @@ from northfinder.factors.axis_factor import make_axis_factor
 from northfinder.factors.encoder_factor import make_encoder_factor
 from northfinder.factors.rotation_factor import make_rotation_factor
 from northfinder.graph import keys as K
-from northfinder.graph.bulk import BulkState, Layout
-from northfinder.graph.stack import FactorStack, PriorRows
+from northfinder.graph.factor_rows import FactorStack, PriorRows
+from northfinder.graph.linearize import GraphState, Layout
 
 
-def to_gtsam(stack: FactorStack, state: BulkState, with_priors: bool = True
+def to_gtsam(stack: FactorStack, state: GraphState, with_priors: bool = True
              ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The problem ``stack`` at ``state`` as a GTSAM graph and values.
 
@@ -48,7 +48,7 @@ def to_gtsam(stack: FactorStack, state: BulkState, with_priors: bool = True
     ----------
     stack : FactorStack
         Factors of one linearisation (e.g. ``graph.batch.solve(...).built.stack``).
-    state : BulkState
+    state : GraphState
         A point of its variables (e.g. the solution ``solve(...).state``).
     with_priors : bool
         Include the priors on the constants when the stack has them.

@@ -1,5 +1,5 @@
 """Information of a solved graph on the reported parameters, by one QR elimination of its bulk
-linear system (graph.bulk; Schur complement)::
+linear system (graph.linearize; Schur complement)::
 
     [A_e A_k] = Q [[R_ee, R_ek], [0, R_kk]],   Lambda_k = R_kk^T R_kk,   P_k = Lambda_k^-1,
 
@@ -18,9 +18,9 @@ import numpy as np
 
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
-from northfinder.graph.bulk import BulkState, Layout, linearize
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.stack import FactorStack
+from northfinder.graph.factor_rows import FactorStack
+from northfinder.graph.linearize import GraphState, Layout, linearize
 
 
 def _remainder(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude: bool) -> np.ndarray:
@@ -41,11 +41,11 @@ def _remainder(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude: bool)
     return cast(np.ndarray, A)
 
 
-def tilt_covariance(stack: FactorStack, state: BulkState, base_attitude: bool,
+def tilt_covariance(stack: FactorStack, state: GraphState, base_attitude: bool,
                     linear: gtsam.GaussianFactorGraph | None = None, group: int = 1
                     ) -> np.ndarray:
     """Marginal covariance (n_coef dim, n_coef dim) [rad^2] of the moving base's tilt-spline
-    coefficients (graph.stack.TiltRows) at the solution ``state`` (everything else, priors
+    coefficients (graph.factor_rows.TiltRows) at the solution ``state`` (everything else, priors
     included, in the joint information; ``linear`` as :func:`solution_information`'s)."""
     lay = Layout.of(stack, group)
     lin = linear if linear is not None else linearize(stack, state, lay)
@@ -64,7 +64,7 @@ def schur_information(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude
     Parameters
     ----------
     lin : gtsam.GaussianFactorGraph
-        :func:`graph.bulk.linearize` at the solution (priors included or not).
+        :func:`graph.linearize.linearize` at the solution (priors included or not).
     lay : Layout
         Its variable layout.
     base_attitude : bool
@@ -89,7 +89,7 @@ def schur_information(lin: gtsam.GaussianFactorGraph, lay: Layout, base_attitude
     return 0.5 * (out + out.T)
 
 
-def solution_information(stack: FactorStack, state: BulkState, base_attitude: bool,
+def solution_information(stack: FactorStack, state: GraphState, base_attitude: bool,
                          blocks: tuple[tuple[int, slice], ...], prior_info: np.ndarray,
                          linear: gtsam.GaussianFactorGraph | None = None, group: int = 1
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +101,7 @@ def solution_information(stack: FactorStack, state: BulkState, base_attitude: bo
     ----------
     stack : FactorStack
         The solved graph's factors, priors included.
-    state : BulkState
+    state : GraphState
         The solution.
     base_attitude, blocks
         As :func:`schur_information`.

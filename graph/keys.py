@@ -35,4 +35,4 @@ P = gtsam.symbol("p", 0)   #: arms [r1, r2, d_x, d_y] [m] (4)
 M = gtsam.symbol("m", 0)   #: extended model: mount tilt [tilt_x, tilt_y] [rad] (2)
 X = gtsam.symbol("x", 0)   #: extended model: x/y gyro z-sensitivity, z asymmetry [m_x, m_y, a] (3)
 E = gtsam.symbol("e", 0)   #: extended model: encoder errors [c1, s1, c2, s2, tau] [rad x4, s] (5)
-C = gtsam.symbol("c", 0)   #: bulk linear systems (graph.bulk): every constant in one variable
+C = gtsam.symbol("c", 0)   #: bulk linear systems (graph.linearize): every constant in one variable

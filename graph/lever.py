@@ -16,7 +16,7 @@ import dataclasses
 import numpy as np
 
 from northfinder.factors.lever_shift import BASIC_PARAMS, EXTENDED_PARAMS, compressed_shift
-from northfinder.graph.stack import FactorStack
+from northfinder.graph.factor_rows import FactorStack
 
 #: z scale (and z-scale asymmetry) change [1] above which the blocks' lever terms are shifted
 #: again: 3e-7 keeps r1 within 1e-3 sigma of the fixed point (module docstring)

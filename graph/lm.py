@@ -2,8 +2,8 @@
 
     (J^T J + lambda I) dx = -J^T e,   x <- x (+) dx  if E(x (+) dx) <= E(x),
 
-one loop for every solver of the library: the batch (:func:`levenberg_marquardt_bulk`, a
-:class:`~northfinder.graph.stack.FactorStack`) and the fixed-lag window (graph.fixed_lag); any
+one loop for every solver of the library: the batch (:func:`levenberg_marquardt_stack`, a
+:class:`~northfinder.graph.factor_rows.FactorStack`) and the fixed-lag window (graph.fixed_lag); any
 other object with the :class:`Problem` methods can be minimised the same way (a GTSAM graph of
 the same problem, graph.gtsam_graph.to_gtsam, is solved with GTSAM's own optimisers). Damping
 ``lambda I`` is one prior-like JacobianFactor per variable. A rejected step whose predicted
@@ -20,9 +20,9 @@ from typing import Any, Protocol
 import gtsam
 import numpy as np
 
-from northfinder.graph import bulk
 from northfinder.graph import keys as K
-from northfinder.graph.stack import FactorStack
+from northfinder.graph import linearize as lz
+from northfinder.graph.factor_rows import FactorStack
 
 
 class Problem(Protocol):
@@ -60,8 +60,6 @@ class LMResult:
     linear_at_state: bool = False
 
 
-#: the result of :func:`levenberg_marquardt_bulk` (``state`` a graph.bulk.BulkState)
-BulkLMResult = LMResult
 
 
 def nothing_to_gain(lin: gtsam.GaussianFactorGraph, delta: gtsam.VectorValues,
@@ -137,7 +135,7 @@ def levenberg_marquardt(problem: Problem, x: Any, *, max_iterations: int = 50,
     return LMResult(x, float(err), it, converged, lin, at_state)
 
 
-def chain_ordering(lay: bulk.Layout) -> gtsam.Ordering:
+def chain_ordering(lay: lz.Layout) -> gtsam.Ordering:
     """Keyframe attitudes in time order, then the constants (a chain: no fill beyond ``C``)."""
     order = gtsam.Ordering()
     for j in range(lay.n_var):
@@ -147,7 +145,7 @@ def chain_ordering(lay: bulk.Layout) -> gtsam.Ordering:
 
 
 @functools.lru_cache(maxsize=64)
-def damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
+def damping(lay: lz.Layout, lam: float) -> gtsam.GaussianFactorGraph:
     """``sqrt(lambda) I`` on every variable of ``lay``, built once per (layout, lambda) and
     shared (LM only reads it; lambda takes few values and a window's layouts repeat: building
     it per trial step cost ~5 % of a 1 h sliding-window run)."""
@@ -165,16 +163,16 @@ def damping(lay: bulk.Layout, lam: float) -> gtsam.GaussianFactorGraph:
 
 
 class LayoutProblem:
-    """The retraction, damping and ordering of a problem over a graph.bulk state of layout
+    """The retraction, damping and ordering of a problem over a graph.linearize state of layout
     ``lay`` (keyframe variables in time order, then ``C``); a subclass gives its error and
     linear system."""
 
-    lay: bulk.Layout
+    lay: lz.Layout
 
-    def retract(self, x: bulk.BulkState, delta: gtsam.VectorValues
-                ) -> tuple[bulk.BulkState, float]:
-        """:meth:`graph.bulk.BulkState.retract` of :func:`graph.bulk.split_step`."""
-        dR, dC = bulk.split_step(delta, self.lay)
+    def retract(self, x: lz.GraphState, delta: gtsam.VectorValues
+                ) -> tuple[lz.GraphState, float]:
+        """:meth:`graph.linearize.GraphState.retract` of :func:`graph.linearize.split_step`."""
+        dR, dC = lz.split_step(delta, self.lay)
         return x.retract(dR, dC), max(float(np.max(np.abs(dR), initial=0.0)),
                                       float(np.max(np.abs(dC))))
 
@@ -189,40 +187,40 @@ class LayoutProblem:
 
 @dataclass
 class StackProblem(LayoutProblem):
-    """The factors of a :class:`FactorStack` over a graph.bulk state (graph.bulk's error and
+    """The factors of a :class:`FactorStack` over a graph.linearize state (its error and
     linear system)."""
 
     stack: FactorStack
-    lay: bulk.Layout
+    lay: lz.Layout
 
-    def error(self, x: bulk.BulkState) -> float:
-        """:func:`graph.bulk.error`."""
-        return bulk.error(self.stack, x, self.lay)
+    def error(self, x: lz.GraphState) -> float:
+        """:func:`graph.linearize.error`."""
+        return lz.error(self.stack, x, self.lay)
 
-    def linearize(self, x: bulk.BulkState) -> gtsam.GaussianFactorGraph:
-        """:func:`graph.bulk.linearize`."""
-        return bulk.linearize(self.stack, x, self.lay)
+    def linearize(self, x: lz.GraphState) -> gtsam.GaussianFactorGraph:
+        """:func:`graph.linearize.linearize`."""
+        return lz.linearize(self.stack, x, self.lay)
 
 
-#: keyframe attitudes per linear variable in the batch's LM (graph.bulk.Layout.group): the same
+#: keyframe attitudes per linear variable in the batch's LM (graph.linearize.Layout.group): the same
 #: system in 4x fewer cliques; measured on 1 h, LM from a perturbed start (min of 3, shared
 #: machine): 1.09 s ungrouped, 0.81 s at 4, 1.12 s at 8, 2.09 s at 16 (dense cliques grow)
 LM_GROUP = 4
 
 
-def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
+def levenberg_marquardt_stack(stack: FactorStack, state: lz.GraphState, *,
                              max_iterations: int = 50, rel_tol: float = 1e-10,
                              abs_tol: float = 1e-9, lambda0: float = 1e-6,
                              group: int = LM_GROUP,
-                             refresh: Callable[[bulk.BulkState], FactorStack | None] | None = None
+                             refresh: Callable[[lz.GraphState], FactorStack | None] | None = None
                              ) -> LMResult:
-    """Minimise :func:`graph.bulk.error` of ``stack`` from ``state`` (``group`` keyframes per
+    """Minimise :func:`graph.linearize.error` of ``stack`` from ``state`` (``group`` keyframes per
     linear variable). ``refresh``, called after every accepted step, may return a new stack of
     the same layout (the batch's lever shift, graph.lever): LM goes on with it from the same
     state and does not stop on that step."""
-    lay = bulk.Layout.of(stack, group)
+    lay = lz.Layout.of(stack, group)
 
-    def renewed(x: bulk.BulkState) -> StackProblem | None:
+    def renewed(x: lz.GraphState) -> StackProblem | None:
         new = refresh(x) if refresh is not None else None
         return None if new is None else StackProblem(new, lay)
 
@@ -232,6 +230,6 @@ def levenberg_marquardt_bulk(stack: FactorStack, state: bulk.BulkState, *,
 
 
 
-__all__ = ["levenberg_marquardt", "levenberg_marquardt_bulk", "LMResult", "BulkLMResult",
+__all__ = ["levenberg_marquardt", "levenberg_marquardt_stack", "LMResult",
            "Problem", "LayoutProblem", "StackProblem", "accepted_step",
            "nothing_to_gain", "chain_ordering", "damping", "LM_GROUP"]

@@ -42,7 +42,7 @@ from northfinder.factors.preintegration import (
 from northfinder.factors.units import ARCMIN, ARCSEC, MS, PPM
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
-from northfinder.graph.stack import (
+from northfinder.graph.factor_rows import (
     AccelRows,
     AxisRows,
     BiasWalkRows,
@@ -434,7 +434,7 @@ def tilt_rows(t_kf: np.ndarray, motion: BaseMotion | None) -> TiltRows | None:
 
 @dataclass
 class BuiltGraph:
-    """Factors of one linearisation (as stacked arrays, graph.stack), with bookkeeping for
+    """Factors of one linearisation (as stacked arrays, graph.factor_rows), with bookkeeping for
     diagnostics (graph.gtsam_graph gives them as a GTSAM graph)."""
 
     stack: FactorStack
@@ -574,7 +574,7 @@ def build_graph(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
                 timing: dict[str, float] | None = None,
                 segments: np.ndarray | None = None, lever_moments: bool = False) -> BuiltGraph:
     """All data factors (and priors) of the keyframe intervals in ``block_range``, as stacked
-    arrays (graph.stack).
+    arrays (graph.factor_rows).
 
     Parameters
     ----------

@@ -60,7 +60,7 @@ import scipy.sparse.linalg as spla
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
 from northfinder.graph import keys as K
 from northfinder.graph.batch import Solution, chi2_per_dof, estimate_from_solution, solve
-from northfinder.graph.bulk import Layout, constant_rows, linear_system, rows_by_kind
+from northfinder.graph.linearize import Layout, constant_rows, linear_system, rows_by_kind
 from northfinder.graph.misfit import MAX_CHI2_PER_DOF
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.results import Estimate
@@ -111,7 +111,7 @@ class Components:
 
 def _walk_split(sol: Solution, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the gyro and accelerometer bias-walk ties among the constant rows
-    (graph.bulk.constant_rows: per tie, three gyro rows then three accelerometer rows)."""
+    (graph.linearize.constant_rows: per tie, three gyro rows then three accelerometer rows)."""
     walk = sol.built.stack.walk
     n = 0 if walk is None else len(walk.j)
     base = 6 * np.arange(n)[:, None]

@@ -47,8 +47,7 @@ from northfinder.graph.batch import (
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.fixed_lag import FixedLagWindow
-from northfinder.graph.information import covariance_of_information
-from northfinder.graph.information import schur_information as bulk_schur_information
+from northfinder.graph.information import covariance_of_information, schur_information
 from northfinder.graph.misfit import (
     MAX_CHI2_PER_DOF,
     convergence_notes,
@@ -352,7 +351,7 @@ class WindowSmoother:
         if self.x_g is not None:
             self.x_g = x.get(lay.columns(K.X)).copy()
         self.R_last = x.R[fw.local(k1)].copy()
-        info = bulk_schur_information(fw.linear_system(), lay, self.use_enc, self.blocks)
+        info = schur_information(fw.linear_system(), lay, self.use_enc, self.blocks)
         values = self._values()
         if self.has_T:
             try:

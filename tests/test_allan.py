@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE, ImuNoise
-from northfinder.graph.analysis.allan import FLICKER_FLOOR, allan_of_log, fit_noise, overlapping_adev, tau_multipliers
+from northfinder.graph.analysis.allan import (
+    FLICKER_FLOOR,
+    allan_of_log,
+    fit_noise,
+    overlapping_adev,
+    tau_multipliers,
+)
 from northfinder.graph.cli.main import main
 
 

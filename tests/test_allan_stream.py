@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import yaml
+
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.graph.analysis.allan import allan_of_log, allan_of_pieces

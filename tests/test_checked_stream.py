@@ -38,8 +38,14 @@ def write(path: Path, t: np.ndarray, w: np.ndarray, f: np.ndarray, th: np.ndarra
 
     from mcap.writer import Writer
 
-    from northfinder.graph.io import (IMU_MSGDEF, IMU_TYPE, JOINT_STATE_MSGDEF, JOINT_STATE_TYPE,
-                                      encode_imu_cdr, encode_joint_state_cdr)
+    from northfinder.graph.io import (
+        IMU_MSGDEF,
+        IMU_TYPE,
+        JOINT_STATE_MSGDEF,
+        JOINT_STATE_TYPE,
+        encode_imu_cdr,
+        encode_joint_state_cdr,
+    )
     ns = 10**18 + np.round(t * 1e9).astype(np.int64)
     log_ns = np.maximum.accumulate(ns) + np.arange(len(t))       # arrival: never backwards
     ens = 10**18 + np.round((np.sort(t) if t_enc is None else t_enc) * 1e9).astype(np.int64)

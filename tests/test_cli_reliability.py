@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from northfinder.graph.cli.main import main
 
 SIM = ["--duration", "40", "--quiet", "--seed", "5"]
@@ -279,6 +280,7 @@ def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path):
 def _two_joint_log(path: Path, names: list[str]) -> None:
     """A 30 s static log with a JointState holding ``names`` (mcap_ros2's standard writer)."""
     from mcap_ros2.writer import Writer
+
     from northfinder.graph.io import IMU_MSGDEF, JOINT_STATE_MSGDEF
     from northfinder.graph.io.topics import IMU_TYPE, JOINT_STATE_TYPE
 

@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.io
+
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.units import DEG, G0
 from northfinder.graph.batch import smooth_batch
 from northfinder.graph.cli.main import main
-from northfinder.graph.io.convert import ConvertError, ConvertOptions, convert_file
 from northfinder.graph.io import LogWriter, read_log, read_metadata
+from northfinder.graph.io.convert import ConvertError, ConvertOptions, convert_file
 
 RATE = 200.0
 DT = 1.0 / RATE
@@ -25,7 +26,6 @@ DT = 1.0 / RATE
 def sim_log() -> ImuLog:
     """A 120 s navgrade reciprocating run at 200 Hz with encoder (seeded)."""
     from northfinder.sim import ImuErrors, simulate
-
     from tests.sim_cases import scenario
 
     return simulate(scenario("reciprocate", 120.0, ImuErrors.preset("navgrade", seed=7)))

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from northfinder.factors import units
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.graph import parameters as P
 from northfinder.graph.schema import estimate_schema, validate_estimate
 from northfinder.graph.verdict import Motion, hold_at_prior, judge
 from northfinder.sim import ImuErrors
-
 from tests.sim_cases import simulate_case
 
 ROOT = Path(__file__).resolve().parents[1]

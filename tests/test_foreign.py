@@ -7,13 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from northfinder.factors.imu_log import ImuLog
+from northfinder.graph.io import LogReadError, LogWriter, read_log
 from northfinder.graph.io.foreign import (
     is_foreign_log,
     iter_foreign_log,
     read_foreign_log,
 )
-from northfinder.graph.io import LogReadError, LogWriter, read_log
 from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
 
 pytest.importorskip("rosbags")
@@ -29,7 +30,6 @@ NS = 1_000_000_000
 def sim_log() -> ImuLog:
     """A 120 s navgrade reciprocating run at 200 Hz with encoder (seeded)."""
     from northfinder.sim import ImuErrors, simulate
-
     from tests.sim_cases import scenario
 
     return simulate(scenario("reciprocate", 120.0, ImuErrors.preset("navgrade", seed=5)))
@@ -265,8 +265,9 @@ def test_not_a_bag_is_one_line_error(tmp_path: Path) -> None:
 def test_slow_path_equals_fast_path(sim_log: ImuLog) -> None:
     """Messages whose layouts differ (two frame ids) decode message by message to the same
     values as the fixed-layout fast path."""
-    from northfinder.graph.io.rosdecode import decode_imu
     from rosbags.typesys import Stores, get_typestore
+
+    from northfinder.graph.io.rosdecode import decode_imu
 
     ts, msgs = _messages(sim_log, False, 0.0, 0.1)
     imu = [m for m in msgs if m[0] == DEFAULT_IMU_TOPIC]

@@ -19,7 +19,6 @@ from hypothesis import strategies as st
 
 from northfinder.graph.cli.main import main
 from northfinder.graph.io import LogWarning, read_log
-
 from tests.test_foreign import write_ros1, write_ros2
 
 

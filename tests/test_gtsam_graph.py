@@ -13,8 +13,8 @@ from northfinder.factors import so3
 from northfinder.factors.base_motion import BaseMotion
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.preintegration import keyframe_indices
-from northfinder.graph import bulk
 from northfinder.graph import keys as K
+from northfinder.graph import linearize as lz
 from northfinder.graph import parameters as P
 from northfinder.graph.batch import constant_blocks, initial_values, solve
 from northfinder.graph.calibration import ArmCalibration
@@ -96,7 +96,7 @@ def _tilt_shape(log, kf, opts) -> tuple[int, int]:
     return (0, 2) if tl is None else (tl.n_coef, tl.dim)
 
 
-def _tangent_columns(lay: bulk.Layout, values: gtsam.Values) -> np.ndarray:
+def _tangent_columns(lay: lz.Layout, values: gtsam.Values) -> np.ndarray:
     """For GTSAM's dense Hessian of ``values``' keys (ordered by key), the bulk columns."""
     cols: list[int] = []
     for key in sorted(values.keys()):
@@ -125,27 +125,27 @@ def test_linear_system_and_error_equal_gtsams(case):
                               opts.extended, None, *_tilt_shape(log, kf, opts))
     lin = Linearization(np.zeros(3), 0.0, R_kf, np.zeros(3) if opts.extended else None)
     built = build_graph(log, NAVGRADE, opts, kf, lin, lat_rad=sc.latitude_rad)
-    lay = bulk.Layout.of(built.stack)
+    lay = lz.Layout.of(built.stack)
     rng = np.random.default_rng(1)
-    x = bulk.BulkState.from_values(v0, lay).retract(rng.normal(size=(lay.n_kf, 3)) * 1e-4,
+    x = lz.GraphState.from_values(v0, lay).retract(rng.normal(size=(lay.n_kf, 3)) * 1e-4,
                                                     rng.normal(size=lay.dim) * 1e-5)
     graph, values = to_gtsam(built.stack, x)
-    assert bulk.error(built.stack, x, lay) == pytest.approx(graph.error(values), rel=1e-12)
+    assert lz.error(built.stack, x, lay) == pytest.approx(graph.error(values), rel=1e-12)
     H_ref, g_ref = graph.linearize(values).hessian()
     p = _tangent_columns(lay, values)
     for group in (1, 3):    # per keyframe, and 3 keyframes per variable (the last one short)
-        H, g = bulk.linearize(built.stack, x, bulk.Layout.of(built.stack, group)).hessian()
+        H, g = lz.linearize(built.stack, x, lz.Layout.of(built.stack, group)).hessian()
         assert H.shape == H_ref.shape
         np.testing.assert_allclose(H[np.ix_(p, p)], H_ref, rtol=0,
                                    atol=1e-12 * np.abs(H_ref).max())
         np.testing.assert_allclose(g[p], g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
     if shock:
-        acc = bulk.accel_rows(built.stack, x, lay, False)
+        acc = lz.accel_rows(built.stack, x, lay, False)
         d = np.linalg.norm(acc.e, axis=-1)
         assert acc.huber is not None and np.any(d > acc.huber)
 
 
-def _parameter_offset(a: bulk.BulkState, b: bulk.BulkState, lay: bulk.Layout, encoder: bool,
+def _parameter_offset(a: lz.GraphState, b: lz.GraphState, lay: lz.Layout, encoder: bool,
                       blocks: tuple[tuple[int, slice], ...]) -> np.ndarray:
     """``b - a`` on the parameter vector (attitude as the right tangent of ``T`` or ``R(0)``)."""
     out = np.zeros(max(sl.stop for _, sl in blocks))
@@ -173,7 +173,7 @@ def test_gtsam_levenberg_marquardt_finds_the_batch_solution(case):
     opts, encoder, gap, shock = CASES[case]
     sc, log = _log(encoder, gap, shock, tilt=case.startswith("tilting"))
     sol = solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
-    stack, lay = sol.built.stack, bulk.Layout.of(sol.built.stack)
+    stack, lay = sol.built.stack, lz.Layout.of(sol.built.stack)
     kf = sol.built.kf
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
     C0 = inertial_alignment(log, lat_rad=sc.latitude_rad)
@@ -185,7 +185,7 @@ def test_gtsam_levenberg_marquardt_finds_the_batch_solution(case):
     params.setAbsoluteErrorTol(1e-14)
     params.setMaxIterations(200)
     result = gtsam.LevenbergMarquardtOptimizer(graph, v0, params).optimize()
-    x = bulk.BulkState.from_values(result, lay)
+    x = lz.GraphState.from_values(result, lay)
     blocks = constant_blocks(opts)
     full, _ = solution_information(stack, sol.state, encoder, blocks,
                                    prior_information(NAVGRADE, opts))
@@ -215,7 +215,7 @@ def test_information_is_the_schur_complement_of_gtsams_hessian(case):
     opts, encoder, gap, shock = CASES[case]
     sc, log = _log(encoder, gap, shock, tilt=case.startswith("tilting"))
     sol = solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
-    stack, lay = sol.built.stack, bulk.Layout.of(sol.built.stack)
+    stack, lay = sol.built.stack, lz.Layout.of(sol.built.stack)
     blocks = constant_blocks(opts)
     full, data = solution_information(stack, sol.state, encoder, blocks,
                                       prior_information(NAVGRADE, opts))

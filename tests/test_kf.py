@@ -5,29 +5,29 @@ import hashlib
 import json
 import math
 import time
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
 
-from northfinder.graph.kf import KfConfig
-from northfinder.graph.kf import run_kf as _run_kf
-from northfinder.graph.parameters import NAMES as OBSERVABLE_NAMES
-from northfinder.graph.schema import validate_estimate
-from tests.kf_view import run_kf_view
-from northfinder.graph.kf.arms import ArmSpec, parse_arms, parse_arms_mm
-from northfinder.graph.coarse import increments_alignment, integrated_gravity_n0
-from northfinder.factors.so3 import quat_exp, quat_mul, quat_prefix_product, quat_to_matrix
-from northfinder.graph.kf.mechanisation import body_increments
 from northfinder.factors.attitude import euler_from_C
 from northfinder.factors.earth import g_n, omega_ie_n
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import NAVGRADE, TACTICAL
+from northfinder.factors.so3 import quat_exp, quat_mul, quat_prefix_product, quat_to_matrix
 from northfinder.factors.units import DEG
+from northfinder.graph.coarse import increments_alignment, integrated_gravity_n0
+from northfinder.graph.kf import KfConfig
+from northfinder.graph.kf import run_kf as _run_kf
+from northfinder.graph.kf.arms import ArmSpec, parse_arms, parse_arms_mm
+from northfinder.graph.kf.mechanisation import body_increments
+from northfinder.graph.parameters import NAMES as OBSERVABLE_NAMES
+from northfinder.graph.schema import validate_estimate
 from northfinder.sim.imu_model import ImuErrors
 from northfinder.sim.profiles import constant_rate, dwell, indexed, oscillate, reciprocate
 from northfinder.sim.scenario import Scenario
 from northfinder.sim.simulator import simulate
+from tests.kf_view import run_kf_view
 
 LAT_DEG = 45.0
 
@@ -51,7 +51,7 @@ def _scenario(imu: str = "navgrade", heading_deg: float = 40.0, duration_s: floa
                               outer_arm_m=outer, seed=seed, **kw)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _log(imu: str = "navgrade", heading_deg: float = 40.0, duration_s: float = 120.0,
          arms: tuple[float, float] = (0.0, 0.0), outer: tuple[float, float] = (0.0, 0.0),
          seed: int = 1, encoder: bool = True) -> ImuLog:
@@ -169,7 +169,7 @@ def test_heading_of_imu_at_t0_without_encoder_matches_truth():
     assert abs(_herr_deg(res, log.truth)) < 3 * res.heading_sigma_deg
 
 
-@lru_cache(maxsize=None)
+@cache
 def _arm_runs():
     log = _log("navgrade", 123.0, 180.0, (0.03, 0.03), (0.0, 0.0), seed=3)
     return log, {"none": run_kf(log, NAVGRADE), "comp": run_kf(log, NAVGRADE, (0.03, 0.03)),
@@ -334,8 +334,8 @@ def test_cli_writes_json_atomically_and_leaves_the_log_untouched(tmp_path, capsy
 def test_cli_reads_a_calibration_file(tmp_path):
     """``--arms FILE`` loads a calibration written by graph.calibfile and compensates with it."""
     from northfinder.graph.calibration import ArmCalibration
-    from northfinder.graph.io.calibfile import save_calibration
     from northfinder.graph.cli.main import main
+    from northfinder.graph.io.calibfile import save_calibration
 
     log, runs = _arm_runs()
     p = tmp_path / "run.mcap"

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from northfinder.graph.kf import run_kf as _run_kf
-from tests.kf_view import run_kf_view
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.units import DEG
+from northfinder.graph.kf import run_kf as _run_kf
 from northfinder.sim.imu_model import ImuErrors
 from northfinder.sim.profiles import reciprocate
 from northfinder.sim.scenario import Scenario
 from northfinder.sim.simulator import simulate
+from tests.kf_view import run_kf_view
 
 RUNS = 40
 DURATION_S = 120.0

@@ -16,7 +16,7 @@ KEY = gtsam.symbol("q", 0)
 @dataclass
 class GraphProblem:
     """A ``gtsam.NonlinearFactorGraph`` over ``gtsam.Values`` as a :class:`Problem` (a user's
-    own graph, or the CustomFactor graph of graph.stack.custom_graph); ``dims`` the tangent
+    own graph, or the CustomFactor graph of graph.factor_rows.custom_graph); ``dims`` the tangent
     dimension of every variable (:meth:`of`)."""
 
     graph: gtsam.NonlinearFactorGraph

@@ -10,9 +10,20 @@ import pytest
 
 from northfinder.factors.earth import normal_gravity, omega_ie_n
 from northfinder.graph.errors import NorthfinderError
-from northfinder.graph.io import (IMU_MSGDEF, IMU_TYPE, JOINT_STATE_MSGDEF, JOINT_STATE_TYPE, LogReadError,
-                         LogWarning, LogWriter, encode_imu_cdr, encode_joint_state_cdr, read_log,
-                         read_metadata, scan_log)
+from northfinder.graph.io import (
+    IMU_MSGDEF,
+    IMU_TYPE,
+    JOINT_STATE_MSGDEF,
+    JOINT_STATE_TYPE,
+    LogReadError,
+    LogWarning,
+    LogWriter,
+    encode_imu_cdr,
+    encode_joint_state_cdr,
+    read_log,
+    read_metadata,
+    scan_log,
+)
 
 LAT_DEG = 52.0
 SITE = {"latitude_deg": LAT_DEG, "height_m": 42.0,

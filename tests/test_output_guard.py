@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.atomic import (
     atomic_dir,

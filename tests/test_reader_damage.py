@@ -10,11 +10,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from northfinder.factors.imu_log import ImuLog
-from northfinder.graph.io import (IMU_MSGDEF, IMU_TYPE, LogReadError, LogWarning, LogWriter, encode_imu_cdr,
-                         read_log)
-
 from northfinder.factors.earth import normal_gravity, omega_ie_n
+from northfinder.factors.imu_log import ImuLog
+from northfinder.graph.io import (
+    IMU_MSGDEF,
+    IMU_TYPE,
+    LogReadError,
+    LogWarning,
+    LogWriter,
+    encode_imu_cdr,
+    read_log,
+)
 
 N = 3000
 SITE = {"latitude_deg": 52.0, "height_m": 42.0}

@@ -12,8 +12,18 @@ import pytest
 
 from northfinder.factors.earth import normal_gravity, omega_ie_n
 from northfinder.factors.imu_log import ImuLog
-from northfinder.graph.io import (IMU_MSGDEF, IMU_TYPE, JOINT_STATE_MSGDEF, JOINT_STATE_TYPE, LogReadError,
-                         LogWarning, LogWriter, encode_imu_cdr, iter_log, read_log)
+from northfinder.graph.io import (
+    IMU_MSGDEF,
+    IMU_TYPE,
+    JOINT_STATE_MSGDEF,
+    JOINT_STATE_TYPE,
+    LogReadError,
+    LogWarning,
+    LogWriter,
+    encode_imu_cdr,
+    iter_log,
+    read_log,
+)
 
 LAT_DEG = 47.0
 SITE = {"latitude_deg": LAT_DEG, "height_m": 300.0, "imu": {"model": "stream-test"}}
@@ -307,6 +317,7 @@ def test_stalled_encoder_does_not_hold_pieces_back(tmp_path, monkeypatch):
 def test_stamps_far_from_log_time(tmp_path):
     """Header stamps in another epoch than log time (sim time): t from stamps, exact."""
     from mcap.writer import Writer
+
     from northfinder.graph.io import encode_joint_state_cdr
     t, w, f, th = stationary(2400)
     log_ns = 10**18 + np.round(t * 1e9).astype(np.int64)

@@ -75,10 +75,10 @@ def test_report_without_truth_omits_error_plots(log_without_truth, tmp_path):
 def test_write_report_draws_the_time_series(sim_log, tmp_path):
     """With a sliding-window series the heading/arms/bias plots carry it and the JSON keeps it."""
     from northfinder.factors.imu_noise import NAVGRADE
+    from northfinder.graph.analysis.report import write_report
     from northfinder.graph.batch import smooth_batch
     from northfinder.graph.io import read_log
     from northfinder.graph.model import ModelOptions
-    from northfinder.graph.analysis.report import write_report
 
     log = read_log(sim_log)
     est = smooth_batch(log, NAVGRADE, ModelOptions(keyframe_s=2.0))
@@ -107,10 +107,10 @@ def test_write_report_draws_the_time_series(sim_log, tmp_path):
 def test_whitened_residuals_are_unit_spread_on_a_correct_model(sim_log):
     """At the solution the accelerometer residuals of a simulated log have a spread near 1."""
     from northfinder.factors.imu_noise import NAVGRADE
+    from northfinder.graph.analysis.report import whitened_residuals
     from northfinder.graph.batch import solve
     from northfinder.graph.io import read_log
     from northfinder.graph.model import ModelOptions
-    from northfinder.graph.analysis.report import whitened_residuals
 
     log = read_log(sim_log)
     sol = solve(log, NAVGRADE, ModelOptions(keyframe_s=2.0), lat_rad=log.latitude_rad)

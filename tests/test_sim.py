@@ -10,11 +10,18 @@ from scipy.integrate import quad, quad_vec
 
 from northfinder.factors.attitude import Rz
 from northfinder.factors.earth import OMEGA_IE, g_n, omega_ie_n
-from northfinder.factors.imu_noise import ImuNoise, NAVGRADE
+from northfinder.factors.imu_noise import NAVGRADE, ImuNoise
 from northfinder.factors.units import ARCSEC, DEG, MG
 from northfinder.sim.imu_model import ImuErrors
-from northfinder.sim.profiles import (concat, constant_rate, dwell, indexed, oscillate, reciprocate,
-                          with_vibration)
+from northfinder.sim.profiles import (
+    concat,
+    constant_rate,
+    dwell,
+    indexed,
+    oscillate,
+    reciprocate,
+    with_vibration,
+)
 from northfinder.sim.scenario import EncoderModel, Scenario
 from northfinder.sim.simulator import instantaneous_truth, simulate, simulate_chunks
 
@@ -241,7 +248,8 @@ def test_encoder_is_quantised_noisy_theta():
 def test_stationary_readings_agree_with_python_ins():
     """Stationary gyro and accelerometer truth agree with python-ins (NED/FRD) generate_imu."""
     pytest.importorskip("pyins")
-    from pyins import sim as psim, transform
+    from pyins import sim as psim
+    from pyins import transform
 
     lat_deg, h = 45.0, 50.0
     sc = Scenario(lat_deg * DEG, h, 30 * DEG, 0.5 * DEG, -0.3 * DEG, dwell(2.0), IDEAL)

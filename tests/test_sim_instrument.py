@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from northfinder.factors.attitude import Rx, Ry, Rz
 from northfinder.factors.earth import OMEGA_IE, C_en, g_n, omega_ie_n
 from northfinder.factors.units import ARCSEC, DEG, DPH, G0, PPM, UG

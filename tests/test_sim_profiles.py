@@ -7,8 +7,18 @@ import numpy as np
 import pytest
 
 from northfinder.factors.units import DEG
-from northfinder.sim.profiles import (Profile, concat, constant_rate, custom_table, dwell, indexed,
-                          oscillate, rate_ramp, reciprocate, with_vibration)
+from northfinder.sim.profiles import (
+    Profile,
+    concat,
+    constant_rate,
+    custom_table,
+    dwell,
+    indexed,
+    oscillate,
+    rate_ramp,
+    reciprocate,
+    with_vibration,
+)
 
 PROFILES = {
     "dwell": dwell(10.0),

@@ -9,8 +9,8 @@ import pytest
 from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.units import DEG, MM
 from northfinder.graph.batch import smooth_batch
-from northfinder.graph.io.calibfile import load_calibration, save_calibration
 from northfinder.graph.calibration import calibrate
+from northfinder.graph.io.calibfile import load_calibration, save_calibration
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.window import smooth_window
 from northfinder.sim import ImuErrors, Scenario, simulate

@@ -35,7 +35,7 @@ from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
 from northfinder.graph.analysis.instrument_table import instrument_values
 from northfinder.graph.batch import Solution, check_duration, estimate_from_solution
-from northfinder.graph.bulk import BulkState, Layout, error
+from northfinder.graph.linearize import GraphState, Layout, error
 from northfinder.graph.model import Linearization, ModelOptions, build_graph
 from northfinder.graph.parameters import NAMES, PARAMETERS
 from northfinder.graph.results import Estimate
@@ -262,7 +262,7 @@ def plan_experiment(sc: Any, noise: ImuNoise | None = None,
     tl = built.stack.tilt      # the moving base at rest: zero tilt coefficients
     for i in range(0 if tl is None else tl.n_coef):
         values.insert(K.tilt_coefficient(i), np.zeros(tl.dim if tl is not None else 2))
-    state = BulkState.from_values(values, Layout.of(built.stack))
+    state = GraphState.from_values(values, Layout.of(built.stack))
     sol = Solution(built, state, values, error(built.stack, state), 0, 0)
     step("marginals")
     est = estimate_from_solution(log, noise, opts, sol, sc.latitude_rad, t_start, "plan")

@@ -54,7 +54,7 @@ def whitened_residuals(sol: Any, log: ImuLog) -> dict[str, dict[str, np.ndarray]
         weight), at the interval's middle (rotation) or its first keyframe. Priors and the
         gauges (which fix the yaw's origin, not a measurement) are left out.
     """
-    from northfinder.graph.bulk import Layout, rows_by_kind
+    from northfinder.graph.linearize import Layout, rows_by_kind
 
     stack = sol.built.stack
     t_kf = log.t[np.asarray(sol.built.kf)]

@@ -1,4 +1,4 @@
-"""Bulk evaluation of a :class:`~northfinder.graph.stack.FactorStack`: the total error and one
+"""Bulk evaluation of a :class:`~northfinder.graph.factor_rows.FactorStack`: the total error and one
 linear system per linearisation, every factor kind in one numpy pass::
 
     E(x) = sum_f rho_f(|W_f e_f(x)|),   e_f(x (+) dx) ~ e_f(x) + D_f dx,
@@ -6,7 +6,7 @@ linear system per linearisation, every factor kind in one numpy pass::
 with GTSAM's semantics: ``rho = |.|^2 / 2`` (Gaussian), or ``gtsam.noiseModel.mEstimator.Huber``
 (``d^2 / 2`` up to the threshold ``k``, ``k (d - k / 2)`` above), linearised as GTSAM's
 ``Robust.WhitenSystem`` does (rows and right-hand side scaled by ``sqrt(w(d))``, ``w = k / d``
-above ``k``). The state lives in numpy (:class:`BulkState`: keyframe attitudes and one vector of
+above ``k``). The state lives in numpy (:class:`GraphState`: keyframe attitudes and one vector of
 constants); rotations retract as this GTSAM wheel's ``Rot3.retract``, ``R Exp(dx)``.
 
 The linear variables are ``R(k)`` (3 each, the keyframe attitudes' right tangents) and ONE key
@@ -34,7 +34,7 @@ from northfinder.factors.encoder_factor import (
 )
 from northfinder.factors.rotation_factor import rotation_error
 from northfinder.graph import keys as K
-from northfinder.graph.stack import FactorStack
+from northfinder.graph.factor_rows import FactorStack
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class Layout:
     ``[T (3), S (1), P (4), G_0 .. G_n-1 (3 each), A_0 .. A_n-1 (3 each), M (2), X (3), E (5),
     D_0 .. D_m-1 (tilt_dim each)]`` (``M, X, E`` with the extended model only, the tilt-spline
     coefficients ``D`` with a moving base only). ``T`` is a rotation (right tangent); the rest
-    are vectors, stored in :attr:`BulkState.v` at the same offsets less 3.
+    are vectors, stored in :attr:`GraphState.v` at the same offsets less 3.
     """
 
     n_kf: int
@@ -148,7 +148,7 @@ class Layout:
 
 
 @dataclass
-class BulkState:
+class GraphState:
     """A point of the graph in numpy.
 
     Attributes
@@ -171,7 +171,7 @@ class BulkState:
             return self.v[cols.start - 3:cols.stop - 3]
         return self.v[np.asarray(cols) - 3]
 
-    def retract(self, dR: np.ndarray, dC: np.ndarray) -> BulkState:
+    def retract(self, dR: np.ndarray, dC: np.ndarray) -> GraphState:
         """``R_k Exp(dR_k)``, ``T Exp(dC[:3])``, ``v + dC[3:]`` (GTSAM's Rot3 / vector retract).
 
         Parameters
@@ -181,10 +181,10 @@ class BulkState:
         dC : ndarray, shape (Layout.dim,)
             Constant steps (SI, [rad] for T).
         """
-        return BulkState(self.R @ so3.exp(dR), self.T @ so3.exp(dC[:3]), self.v + dC[3:])
+        return GraphState(self.R @ so3.exp(dR), self.T @ so3.exp(dC[:3]), self.v + dC[3:])
 
     @classmethod
-    def from_values(cls, values: gtsam.Values, layout: Layout) -> BulkState:
+    def from_values(cls, values: gtsam.Values, layout: Layout) -> GraphState:
         """The state of ``values`` (keys of graph.keys)."""
         R = np.array([values.atRot3(K.R(k)).matrix() for k in range(layout.n_kf)])
         v = np.zeros(layout.dim - 3)
@@ -249,7 +249,7 @@ def _put(A: np.ndarray, kk: slice | np.ndarray, sl: slice, c0: int,
         A[rows[:, None, None], idx[None, :, None], c0 + cols[:, None, :]] += blk
 
 
-def rotation_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
+def rotation_rows(st: FactorStack, x: GraphState, lay: Layout, jac: bool) -> Rows:
     """Whitened rotation residuals (n, 3) (factors.rotation_factor) and Jacobians."""
     r = st.rot
     b_g = x.get(lay.g(r.seg))
@@ -269,7 +269,7 @@ def rotation_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows
     return Rows(r.k, e * w, None, D_i * ww, D_j * ww, parts)
 
 
-def accel_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> Rows:
+def accel_rows(st: FactorStack, x: GraphState, lay: Layout, jac: bool) -> Rows:
     """Whitened accelerometer-block residuals (n, nz) (factors.accel_factor) and Jacobians."""
     a = st.acc
     ext = st.x_lin is not None
@@ -311,7 +311,7 @@ def _accel_runs(R_u: np.ndarray, seg: np.ndarray, lay: Layout, ext: bool
             for cc, ss in zip(np.split(c, cuts), np.split(sidx, cuts), strict=True)]
 
 
-def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows]:
+def table_rows(st: FactorStack, x: GraphState, lay: Layout, jac: bool) -> list[Rows]:
     """Whitened encoder, axis and gauge residuals (factors.encoder_factor, axis_factor) and
     Jacobians."""
     out: list[Rows] = []
@@ -352,7 +352,7 @@ def table_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Ro
     return out
 
 
-def _tilt_coeffs(st: FactorStack, x: BulkState, lay: Layout) -> np.ndarray:
+def _tilt_coeffs(st: FactorStack, x: GraphState, lay: Layout) -> np.ndarray:
     """The whole log's tilt coefficients (knots.n_coef, dim) [rad]: the stack's from ``x``,
     zero elsewhere (no row of the stack reaches them)."""
     tl = st.tilt
@@ -363,7 +363,7 @@ def _tilt_coeffs(st: FactorStack, x: BulkState, lay: Layout) -> np.ndarray:
     return c
 
 
-def _moving_encoder(st: FactorStack, x: BulkState, lay: Layout, R: np.ndarray, jac: bool):
+def _moving_encoder(st: FactorStack, x: GraphState, lay: Layout, R: np.ndarray, jac: bool):
     """The encoder rows' residual (and Jacobians) on the moving base (factors.base_motion)."""
     en, tl = st.enc, st.tilt
     assert en is not None and tl is not None
@@ -396,7 +396,7 @@ def _table(k: np.ndarray, res, w: np.ndarray, huber: float | None, lay: Layout, 
     return Rows(k, e * w, huber, D_R * ww, None, parts)
 
 
-def constant_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+def constant_rows(st: FactorStack, x: GraphState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
     """Whitened residual (p,) and Jacobian (p, Layout.dim) of the factors on constants only:
     the bias random walks and the priors (all linear)."""
     es, Ds = [], []
@@ -425,7 +425,7 @@ def constant_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarra
     return np.concatenate(es), np.vstack(Ds)
 
 
-def tilt_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+def tilt_rows(st: FactorStack, x: GraphState, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
     """Whitened residual and Jacobian (p, Layout.dim) of the tilt prior rows the stack holds
     (factors.base_motion.tilt_prior_rows: the random-walk steps ``st.tilt.steps`` and the
     gauge)."""
@@ -454,7 +454,7 @@ def tilt_rows(st: FactorStack, x: BulkState, lay: Layout) -> tuple[np.ndarray, n
     return e, D
 
 
-def all_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows]:
+def all_rows(st: FactorStack, x: GraphState, lay: Layout, jac: bool) -> list[Rows]:
     """Every data factor kind's :class:`Rows` (empty kinds left out)."""
     out = []
     if len(st.rot.k):
@@ -464,7 +464,7 @@ def all_rows(st: FactorStack, x: BulkState, lay: Layout, jac: bool) -> list[Rows
     return out + table_rows(st, x, lay, jac)
 
 
-def rows_by_kind(st: FactorStack, x: BulkState, lay: Layout, jac: bool = False
+def rows_by_kind(st: FactorStack, x: GraphState, lay: Layout, jac: bool = False
                  ) -> dict[str, Rows]:
     """Every data factor kind's :class:`Rows` by name: ``rotation``, ``accelerometer``,
     ``encoder``, ``axis``, ``gauge`` (empty kinds left out)."""
@@ -491,7 +491,7 @@ def huber_sqrt_weight(d: np.ndarray, k: float) -> np.ndarray:
     return np.where(a <= k, 1.0, np.sqrt(k / np.maximum(a, 1e-300)))
 
 
-def error(st: FactorStack, x: BulkState, lay: Layout | None = None) -> float:
+def error(st: FactorStack, x: GraphState, lay: Layout | None = None) -> float:
     """Total error of the stack's factors at ``x`` (GTSAM's ``NonlinearFactorGraph.error``)."""
     lay = Layout.of(st) if lay is None else lay
     total = 0.0
@@ -504,7 +504,7 @@ def error(st: FactorStack, x: BulkState, lay: Layout | None = None) -> float:
     return total + 0.5 * float(e_c @ e_c)
 
 
-def linear_system(st: FactorStack, x: BulkState, lay: Layout
+def linear_system(st: FactorStack, x: GraphState, lay: Layout
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-keyframe groups of robust-reweighted whitened rows: ``A`` (K+1, m, 6 + dim) over
     ``[R(k) | R(k+1) | C]``, ``b`` (K+1, m) (``= -e``), which groups touch ``R(k+1)`` (K+1,),
@@ -546,12 +546,12 @@ def _unit(d: int) -> gtsam.noiseModel.Diagonal:
     return _UNIT[d]
 
 
-def linearize(st: FactorStack, x: BulkState, lay: Layout | None = None
+def linearize(st: FactorStack, x: GraphState, lay: Layout | None = None
               ) -> gtsam.GaussianFactorGraph:
     """The stack's linear system at ``x`` as a ``gtsam.GaussianFactorGraph``: one
     ``JacobianFactor`` per keyframe variable ``j`` (every row of its intervals and keyframes) on
     ``v_j[, v_j+1], C`` (``K.R(k)`` for ``Layout.group == 1``), one on ``C`` (priors, bias
-    walks). Its solution is the step of :meth:`BulkState.retract` (:func:`split_step`). Equal to
+    walks). Its solution is the step of :meth:`GraphState.retract` (:func:`split_step`). Equal to
     the CustomFactor graph's ``graph.linearize(values)`` up to round-off and the variables'
     grouping."""
     lay = Layout.of(st) if lay is None else lay

@@ -5,7 +5,7 @@
 
 one array per factor kind and per-factor data (preintegrated rotations, compressed accelerometer
 blocks, encoder readings), each row naming its keyframe ``k`` (keys ``R(k)``, ``R(k+1)``) and
-bias segment. graph.bulk evaluates and linearises them in one numpy pass per kind;
+bias segment. graph.linearize evaluates and linearises them in one numpy pass per kind;
 graph.gtsam_graph builds the equivalent per-factor ``gtsam.CustomFactor`` graph from the same
 arrays (the same error functions, factors.*_factor).
 """

@@ -1,4 +1,4 @@
-"""The bulk path's Levenberg-Marquardt (graph.bulk): its early stop on a rejected step gives the
+"""The bulk path's Levenberg-Marquardt (graph.linearize): its early stop on a rejected step gives the
 answer of the full damping cascade with fewer trial errors. The bulk linear system, error and
 information against GTSAM's own are tests/test_gtsam_graph.py."""
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
-from northfinder.graph import bulk
+from northfinder.graph import linearize as lz
 from northfinder.graph.batch import smooth_batch
 from tests.test_gtsam_graph import CASES, _log
 
@@ -26,13 +26,13 @@ def test_lm_early_stop_same_answer_fewer_solves(case, monkeypatch):
     opts, encoder, gap, shock = CASES[case]
     sc, log = _log(encoder, gap, shock)
     calls: list[float] = []
-    real_error = bulk.error
+    real_error = lz.error
 
     def counted(*args, **kw):
         calls.append(0.0)
         return real_error(*args, **kw)
 
-    monkeypatch.setattr(lm.bulk, "error", counted)
+    monkeypatch.setattr(lm.lz, "error", counted)
     new = smooth_batch(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
     n_new = len(calls)
     monkeypatch.setattr(lm, "nothing_to_gain", lambda *a: False)
