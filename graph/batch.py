@@ -219,19 +219,21 @@ class Solution:
 
 def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           C0: np.ndarray | None = None, max_outer: int = 4,
-          max_iterations: int = MAX_LM_ITERATIONS) -> Solution:
+          max_iterations: int = MAX_LM_ITERATIONS, start: Solution | None = None) -> Solution:
     """Coarse-align (unless ``C0`` is given), then LM over the bulk linear system (graph.linearize)
-    with re-linearisation. BLAS runs on one thread: the matrices are small, and its idle
-    threads would spin against the compression's (:func:`graph.threads.chunk_workers`).
-    NorthfinderError on a log shorter than two keyframe intervals (:func:`check_duration`)."""
+    with re-linearisation. ``start``: a solution of the same log and layout (other noise
+    levels) to start from instead, with no coarse start or pre-pass. BLAS runs on one thread:
+    the matrices are small, and its idle threads would spin against the compression's
+    (:func:`graph.threads.chunk_workers`). NorthfinderError on a log shorter than two keyframe
+    intervals (:func:`check_duration`)."""
     check_duration(log, opts)
     with one_blas_thread():
-        return _solve(log, noise, opts, lat_rad, C0, max_outer, max_iterations)
+        return _solve(log, noise, opts, lat_rad, C0, max_outer, max_iterations, start=start)
 
 
 def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
            C0: np.ndarray | None, max_outer: int, max_iterations: int,
-           lever: bool = True) -> Solution:
+           lever: bool = True, start: Solution | None = None) -> Solution:
     """:func:`solve`'s body (``lever``: shift the lever terms, graph.lever)."""
     timing = {"coarse": 0.0, "preintegrate": 0.0, "build": 0.0, "solve": 0.0}
     # the smoothed angular acceleration beside the coarse start (both numpy over the log)
@@ -240,25 +242,30 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     t0 = time.perf_counter()
     kf = keyframe_indices(log.t, opts.keyframe_s)
     use_enc = opts.use_encoder and log.has_encoder
-    if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
-        C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
     n_seg = int(bias_segments(log.t, kf, opts)[-1]) + 1
-    pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, use_enc)
-           if _wants_prepass(log, opts, use_enc) else None)
     tilt = tilt_rows(log.t[kf], base_motion_of(noise, opts))
     n_tilt, tilt_dim = (0, 2) if tilt is None else (tilt.n_coef, tilt.dim)
-    values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre,
-                                  n_tilt, tilt_dim)
-    if pre is None:
-        values.update(K.S, np.array([encoder_scale_start(log, kf) if use_enc else 0.0]))
-    lin = Linearization(values.atVector(K.G).copy(), float(values.atVector(K.S)[0]), R_kf,
-                        values.atVector(K.X).copy() if opts.extended else None)
+    lay = Layout(len(kf), n_seg, opts.extended, 1, n_tilt, 0, tilt_dim)
+    if start is not None and Layout.of(start.built.stack) == lay:
+        state = start.state
+        lin = Linearization(state.get(lay.g(0)).copy(), float(state.get(slice(3, 4))[0]),
+                            state.R, state.get(lay.x).copy() if opts.extended else None)
+    else:
+        if C0 is None:   # ten minutes fix the heading to a fraction of a degree; more is not needed
+            C0 = inertial_alignment(log.slice_time(0.0, COARSE_S), lat_rad=lat_rad)
+        pre = (_prepass(log, noise, opts, lat_rad, C0, max_iterations, use_enc)
+               if _wants_prepass(log, opts, use_enc) else None)
+        values, R_kf = initial_values(log, kf, C0, use_enc, lat_rad, n_seg, opts.extended, pre,
+                                      n_tilt, tilt_dim)
+        if pre is None:
+            values.update(K.S, np.array([encoder_scale_start(log, kf) if use_enc else 0.0]))
+        lin = Linearization(values.atVector(K.G).copy(), float(values.atVector(K.S)[0]), R_kf,
+                            values.atVector(K.X).copy() if opts.extended else None)
+        state = GraphState.from_values(values, lay)
     timing["coarse"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     alpha = alpha_job.result()
     timing["preintegrate"] += time.perf_counter() - t0   # what the coarse start did not hide
-    lay = Layout(len(kf), n_seg, opts.extended, 1, n_tilt, 0, tilt_dim)
-    state = GraphState.from_values(values, lay)
     its, linear = 0, None
     # the basic model with an encoder starts its z scale from it (encoder_scale_start): its
     # blocks' lever terms have nothing to follow, and the moments would cost ~6 % of the run
@@ -455,6 +462,9 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     extra["instrument_model"] = opts.instrument_model
     if opts.model_choice:
         extra["instrument_model_choice"] = opts.model_choice
+    if opts.tilt_choice:
+        extra["tilt_choice"] = opts.tilt_choice
+        notes += [opts.tilt_choice]
     if sol.built.stack.tilt is not None:
         extra["base_motion"] = base_motion_report(sol, use_enc)
         notes += base_motion_notes(extra["base_motion"])

@@ -44,6 +44,13 @@ TILT_ARCSEC_RANGE = (1e-6, 3600.0)
 ROBUST_K_MAX = 1e3
 #: default keyframe spacing [s], arm prior [mm] and wobble tolerance [arcsec]
 DEFAULT_KEYFRAME_S, DEFAULT_ARM_PRIOR_MM, DEFAULT_TILT_ARCSEC = 1.0, 100.0, 0.01
+#: axis wobble tolerance [arcsec] on a table at rest when none is given: the base's tilt is free
+#: at each keyframe and the accelerometers give it, as an inertial-frame alignment assumes
+AT_REST_TILT_ARCSEC = 3600.0
+#: why :data:`AT_REST_TILT_ARCSEC` serves a log whose table does not move
+AT_REST_TILT_CHOICE = ("the table does not move: the base's tilt is left free at each keyframe "
+                       f"(--tilt-arcsec {AT_REST_TILT_ARCSEC:g}) and read from the "
+                       "accelerometers, so a base that tilts or sways does not bend the heading")
 #: default Huber threshold k of the command line and the Python API (a bare ``ModelOptions()``
 #: is Gaussian, ``robust_k=None``: :func:`model_options` is the way to the users' defaults)
 DEFAULT_ROBUST_K = 1.5
@@ -224,7 +231,7 @@ def check_range(flag: str, value: float | None, lo: float, hi: float) -> None:
 
 def check_model_values(*, keyframe_s: float = DEFAULT_KEYFRAME_S,
                        arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
-                       tilt_arcsec: float = DEFAULT_TILT_ARCSEC,
+                       tilt_arcsec: float | None = None,
                        robust: float = DEFAULT_ROBUST_K,
                        bias_segment_s: float | None = None) -> None:
     """Range checks of the model options (before any work).
@@ -236,7 +243,8 @@ def check_model_values(*, keyframe_s: float = DEFAULT_KEYFRAME_S,
     """
     check_range("--keyframe-s", keyframe_s, *KEYFRAME_S_RANGE)
     check_range("--arm-prior-mm", arm_prior_mm, *ARM_PRIOR_MM_RANGE)
-    check_range("--tilt-arcsec", tilt_arcsec, *TILT_ARCSEC_RANGE)
+    if tilt_arcsec is not None:
+        check_range("--tilt-arcsec", tilt_arcsec, *TILT_ARCSEC_RANGE)
     check_range("--robust", robust, 0.0, ROBUST_K_MAX)
     b = bias_segment_s
     if b is not None and not (math.isfinite(b) and b > 0):
@@ -249,9 +257,10 @@ DEFAULT_INSTRUMENT_MODEL = "extended"
 
 def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool = True,
                   arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
-                  tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+                  tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
                   bias_segment_s: float | None = None, extended_model: bool = False,
                   instrument_model: str | None = None, motion_log: ImuLog | None = None,
+                  tilt_log: ImuLog | None = None,
                   moving_base: bool = False,
                   calib: ArmCalibration | None = None,
                   rate_hz: float | None = None) -> ModelOptions:
@@ -265,8 +274,10 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
         Use the log's encoder channel.
     arm_prior_mm : float
         Prior 1-sigma of each arm about 0 without ``calib`` [mm].
-    tilt_arcsec : float
-        Axis wobble tolerance per keyframe [arcsec].
+    tilt_arcsec : float, optional
+        Axis wobble tolerance per keyframe [arcsec]. None: :data:`AT_REST_TILT_ARCSEC` where
+        ``tilt_log``'s table does not move (said in ``tilt_choice``), else
+        :data:`DEFAULT_TILT_ARCSEC` (a rigid table).
     robust : float
         Huber threshold k (0: plain Gaussian).
     bias_segment_s : float, optional
@@ -279,6 +290,9 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
         choice said in ``model_choice``), or extended without a log (a stream's first piece).
     motion_log : ImuLog, optional
         The whole log whose motion chooses the model when none is named.
+    tilt_log : ImuLog, optional
+        The log whose motion chooses the wobble tolerance when none is given (a stream's first
+        piece); default ``motion_log``.
     moving_base : bool
         Let the base tilt slowly (``ModelOptions.base_motion = BaseMotion()``); default fixed.
     calib : ArmCalibration, optional
@@ -301,6 +315,7 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
                                f"{MIN_SAMPLES_PER_KEYFRAME / rate:.3g})")
     from northfinder.factors.base_motion import BaseMotion
     from northfinder.graph.model import ModelOptions, instrument_model_for
+    from northfinder.graph.verdict import Motion
 
     if extended_model:
         if instrument_model == "basic":
@@ -311,9 +326,15 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
     if instrument_model is None:
         instrument_model, choice = (instrument_model_for(motion_log) if motion_log is not None
                                     else (DEFAULT_INSTRUMENT_MODEL, None))
+    tilt_choice = None
+    if tilt_arcsec is None:
+        tilt_log = motion_log if tilt_log is None else tilt_log
+        at_rest = tilt_log is not None and not Motion.of(tilt_log).moves
+        tilt_arcsec = AT_REST_TILT_ARCSEC if at_rest else DEFAULT_TILT_ARCSEC
+        tilt_choice = AT_REST_TILT_CHOICE if at_rest else None
     try:
         return ModelOptions(keyframe_s=keyframe_s, use_encoder=use_encoder,
-                            arm_prior_sigma_m=arm_prior_mm * MM,
+                            arm_prior_sigma_m=arm_prior_mm * MM, tilt_choice=tilt_choice,
                             tilt_sigma_rad=tilt_arcsec * ARCSEC, calib=calib,
                             robust_k=robust if robust > 0 else None,
                             bias_segment_s=bias_segment_s,
@@ -327,7 +348,7 @@ __all__ = [
     "DEFAULT_PRESET", "MAX_ABS_LATITUDE_DEG", "KEYFRAME_S_RANGE", "MIN_SAMPLES_PER_KEYFRAME",
     "ARM_PRIOR_MM_RANGE", "TILT_ARCSEC_RANGE", "ROBUST_K_MAX", "NOISE_LIMITS",
     "DEFAULT_KEYFRAME_S", "DEFAULT_ARM_PRIOR_MM", "DEFAULT_TILT_ARCSEC", "DEFAULT_ROBUST_K",
-    "DEFAULT_INSTRUMENT_MODEL",
+    "DEFAULT_INSTRUMENT_MODEL", "AT_REST_TILT_ARCSEC", "AT_REST_TILT_CHOICE",
     "FileReader",
     "noise_from_dict", "resolve_noise", "check_latitude_deg", "latitude_deg", "latitude_rad",
     "check_range", "check_model_values", "model_options",

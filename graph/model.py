@@ -122,6 +122,9 @@ class ModelOptions:
     model_choice : str or None
         Why ``instrument_model`` was chosen for this log when the caller let the data choose
         (:func:`instrument_model_for`), reported with the result; None: asked for by name.
+    tilt_choice : str or None
+        Why ``tilt_sigma_rad`` was chosen from the log's motion (graph.inputs.model_options),
+        reported with the result; None: given by the user or the default.
     base_motion : BaseMotion or None
         The base's tilt as a slowly varying spline (factors.base_motion; its random-walk
         density from the IMU noise file's ``base_tilt_random_walk`` when it has one); None (the
@@ -147,6 +150,7 @@ class ModelOptions:
     encoder_latency_sigma_s: float = 5.0 * MS
     model_choice: str | None = None
     base_motion: BaseMotion | None = None
+    tilt_choice: str | None = None
 
     @property
     def extended(self) -> bool:

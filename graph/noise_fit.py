@@ -30,7 +30,10 @@ rotation and accelerometer rows, summed over ``M`` consecutive stretches of the 
     W = mean_m( (sum_{i in m} e_i)^2 / n_m ) / mean_i(e_i^2),
 
 is about 1 for white residuals and grows with the stretch length for a drifting bias (a
-warm-up, a flicker floor). ``W > 1 + WHITE_Z sqrt(2 / (M d))`` (d the row width), or a bias
+warm-up, a flicker floor). A fit makes its residuals ``(I - A N^-1 A^T) w`` of white noise ``w``
+smooth where the kind's rows have little redundancy (a free tilt per keyframe takes most of the
+rotation rows' scatter), so ``W`` is compared with ``W_0``, its mean over the same seeded unit
+draws through the fit: ``W / W_0 > 1 + WHITE_Z sqrt(2 / (M d))`` (d the row width), or a bias
 instability in the noise model together with a misfit, turns on bias segments of length ``T``,
 where the segment step equals the white noise's bias resolution over ``T``::
 
@@ -51,7 +54,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -118,16 +121,18 @@ def _walk_split(sol: Solution, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
     return (base + np.arange(3)).ravel(), (base + 3 + np.arange(3)).ravel()
 
 
-def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
-                        seed: int = 0) -> Components:
-    """Each kind's residual sum of squares and redundancy at ``sol`` (module docstring).
+@dataclass(frozen=True)
+class _Draws:
+    """Each kind's rows (indices into the stacked rows, in time order, ``d`` wide) and the
+    residuals ``(I - A N^-1 A^T) u`` of unit white draws ``u`` (module docstring)."""
 
-    Returns
-    -------
-    Components
-        ``rotation``, ``accelerometer`` (with the compression's set-aside part), ``walk_gyro``,
-        ``walk_accel`` (zero rows without bias segments), and ``other`` (table rows, priors).
-    """
+    slices: dict[str, np.ndarray]
+    width: dict[str, int]
+    residuals: list[np.ndarray]
+
+
+def _draws(sol: Solution, draws: int, seed: int) -> _Draws:
+    """The fit's projection applied to ``draws`` seeded unit white-noise vectors."""
     st, x = sol.built.stack, sol.state
     lay = Layout.of(st)
     kinds = rows_by_kind(st, x, lay)
@@ -147,17 +152,19 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
                       shape=(n * m + p, 3 * n + dim))
     present = np.zeros((n, m), dtype=bool)
     slices: dict[str, np.ndarray] = {}
+    width: dict[str, int] = {}
     o = 0
     for name, r in kinds.items():
         d = r.e.shape[-1]
         present[r.k, o:o + d] = True
         idx = np.zeros((n, m), dtype=bool)
         idx[r.k, o:o + d] = True
-        slices[name] = np.flatnonzero(idx.ravel())
+        slices[name], width[name] = np.flatnonzero(idx.ravel()), d
         o += d
     assert o == m, "rows_by_kind and linear_system disagree on the rows"
     wg, wa = _walk_split(sol, lay)
     slices["walk_gyro"], slices["walk_accel"] = n * m + wg, n * m + wa
+    width["walk_gyro"] = width["walk_accel"] = 3
     mask = np.concatenate([present.ravel(), np.ones(p, dtype=bool)])
     N = (J.T @ J).tocsc()
     N = N + sp.identity(N.shape[0], format="csc") * (1e-12 * float(N.diagonal().max()))
@@ -166,13 +173,32 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     lu = spla.splu(N, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                    options={"SymmetricMode": True})
     rng = np.random.default_rng(seed)
-    dof = {k: 0.0 for k in (*kinds, "walk_gyro", "walk_accel")}
+    out = []
     for _ in range(draws):
         u = rng.standard_normal(J.shape[0]) * mask
-        e = u - J @ lu.solve(J.T @ u)
-        for k in dof:
-            dof[k] += float(np.sum(e[slices[k]] ** 2)) / draws
+        out.append(u - J @ lu.solve(J.T @ u))
+    return _Draws(slices, width, out)
+
+
+def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
+                        seed: int = 0) -> Components:
+    """Each kind's residual sum of squares and redundancy at ``sol`` (module docstring).
+
+    Returns
+    -------
+    Components
+        ``rotation``, ``accelerometer`` (with the compression's set-aside part), ``axis``,
+        ``walk_gyro``, ``walk_accel`` (zero rows without bias segments), and the other table
+        rows and priors.
+    """
+    st, x = sol.built.stack, sol.state
+    lay = Layout.of(st)
+    kinds = rows_by_kind(st, x, lay)
+    dr = _draws(sol, draws, seed)
+    dof = {k: sum(float(np.sum(e[dr.slices[k]] ** 2)) for e in dr.residuals) / draws
+           for k in (*kinds, "walk_gyro", "walk_accel")}
     chi2 = {k: float(np.sum(r.e ** 2)) for k, r in kinds.items()}
+    wg, wa = _walk_split(sol, lay)
     e_c, _ = constant_rows(st, x, lay)
     chi2["walk_gyro"], chi2["walk_accel"] = float(np.sum(e_c[wg] ** 2)), float(
         np.sum(e_c[wa] ** 2))
@@ -194,20 +220,26 @@ def whiteness(e: np.ndarray, stretches: int = WHITE_STRETCHES) -> float | None:
     return float(np.mean(z2)) / level
 
 
-def drifting(sol: Solution) -> dict[str, float]:
-    """The kinds (``rotation``, ``accelerometer``) whose residuals drift: their ``W`` above the
-    white band ``1 + WHITE_Z sqrt(2 / (M d))`` (module docstring)."""
+def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dict[str, float]:
+    """The kinds (``rotation``, ``accelerometer``) whose residuals drift: their ``W`` over
+    ``W_0``, the mean ``W`` of white noise through the same fit, above the band ``1 + WHITE_Z
+    sqrt(2 / (M d))`` (module docstring). Returned: that ratio of each drifting kind."""
     st = sol.built.stack
     kinds = rows_by_kind(st, sol.state, Layout.of(st))
+    tested = {k: kinds[k] for k in ("rotation", "accelerometer")
+              if k in kinds and whiteness(kinds[k].e) is not None}
+    if not tested:
+        return {}
+    dr = _draws(sol, draws, seed)
     out: dict[str, float] = {}
-    for kind in ("rotation", "accelerometer"):
-        rows = kinds.get(kind)
-        W = None if rows is None else whiteness(rows.e)
-        if rows is None or W is None:
-            continue
+    for kind, rows in tested.items():
+        W = cast(float, whiteness(rows.e))
+        d = dr.width[kind]
+        W0 = [whiteness(e[dr.slices[kind]].reshape(-1, d)) for e in dr.residuals]
+        W_white = float(np.mean([v for v in W0 if v is not None] or [1.0]))
         band = 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * rows.e.shape[-1]))
-        if W > band:
-            out[kind] = W
+        if W / W_white > band:
+            out[kind] = W / W_white
     return out
 
 
@@ -301,7 +333,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
             for fig, f in step.items():
                 scale[fig] *= f
             noise = _scaled(base, scale)
-            sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
+            sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0, start=sol)
             passes += 1
             if all(abs(f - 1.0) < SCALE_TOL for f in step.values()):
                 break

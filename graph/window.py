@@ -494,7 +494,10 @@ class WindowSmoother:
             "bias_segments": self.segment_biases(self.good.fit.fw)}
         extra["instrument_model"] = opts.instrument_model
         if opts.model_choice:
-            extra["instrument_model_choice"] = opts.model_choice
+                extra["instrument_model_choice"] = opts.model_choice
+        if opts.tilt_choice:
+            extra["tilt_choice"] = opts.tilt_choice
+            notes += [opts.tilt_choice]
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument"] = instrument_dict(values, cov, verdict)
         basic = slice(0, P.N_PARAMS)

@@ -24,7 +24,6 @@ from northfinder.graph.inputs import (
     DEFAULT_ARM_PRIOR_MM,
     DEFAULT_KEYFRAME_S,
     DEFAULT_ROBUST_K,
-    DEFAULT_TILT_ARCSEC,
     latitude_deg,
     latitude_rad,
     model_options,
@@ -261,13 +260,13 @@ def _options(log: ImuLog, opts: ModelOptions | None, use_encoder: bool,
         return opts
     return model_options(use_encoder=use_encoder, rate_hz=getattr(log, "rate_hz", None),
                          calib=_calibration(model.pop("calib", None)),
-                         motion_log=log if whole_log else None, **model)
+                         motion_log=log if whole_log else None, tilt_log=log, **model)
 
 
 def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = None,
            imu: Any = None, lat_deg: float | None = None, use_encoder: bool = True,
            keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
-           tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+           tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
            bias_segment_s: float | None = None, extended_model: bool = False,
            instrument_model: str | None = None, moving_base: bool = False,
            calib: Any = None, opts: ModelOptions | None = None,
@@ -355,7 +354,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
                lat_deg: float | None = None, use_encoder: bool = True,
                keyframe_s: float = DEFAULT_KEYFRAME_S,
                arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
-               tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+               tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
                bias_segment_s: float | None = None, extended_model: bool = False,
                instrument_model: str | None = None, moving_base: bool = False,
                calib: Any = None, opts: ModelOptions | None = None,
@@ -385,7 +384,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
 def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
               lat_deg: float | None = None, use_encoder: bool = True,
               keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
-              tilt_arcsec: float = DEFAULT_TILT_ARCSEC, robust: float = DEFAULT_ROBUST_K,
+              tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
               bias_segment_s: float | None = None, extended_model: bool = False,
               instrument_model: str | None = None, moving_base: bool = False,
               opts: ModelOptions | None = None,

@@ -67,7 +67,9 @@ def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path
     """30 min of nav-FOG at 100 Hz on a base tilting 480 / 180 arcsec/h: smooth --moving-base
     (on the turning table with the extended model, which the nav-FOG's installation errors
     need) is within 3 sigma with chi2/dof in [0.8, 1.3] and reports the tilt change (0.071 deg
-    true) within 30 %; the fixed base (the default) on the same log is more than 3 sigma off."""
+    true) within 30 %; the fixed base with a rigid axis (``--tilt-arcsec 0.01``, the default on
+    the turning table) is more than 3 sigma off; at rest the default (the tilt free at each
+    keyframe) is within 3 sigma without the spline."""
     model = ("--model", "extended") if profile != "dwell" else ("--model", "basic")
     d, truth = _run(tmp_path, profile, encoder, "--moving-base", *model)
     z = _heading_error_sigma(d, truth)
@@ -81,8 +83,11 @@ def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path
     # between the simulator's metadata and its sensors, not the moving base's)
     assert not any("not to be trusted" in n and "drift after the noise fit" not in n
                    for n in d["notes"])
-    f, _ = _run(tmp_path, profile, encoder, *model)
+    f, _ = _run(tmp_path, profile, encoder, *model, "--tilt-arcsec", "0.01")
     assert abs(_heading_error_sigma(f, truth)) > 3.0
+    if profile == "dwell":
+        g, _ = _run(tmp_path, profile, encoder, *model)
+        assert g["tilt_choice"] and abs(_heading_error_sigma(g, truth)) < 3.0
 
 
 @pytest.mark.slow
@@ -132,8 +137,9 @@ def test_fixed_base_flag_reaches_the_model(tmp_path):
     class _Log:
         rate_hz = 100.0
 
-    def opts(*a: str):   # the model named: no log motion to choose it from
-        return model_options_from_args(p.parse_args(["--model", "basic", *a]), _Log())
+    def opts(*a: str):   # the model and wobble named: no log motion to choose them from
+        return model_options_from_args(p.parse_args(["--model", "basic", "--tilt-arcsec", "0.01",
+                                                     *a]), _Log())
 
     assert opts("--fixed-base").base_motion is None and opts().base_motion is None
     assert opts("--moving-base").base_motion == BaseMotion()

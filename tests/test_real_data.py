@@ -107,10 +107,23 @@ def test_allan_curve_equals_allantools_and_drops_the_dither_bump(logs, tmp_path)
         assert g["bias_instability_radps"][c] < 10.0 * DPH
 
 
-@pytest.mark.xfail(run=False, reason="the base tilts (pitch 0.8 -> 1.0 deg): with a fixed "
-                   "base smooth --imu gives 88-96 deg with sigma 7-9 deg (the tilt rate goes "
-                   "into the gyro biases) and does not converge (1600 iterations, over 10 min "
-                   "here): not run until the moving base is the default")
+def test_plain_smooth_matches_the_peer(logs, rec, tmp_path):
+    """Plain smooth on the whole recording: at rest the tilt is left free per keyframe and the
+    noise levels come from the log; a converged heading without 'not to be trusted', sigma <= 1
+    deg, within 3 sigma of the peer's alignment on the same data."""
+    d = _smooth(logs["whole"], tmp_path)
+    peer = _peer(rec, 0, None)[0]
+    assert d["converged"] and d["tilt_choice"] and d["noise"]["source"] == "log"
+    assert not any("not to be trusted" in n for n in d["notes"]), d["notes"]
+    assert d["heading_sigma_deg"] <= 1.0
+    assert abs(d["heading_deg"] - peer) <= 3.0 * d["heading_sigma_deg"]
+
+
+@pytest.mark.xfail(strict=True, reason="the file's gyro figures are this log's Allan curve, "
+                   "which the base's sway and the dither dominate at every tau (bumps from 0.02 "
+                   "to 80 s): its noise density is 70x the white noise the smoother's own fit "
+                   "finds, and no turn-on bias is known to it (1 deg/h default), so the heading "
+                   "is 90.3 deg with sigma 22 deg: within 3 sigma of the peer but over 1 deg")
 def test_smooth_with_the_allan_file_matches_the_peer(logs, rec, tmp_path):
     """The natural route (convert, allan, smooth --imu): a converged heading without 'not to be
     trusted', sigma <= 1 deg, within 3 sigma of the peer's alignment on the same data."""
@@ -125,16 +138,18 @@ def test_smooth_with_the_allan_file_matches_the_peer(logs, rec, tmp_path):
     assert abs(d["heading_deg"] - peer) <= 3.0 * d["heading_sigma_deg"]
 
 
-@pytest.mark.xfail(strict=True, reason="the base tilts: the halves' headings differ by many "
-                   "sigma with a fixed-base model; needs the moving-base model")
-def test_smooth_first_and_last_halves_agree(logs, tmp_path):
-    """Plain smooth on the first and last halves: trusted headings that agree within 3
-    combined sigma."""
+def test_smooth_first_and_last_halves_agree(logs, rec, tmp_path):
+    """Plain smooth on the first and last halves (the tilt free per keyframe at rest, the noise
+    levels from the log): trusted headings that agree within 3 combined sigma, each within 3
+    sigma of the peer's on the same half, with sigma <= 1 deg."""
     a, b = _smooth(logs["first"], tmp_path), _smooth(logs["last"], tmp_path)
     for d in (a, b):
         assert not any("not to be trusted" in n for n in d["notes"])
     comb = math.hypot(a["heading_sigma_deg"], b["heading_sigma_deg"])
     assert abs(a["heading_deg"] - b["heading_deg"]) <= 3.0 * comb
+    for d, (t0, t1) in ((a, (0.0, HALF_S)), (b, (HALF_S, None))):
+        assert d["heading_sigma_deg"] <= 1.0
+        assert abs(d["heading_deg"] - _peer(rec, t0, t1)[0]) <= 3.0 * d["heading_sigma_deg"]
 
 
 def test_kf_is_within_3_sigma_of_the_peer_or_says_it_is_not_to_be_trusted(logs, rec, tmp_path):

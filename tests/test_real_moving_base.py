@@ -58,8 +58,10 @@ def test_moving_base_heading_matches_the_peer_and_the_halves_agree(tmp_path):
     0.1 deg of 90.6 deg (fixed base: 88.3 deg) with a significant base tilt reported, and the
     first and last halves within 0.1 deg of each other. That noise does not fit this dithered,
     quantised RLG (chi2/dof ~2e4), so the sigmas are not checked here (the model is named
-    with --imu so that the run is not re-solved with noise levels from the log)."""
-    d = {k: _smooth(_convert(tmp_path, t0, t1), "--moving-base", "--imu", "navgrade")
+    with --imu so that the run is not re-solved with noise levels from the log, and the axis
+    held rigid so that the spline, not a free tilt per keyframe, carries the tilt)."""
+    d = {k: _smooth(_convert(tmp_path, t0, t1), "--moving-base", "--imu", "navgrade",
+                    "--tilt-arcsec", "0.01")
          for k, (t0, t1) in {"whole": (0.0, None), "first": (0.0, HALF_S),
                              "last": (HALF_S, None)}.items()}
     assert abs(d["whole"]["heading_deg"] - PEER_HEADING_DEG) < 0.1

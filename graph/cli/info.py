@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from northfinder.graph.cli.options import (
     add_quiet_argument,
     add_topic_arguments,

@@ -25,7 +25,8 @@ import importlib
 import signal
 import sys
 import warnings
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from northfinder import __version__
 from northfinder.graph.errors import NorthfinderError

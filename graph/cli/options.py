@@ -25,6 +25,7 @@ from northfinder.factors.imu_noise import PRESETS, ImuNoise
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.inputs import (
     ARM_PRIOR_MM_RANGE,
+    AT_REST_TILT_ARCSEC,
     DEFAULT_ARM_PRIOR_MM,
     DEFAULT_INSTRUMENT_MODEL,
     DEFAULT_KEYFRAME_S,
@@ -114,9 +115,10 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"prior 1-sigma of each arm about 0 without --calib [mm] "
                         f"({DEFAULT_ARM_PRIOR_MM:g}; "
                         f"{ARM_PRIOR_MM_RANGE[0]:g}-{ARM_PRIOR_MM_RANGE[1]:g})")
-    p.add_argument("--tilt-arcsec", type=float, default=DEFAULT_TILT_ARCSEC, metavar="AS",
+    p.add_argument("--tilt-arcsec", type=float, default=None, metavar="AS",
                    help=f"IMU axis wobble tolerance per keyframe [arcsec] "
-                        f"({DEFAULT_TILT_ARCSEC:g}: rigid table; "
+                        f"({DEFAULT_TILT_ARCSEC:g}: rigid table; {AT_REST_TILT_ARCSEC:g} on a "
+                        f"table at rest: the base tilt free; "
                         f"{TILT_ARCSEC_RANGE[0]:g}-{TILT_ARCSEC_RANGE[1]:g})")
     p.add_argument("--bias-segment-s", type=float, default=None, metavar="S",
                    help="biases as a random walk, one value per segment of S seconds "
@@ -404,7 +406,7 @@ def model_options_from_args(args: argparse.Namespace, log: ImuLog, whole_log: bo
                          robust=args.robust, bias_segment_s=getattr(args, "bias_segment_s", None),
                          instrument_model=requested_instrument_model(args),
                          moving_base=getattr(args, "moving_base", False),
-                         motion_log=log if whole_log else None, calib=calib,
+                         motion_log=log if whole_log else None, tilt_log=log, calib=calib,
                          rate_hz=getattr(log, "rate_hz", None))
 
 
