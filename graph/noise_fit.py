@@ -51,8 +51,10 @@ and in ``extra["noise"]``, ``extra["bias_walk"]``.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -60,6 +62,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
 from northfinder.graph import keys as K
 from northfinder.graph.batch import Solution, chi2_per_dof, estimate_from_solution, solve
@@ -365,5 +368,40 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     return AdaptiveFit(est, sol, noise, opts)
 
 
-__all__ = ["AdaptiveFit", "Components", "smooth_adaptive", "variance_components", "whiteness",
-           "drifting", "segment_length", "MIN_CHI2_PER_DOF", "MAX_PASSES"]
+#: the window's noise levels come from a batch fit of this much of the log's start [s]
+HEAD_S = 300.0
+
+
+def head_of(pieces: Iterable[ImuLog], seconds: float = HEAD_S
+            ) -> tuple[ImuLog | None, Iterator[ImuLog]]:
+    """The first ``seconds`` of a stream of consecutive pieces as one log (None for an empty
+    stream), and the whole stream again (the pieces read are replayed first)."""
+    from northfinder.graph.window import _concat
+
+    it = iter(pieces)
+    taken: list[ImuLog] = []
+    head: ImuLog | None = None
+    for piece in it:
+        taken.append(piece)
+        head = _concat(head, piece)
+        if head.duration_s >= seconds:
+            break
+    return head, itertools.chain(taken, it)
+
+
+def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float
+                    ) -> tuple[ImuNoise, str | None]:
+    """The window's noise model (graph.window streams the log once): the batch's noise fit
+    (:func:`smooth_adaptive`, bias model kept) on ``head``, the log's first :data:`HEAD_S`;
+    ``noise`` unchanged where the model fits it there. Returns the model and a note."""
+    fit = smooth_adaptive(head, noise, opts, lat_rad=lat_rad, segment_fixed=True)
+    if fit.estimate.extra["noise"]["source"] != "log":
+        return noise, None
+    said = next(n for n in fit.estimate.notes if n.startswith("noise levels estimated"))
+    return fit.noise, said.replace("from the log", f"from the log's first {head.duration_s:.0f} s",
+                                   1)
+
+
+__all__ = ["AdaptiveFit", "head_of", "noise_from_head", "HEAD_S", "Components",
+           "smooth_adaptive", "variance_components", "whiteness", "drifting", "segment_length",
+           "MIN_CHI2_PER_DOF", "MAX_PASSES"]

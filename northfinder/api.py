@@ -11,6 +11,7 @@ issued as :class:`~northfinder.graph.io.LogWarning` (``warnings``); what cannot 
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import os
 import warnings
@@ -369,16 +370,28 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
              "moving_base": moving_base, "calib": calib}
+    from northfinder.graph.noise_fit import HEAD_S, head_of, noise_from_head
+
     checked, first, data = _pieces(source, use_encoder, read)
     noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
-    res = smooth_window(data, noise, _options(first, opts, use_encoder, model,
-                                              whole_log=checked is None),
-                        window_s=window_s, update_s=update_s, lat_rad=lat, progress=progress,
-                        prefetch=checked is not None)
+    o = _options(first, opts, use_encoder, model, whole_log=checked is None)
+    said = None
+    if imu is None:   # as the batch: noise levels from the log where the model misfits
+        if checked is not None:
+            head, data = head_of(data)
+        else:
+            head = first.slice_time(float(first.t[0]), float(first.t[0]) + HEAD_S)
+        if head is not None:
+            noise, said = noise_from_head(head, noise, o, lat_rad=lat)
+    res = smooth_window(data, noise, o, window_s=window_s, update_s=update_s, lat_rad=lat,
+                        progress=progress, prefetch=checked is not None)
     if checked is not None:
         _warn_all(checked.warnings)
-    return Run(res.estimate, noise, noise_source, first, res.series)
+    est = res.estimate
+    if said:
+        est = dataclasses.replace(est, notes=(said, *est.notes))
+    return Run(est, noise, noise_source, first, res.series)
 
 
 def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,

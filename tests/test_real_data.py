@@ -110,13 +110,18 @@ def test_allan_curve_equals_allantools_and_drops_the_dither_bump(logs, tmp_path)
 def test_plain_smooth_matches_the_peer(logs, rec, tmp_path):
     """Plain smooth on the whole recording: at rest the tilt is left free per keyframe and the
     noise levels come from the log; a converged heading without 'not to be trusted', sigma <= 1
-    deg, within 3 sigma of the peer's alignment on the same data."""
+    deg, within 3 sigma of the peer's alignment on the same data; the window (noise levels from
+    the log's first 300 s) the same, its sigma within 5 % of the batch's."""
     d = _smooth(logs["whole"], tmp_path)
+    w = _smooth(logs["whole"], tmp_path, "--window", "120")
     peer = _peer(rec, 0, None)[0]
     assert d["converged"] and d["tilt_choice"] and d["noise"]["source"] == "log"
-    assert not any("not to be trusted" in n for n in d["notes"]), d["notes"]
-    assert d["heading_sigma_deg"] <= 1.0
-    assert abs(d["heading_deg"] - peer) <= 3.0 * d["heading_sigma_deg"]
+    for e in (d, w):
+        assert not any("not to be trusted" in n for n in e["notes"]), e["notes"]
+        assert e["heading_sigma_deg"] <= 1.0
+        assert abs(e["heading_deg"] - peer) <= 3.0 * e["heading_sigma_deg"]
+    assert any(n.startswith("noise levels estimated from the log's first") for n in w["notes"])
+    assert w["heading_sigma_deg"] == pytest.approx(d["heading_sigma_deg"], rel=0.05)
 
 
 @pytest.mark.xfail(strict=True, reason="the file's gyro figures are this log's Allan curve, "
