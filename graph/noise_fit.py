@@ -62,6 +62,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from northfinder.factors.base_motion import BaseMotion
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
 from northfinder.graph import keys as K
@@ -70,6 +71,7 @@ from northfinder.graph.linearize import Layout, constant_rows, linear_system, ro
 from northfinder.graph.misfit import MAX_CHI2_PER_DOF
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.results import Estimate
+from northfinder.graph.verdict import Motion
 
 #: chi2/dof below which the noise model is too pessimistic to keep (the mirror of the misfit
 #: threshold graph.misfit.MAX_CHI2_PER_DOF)
@@ -268,9 +270,27 @@ def _scaled(noise: ImuNoise, scale: dict[str, float]) -> ImuNoise:
                         gyro_walk=scale["gyro_walk"], accel_walk=scale["accel_walk"])
 
 
+def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solution,
+                       lat_rad: float, C0: np.ndarray) -> tuple[Solution, ModelOptions, str | None]:
+    """The same log with the moving base (factors.base_motion's default prior), kept when its
+    likelihood-ratio gain ``2 (E_fixed - E_moving)`` exceeds the spline's ``n`` coefficients by
+    ``WHITE_Z sqrt(2 n)`` (for a fixed base the gain is at most about ``n``: the prior's random
+    walk makes it less); else ``sol`` and ``opts`` as they were, and no note."""
+    trial_opts = dataclasses.replace(opts, base_motion=BaseMotion())
+    trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0)
+    tilt = trial.built.stack.tilt
+    n = 0 if tilt is None else tilt.n_coef * tilt.dim
+    gain = 2.0 * (sol.error - trial.error)
+    if n == 0 or gain <= n + WHITE_Z * math.sqrt(2.0 * n):
+        return sol, opts, None
+    return trial, trial_opts, (f"moving base turned on: the accelerometer residuals drift on a "
+                               f"turning table and a slowly tilting base explains them (the "
+                               f"fit gains {gain:.3g} in chi2 for {n} spline coefficients)")
+
+
 def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
                     lat_rad: float, noise_fixed: bool = False, segment_fixed: bool = False,
-                    method: str = "fg-batch") -> AdaptiveFit:
+                    base_fixed: bool = False, method: str = "fg-batch") -> AdaptiveFit:
     """The batch estimate with the noise levels and the bias random walk taken from the log
     where the given model does not fit it (module docstring).
 
@@ -288,6 +308,10 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         The noise model is the user's (``--imu``): never rescaled (its misfit note stays).
     segment_fixed : bool
         The bias segment length is the user's (``--bias-segment-s``): never changed.
+    base_fixed : bool
+        The base model is the user's (``--fixed-base``, or ``opts.base_motion`` set): never
+        changed; else, on a turning table whose accelerometer residuals drift, the moving base
+        is tried and kept where it explains them (:func:`_moving_base_trial`).
     method : str
         The estimate's method name.
 
@@ -307,7 +331,17 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     walk: dict[str, Any] = {"bias_segment_s": opts.bias_segment_s,
                             "source": "options" if opts.bias_segment_s is not None else "off"}
     walk_fixed = segment_fixed or opts.bias_segment_s is not None
-    drift = {} if walk_fixed else drifting(sol)
+    walk_note = -1   # the index of the walk's note, once turned on
+    base_free = not base_fixed and opts.base_motion is None
+    drift = {} if walk_fixed and not base_free else drifting(sol)
+    if base_free and "accelerometer" in drift and Motion.of(log).moves:
+        sol, opts, said = _moving_base_trial(log, noise, opts, sol, lat_rad, C0)
+        if said:
+            notes.append(said)
+            drift = drifting(sol)
+            fits = MIN_CHI2_PER_DOF < chi2_per_dof(sol) < MAX_CHI2_PER_DOF
+    if walk_fixed:
+        drift = {}
     instability = noise.gyroscope_bias_instability > 0 or noise.accelerometer_bias_instability > 0
     passes = 0
     if not walk_fixed and (drift or (instability and not fits)):
@@ -319,6 +353,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         opts = dataclasses.replace(opts, bias_segment_s=T)
         walk = {"bias_segment_s": T, "source": "log", "reason": why,
                 "whiteness": {k: float(v) for k, v in drift.items()}}
+        walk_note = len(notes)
         notes.append(f"bias random walk turned on ({T:.0f}-s bias segments): {why}")
         sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
         passes += 1
@@ -346,6 +381,15 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
                      f"{base.name} model gave chi2/dof = {fit0:.3g}")
         noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
     after = drifting(sol) if passes else {}
+    while after and walk["source"] == "log" and (opts.bias_segment_s or 0.0) > MIN_SEGMENT_S:
+        # the biases drift faster than the segments follow: halve them (down to MIN_SEGMENT_S)
+        T = max(float(opts.bias_segment_s or 0.0) / 2.0, MIN_SEGMENT_S)
+        opts = dataclasses.replace(opts, bias_segment_s=T)
+        walk["bias_segment_s"] = T
+        notes[walk_note] = f"bias random walk turned on ({T:.0f}-s bias segments): {walk['reason']}"
+        sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
+        passes += 1
+        after = drifting(sol)
     if after:
         notes.append("the residuals still drift after the noise fit ("
                      + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())
@@ -389,17 +433,22 @@ def head_of(pieces: Iterable[ImuLog], seconds: float = HEAD_S
     return head, itertools.chain(taken, it)
 
 
-def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float
-                    ) -> tuple[ImuNoise, str | None]:
-    """The window's noise model (graph.window streams the log once): the batch's noise fit
-    (:func:`smooth_adaptive`, bias model kept) on ``head``, the log's first :data:`HEAD_S`;
-    ``noise`` unchanged where the model fits it there. Returns the model and a note."""
-    fit = smooth_adaptive(head, noise, opts, lat_rad=lat_rad, segment_fixed=True)
-    if fit.estimate.extra["noise"]["source"] != "log":
-        return noise, None
-    said = next(n for n in fit.estimate.notes if n.startswith("noise levels estimated"))
-    return fit.noise, said.replace("from the log", f"from the log's first {head.duration_s:.0f} s",
-                                   1)
+def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
+                    base_fixed: bool = False) -> tuple[ImuNoise, ModelOptions, list[str]]:
+    """The window's noise model and base model (graph.window streams the log once): the
+    batch's choices (:func:`smooth_adaptive`, bias model kept) on ``head``, the log's first
+    :data:`HEAD_S`; ``noise`` and ``opts`` unchanged where the model fits there. Returns them
+    and the notes that say what was chosen."""
+    fit = smooth_adaptive(head, noise, opts, lat_rad=lat_rad, segment_fixed=True,
+                          base_fixed=base_fixed)
+    where = f"from the log's first {head.duration_s:.0f} s"
+    said = [n.replace("from the log", where, 1) for n in fit.estimate.notes
+            if n.startswith(("noise levels estimated", "moving base turned on"))]
+    if fit.opts.base_motion is not None and opts.base_motion is None:
+        opts = dataclasses.replace(opts, base_motion=fit.opts.base_motion)
+        said = [n.replace("moving base turned on", f"moving base turned on {where}", 1)
+                for n in said]
+    return (fit.noise if fit.estimate.extra["noise"]["source"] == "log" else noise), opts, said
 
 
 __all__ = ["AdaptiveFit", "head_of", "noise_from_head", "HEAD_S", "Components",

@@ -269,7 +269,7 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
            keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
            tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
            bias_segment_s: float | None = None, extended_model: bool = False,
-           instrument_model: str | None = None, moving_base: bool = False,
+           instrument_model: str | None = None, moving_base: bool | None = None,
            calib: Any = None, opts: ModelOptions | None = None,
            update_s: float | None = None, progress: bool = False, **read: Any) -> Estimate:
     """Heading, biases, arms and z-gyro scale with sigmas: ``northfinder smooth``.
@@ -300,8 +300,10 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     instrument_model : {"basic", "extended"}, optional
         The instrument model (``--model``); default chosen from the log's motion (extended,
         basic on a table that does not move), extended for a streamed window.
-    moving_base : bool
-        Let the base tilt slowly over the log (``--moving-base``); default a fixed base.
+    moving_base : bool, optional
+        True: let the base tilt slowly over the log (``--moving-base``); False: a fixed base
+        (``--fixed-base``); None (default): fixed, unless on a turning table the accelerometer
+        residuals drift and a tilting base explains them (graph.noise_fit; said in a note).
     calib : str, path or ArmCalibration, optional
         Arm calibration used as a prior (``--calib``).
     opts : ModelOptions, optional
@@ -334,7 +336,7 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
-             "moving_base": moving_base, "calib": calib}
+             "moving_base": bool(moving_base), "calib": calib}
     if window_s is not None:
         return window_run(source, window_s=window_s, imu=imu, lat_deg=lat_deg,
                           use_encoder=use_encoder, opts=opts, update_s=update_s,
@@ -348,7 +350,8 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
     # as the command: noise levels from the log unless an IMU model is given, the bias walk
     # turned on where the residuals drift unless segments are given (graph.noise_fit)
     return smooth_adaptive(log, noise, o, lat_rad=lat, noise_fixed=imu is not None,
-                           segment_fixed=o.bias_segment_s is not None).estimate
+                           segment_fixed=o.bias_segment_s is not None,
+                           base_fixed=moving_base is False).estimate
 
 
 def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu: Any = None,
@@ -357,7 +360,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
                arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
                tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
                bias_segment_s: float | None = None, extended_model: bool = False,
-               instrument_model: str | None = None, moving_base: bool = False,
+               instrument_model: str | None = None, moving_base: bool | None = None,
                calib: Any = None, opts: ModelOptions | None = None,
                update_s: float | None = None, progress: bool = False, **read: Any) -> Run:
     """:func:`smooth` with ``window_s`` (what ``smooth --window`` runs), as a :class:`Run`:
@@ -369,28 +372,29 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
-             "moving_base": moving_base, "calib": calib}
+             "moving_base": bool(moving_base), "calib": calib}
     from northfinder.graph.noise_fit import HEAD_S, head_of, noise_from_head
 
     checked, first, data = _pieces(source, use_encoder, read)
     noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
     o = _options(first, opts, use_encoder, model, whole_log=checked is None)
-    said = None
+    said: list[str] = []
     if imu is None:   # as the batch: noise levels from the log where the model misfits
         if checked is not None:
             head, data = head_of(data)
         else:
             head = first.slice_time(float(first.t[0]), float(first.t[0]) + HEAD_S)
         if head is not None:
-            noise, said = noise_from_head(head, noise, o, lat_rad=lat)
+            noise, o, said = noise_from_head(head, noise, o, lat_rad=lat,
+                                             base_fixed=moving_base is False or opts is not None)
     res = smooth_window(data, noise, o, window_s=window_s, update_s=update_s, lat_rad=lat,
                         progress=progress, prefetch=checked is not None)
     if checked is not None:
         _warn_all(checked.warnings)
     est = res.estimate
     if said:
-        est = dataclasses.replace(est, notes=(said, *est.notes))
+        est = dataclasses.replace(est, notes=(*said, *est.notes))
     return Run(est, noise, noise_source, first, res.series)
 
 

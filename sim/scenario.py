@@ -12,14 +12,14 @@ the outer arm ``d = (rho_y_b[x], rho_x_b[y])`` (see conventions).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from northfinder.factors.attitude import C_nt_from_euler
 from northfinder.factors.earth import check_latitude
-
+from northfinder.factors.imu_noise import FLICKER_FLOOR
 from northfinder.sim.imu_model import ImuErrors
 from northfinder.sim.installation import Installation
 from northfinder.sim.profiles import Profile
@@ -283,9 +283,17 @@ class Scenario:
         }
 
     def site_dict(self) -> dict[str, Any]:
-        """Site metadata (``northfinder.site``): latitude, height, IMU model and Kalibr noise keys."""
+        """Site metadata (``northfinder.site``): latitude, height, IMU model and Kalibr noise keys,
+        with the sensors' bias instability (their datasheet's Allan floor) as ``B``."""
+        noise = self.imu.site_noise
+        gb = float(np.max(np.abs(self.sensor.gyro_bias_instability))) / FLICKER_FLOOR
+        ab = float(np.max(np.abs(self.sensor.accel_bias_instability))) / FLICKER_FLOOR
+        noise = replace(noise,
+                        gyroscope_bias_instability=max(noise.gyroscope_bias_instability, gb),
+                        accelerometer_bias_instability=max(noise.accelerometer_bias_instability,
+                                                           ab))
         imu = {"model": self.model_name}
-        imu.update({k: v for k, v in self.imu.site_noise.to_dict().items() if k != "name"})
+        imu.update({k: v for k, v in noise.to_dict().items() if k != "name"})
         return {
             "latitude_deg": math.degrees(self.latitude_rad),
             "height_m": self.height_m,

@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
         from northfinder.graph.noise_fit import smooth_adaptive
 
         fit = smooth_adaptive(log, noise, opts, lat_rad=lat, noise_fixed=args.imu is not None,
-                              segment_fixed=getattr(args, "bias_segment_s", None) is not None)
+                              segment_fixed=getattr(args, "bias_segment_s", None) is not None,
+                              base_fixed=getattr(args, "fixed_base", False))
         est, sol, noise, opts = fit.estimate, fit.solution, fit.noise, fit.opts
     if tolerances is not None:
         est = _with_model_uncertainty(args, est, log, noise, opts, lat, tolerances)
@@ -162,7 +163,8 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
                      tilt_arcsec=args.tilt_arcsec, robust=args.robust,
                      bias_segment_s=args.bias_segment_s,
                      instrument_model=requested_instrument_model(args),
-                     moving_base=args.moving_base, calib=args.calib,
+                     moving_base=True if args.moving_base else (False if args.fixed_base else None),
+                     calib=args.calib,
                      progress=show_progress(args),
                      **log_reading_options(args))
     est = res.estimate
