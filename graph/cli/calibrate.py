@@ -11,30 +11,17 @@ import sys
 from typing import Any
 
 from northfinder.factors.units import MM, PPM
-from northfinder.graph.cli.options import (
-    add_config_argument,
-    add_log_arguments,
-    add_model_arguments,
-    check_model_arguments,
-    effective_config,
-    guard_outputs,
-    lat_from_args,
-    load_log,
-    model_options_from_args,
-    noise_from_args,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.io.calibfile import save_calibration
 
 
 def register(subparsers: Any) -> None:
     """Add the ``calibrate`` sub-command."""
-    p = subparsers.add_parser("calibrate", help="arm self-calibration -> arms.yaml",
-                              description=__doc__)
-    add_log_arguments(p)
-    add_model_arguments(p)
+    p = options.add_smoother_command(subparsers, "calibrate", description=__doc__,
+                                     help="arm self-calibration -> arms.yaml")
     p.add_argument("-o", "--output", required=True, metavar="YAML",
                    help="calibration file to write (atomically)")
-    add_config_argument(p)
+    options.add_config_argument(p)
     p.set_defaults(func=run)
 
 
@@ -42,14 +29,10 @@ def run(args: argparse.Namespace) -> int:
     """Calibrate and write the files."""
     from northfinder.graph.calibration import calibrate
 
-    guard_outputs(args, {"-o": args.output, "--json": args.json})
-    check_model_arguments(args)
-    log = load_log(args)
-    noise = noise_from_args(args, log)
-    lat = lat_from_args(args, log)
-    opts = model_options_from_args(args, log)
+    options.guard_outputs(args, {"-o": args.output, "--json": args.json})
+    log, noise, lat, opts = options.model_inputs(args)
     cal, est = calibrate(log, noise, opts, lat_rad=lat, source=str(args.log))
-    config = effective_config(args)
+    config = options.effective_config(args)
     save_calibration(cal, args.output, args.json, config=config, rostopic=args.imu_topic,
                      update_rate_hz=log.rate_hz)
     if not args.quiet:

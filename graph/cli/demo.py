@@ -11,11 +11,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from northfinder.graph.cli.options import (
-    add_quiet_argument,
-    check_window,
-    guard_outputs,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 
 
@@ -31,7 +27,7 @@ def register(subparsers: Any) -> None:
                    help="also run the sliding-window smoother with this lag")
     p.add_argument("--kf", action="store_true", help="also run the Kalman-filter baselines")
     p.add_argument("--json", metavar="OUT", help="write all results as JSON")
-    add_quiet_argument(p)
+    options.add_quiet_argument(p)
     p.set_defaults(func=run)
 
 
@@ -42,8 +38,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.duration > 0):
         raise NorthfinderError("--duration must be > 0")
-    check_window(args)
-    guard_outputs(args, {"--keep": args.keep, "--json": args.json},
+    options.check_window(args)
+    options.guard_outputs(args, {"--keep": args.keep, "--json": args.json},
                   inputs={"--imu": None if args.imu in PRESETS else args.imu})
     with tempfile.TemporaryDirectory(prefix="northfinder-demo-") as tmp:
         path = Path(args.keep) if args.keep else Path(tmp) / "demo.mcap"

@@ -21,11 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from northfinder.graph.cli.options import (
-    add_quiet_argument,
-    add_topic_arguments,
-    guard_outputs,
-)
+
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
 
@@ -39,8 +36,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("log", metavar="LOG", help="input log: .mcap, .mcap.zstd, .bag, a rosbag2 "
                                               "folder or a folder of .bag files (not modified)")
     p.add_argument("--json", metavar="OUT", help="also write the summary as JSON (atomically)")
-    add_topic_arguments(p)
-    add_quiet_argument(p)
+    options.add_topic_arguments(p)
+    options.add_quiet_argument(p)
     p.set_defaults(func=run)
 
 
@@ -163,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the summary (and write --json); returns the exit code."""
     from northfinder.graph.io.atomic import write_json
 
-    guard_outputs(args, {"--json": args.json})
+    options.guard_outputs(args, {"--json": args.json})
     info = summarize(args.log, args.imu_topic, args.encoder_topic, args.joint)
     if not args.quiet:
         print(render(info))

@@ -14,17 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from northfinder.graph.cli.options import (
-    add_config_argument,
-    add_imu_argument,
-    add_lat_argument,
-    add_quiet_argument,
-    add_topic_arguments,
-    effective_config,
-    guard_outputs,
-    log_reading_options,
-    usable_truth,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.results import estimate_document
 
@@ -44,16 +34,16 @@ def register(subparsers: Any) -> None:
                         "--augment they are the prior")
     p.add_argument("--augment", action="store_true",
                    help="carry r1, r2 and the outer arm as filter states")
-    add_imu_argument(p)
-    add_lat_argument(p)
-    add_topic_arguments(p)
+    options.add_imu_argument(p)
+    options.add_lat_argument(p)
+    options.add_topic_arguments(p)
     p.add_argument("--no-encoder", action="store_true",
                    help="ignore the encoder: report the IMU heading at the first sample")
     p.add_argument("--kf-rate", type=float, default=10.0, metavar="HZ",
                    help="zero-velocity update rate [Hz] (10)")
     p.add_argument("--json", metavar="OUT", help="write the result as JSON (atomically)")
-    add_quiet_argument(p)
-    add_config_argument(p)
+    options.add_quiet_argument(p)
+    options.add_config_argument(p)
     p.set_defaults(func=run)
 
 
@@ -64,9 +54,7 @@ def _arms(text: str) -> Any:
     if text.strip().lower() == "none":
         return "none"
     if Path(text).is_file():
-        from northfinder.graph.cli.options import load_calibration_arg
-
-        return load_calibration_arg("--arms", text)
+        return options.load_calibration_arg("--arms", text)
     if "," not in text:
         raise NorthfinderError(f"--arms {text!r}: no such calibration file "
                                "(use none, FILE or R1_MM,R2_MM[,DX_MM,DY_MM])")
@@ -86,17 +74,17 @@ def run(args: argparse.Namespace) -> int:
     from northfinder.api import kf_run
     from northfinder.graph.io.atomic import write_json
 
-    guard_outputs(args, {"--json": args.json}, inputs={"--arms": _arms_file(args.arms)})
+    options.guard_outputs(args, {"--json": args.json}, inputs={"--arms": _arms_file(args.arms)})
     if not (args.kf_rate > 0 and args.kf_rate < float("inf")):
         raise NorthfinderError(f"--kf-rate must be a positive number of Hz, got {args.kf_rate}")
     res = kf_run(args.log, imu=args.imu, lat_deg=args.lat, arms=_arms(args.arms),
-                 augment=args.augment, kf_rate_hz=args.kf_rate, **log_reading_options(args))
+                 augment=args.augment, kf_rate_hz=args.kf_rate, **options.log_reading_options(args))
     if args.json:
         write_json(args.json, estimate_document(res.estimate, res.noise, args.log,
-                                                config=effective_config(args)))
+                                                config=options.effective_config(args)))
     if not args.quiet:
         print(f"{Path(args.log).name}: IMU noise {res.noise.name} ({res.noise_source})")
-        truth = usable_truth(args, res.head)
+        truth = options.usable_truth(args, res.head)
         print(res.estimate.summary(truth))
         if truth is not None:
             print("truth: from the log's simulator metadata (the filter did not read it)")

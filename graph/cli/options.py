@@ -3,7 +3,7 @@ validating the log, the output guard, warnings and progress bars. The rules behi
 (IMU noise precedence, latitude, model options) are the library's, :mod:`graph.inputs`, so that
 the Python API applies the same ones; the functions here only hand them the parsed values.
 
-**IMU noise precedence** (:func:`noise_from_args`, used by every command that estimates):
+**IMU noise precedence** (:func:`model_inputs`, used by every command that estimates):
 ``--imu`` (a preset name or a Kalibr imu.yaml) > the log's ``northfinder.site`` metadata (its
 noise densities, else its preset name) > the ``navgrade`` preset
 (:func:`graph.inputs.resolve_noise`).
@@ -101,6 +101,15 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="OUT", help="write the result as JSON (atomically)")
     add_quiet_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def add_smoother_command(subparsers: Any, name: str, help: str, description: str | None
+                         ) -> argparse.ArgumentParser:
+    """A factor-graph command's parser with LOG and the log and model options."""
+    p = subparsers.add_parser(name, help=help, description=description)
+    add_log_arguments(p)
+    add_model_arguments(p)
+    return p
 
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
@@ -370,22 +379,20 @@ def resolve_noise(spec: str | None, site: Any) -> tuple[ImuNoise, str, str | Non
     return _resolve_noise(spec, site, read=load_structured)
 
 
-def noise_from_args(args: argparse.Namespace, log: ImuLog) -> ImuNoise:
-    """The one noise lookup of every command (see the module docstring); warns on stderr."""
+def model_inputs(args: argparse.Namespace) -> tuple[ImuLog, ImuNoise, float, Any]:
+    """The checked log, its IMU noise (see the module docstring; a problem warns), latitude
+    [rad] (:func:`graph.inputs.latitude_rad`) and model options of a smoother command."""
+    check_model_arguments(args)
+    log = load_log(args)
     noise, _, problem = resolve_noise(getattr(args, "imu", None), log.site)
     if problem:
         warn(args, problem)
-    return noise
+    return log, noise, latitude_rad(args.lat, log.site), model_options_from_args(args, log)
 
 
 # --------------------------------------------------------------------------------------------
-# latitude, model options
+# model options
 # --------------------------------------------------------------------------------------------
-def lat_from_args(args: argparse.Namespace, log: ImuLog) -> float:
-    """Latitude [rad] from ``--lat`` or the site metadata (:func:`graph.inputs.latitude_rad`)."""
-    return latitude_rad(args.lat, log.site)
-
-
 def check_model_arguments(args: argparse.Namespace) -> None:
     """Range checks of :func:`add_model_arguments` (before any work)."""
     check_model_values(keyframe_s=args.keyframe_s, arm_prior_mm=args.arm_prior_mm,

@@ -16,14 +16,7 @@ import argparse
 import sys
 from typing import Any
 
-from northfinder.graph.cli.options import (
-    KEYFRAME_S_RANGE,
-    add_instrument_model_argument,
-    add_quiet_argument,
-    guard_outputs,
-    instrument_model_from_args,
-    show_progress,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 
 
@@ -43,19 +36,19 @@ def register(subparsers: Any) -> None:
                         "all other options equal")
     p.add_argument("--durations", nargs="+", type=float, metavar="S",
                    help="compare these run lengths [s] (with every profile compared)")
-    lo, hi = KEYFRAME_S_RANGE
+    lo, hi = options.KEYFRAME_S_RANGE
     p.add_argument("--keyframe-s", type=float, default=None, metavar="S",
                    help=f"estimator keyframe spacing [s] (1, --budget 5; {lo:g}-{hi:g})")
     p.add_argument("--budget", action="store_true",
                    help="error budget: heading / arms / accel-bias error per unit of each "
                         "instrument term the model does not estimate (noise-free simulations)")
-    add_instrument_model_argument(p)   # extended: its ten terms get rows; --budget estimates them
+    options.add_instrument_model_argument(p)   # --budget estimates the extended terms
     p.add_argument("--moving-base", action="store_true",
                    help="plan with smooth --moving-base (the base may tilt slowly)")
     p.add_argument("--fixed-base", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--json", metavar="OUT",
                    help="write the plan as JSON (smooth's key names; a list for several)")
-    add_quiet_argument(p)
+    options.add_quiet_argument(p)
     p.set_defaults(func=run)
 
 
@@ -67,30 +60,21 @@ def run(args: argparse.Namespace) -> int:
         plan_experiment,
     )
     from northfinder.graph.cli.simulate import scenario_from_args, scenario_inputs
-    from northfinder.graph.io.atomic import write_json
-    from northfinder.graph.model import ModelOptions
 
-    guard_outputs(args, {"--json": args.json}, inputs=scenario_inputs(args))
+    options.guard_outputs(args, {"--json": args.json}, inputs=scenario_inputs(args))
     if args.budget:
         return _run_budget(args)
-    profiles: list[str | None] = list(args.profile or []) + list(args.compare or [])
-    profiles = list(dict.fromkeys(profiles)) or [None]
-    try:
-        opts = ModelOptions(keyframe_s=1.0 if args.keyframe_s is None else args.keyframe_s,
-                            instrument_model=instrument_model_from_args(args),
-                            **_base_motion(args))
-    except ValueError as e:
-        raise NorthfinderError(f"--keyframe-s: {e}") from None
+    opts = _model_options(args, 1.0)
     durations: list[float | None] = list(dict.fromkeys(args.durations or [])) or [None]
     scenarios = []
-    for prof in profiles:
+    for prof in _profiles(args):
         for dur in durations:
             over: dict[str, Any] = {} if prof is None else {"profile": prof}
             if dur is not None:
                 over.update(duration=dur, _duration_given=True)
             scenarios.append(scenario_from_args(args, **over))
     bar = None
-    if show_progress(args):
+    if options.show_progress(args):
         from tqdm import tqdm
 
         bar = tqdm(total=3 * len(scenarios), desc="plan", unit="step", file=sys.stderr,
@@ -111,14 +95,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if args.json:
-        out = [p.to_json_dict() for p in plans]
-        write_json(args.json, out[0] if len(out) == 1 else out)
-    if not args.quiet:
-        print(format_plan(plans[0]) if len(plans) == 1 else format_comparison(plans))
-        if args.json:
-            print(f"wrote {args.json}")
-    return 0
+    return _write(args, [p.to_json_dict() for p in plans],
+                  format_plan(plans[0]) if len(plans) == 1 else format_comparison(plans))
 
 
 def _run_budget(args: argparse.Namespace) -> int:
@@ -133,37 +111,54 @@ def _run_budget(args: argparse.Namespace) -> int:
     )
     from northfinder.graph.batch import check_duration
     from northfinder.graph.cli.simulate import scenario_from_args
-    from northfinder.graph.io.atomic import write_json
-    from northfinder.graph.model import ModelOptions
 
     if args.durations:
         raise NorthfinderError("--durations does not apply to --budget: give --duration S")
-    try:
-        opts = ModelOptions(keyframe_s=BUDGET_KEYFRAME_S if args.keyframe_s is None
-                            else args.keyframe_s,
-                            instrument_model=instrument_model_from_args(args),
-                            **_base_motion(args))
-    except ValueError as e:
-        raise NorthfinderError(f"--keyframe-s: {e}") from None
+    opts = _model_options(args, BUDGET_KEYFRAME_S)
     over: dict[str, Any] = {}
     if args.duration is None and args.scenario is None:
         over.update(duration=BUDGET_DURATION_S, _duration_given=True)
     if args.rate is None and args.scenario is None:
         over["rate"] = BUDGET_RATE_HZ
-    profiles = list(dict.fromkeys(list(args.profile or []) + list(args.compare or []))) or [None]
     budgets = []
-    for prof in profiles:
+    for prof in _profiles(args):
         sc = scenario_from_args(args, **over, **({} if prof is None else {"profile": prof}))
         check_duration(sc, opts, "a planned run")
         try:
             budgets.append(sensitivities(sc, opts=opts))
         except ValueError as e:
             raise NorthfinderError(str(e).splitlines()[0]) from None
+    return _write(args, [budget_json(b) for b in budgets],
+                  "\n\n".join(format_budget(b) for b in budgets))
+
+
+def _profiles(args: argparse.Namespace) -> list[str | None]:
+    """The profiles of ``--profile`` and ``--compare`` once each, in order; ``[None]``: the
+    scenario's own."""
+    return list(dict.fromkeys(list(args.profile or []) + list(args.compare or []))) or [None]
+
+
+def _model_options(args: argparse.Namespace, default_keyframe_s: float) -> Any:
+    """``ModelOptions`` of ``--keyframe-s``, ``--model`` and ``--moving-base``."""
+    from northfinder.graph.model import ModelOptions
+
+    try:
+        return ModelOptions(keyframe_s=default_keyframe_s if args.keyframe_s is None
+                            else args.keyframe_s,
+                            instrument_model=options.instrument_model_from_args(args),
+                            **_base_motion(args))
+    except ValueError as e:
+        raise NorthfinderError(f"--keyframe-s: {e}") from None
+
+
+def _write(args: argparse.Namespace, docs: list[Any], text: str) -> int:
+    """``--json`` (one document, or a list for several) and the printed table."""
+    from northfinder.graph.io.atomic import write_json
+
     if args.json:
-        out = [budget_json(b) for b in budgets]
-        write_json(args.json, out[0] if len(out) == 1 else out)
+        write_json(args.json, docs[0] if len(docs) == 1 else docs)
     if not args.quiet:
-        print("\n\n".join(format_budget(b) for b in budgets))
+        print(text)
         if args.json:
             print(f"wrote {args.json}")
     return 0

@@ -21,10 +21,8 @@ from northfinder.graph.errors import NorthfinderError
 
 def register(subparsers: Any) -> None:
     """Add the ``report`` sub-command."""
-    p = subparsers.add_parser("report", help="estimate and write a report (PNG plots + index)",
-                              description=__doc__)
-    options.add_log_arguments(p)
-    options.add_model_arguments(p)
+    p = options.add_smoother_command(subparsers, "report", description=__doc__,
+                                     help="estimate and write a report (PNG plots + index)")
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="report folder (new, empty or a previous report: replaced as a whole)")
     options.add_window_argument(p)
@@ -63,10 +61,7 @@ def run(args: argparse.Namespace) -> int:
     options.check_model_arguments(args)
     options.check_window(args)
     out, src = Path(args.output), Path(args.log)
-    log = options.load_log(args)
-    noise = options.noise_from_args(args, log)
-    lat = options.lat_from_args(args, log)
-    opts = options.model_options_from_args(args, log)
+    log, noise, lat, opts = options.model_inputs(args)
     check_duration(log, opts)
     est, series, residuals = _estimate(args, log, noise, lat, opts)
     bar = None

@@ -16,10 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from northfinder.factors.units import DEG, MM
-from northfinder.graph.cli.options import (
-    add_quiet_argument,
-    guard_outputs,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.inputs import check_latitude_deg
 from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
@@ -54,7 +51,7 @@ def register(subparsers: Any) -> None:
                     "log (interval-mean samples, truth in metadata northfinder.truth).")
     p.add_argument("-o", "--output", required=True, metavar="LOG", help="output .mcap file")
     add_scenario_arguments(p)
-    add_quiet_argument(p)
+    options.add_quiet_argument(p)
     p.add_argument("--json", metavar="OUT",
                    help="also write what was simulated (site, truth, samples) as JSON")
     p.set_defaults(func=run)
@@ -374,14 +371,14 @@ def write_scenario_log(sc: Any, path: Path, progress: bool) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the log; returns the exit code."""
-    from northfinder.graph.cli.options import show_progress
     from northfinder.graph.io.atomic import atomic_path, write_json
 
-    guard_outputs(args, {"-o": args.output, "--json": args.json}, inputs=scenario_inputs(args))
+    options.guard_outputs(args, {"-o": args.output, "--json": args.json},
+                          inputs=scenario_inputs(args))
     sc = scenario_from_args(args)
     out = Path(args.output)
     with atomic_path(out, suffix=".mcap") as tmp:
-        interrupted, code = write_scenario_log(sc, tmp, show_progress(args))
+        interrupted, code = write_scenario_log(sc, tmp, options.show_progress(args))
     if interrupted:
         sys.stderr.write(f"northfinder: interrupted: wrote the first {interrupted} samples "
                          f"({interrupted / sc.rate_hz:g} s) to {out}\n")

@@ -13,24 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from northfinder.graph.analysis.instrument_table import instrument_summary
-from northfinder.graph.cli.options import (
-    add_config_argument,
-    add_log_arguments,
-    add_model_arguments,
-    add_window_argument,
-    check_model_arguments,
-    check_window,
-    effective_config,
-    guard_outputs,
-    lat_from_args,
-    load_log,
-    log_reading_options,
-    model_options_from_args,
-    noise_from_args,
-    requested_instrument_model,
-    show_progress,
-    usable_truth,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.atomic import atomic_dir, write_json
 from northfinder.graph.results import estimate_document
@@ -38,12 +21,10 @@ from northfinder.graph.results import estimate_document
 
 def register(subparsers: Any) -> None:
     """Add the ``smooth`` sub-command."""
-    p = subparsers.add_parser("smooth", help="factor-graph heading, biases and arms with sigmas",
-                              description=__doc__)
-    add_log_arguments(p)
-    add_model_arguments(p)
-    add_window_argument(p)
-    add_config_argument(p)
+    p = options.add_smoother_command(subparsers, "smooth", description=__doc__,
+                                     help="factor-graph heading, biases and arms with sigmas")
+    options.add_window_argument(p)
+    options.add_config_argument(p)
     p.add_argument("--report", metavar="DIR",
                    help="also write plots and an index page to DIR (replaced as a whole)")
     p.add_argument("--mcap-out", metavar="FILE",
@@ -58,24 +39,21 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the smoother; print a summary; write JSON."""
-    guard_outputs(args, {"--json": args.json, "--report": args.report,
+    options.guard_outputs(args, {"--json": args.json, "--report": args.report,
                          "--mcap-out": args.mcap_out}, dir_outputs=("--report",),
                   inputs={"--tolerances": args.tolerances})
-    check_model_arguments(args)
-    check_window(args)
+    options.check_model_arguments(args)
+    options.check_window(args)
     tolerances = _read_tolerances(args)
     if args.window is not None and not args.report:
         return _run_window_streaming(args)
-    log = load_log(args)
-    noise = noise_from_args(args, log)
-    lat = lat_from_args(args, log)
-    opts = model_options_from_args(args, log)
+    log, noise, lat, opts = options.model_inputs(args)
     series = sol = None
     if args.window is not None:
         from northfinder.graph.window import smooth_window
 
         res = smooth_window(log, noise, opts, window_s=args.window, lat_rad=lat,
-                            progress=show_progress(args))
+                            progress=options.show_progress(args))
         est, series = res.estimate, res.series
     else:
         from northfinder.graph.noise_fit import smooth_adaptive
@@ -85,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         est, sol, noise, opts = fit.estimate, fit.solution, fit.noise, fit.opts
     if tolerances is not None:
         est = _with_model_uncertainty(args, est, log, noise, opts, lat, tolerances)
-    truth = usable_truth(args, log)
+    truth = options.usable_truth(args, log)
     if args.json:
         write_json(args.json, _result(args, est, noise, series))
     if args.mcap_out:
@@ -161,17 +139,17 @@ def _run_window_streaming(args: argparse.Namespace) -> int:
                      keyframe_s=args.keyframe_s, arm_prior_mm=args.arm_prior_mm,
                      tilt_arcsec=args.tilt_arcsec, robust=args.robust,
                      bias_segment_s=args.bias_segment_s,
-                     instrument_model=requested_instrument_model(args),
+                     instrument_model=options.requested_instrument_model(args),
                      moving_base=args.moving_base, calib=args.calib,
-                     progress=show_progress(args),
-                     **log_reading_options(args))
+                     progress=options.show_progress(args),
+                     **options.log_reading_options(args))
     est = res.estimate
     if args.json:
         write_json(args.json, _result(args, est, res.noise, res.series))
     if args.mcap_out:
         _write_mcap_out(args, _result(args, est, res.noise, None), res.head, res.series, None)
     if not args.quiet:
-        sys.stdout.write(est.summary(usable_truth(args, res.head)) + "\n")
+        sys.stdout.write(est.summary(options.usable_truth(args, res.head)) + "\n")
         sys.stdout.write(instrument_summary(est.extra))
         _say_written(args)
     if est.extra.get("interrupted"):
@@ -197,4 +175,4 @@ def _write_mcap_out(args: argparse.Namespace, est_json: dict[str, Any], log: Any
 
 def _result(args: argparse.Namespace, est: Any, noise: Any, series: Any) -> dict[str, Any]:
     """The JSON of the estimate with the options it was made with (``"config"``)."""
-    return estimate_document(est, noise, args.log, series, config=effective_config(args))
+    return estimate_document(est, noise, args.log, series, config=options.effective_config(args))
