@@ -1,30 +1,18 @@
-"""The KF's per-interval recursion as it was before graph/kf/passes.py (one loop, every matrix
-built per interval, the Joseph form): the reference the fast passes are tested against."""
+"""The KF's per-interval recursion written plainly (one loop, every matrix built per interval,
+the Joseph form): the reference the fast passes of graph/kf/passes.py are tested against."""
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from northfinder.factors.so3 import exp1 as _rot
 from northfinder.factors.so3 import skew
 from northfinder.factors.so3 import skew1 as _skew3
+from northfinder.graph.kf.innovation import NisSums
 from northfinder.graph.kf.mechanisation import IntervalIntegrals
-from northfinder.graph.kf.passes import (
-    ARM,
-    DV,
-    EPS,
-    NAB,
-    PHI,
-    REC_DP,
-    REC_EPS,
-    REC_NAB,
-    REC_XI,
-    XI,
-    PassOut,
-)
+from northfinder.graph.kf.passes import ARM, DV, EPS, NAB, PHI, XI, PassOut, _Recorder
 from northfinder.graph.kf.stream import Chunk
 
 
@@ -111,9 +99,7 @@ def _filter_pass(chunks: Iterable[Chunk], C_nb0: np.ndarray, P0: np.ndarray, Qc:
         raise ValueError("log gives no KF interval")
     if not rec.j or rec.j[-1] != j:
         rec.append(j, t_j, C, P, xh, (eps, nab, dp, xi), aug)
-    x = rec.x[-1]
-    return PassOut(rec.C[-1], P, x[REC_EPS], x[REC_NAB], x[REC_DP], x[REC_XI], rec.j, rec.t,
-                    rec.C, rec.P, rec.x, j + 1, k_end + 1)
+    return rec.out(P, j + 1, k_end + 1, NisSums())
 
 
 def _intervals(chunks: Iterable[Chunk]) -> Iterator[tuple[int, IntervalIntegrals, int, float]]:
@@ -121,26 +107,3 @@ def _intervals(chunks: Iterable[Chunk]) -> Iterator[tuple[int, IntervalIntegrals
     for c in chunks:
         for jl in range(len(c.t_end)):
             yield c.j0 + jl, c.ii, jl, float(c.t_end[jl])
-
-
-@dataclass
-class _Recorder:
-    """Estimates at the recorded epochs (lists of :class:`PassOut`)."""
-
-    j: list[int] = field(default_factory=list)
-    t: list[float] = field(default_factory=list)
-    C: list[np.ndarray] = field(default_factory=list)
-    P: list[np.ndarray] = field(default_factory=list)
-    x: list[np.ndarray] = field(default_factory=list)
-
-    def append(self, j: int, t: float, C: np.ndarray, P: np.ndarray, xh: np.ndarray,
-               nominal: tuple[np.ndarray, ...], aug: bool) -> None:
-        """Record interval ``j`` (ending at ``t`` [s]): the attitude and ``[eps, nabla, dp,
-        xi]`` with the filter's current (not fed back) correction ``xh`` applied."""
-        eps, nab, dp, xi = nominal
-        dp_x = xh[ARM] if aug else np.zeros(4)
-        self.j.append(j)
-        self.t.append(t)
-        self.C.append(_rot(xh[PHI]) @ C)
-        self.P.append(P.copy())
-        self.x.append(np.concatenate([eps + xh[EPS], nab + xh[NAB], dp + dp_x, xi + xh[XI]]))

@@ -152,7 +152,7 @@ def angular_acceleration(t: np.ndarray, omega_ib_b: np.ndarray,
 
 def _savgol_derivative(x: np.ndarray, w: int, dt: float) -> np.ndarray:
     """``scipy.signal.savgol_filter(x, w, 2, deriv=1, delta=dt, axis=0, mode="interp")`` in
-    numpy (the same numbers to round-off; ``import scipy.signal`` alone cost 1.5-3 s).
+    numpy (the same numbers to round-off, without the slow ``import scipy.signal``).
 
     Parameters
     ----------

@@ -246,10 +246,8 @@ def _final_pass(first: PassOut, chunks: Iterable[Chunk], C_coarse: np.ndarray,
     if cfg.passes == 1:
         return closed_loop_pass(chunks, C_coarse, m.P0, nz, w_ie, g, rec_every,
                                 compiled), C_coarse
-    # pass 1 (closed loop) gives a nominal trajectory close to the truth; pass 2 is the KF
-    # linearised about it (open loop), with pass 1's priors: its early null-direction
-    # wander (tilt vs bias before the table has turned) is never fed back, so the
-    # second-order terms stay at the size of the nominal's errors
+    # pass 2 is the KF linearised about pass 1's trajectory (open loop, same priors): its
+    # early wander is never fed back, so second-order terms stay at the nominal's errors
     C0 = _rot(first.xi) @ C_coarse
     n = m.P0.shape[0]
     x0 = np.zeros(n)
@@ -377,8 +375,7 @@ def _parameters(out: PassOut, m: _Model, att: _Attitude, spec: ArmSpec, augment:
 
 
 #: heading 1-sigma above which the error-state model (first order in the attitude error, about
-#: a coarse alignment that short logs leave tens of degrees off) no longer describes the
-#: estimate: measured on 5-12 s logs, errors of 8-12 sigma at 1.4-5 deg sigma
+#: a coarse alignment that short logs leave far off) no longer describes the estimate
 MAX_HEADING_SIGMA_RAD = 1.0 * DEG
 
 
@@ -439,34 +436,20 @@ def run_kf(source: ImuLog | Iterable[ImuLog], noise: ImuNoise, arms: Any = "none
     config : KfConfig, optional
         Further tuning; its ``kf_rate_hz`` is overridden by the argument.
     reread : callable, optional
-        Returns the same log's pieces again (e.g. a new ``iter_checked_log`` of the file).
-        **Read policy**: the log is read once and its interval integrals (~300 B per KF
-        interval, ~400 B augmented: 11-14 MB per hour at 10 Hz) are kept for both filter
-        passes while they fit ``KEEP_BUDGET_MB`` (128 MB: ~9 h at 10 Hz); a longer log with
-        ``reread`` is read again for each pass (three reads, nothing kept: memory then does
-        not grow with the log). Measured on a 1 h 200 Hz log, the two extra reads (read,
-        validate, integrate) took ~2/3 of the KF's time. Same answer either way (to 1e-12).
-        **Threads**: with ``NORTHFINDER_THREADS`` >= 2 the first read runs on a producer
-        thread and pass 1 on its chunks as they come (:mod:`.pipeline`; same answer to 1e-9,
-        sigmas 1e-8); by default, and with 1, everything runs on the calling thread, except
-        the import of numba and the loading of the compiled recursion (:mod:`.kernels`,
-        ~1 s), which run on a daemon thread beside the first read whenever the process may
-        use two CPUs (``graph.threads.Background``).
-        **Compiled passes**: logs of :data:`COMPILED_MIN_INTERVALS` KF intervals or more run
-        both passes compiled (:mod:`.kernels`), shorter ones in numpy (numba's fixed cost
-        would exceed the recursion's); the two agree to round-off.
+        Returns the same log's pieces again. The interval integrals (~300 B per KF interval)
+        are kept for both passes while they fit :data:`KEEP_BUDGET_MB`; beyond it a log with
+        ``reread`` is read again for each pass, so memory does not grow with the log (same
+        answer to 1e-12). With ``NORTHFINDER_THREADS`` >= 2 the first read overlaps pass 1
+        (:mod:`.pipeline`). Logs of :data:`COMPILED_MIN_INTERVALS` intervals or more run
+        compiled (:mod:`.kernels`), equal to the numpy passes to round-off.
 
     Returns
     -------
     Estimate
         The estimators' common result; the convergence ``series`` is set. Arms (without
         ``augment``) and the z-gyro scale are the given values, sigma 0, not observable.
-        ``extra["timing_s"]``: wall time per stage [s]: ``read`` (reading, decoding and
-        validating the log's pieces, every read), ``integrate`` (interval integrals),
-        ``pass1``, ``pass2`` (the filter recursions), ``results`` (verdict, series), ``total``
-        (with the producer thread, ``read`` and ``integrate`` are its times, GIL waits
-        included, and ``pass1`` the wall time the overlap took beyond them);
-        ``extra["kf_reads"]``: how often the log was read (1, or 3 beyond the budget).
+        ``extra["timing_s"]``: wall time [s] of ``read``, ``integrate``, ``pass1``, ``pass2``,
+        ``results`` and ``total``; ``extra["kf_reads"]``: how often the log was read (1 or 3).
     """
     with one_blas_thread():
         return _run(source, noise, parse_arms(arms), augment, kf_rate_hz, latitude_deg,
@@ -507,18 +490,14 @@ def _kept_bytes(c: Chunk) -> int:
 
 
 #: KF intervals from which the passes run compiled (:mod:`.kernels`): below, numba's import
-#: and first load (~1.1 s of a 2-vCPU VM, GIL-bound) cost more than the numpy recursion
-#: (~150 us per interval for both passes on that machine: 9 000 intervals, 15 min at 10 Hz,
-#: take ~1.3 s); both scale alike with the machine's speed
+#: and first load cost more than the numpy recursion
 COMPILED_MIN_INTERVALS = 9000
 
 
 class _Keeper:
-    """The first read's chunks (of stream ``s``) while they fit :data:`KEEP_BUDGET_MB`; beyond
-    it (only when the log can be read again) none: ``s`` then stops keeping the table angle of
-    every interval, the passes' own reads track theirs. Once the read passes
-    :data:`COMPILED_MIN_INTERVALS`, numba's import and the kernels' load start on a daemon
-    thread beside the rest of the read (``warm``)."""
+    """The first read's chunks (of stream ``s``) while they fit :data:`KEEP_BUDGET_MB` (beyond
+    it, when the log can be read again, none); past :data:`COMPILED_MIN_INTERVALS` the
+    kernels load on a daemon thread (``warm``)."""
 
     def __init__(self, can_reread: bool, s: IntervalStream, n_states: int) -> None:
         self.can_reread, self.s, self.n_states = can_reread, s, n_states
@@ -553,11 +532,9 @@ def _first_read(chunks: Iterable[Chunk], keeper: _Keeper) -> None:
 def _overlapped_pass(chunks: Iterable[Chunk], keeper: _Keeper, s1: IntervalStream,
                      model: Callable[[float], _Model], w_ie: np.ndarray, g: np.ndarray
                      ) -> tuple[PassOut | None, _Model | None]:
-    """The first read on a producer thread (:mod:`.pipeline`) and the closed-loop pass on its
-    chunks as they come, with the model of the first chunk's median interval; (that pass and
-    model, or None, None when it was abandoned or failed: the caller then runs it after the
-    read). Returns once the read has ended; raises the read's exception as the sequential
-    read would."""
+    """The first read on a producer thread (:mod:`.pipeline`) and :func:`_pass_on` on its
+    chunks; returns once the read has ended, raising its exception as the sequential read
+    would."""
     prod = Producer(keeper.take(chunks))
     try:
         out = _pass_on(prod.chunks(), s1, model, w_ie, g)
@@ -570,9 +547,8 @@ def _overlapped_pass(chunks: Iterable[Chunk], keeper: _Keeper, s1: IntervalStrea
 def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float], _Model],
              w_ie: np.ndarray, g: np.ndarray) -> tuple[PassOut | None, _Model | None]:
     """The closed-loop pass on ``chunks`` as they come and its model (from the first chunk's
-    median interval), or (None, None) when it cannot stand for the sequential one: no chunk,
-    the read stopped keeping them (:class:`.pipeline.Abandoned`) or any failure (the read's
-    own error is raised by the caller; a failure of the pass recurs when it is run again)."""
+    median interval), or (None, None) when it cannot stand for the sequential one (no chunk,
+    :class:`.pipeline.Abandoned`, any failure: the sequential run raises it again)."""
     try:
         head = next(chunks, None)
         if head is None or s1.C_coarse is None:
@@ -585,17 +561,14 @@ def _pass_on(chunks: Iterator[Chunk], s1: IntervalStream, model: Callable[[float
 
 
 def _overlap() -> bool:
-    """Run the first read on a producer thread (:mod:`.pipeline`): only when
-    ``NORTHFINDER_THREADS`` asks for 2 or more threads. Not the default: the read and the
-    pass share the GIL, so on a busy machine the read waits for hand-offs and the overlapped
-    run is slower than the sequential one; with a CPU to spare the overlap can hide much of
-    the read behind pass 1 (benchmarks/RESULTS.md)."""
+    """Run the first read on a producer thread (:mod:`.pipeline`) only when
+    ``NORTHFINDER_THREADS`` asks for 2 or more: the read and the pass share the GIL, so the
+    overlap pays only with a CPU to spare."""
     return (requested_threads() or 1) > 1
 
 
 #: relative difference up to which the overlapped pass's model (from the first chunk's median
-#: interval) stands for the whole log's: on a regular log the two medians differ by round-off
-#: in the stamps (1.4e-14 relative on a 10-min log); beyond it the pass is run again
+#: interval) stands for the whole log's; beyond it the pass is run again
 MODEL_RTOL = 1e-9
 
 

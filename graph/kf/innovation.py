@@ -14,16 +14,12 @@ A pass keeps the NIS as sums over blocks of consecutive updates (:class:`NisSums
 :data:`MAX_BLOCKS` blocks: memory does not grow with the log), and windows are whole blocks.
 
 Only a mean above its band makes the estimate untrusted (:func:`nis_notes`): the sigmas are then
-too small. The zero-velocity measurement noise ``R`` is a floor of the filter's design (the
-table-axis point does not move, so the data hold no such noise), and it alone holds the mean of
-a filter whose noise model is right 1-3 % below ``m`` (2.91-2.95 for 3 measured on 600-1800 s
-navigation-grade simulations), below the lower edge of a long log's band: a mean below the band
-says the sigmas are conservative, and is reported, not noted.
+too small. The zero-velocity noise ``R`` is a design floor the data do not hold, so a right
+model's mean sits 1-3 % below ``m``; a mean below the band is reported, not noted.
 
-Quantiles of ``chi2(k)`` by the Wilson-Hilferty cube-root normal approximation
-``k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3`` (relative error below 2e-4 for ``k >= 300`` down to the
-0.1 % tails; every band here has ``k >= 3 * MIN_WINDOW_UPDATES``), so that the KF needs no scipy
-import.
+Quantiles of ``chi2(k)`` by the Wilson-Hilferty approximation
+``k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3`` (relative error below 2e-4 for ``k >= 300``), so that
+the KF needs no scipy import.
 """
 from __future__ import annotations
 

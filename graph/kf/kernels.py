@@ -3,25 +3,17 @@
     P = Phi_j P Phi_j^T + Qc T_j,    S = P_vv + R,    P -= P_:v S^-1 P_v:,
     x -= P_:v S^-1 (x_v - v_j)
 
-The same arithmetic as the numpy loops of :mod:`.passes` (which stay as the reference the tests
-compare with, and as the fallback where numba cannot be imported), in one call per chunk of
-intervals instead of ~30 numpy calls per interval. Each numpy call costs ~1-2 us of dispatch
-on 3x3 and 15x15 matrices, so the numpy recursion is bound by call overhead (tens of us per
-interval), not by its ~4 000 flops. Here the loops are written out and the transition's
-structure is used: its rows below ``dv`` are the identity (the bias, ``xi`` and arm states are
-constants), so ``Phi P Phi^T`` takes the six rows ``A = Phi[:6]`` only::
+The same arithmetic as the numpy loops of :mod:`.passes` (the fallback where numba cannot be
+imported), in one call per chunk instead of ~30 numpy calls per interval, whose dispatch
+dominates on small matrices. The transition's rows below ``dv`` are the identity (constant
+states), so ``Phi P Phi^T`` takes the six rows ``A = Phi[:6]`` only::
 
     P'[:6, :6] = A P A^T,   P'[:6, 6:] = A P[:, 6:],   P'[6:, :6] = P[6:, :] A^T,
     P'[6:, 6:] = P[6:, 6:]
 
-Rows and columns are taken as numpy's ``(Phi P) Phi^T`` and ``P_:v (S^-1 [P_v: | r])`` take
-them (P is symmetric only to round-off between symmetrisations), but sums run in another
-order, so the two paths agree to round-off (``tests/test_kf_kernels.py``), not to the bit.
-
-Compilation: on first use, cached on disk next to this file (numba's ``cache=True``; where that
-folder is read-only, numba's per-user cache folder; where neither is writable, the functions are
-compiled in every process). This module is imported by the passes on their first run only, so
-that ``import northfinder`` and the factor-graph commands never import numba.
+Sums run in another order than numpy's, so the two paths agree to round-off, not to the bit.
+Compiled on first use and cached on disk (numba's ``cache=True``); imported by the passes on
+their first run only, so that ``import northfinder`` never imports numba.
 """
 from __future__ import annotations
 

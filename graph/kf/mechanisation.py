@@ -123,9 +123,8 @@ def quat_scan(q: np.ndarray, block: int = 16) -> np.ndarray:
 
     A sequential product inside blocks of ``block`` quaternions (vectorised over the blocks),
     a renormalised Hillis-Steele scan (``factors.so3.quat_prefix_product``) over the block
-    totals, and one product to join them: the same rotations to round-off as the scan over
-    all N (3e-16 measured), ~2.5x faster on 12 000 samples (the full scan renormalises N
-    quaternions in each of its log2 N passes).
+    totals, and one product to join them: the scan over all N's rotations to round-off, with
+    fewer renormalisations.
     """
     n = len(q)
     nb = -(-n // block)

@@ -7,18 +7,11 @@ Per KF interval ``j`` (:mod:`.filter` for the model, :mod:`.mechanisation` for t
 
 with ``P_:v`` the velocity columns before the update (``H = [0 I 0 ...]``: the zero-velocity
 measurement ``z = v_computed``). This is the Joseph form ``(I-KH) P (I-KH)^T + K R K^T`` of
-``K = P_:v S^-1`` multiplied out (equal to round-off; one 3x3 inverse and one outer product
-per interval instead of four 19x19 products), symmetrised every :data:`SYM_EVERY` intervals
-and wherever it is read (before: after each update).
-
-Speed. The recursion is sequential (each interval's gain needs the previous covariance), so
-the per-interval work is cut to a few numpy calls on small matrices: everything that does not
-depend on the filter's state is computed per chunk in bulk (the ``Phi_j`` of an open-loop pass
-entirely, its nominal attitudes by a prefix product and its velocities by an affine prefix
-scan; in a closed-loop pass the stacked ``[-Q M N W]`` maps), the mean and covariance of the
-open loop travel as one ``[P | x]`` matrix, and the small rotations are Rodrigues in floats.
-The per-interval loops themselves run compiled (:mod:`.kernels`, one call per chunk; the
-numpy loops here are the reference and the fallback), about 15x faster than the numpy loops.
+``K = P_:v S^-1`` multiplied out (equal to round-off), symmetrised every :data:`SYM_EVERY`
+intervals and wherever it is read. What does not depend on the filter's state is computed per
+chunk in bulk (an open-loop pass's ``Phi_j``, nominal attitudes and velocities; a closed-loop
+pass's stacked ``[-Q M N W]`` maps); the sequential loops run compiled (:mod:`.kernels`) or,
+as the fallback, in numpy here.
 """
 from __future__ import annotations
 

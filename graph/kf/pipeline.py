@@ -2,23 +2,13 @@
 
     wall(read + integrate ; pass 1) ~ max(read + integrate, pass 1) + (GIL both hold)
 
-The producer reads, validates and integrates the log (zstd, CRC and numpy on arrays of
-thousands of samples: much of it without the GIL) and hands each :class:`.stream.Chunk` to a
-queue; the main thread runs the closed-loop pass on the chunks as they arrive (a Python loop
-over the intervals: it holds the GIL). Everything the sequential run decides stays decided in
-the same order by the caller (:func:`.filter.run_kf`): it waits for the producer's end
-(:meth:`Producer.finish`, which raises the producer's exception, the one the sequential read
-would have raised first) before the checks that follow the first read, and discards the
-overlapped pass whenever it might differ from the sequential one (its model came from the
-first chunk's interval length and the log's median differs, the log is too long to keep, or
-the pass itself failed): the pass is then run again after the read, exactly as before.
-
-Threads: while the producer runs, the interpreter's switch interval is
-:data:`graph.threads.SWITCH_INTERVAL_S` (process-wide: Python has no per-thread one). The
-producer is a daemon thread that stops at the next chunk once :meth:`Producer.close` is called
-(Ctrl-C / SIGTERM in the main thread: no hang, no output). Caveat: the reader collects its
-warnings with ``warnings.catch_warnings`` (process-wide state); the main thread's pass emits
-none, so none is lost or misattributed.
+The producer reads, validates and integrates the log (much of it without the GIL) and queues
+each :class:`.stream.Chunk`; the main thread runs the closed-loop pass on them as they arrive.
+The caller (:func:`.filter.run_kf`) waits for the producer's end (:meth:`Producer.finish`
+raises its exception) before the checks that follow the first read, and discards the overlapped
+pass whenever it might differ from the sequential one, running it again after the read.
+The producer is a daemon thread that stops at the next chunk once :meth:`Producer.close` is
+called (Ctrl-C / SIGTERM: no hang, no output).
 """
 from __future__ import annotations
 
@@ -30,10 +20,8 @@ from collections.abc import Iterable, Iterator
 from northfinder.graph.kf.stream import Chunk
 from northfinder.graph.threads import SWITCH_INTERVAL_S
 
-# While a producer runs the switch interval is graph.threads.SWITCH_INTERVAL_S (restored by
-# Producer.close): the producer gives the GIL up around every large numpy call, zstd
-# decompression and CRC, and at the default 5 ms each of those would cost it up to 5 ms against
-# the pass's Python loop.
+# While a producer runs, the switch interval is SWITCH_INTERVAL_S (restored by Producer.close),
+# so the GIL it gives up around numpy, zstd and CRC calls comes back promptly.
 #: end of the producer's chunks
 _END = object()
 #: the producer's chunks stopped being kept (the log is too long): the overlap is abandoned
