@@ -1,23 +1,15 @@
 """Safe outputs: a guard run before any work, and atomic replacement of files and folders.
 
-**The guard** (:func:`check_outputs`) refuses, before anything is computed:
+**The guard** (:func:`check_outputs`, rules in docs/cli-behaviour.md) refuses before anything is
+computed an output that is (by symlink, ``..`` or hard link) an input or another output, or lies
+around one; a directory, FIFO, socket or block device; a missing or unwritable folder. A
+character device is written through; a symlink output writes its target. Inputs must be regular
+files (:func:`check_input_file`): a FIFO or a device given as LOG would block or never end.
 
-- an output that is, resolves to (symlinks, ``..``) or is a hard link of any input, or of
-  another output of the same command; an output folder that contains an input or another output;
-- an output that is a directory (file outputs), a FIFO, a socket or a block device;
-- an output whose folder does not exist (folders are never created silently) or is not writable.
-
-A character device (``/dev/null``, ``/dev/stdout``) is written through, not replaced. A symlink
-output writes to its resolved target; the link itself stays. Inputs must be regular files
-(:func:`check_input_file`): a FIFO or a device given as LOG would block or never end.
-
-**Atomic replacement**: :func:`atomic_open` / :func:`atomic_path` write a temporary
-``.NAME.XXXX.part`` file in the target's folder and ``os.replace`` it onto the target on success;
-on any exception (Ctrl-C, SIGTERM and SIGHUP included, see :func:`signals_as_interrupt`) the
-temporary file is removed and the target is untouched. The new file keeps the permission bits of
-the file it replaces, else gets ``0o666 & ~umask`` like any file the user creates.
-:func:`atomic_dir` does the same for a folder (``report -o DIR``): the files go to a temporary
-folder that is swapped in whole, so an interrupted report leaves the old folder intact.
+**Atomic replacement**: :func:`atomic_open` / :func:`atomic_path` write ``.NAME.XXXX.part``
+beside the target and ``os.replace`` it on success; on any exception (signals included,
+:func:`signals_as_interrupt`) the target is untouched. The new file keeps the mode of the file
+it replaces, else ``0o666 & ~umask``. :func:`atomic_dir` swaps a whole folder in the same way.
 """
 from __future__ import annotations
 
@@ -386,11 +378,12 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
 def write_json(path: str | Path, obj: Any) -> None:
     """Write ``obj`` as indented JSON, atomically."""
     with atomic_open(path, "w") as fh:
-        json.dump(obj, fh, indent=2, default=_json_default)
+        json.dump(obj, fh, indent=2, default=json_default)
         fh.write("\n")
 
 
-def _json_default(o: Any) -> Any:
+def json_default(o: Any) -> Any:
+    """numpy arrays and scalars as JSON lists / numbers (``json.dump``'s ``default``)."""
     import numpy as np
 
     if isinstance(o, np.ndarray):

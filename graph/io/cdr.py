@@ -12,7 +12,7 @@ after the 4-byte encapsulation header is::
     @p+200, (9f8)                 with  p = 8 * ceil((12 + L) / 8)   (CDR alignment from byte 4)
 
 so a whole chunk of messages is one numpy structured array (encoding is byte-identical to the
-standard encoder; decoding is 40-70x faster than ``mcap_ros2``, benchmarks/bench_io.py).
+standard encoder; decoding avoids ``mcap_ros2``'s per-message objects).
 :class:`ChannelDecoder` checks the layout message by message and hands the rest to the standard
 decoder.
 """

@@ -36,6 +36,7 @@ from northfinder.factors.imu_log import ImuLog, gap_steps
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io import validate as v
 from northfinder.graph.io.errors import LogWarning
+from northfinder.graph.io.reader import concat_logs
 
 __all__ = ["CheckedStream", "iter_checked_log"]
 
@@ -45,16 +46,7 @@ HOLD_PERIODS = v.MAX_REORDER_SAMPLES + 1
 
 def _cat(a: ImuLog | None, b: ImuLog) -> ImuLog:
     """``a`` then ``b`` (consecutive slices of one log)."""
-    if a is None:
-        return b
-    te = th = None
-    if a.t_encoder is not None or b.t_encoder is not None:
-        parts = [x for x in (a, b) if x.t_encoder is not None]
-        te = np.concatenate([x.t_encoder for x in parts])
-        th = np.concatenate([x.theta_encoder for x in parts])
-    return replace(b, t=np.concatenate([a.t, b.t]),
-                   omega_ib_b=np.concatenate([a.omega_ib_b, b.omega_ib_b]),
-                   f_ib_b=np.concatenate([a.f_ib_b, b.f_ib_b]), t_encoder=te, theta_encoder=th)
+    return b if a is None else concat_logs([a, b])
 
 
 def _split(log: ImuLog, t_cut: float) -> tuple[ImuLog, ImuLog]:

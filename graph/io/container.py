@@ -4,8 +4,8 @@ parsing, and the sequential record walk for damaged or unindexed files.
 Small records (header, schema, channel, metadata, chunk index, metadata index, statistics) are
 parsed with the ``mcap`` library's own ``mcap.records`` classes over a bounds-checked stream.
 Message records and message indexes -- one per message, millions per hour -- are located with
-numpy over whole chunks instead (``mcap``'s per-message objects are ~10x slower, see
-benchmarks/bench_io.py). Nothing here decodes a message payload: :mod:`graph.io.cdr` does.
+numpy over whole chunks instead (``mcap``'s per-message objects are too slow for that).
+Nothing here decodes a message payload: :mod:`graph.io.cdr` does.
 
 A file is read as a list of :class:`ChunkRef` (a *plan*, made from the summary or by hopping over
 record headers), each loaded on its own by :func:`load_ref` into per-channel :class:`Piece` s.

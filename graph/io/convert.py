@@ -1,22 +1,10 @@
 """Convert the IMU files labs have into a northfinder MCAP log (docs/formats.md).
 
-Formats:
-
-- ``kalibr-csv``: Kalibr's ``imu0.csv``: ``timestamp`` [ns], ``omega_x,y,z`` [rad/s],
-  ``alpha_x,y,z`` [m/s^2], one header line; instantaneous samples.
-- ``psins-mat`` / ``psins-bin``: PSINS ``imu = [wm(3) vm(3) t]``: angle [rad] and velocity
-  [m/s] increments over each sample interval and the interval's end time [s]; ENU, body
-  right-forward-up as ours. ``.mat`` via scipy (variable ``imu``, else the only 6/7-column
-  array); ``.bin`` as PSINS's ``binfile`` writes it: row-major float64 (or float32) rows.
-- ``psins-imu``: PSINS's text ``.imu`` (``imufile``): ``%`` comment lines, three header rows
-  (``pitch roll yaw [deg] VE VN VU``; ``lat lon [deg] height [m] t0 [s] interval [ms] g``;
-  ``gyro count [arcsec] x3, accel count [ug s] x3``), then one row of integer counts
-  ``gx gy gz ax ay az`` per interval: ``dtheta = count x arcsec``, ``dv = count x 1e-6 g s``.
-  The header's interval is the rate and its latitude and height the site, unless ``--rate``,
-  ``--lat`` or ``--height`` say otherwise.
-- ``csv``: any CSV with a header line and a column map ``t=...,gx=...,gy=...,gz=...,ax=...,
-  ay=...,az=...``; the time, gyro and accelerometer units must be stated (rates or increments),
-  never guessed.
+Formats (their columns and units: docs/formats.md): ``kalibr-csv`` (Kalibr's ``imu0.csv``,
+instantaneous rates), ``psins-mat`` / ``psins-bin`` (PSINS ``imu = [wm(3) vm(3) t]``
+increments, ``.mat`` or raw float rows), ``psins-imu`` (PSINS's text ``.imu``: a header with
+the site and rate, then integer counts ``dtheta = count x arcsec``, ``dv = count x 1e-6 g s``)
+and ``csv`` (any CSV with a column map; units stated, never guessed).
 
 Increments become interval means ``dtheta/dt`` and ``dv/dt`` (conventions). With ``rate_hz``
 the interval is ``1/rate_hz`` for every row and the stamps a regular grid from the first one

@@ -32,8 +32,10 @@ from typing import Any
 
 import numpy as np
 from northfinder.factors.imu_log import ImuLog
+from northfinder.graph.io.cdr import IMU_TYPES, JOINT_STATE_TYPES
 from northfinder.graph.io.container import LogScan
 from northfinder.graph.io.errors import LogReadError, LogWarning
+from northfinder.graph.io.metadata import META_LOG, META_SITE, META_TRUTH, decode_meta
 from northfinder.graph.io.reader import PieceMaker
 from northfinder.graph.io.rosdecode import (
     NS_PER_S,
@@ -46,12 +48,9 @@ from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
 __all__ = ["describe_format", "is_foreign_log", "iter_foreign_log", "read_foreign_log",
            "read_foreign_log_scan"]
 
-_IMU_TYPES = {"sensor_msgs/msg/Imu", "sensor_msgs/Imu"}
-_JOINT_TYPES = {"sensor_msgs/msg/JointState", "sensor_msgs/JointState"}
 _ZSTD_SUFFIXES = (".mcap.zstd", ".mcap.zst")
 #: raw messages decoded together (one fast-path check per batch)
 _BATCH = 8192
-META_SITE, META_LOG, META_TRUTH = "northfinder.site", "northfinder.log", "northfinder.truth"
 
 
 def is_foreign_log(path: str | os.PathLike[str]) -> bool:
@@ -89,26 +88,8 @@ def read_foreign_log(path: str | os.PathLike[str], imu_topic: str = DEFAULT_IMU_
                      encoder_topic: str = DEFAULT_ENCODER_TOPIC,
                      instantaneous: bool | None = None, use_encoder: bool = True, *,
                      joint_name: str | None = None) -> ImuLog:
-    """Read a ROS 1 bag, rosbag2 folder or ``.mcap.zstd`` into an :class:`ImuLog`.
-
-    Parameters
-    ----------
-    path : str or Path
-        The bag file, the bag folder, or the ``.mcap.zstd`` file (never modified).
-    imu_topic, encoder_topic : str
-        ``sensor_msgs/Imu`` and ``sensor_msgs/JointState`` topics; a missing encoder is fine.
-    instantaneous : bool, optional
-        Override the sample convention (default: ``northfinder.log`` metadata, else interval
-        means as in the conventions).
-    use_encoder : bool
-        False ignores the encoder.
-    joint_name : str, optional
-        JointState joint to read (default ``"table"``, else the first).
-
-    Returns
-    -------
-    ImuLog
-        As :func:`northfinder.graph.io.read_log`.
+    """Read a ROS 1 bag, rosbag2 folder or ``.mcap.zstd`` (never modified) into an
+    :class:`ImuLog`; parameters and result as :func:`northfinder.graph.io.read_log`.
 
     Raises
     ------
@@ -129,11 +110,8 @@ def iter_foreign_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
                      joint_name: str | None = None) -> Iterator[ImuLog]:
     """Stream a foreign log in pieces of ``chunk_s`` seconds, as ``iter_log`` does.
 
-    Piece ``i`` holds the IMU samples with ``i*chunk_s <= t < (i+1)*chunk_s`` (cut at the first
-    sample, in log-time order, that reaches the piece end) and the encoder samples before the
-    piece end; concatenating the pieces gives :func:`read_foreign_log` exactly. Memory: one
-    piece plus one batch of messages (a file-compressed bag is inflated to a temporary file on
-    disk first, as rosbags does).
+    Concatenating the pieces gives :func:`read_foreign_log` exactly. Memory: one piece plus one
+    batch of messages (a file-compressed bag is first inflated to a temporary file).
 
     Raises
     ------
@@ -282,7 +260,7 @@ def _metadata(paths: list[Path]) -> dict[str, Any]:
         with contextlib.suppress(Exception), open(f, "rb") as fh:
             for rec in make_reader(fh).iter_metadata():
                 if rec.name in (META_SITE, META_LOG, META_TRUTH):
-                    out[rec.name] = _decode_values(rec.metadata)
+                    out[rec.name] = decode_meta(rec.metadata)
     return out
 
 
@@ -313,17 +291,7 @@ def custom_metadata(folder: Path) -> dict[str, Any]:
     return out
 
 
-def _decode_values(d: dict[str, str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        try:
-            out[k] = json.loads(v)
-        except (ValueError, RecursionError):
-            out[k] = v
-    return out
-
-
-def _connections(reader: Any, topic: str, types: set[str], what: str,
+def _connections(reader: Any, topic: str, types: frozenset[str], what: str,
                  required: bool, name: str) -> list[Any]:
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
@@ -456,8 +424,8 @@ def _bag_pieces(reader: Any, paths: list[Path], name: str, chunk_s: float, imu_t
                 enc_topic: str | None, instantaneous: bool | None,
                 joint_name: str | None) -> Iterator[ImuLog]:
     """Decode the bag's IMU and encoder messages in batches and cut them into pieces."""
-    imu_conns = _connections(reader, imu_topic, _IMU_TYPES, "imu", True, name)
-    enc_conns = (_connections(reader, enc_topic, _JOINT_TYPES, "encoder", False, name)
+    imu_conns = _connections(reader, imu_topic, IMU_TYPES, "imu", True, name)
+    enc_conns = (_connections(reader, enc_topic, JOINT_STATE_TYPES, "encoder", False, name)
                  if enc_topic is not None else [])
     meta = _metadata(paths)
     log_meta = meta.get(META_LOG, {})

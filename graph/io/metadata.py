@@ -9,21 +9,13 @@ from __future__ import annotations
 import json
 from typing import Any
 
-import numpy as np
+from northfinder.graph.io.atomic import json_default
 
 __all__ = ["META_SITE", "META_TRUTH", "META_LOG", "encode_meta", "decode_meta"]
 
 META_SITE = "northfinder.site"
 META_TRUTH = "northfinder.truth"
 META_LOG = "northfinder.log"
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 def encode_meta(d: dict[str, Any]) -> dict[str, str]:
@@ -37,9 +29,10 @@ def encode_meta(d: dict[str, Any]) -> dict[str, str]:
     out = {}
     for k, v in d.items():
         try:
-            out[str(k)] = json.dumps(v, default=_json_default, allow_nan=True)
+            out[str(k)] = json.dumps(v, default=json_default, allow_nan=True)
         except TypeError as e:
-            raise ValueError(f"metadata value for {k!r} is not JSON-serialisable: {e}") from None
+            raise ValueError(f"metadata value for {k!r} is not JSON-serialisable: "
+                             f"{str(e).removeprefix('not JSON serialisable: ')}") from None
     return out
 
 

@@ -437,15 +437,9 @@ def iter_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
     """Read an MCAP log piece by piece with bounded memory.
 
     Piece ``i`` holds the IMU samples with ``i*chunk_s <= t < (i+1)*chunk_s`` and the encoder
-    samples of that span, where ``t`` [s] is measured from the first IMU sample of the whole
-    file (``t0_ns`` is the same absolute first stamp on every piece, so pieces can be
-    concatenated or processed alone; :func:`read_log` is their concatenation). Messages come in
-    log-time order, ties by file position.
-
-    Memory: a few MCAP chunks (~1 MiB each for northfinder's writer) plus one piece, whatever the
-    file length. Chunks are located through the summary's chunk indexes, or by hopping over
-    record headers when the file has no summary (unfinished or truncated recordings), and read
-    with ``seek``/``read`` (no mmap, no whole-file read).
+    samples of that span, ``t`` [s] from the first IMU sample of the whole file (the same
+    ``t0_ns`` on every piece; :func:`read_log` is their concatenation). Memory: a few MCAP
+    chunks plus one piece, whatever the file length (see the module docstring).
 
     Parameters
     ----------
@@ -489,13 +483,10 @@ def iter_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
 
     Notes
     -----
-    Messages may be out of log-time order across chunks: they are merged using each chunk's
-    start time, exactly. Pieces are cut at the first sample (in log-time order) whose stamp
-    reaches the piece's end, so a stamp that goes backwards in log-time order stays in the
-    current piece; the "all stamps are zero, use log times" fallback is decided on the first
-    batch of messages. An encoder that stops while the IMU goes on does not hold pieces back:
-    after one more ``chunk_s`` of log time the piece is emitted and encoder samples that turn
-    up later go to the next piece.
+    Pieces are cut at the first sample (in log-time order) whose stamp reaches the piece's end;
+    the "all stamps are zero, use log times" fallback is decided on the first batch. An encoder
+    that stops does not hold pieces back: after one more ``chunk_s`` of log time the piece is
+    emitted and later encoder samples go to the next piece.
     """
     from northfinder.graph.io.foreign import is_foreign_log, iter_foreign_log
     if is_foreign_log(path):
@@ -506,7 +497,7 @@ def iter_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
     return stream.run(progress)
 
 
-def _concat(pieces: list[ImuLog]) -> ImuLog:
+def concat_logs(pieces: list[ImuLog]) -> ImuLog:
     """One ImuLog of consecutive pieces of one file (``t_encoder`` None when no piece has one)."""
     first = pieces[0]
     enc = [p for p in pieces if p.t_encoder is not None]
@@ -533,7 +524,7 @@ def read_log_scan(path: str | os.PathLike[str], imu_topic: str = DEFAULT_IMU_TOP
     stream = _open_stream(path, _READ_PIECE_S, imu_topic, encoder_topic, instantaneous,
                           use_encoder, joint_name)
     pieces = list(stream.run(progress))
-    return _concat(pieces), stream.scan
+    return concat_logs(pieces), stream.scan
 
 
 def read_log(path: str | os.PathLike[str], imu_topic: str = DEFAULT_IMU_TOPIC,
@@ -543,23 +534,8 @@ def read_log(path: str | os.PathLike[str], imu_topic: str = DEFAULT_IMU_TOPIC,
     """Read a whole IMU (+ encoder) log from a ROS 2 MCAP file: the concatenation of
     :func:`iter_log`'s pieces.
 
-    Parameters are those of :func:`iter_log`.
-
-    Returns
-    -------
-    ImuLog
-        ``t`` [s] from the first IMU stamp (``header.stamp``), ``t0_ns`` the absolute first
-        stamp, site / truth from metadata; ``t_encoder`` None when there is no encoder message.
-
-    Raises
-    ------
-    LogReadError
-        Not an MCAP file, empty file, no IMU topic, an unexpected schema on it, no messages.
-
-    Warns
-    -----
-    LogWarning
-        Lost chunks / truncation (once), skipped undecodable messages (once).
+    Parameters, errors and warnings are those of :func:`iter_log`; ``t_encoder`` is None when
+    there is no encoder message.
     """
     from northfinder.graph.io.foreign import is_foreign_log, read_foreign_log
     if is_foreign_log(path):

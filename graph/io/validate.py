@@ -545,8 +545,8 @@ def _stationary_rate_ratio(log: ImuLog) -> float | None:
     s, e = s[long], e[long]
     if not len(s):
         return None
-    # the sums of each long run in one reduceat (a per-run Python loop cost ~1 s per hour of a
-    # reciprocating log, whose stationary mask flickers into thousands of runs)
+    # the sums of each long run in one reduceat: a reciprocating log's stationary mask
+    # flickers into thousands of runs
     bounds = np.column_stack([s, e]).ravel()
     tt = log.t - log.t[0]
     cols = np.column_stack([w, tt, tt * tt, tt * w[:, 2], np.ones(len(tt))])

@@ -109,12 +109,8 @@ class LogWriter:
     Parameters
     ----------
     path : str or Path
-        Output file; written to a temporary file beside it and moved into place by
-        ``os.replace`` on success, with the mode of the file it replaces, else
-        ``0o666 & ~umask``. Its folder must exist; a directory, FIFO, socket or block device is
-        refused, a character device (``/dev/null``) written through. On an exception (or
-        KeyboardInterrupt) inside the ``with`` block the temporary file is removed and ``path``
-        is left untouched.
+        Output file, replaced atomically on success (:mod:`graph.io.atomic`); on an exception
+        inside the ``with`` block it is left untouched.
     site : dict
         Site description (``latitude_deg``, ``height_m``, ``imu`` ...), metadata
         ``northfinder.site``.
