@@ -22,8 +22,7 @@ of their own on the same keys and solve with any GTSAM optimiser::
     result = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
 
 (``GraphState.from_values(result, Layout.of(stack))`` takes the result back to numpy.) The
-CustomFactors call back into Python for every factor, so GTSAM's optimisers are slower than the
-bulk path by about the number of factors; fine for minutes of log.
+CustomFactors call back into Python per factor: fine for minutes of log.
 """
 from __future__ import annotations
 
@@ -105,11 +104,7 @@ def _add_tilt_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> Non
     if st.enc is not None:
         e = st.enc
         extra = ((K.M,) if e.mounted else ()) + ((K.E,) if e.rate is not None else ())
-        robust = None
-        if st.robust_enc is not None:
-            robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
-                gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
+        robust = _encoder_robust(st)
         for i in range(len(e.k)):
             k = int(e.k[i])
             t = float(tl.t_kf[k])
@@ -132,6 +127,14 @@ def _add_tilt_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> Non
         graph.add(prior[-1])
 
 
+def _encoder_robust(st: FactorStack) -> gtsam.noiseModel.Base | None:
+    """The encoder readings' Huber noise model, or None without a robust loss."""
+    if st.robust_enc is None or st.enc is None:
+        return None
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
+                                          gtsam.noiseModel.Diagonal.Sigmas(st.enc.sigmas))
+
+
 def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
     """Encoder, axis and gauge CustomFactors of ``st`` (the moving base's: _add_tilt_factors)."""
     if st.tilt is not None:
@@ -140,11 +143,7 @@ def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> No
         e = st.enc
         mount = (K.M,) if e.mounted else ()
         model = (K.E,) if e.rate is not None else ()
-        robust = None
-        if st.robust_enc is not None:
-            robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
-                gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
+        robust = _encoder_robust(st)
         for i in range(len(e.k)):
             rate = None if e.rate is None else float(e.rate[i])
             acc = 0.0 if e.accel is None else float(e.accel[i])

@@ -5,9 +5,8 @@ estimate without re-linearising (factors.lever_shift)::
 
 ``theta = [s]`` (basic) or ``[s, m_x, m_y, a]`` (extended), ``p`` the current arms. The lever
 terms ``K rho`` use the linearisation point's rates, so a z scale off by ``ds`` there shifts the
-arms by about ``2 ds rho`` (1 h navgrade log, 3 cm arms: 3.2e-3 sigma of r1 per 1e-6 of ``ds``,
-1.4e-3 sigma of accel_bias_z per 1e-6 of ``m``); before the shift every such move cost a new
-preintegration and compression of the whole log.
+arms by about ``2 ds rho``; the shift corrects that without a new preintegration and
+compression of the whole log.
 """
 from __future__ import annotations
 
@@ -19,14 +18,13 @@ from northfinder.factors.lever_shift import BASIC_PARAMS, EXTENDED_PARAMS, compr
 from northfinder.graph.factor_rows import FactorStack
 
 #: z scale (and z-scale asymmetry) change [1] above which the blocks' lever terms are shifted
-#: again: 3e-7 keeps r1 within 1e-3 sigma of the fixed point (module docstring)
+#: again (keeps r1 within 1e-3 sigma of the fixed point)
 SHIFT_SCALE = 3e-7
 #: x / y gyro z-sensitivity change [rad] above which they are shifted again (1e-3 sigma of
 #: accel_bias_z)
 SHIFT_MISALIGN = 7e-7
-#: most shifts per linearisation: one may follow every accepted LM step (a forward substitution,
-#: ~10 ms per hour of log), so far from the optimum they track it; near it one or two remain.
-#: The cap only stops a shift that never settles
+#: most shifts per linearisation: one may follow every accepted LM step (a cheap forward
+#: substitution); the cap only stops a shift that never settles
 MAX_SHIFTS = 50
 
 

@@ -49,8 +49,7 @@ def chunk_workers() -> int:
 
 #: the interpreter's thread switch interval [s] once threads are used (default 5e-3): a thread
 #: waiting for the GIL, which the others give up around every large numpy call, gets it within
-#: this time; measured on the 1 h batch solve (6 runs each): median 1.35 s at 5e-3, 1.29 s at
-#: 1e-4. A lone thread is never interrupted, so single-threaded code pays nothing.
+#: this time. A lone thread is never interrupted, so single-threaded code pays nothing.
 SWITCH_INTERVAL_S = 1e-4
 
 

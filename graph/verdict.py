@@ -1,56 +1,24 @@
-"""THE observability rule, shared by batch, window, KF, calibrate and plan (docs/verdict.md).
+"""THE observability rule, shared by batch, window, KF, calibrate and plan::
 
-Inputs, all (14, 14) in the parameter table's order (graph.parameters), attitude as its tangent:
+    C_data = (info_data + info_prior / 100^2)^-1,   s_i = sqrt(C_data[i, i])
 
-- ``info_data``: the information the DATA give on the parameters, every other variable
-  (keyframe attitudes, velocities, later bias segments) marginalised out (Schur complement). A
-  calibration file's prior counts as data: it is a measurement from an earlier run.
-- ``info_prior``: the information of the deliberately weak priors (bias, arm, scale priors).
+with ``info_data`` the information the DATA give on the (14, 14) parameters (graph.parameters,
+attitude as its tangent; every other variable marginalised out, a calibration file's prior
+counted as data) and ``info_prior`` that of the weak priors, inflated 100x so that an unseen
+direction comes out ~100x its prior sigma. Parameter ``i`` is **observable** when
 
-Rule: the data-only covariance is ``(info_data + info_prior / 100^2)^-1`` (priors inflated 100x, so
-that a direction the data do not see comes out ~100x its prior sigma, never singular), mapped to
-heading/pitch/roll. Parameter ``i`` with data-only sigma ``s_i`` is **observable** when
+- bias: ``s_i < prior_sigma_i`` (the data pin it at least as well as its prior);
+- arm or z-gyro scale: ``s_i < 0.25 prior_sigma_i`` (placeholder priors), and an arm only when
+  the table moves (:attr:`Motion.moves`): at rest the lever regressor is gyro noise;
+- attitude: ``s_i < 3 posterior_sigma_i`` (the priors on the others are not what pins it).
 
-- bias (gyro, accelerometer): ``s_i < prior_sigma_i`` -- the data pin it at least as well as its
-  prior (information from the data >= information from the prior);
-- arm or z-gyro scale: ``s_i < 0.25 prior_sigma_i`` -- their priors are placeholders (a few cm,
-  hundreds of ppm), so the data must beat them 4x; an arm, moreover, only when the table moves
-  (:attr:`Motion.moves`: it turns, or its rate varies far above any gyro's noise): the lever
-  terms ``K = [alpha]x + [omega]x^2`` of a table at rest are the gyro noise's (differenced
-  into ``alpha``), a regressor with errors whose apparent information is not motion the proof
-  masses performed (errors in variables), so it must not count as seeing the arms;
-- attitude (heading, pitch, roll; no prior of its own): ``s_i < 3 posterior_sigma_i`` -- the data
-  alone come within 3x of the full answer, i.e. the priors on the other parameters are not what
-  pins it.
-
-The factor graph's extended instrument model judges a 24-vector (graph.parameters'
-EXTENDED_PARAMETERS) by the same rule; its mount tilt, x/y gyro z-sensitivity and z-scale
-asymmetry are judged against their priors like the biases. Under rotation about one axis the
-x/y gyros see only the sum (mount tilt + z-sensitivity) x table rate and the x/y accelerometers
-only bias + g x mount tilt, so those three pairs are split by their priors alone: the reasons say
-so, and the x/y accelerometer biases then carry the prior-limited tilt in their sigma. The
-reasons follow the motion: a constant rate merges each x/y gyro z-sensitivity with its gyro bias
-and the encoder latency with the base heading (:data:`CONSTANT_RATE_MERGES`), part of a turn
-leaves an encoder harmonic close to a polynomial in the angle (:data:`PART_TURN`), and the
-estimated mount tilt includes the co-rotating rotor wobble (:data:`MOUNT_TILT_INCLUDES`).
-
-A parameter an estimator does not carry (the KF's arms without ``--augment``, its scale factor) is
-not observable, with the reason "not estimated". A parameter that is not observable is reported
-at its prior (value and sigma, correlations dropped), except the attitude, which is reported as
-estimated with a note. Each such parameter gets a reason in words (:func:`reason`).
-
-How each estimator gets ``info_data``:
-
-- batch: Schur complement of the data factors at the solution (exact);
-- window: ``inv(P_post) - info_prior`` with ``P_post`` the joint posterior of the constant
-  parameters from a Schur complement of the window's factors (its marginalised past included) at
-  the final estimate -- exact, because the priors touch only the constants, so the Schur complement
-  of (data + prior) is the Schur complement of the data plus the prior;
-- KF: ``inv(P_post) - inv(P_prior)`` on its constant states (the t0 attitude error ``xi``, the
-  biases, the arm states): the information its updates added, exact for the linearised filter,
-  projected onto the positive semi-definite cone against rounding. The KF does not use the
-  encoder inside the filter, so it draws less gyro-bias information from a log than the factor
-  graph does, and on short logs its heading can rely on the gyro-bias prior (then not observable).
+The extended model's 24-vector is judged by the same rule; the pairs single-axis rotation
+cannot split, and what a constant rate or part of a turn merges, get reasons of their own
+(:data:`CONSTANT_RATE_MERGES`, :data:`PART_TURN`, :data:`MOUNT_TILT_INCLUDES`). A parameter
+not carried is "not estimated"; one not observable is reported at its prior (the attitude as
+estimated, with a note), with a reason in words (:func:`reason`). How each estimator gets
+``info_data`` (batch and window: Schur complements; KF: ``inv(P_post) - inv(P_prior)``):
+docs/verdict.md.
 """
 from __future__ import annotations
 
