@@ -9,7 +9,6 @@ Allan deviation holds the motion, not the noise.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -98,19 +97,9 @@ def run(args: argparse.Namespace) -> int:
     # streamed one minute at a time, each piece checked as the batch checks a whole log: memory
     # is one piece plus the (decimated) block means
     pieces = options.stream_args_log(args, use_encoder=True)
-    bar = None
-    if options.show_progress(args):
-        from tqdm import tqdm
-
-        bar = tqdm(desc="allan", unit="tau", file=sys.stderr, leave=False)
-    try:
+    with options.stage(args, "allan", "tau") as step:
         res = allan_of_pieces(pieces, args.per_decade, args.decimate,
-                              progress=None if bar is None else (lambda i: bar.update(1)))
-    except ValueError as e:
-        raise NorthfinderError(str(e).splitlines()[0]) from None
-    finally:
-        if bar is not None:
-            bar.close()
+                              progress=lambda i: step(""))
     for m in pieces.warnings:
         options.warn(args, m)
     if not res.static:

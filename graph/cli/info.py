@@ -1,16 +1,10 @@
 """``northfinder info LOG``: what is in a log: topics, samples, duration, rate, gaps, site, truth.
 
-Every log ``read_log`` reads is accepted: MCAP, ``.mcap.zstd``, ROS 1 bags (one file or a folder
-of a split recording) and rosbag2 folders (sqlite3 or MCAP); ``format`` names the container, and
-a bag's topic counts are those of its index. ``size_bytes`` of a folder is the sum of its files.
-
-The means ``mean_gyro_radps`` and ``mean_accel_mps2`` are plain averages over all finite IMU
-samples (SI units); ``gaps`` are dropouts longer than the bridgeable 5 samples (see
-:mod:`graph.validate`), as ``[t_start, t_end]`` seconds from the first sample. The log is also run
-through :func:`graph.validate.inspect_log`, the checks every estimator runs; its findings are
-listed under ``warnings``. A log the estimators would refuse is still summarised (and the
-``--json`` written) with the reason under ``problem``, and ``info`` then exits 2 with that
-reason as its one error line, as ``smooth`` would.
+Every log ``read_log`` reads is accepted (``format`` names the container; a bag's topic counts
+are those of its index). The means are plain averages over the finite IMU samples (SI); ``gaps``
+are dropouts longer than the bridgeable ones, ``[t_start, t_end]`` [s]; ``warnings`` are the
+findings of :func:`graph.io.validate.inspect_log`, the estimators' checks. A log they would
+refuse is still summarised, with the reason under ``problem``, and ``info`` then exits 2 with it.
 """
 from __future__ import annotations
 

@@ -4,19 +4,10 @@ Every error the user can cause ends as one line ``northfinder: error: ...`` on s
 code 2 (a bug in northfinder: one line and exit 1, the traceback with ``NORTHFINDER_DEBUG=1``);
 Python warnings become single ``northfinder: warning: ...`` lines (silenced by ``--quiet``).
 
-**Signals** (docs/cli-behaviour.md), handled from the first line of the package on
-(:mod:`northfinder._startup`):
-
-- Ctrl-C (SIGINT) exits 130. A command with a useful partial result keeps it and says so
-  (``smooth --window`` writes the estimate of the last completed update, ``simulate`` closes
-  the log with the samples so far); every other command writes nothing.
-- SIGTERM and SIGHUP exit 143 and 129 and write nothing: no output, no ``.part`` file, an
-  existing output file untouched.
-- Before the command has started (imports, argument parsing) any of them exits at once with
-  the same code; nothing has been written yet.
-
-A signal that arrives while an extension module initialises surfaces as an ImportError; the
-signal is recorded by the handler, so it is still reported as the interruption it is.
+**Signals** (Ctrl-C 130, SIGTERM 143, SIGHUP 129; what each command keeps:
+docs/cli-behaviour.md) are handled from the first line of the package on
+(:mod:`northfinder._startup`). One that arrives while an extension module initialises surfaces
+as an ImportError; the handler recorded it, so it is still reported as the interruption it is.
 """
 from __future__ import annotations
 
@@ -151,16 +142,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write("northfinder: error: out of memory: the request is too large "
                          "(a shorter log, a lower rate or a longer --keyframe-s)\n")
         return 2
-    except (ValueError, OSError, ArithmeticError) as e:
+    except (ValueError, OSError, ArithmeticError, RuntimeError) as e:
         if atomic.received_signal is not None:
             return _interrupted(atomic.received_signal)
-        sys.stderr.write(f"northfinder: error: {_explain(e)}\n")
-        return 2
-    except RuntimeError as e:      # gtsam reports bad graphs as plain RuntimeError
-        if atomic.received_signal is not None:
-            return _interrupted(atomic.received_signal)
-        if type(e) is not RuntimeError:
-            return _internal_error(e)
+        if isinstance(e, RuntimeError) and type(e) is not RuntimeError:
+            return _internal_error(e)      # gtsam reports bad graphs as plain RuntimeError
         sys.stderr.write(f"northfinder: error: {_explain(e)}\n")
         return 2
     except Exception as e:  # noqa: BLE001 - a bug: still one line, the traceback on request

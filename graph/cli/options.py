@@ -15,8 +15,9 @@ but a character device, the folder must exist.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,6 @@ from northfinder.graph.io.topics import (
     DEFAULT_IMU_TOPIC,
     TABLE_JOINT,
 )
-from northfinder.graph.results import estimate_document
 
 #: most deeply nested structure accepted in an --imu / --calib file
 MAX_NESTING = 20
@@ -191,10 +191,6 @@ def check_window(args: argparse.Namespace) -> None:
         raise NorthfinderError(f"--window must be a positive number of seconds, got {w:g}")
 
 
-#: the JSON document of an estimate (the library's one builder)
-estimate_dict = estimate_document
-
-
 # --------------------------------------------------------------------------------------------
 # messages, progress
 # --------------------------------------------------------------------------------------------
@@ -211,6 +207,31 @@ def show_progress(args: argparse.Namespace) -> bool:
     if getattr(args, "quiet", False) or getattr(args, "no_progress", False):
         return False
     return bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+@contextlib.contextmanager
+def stage(args: argparse.Namespace, desc: str, unit: str, total: int | None = None
+          ) -> Iterator[Callable[[str], None]]:
+    """A library call with a progress bar (:func:`show_progress`): yields ``step(name)``, which
+    advances the bar by one and shows ``name``; a ValueError inside is the one-line error."""
+    bar = None
+    if show_progress(args):
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False)
+
+    def step(name: str) -> None:
+        if bar is not None:
+            bar.set_postfix_str(name)
+            bar.update(1)
+
+    try:
+        yield step
+    except ValueError as e:
+        raise NorthfinderError(str(e).splitlines()[0]) from None
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 # --------------------------------------------------------------------------------------------
@@ -266,14 +287,6 @@ def stream_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None
 
     kw = log_reading_options(args, use_encoder)
     return stream_log(args.log, use_encoder=kw.pop("use_encoder"), **kw)
-
-
-def first_piece(args: argparse.Namespace, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
-    """The first piece of a :func:`stream_args_log` stream and an iterator over the rest; a
-    log without IMU samples is a one-line error."""
-    from northfinder.api import first_piece as _first_piece
-
-    return _first_piece(args.log, stream)
 
 
 def load_log(args: argparse.Namespace, *, use_encoder: bool | None = None) -> ImuLog:

@@ -13,7 +13,6 @@ observable or at their prior with graph.verdict's reason; ``--budget`` then esti
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from northfinder.graph.cli import options
@@ -73,28 +72,8 @@ def run(args: argparse.Namespace) -> int:
             if dur is not None:
                 over.update(duration=dur, _duration_given=True)
             scenarios.append(scenario_from_args(args, **over))
-    bar = None
-    if options.show_progress(args):
-        from tqdm import tqdm
-
-        bar = tqdm(total=3 * len(scenarios), desc="plan", unit="step", file=sys.stderr,
-                   leave=False)
-
-    def step(name: str) -> None:
-        if bar is not None:
-            bar.set_postfix_str(name)
-            bar.update(1)
-
-    plans = []
-    try:
-        for sc in scenarios:
-            try:
-                plans.append(plan_experiment(sc, opts=opts, progress=step))
-            except ValueError as e:
-                raise NorthfinderError(str(e).splitlines()[0]) from None
-    finally:
-        if bar is not None:
-            bar.close()
+    with options.stage(args, "plan", "step", 3 * len(scenarios)) as step:
+        plans = [plan_experiment(sc, opts=opts, progress=step) for sc in scenarios]
     return _write(args, [p.to_json_dict() for p in plans],
                   format_plan(plans[0]) if len(plans) == 1 else format_comparison(plans))
 

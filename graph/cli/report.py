@@ -16,7 +16,7 @@ from typing import Any
 
 from northfinder.graph.analysis.instrument_table import instrument_summary
 from northfinder.graph.cli import options
-from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.results import estimate_document
 
 
 def register(subparsers: Any) -> None:
@@ -64,29 +64,12 @@ def run(args: argparse.Namespace) -> int:
     log, noise, lat, opts = options.model_inputs(args)
     check_duration(log, opts)
     est, series, residuals = _estimate(args, log, noise, lat, opts)
-    bar = None
-    if options.show_progress(args):
-        from tqdm import tqdm
-
-        bar = tqdm(total=7, desc="report", unit="plot", file=sys.stderr, leave=False)
-
-    def step(name: str) -> None:
-        if bar is not None:
-            bar.set_postfix_str(name)
-            bar.update(1)
-
     truth = options.usable_truth(args, log)
-    try:
-        with atomic_dir(out) as tmp:
-            rep = write_report(log, est, series, tmp, truth, residuals=residuals,
-                               title=f"northfinder report: {src.name}", progress=step)
-    except ValueError as e:
-        raise NorthfinderError(str(e).splitlines()[0]) from None
-    finally:
-        if bar is not None:
-            bar.close()
+    with options.stage(args, "report", "plot", 7) as step, atomic_dir(out) as tmp:
+        rep = write_report(log, est, series, tmp, truth, residuals=residuals,
+                           title=f"northfinder report: {src.name}", progress=step)
     if args.json:
-        write_json(args.json, options.estimate_dict(est, noise, args.log, series))
+        write_json(args.json, estimate_document(est, noise, args.log, series))
     if not args.quiet:
         sys.stdout.write(est.summary(truth) + "\n")
         sys.stdout.write(instrument_summary(est.extra))
