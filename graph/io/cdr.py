@@ -11,9 +11,8 @@ after the 4-byte encapsulation header is::
     orientation_covariance:9f8 @p+32, angular_velocity:3f8 @p+104, (9f8), linear_acceleration:3f8
     @p+200, (9f8)                 with  p = 8 * ceil((12 + L) / 8)   (CDR alignment from byte 4)
 
-so a whole chunk of messages is one numpy structured array (encoding is byte-identical to the
-standard encoder; decoding avoids ``mcap_ros2``'s per-message objects).
-:class:`ChannelDecoder` checks the layout message by message and hands the rest to the standard
+so a whole chunk of messages is one numpy structured array (encoding byte-identical to the
+standard encoder's); :class:`ChannelDecoder` hands messages of another layout to the standard
 decoder.
 """
 from __future__ import annotations

@@ -1,27 +1,15 @@
 """The streamed log check: :func:`check_log`'s repairs and refusals on every piece of a stream.
 
-:func:`iter_checked_log` wraps the pieces of :func:`graph.io.iter_log` (or any consecutive
-slices of one log) and applies the rules of :mod:`graph.io.validate` to each piece, with the
-state that makes them hold across piece boundaries:
-
-- the last ``MAX_REORDER_SAMPLES + 1`` periods of each piece are held back and checked with the
-  next piece, so a repeated or slightly reordered stamp that straddles two pieces is dropped or
-  sorted exactly as in the whole log, and a step (gap, dropout) between two pieces is seen;
-- counts (NaN/Inf, repeats, reorderings, jitter, dropouts, saturated samples) are summed over
-  the stream; refusals that depend on a fraction of the whole log (NaN/Inf, backward steps,
-  saturation above 1 %) and the dead-axis rule (constant over the whole log) are decided at the
-  end of the stream, over every sample, as the batch does;
-- rate, unit and large-reordering refusals are decided piece by piece as soon as a piece shows
-  them (a log whose units are wrong is refused on its first piece, before any estimation).
-
-The time origin is moved to the first kept sample (``t0_ns`` follows), as :func:`check_log`
-does. Warnings are collected, once each, in :attr:`CheckedStream.warnings` (the reader's
-:class:`LogWarning` s included) for the caller to print when the stream ends.
-
-Differences from the batch, by construction: the rate is the median step of each piece rather
-than of the whole log (identical for a steady rate), gaps and jitter use the first piece's
-period, and unit checks see one piece at a time (a unit change part-way is refused when its piece
-arrives; the batch may miss it).
+:func:`iter_checked_log` applies the rules of :mod:`graph.io.validate` to consecutive pieces of
+one log, with the state that makes them hold across piece boundaries: the last
+``MAX_REORDER_SAMPLES + 1`` periods of each piece are held back and checked with the next, so
+repeats, small reorderings and gaps that straddle two pieces are handled as in the whole log;
+counts are summed, and the refusals that depend on a fraction of the whole log (NaN/Inf,
+backward steps, saturation) or on all of it (a dead axis) are decided at the end; rate, unit and
+large-reordering refusals as soon as a piece shows them (before any estimation). The time origin
+moves to the first kept sample; warnings are collected once each in
+:attr:`CheckedStream.warnings`. Unlike the batch, the rate is each piece's median step, gaps and
+jitter use the first piece's period, and units are checked piece by piece.
 """
 from __future__ import annotations
 

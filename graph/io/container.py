@@ -138,7 +138,6 @@ class LogScan:
     lost_ns: int = 0
     truncated: bool = False
     bad_records: int = 0
-    chunk_count: int = 0
 
     def count(self, channel_id: int) -> int:
         """Readable message records on a channel."""
@@ -434,7 +433,6 @@ def plan_summary(fh: IO[bytes], size: int,
         if op == OP_HEADER and q + 9 + hl <= len(head):
             with contextlib.suppress(Corrupt):
                 scan.profile = parse_record(Header, memoryview(head)[q + 9:q + 9 + hl]).profile
-    scan.chunk_count = len(refs)
     return refs, counts
 
 
@@ -480,7 +478,6 @@ def plan_sequential(fh: IO[bytes], size: int, scan: LogScan) -> list[ChunkRef]:
             hb = fh.read(min(ln, 16, size - body))
             t_lo, t_hi = struct.unpack("<QQ", hb) if len(hb) == 16 else \
                 (refs[-1].t_hi,) * 2 if refs else (0, 0)
-            scan.chunk_count += 1
             last_chunk = ChunkRef(t_lo, t_hi, p, (size - p) if cut else 9 + ln, body + ln, 0,
                                   partial=cut, key=p)
             refs.append(last_chunk)

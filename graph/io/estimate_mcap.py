@@ -10,11 +10,9 @@ channels carry a JSON Schema (schema encoding ``jsonschema``), which both tools 
 - ``/northfinder/residuals/<kind>``, one per data factor (batch): the norm and dimension of its
   whitened residual (``rotation``, ``accelerometer``, ``encoder``, ``axis``).
 
-Each message's ``log_time`` and ``publish_time`` are the input log's ``t0_ns`` plus its ``t_s``
-(seconds from the log's first sample), so the estimates line up with the log in a viewer. A
-vector of 3 becomes ``{"x", "y", "z"}``; other vectors stay arrays; NaN and infinities become
-``null``. The final estimate (the JSON ``smooth --json`` writes) is the metadata record
-``northfinder.estimate``, each top-level key JSON-encoded as in :mod:`graph.io.metadata`.
+Message times are the input log's ``t0_ns`` plus ``t_s``, so the estimates line up with the log
+in a viewer; a 3-vector becomes ``{"x", "y", "z"}``, NaN and infinities ``null``. The final
+estimate (``smooth --json``'s document) is the metadata record ``northfinder.estimate``.
 """
 from __future__ import annotations
 

@@ -1,21 +1,11 @@
 """Read the logs labs have besides plain MCAP: ROS 1 bags, rosbag2 folders, ``.mcap.zstd``.
 
-Accepted inputs (see docs/formats.md):
-
-- a ROS 1 ``.bag`` file (chunks uncompressed, bz2 or lz4), or a folder of ``.bag`` files
-  (a split recording: all files, merged in time order);
-- a rosbag2 folder (``metadata.yaml``) with sqlite3 (``.db3``, the default up to Humble) or MCAP
-  storage, split into several files or not, file- or message-compressed (zstd);
-- a single file-compressed ``.mcap.zstd`` / ``.mcap.zst`` (inflated to a temporary file and read
-  by :func:`northfinder.graph.io.read_log`, so its metadata is kept).
-
-Bags are read with the ``rosbags`` library (``AnyReader``). The result is the same
-:class:`~northfinder.factors.imu_log.ImuLog` that ``read_log`` returns, in our conventions:
-``t`` [s] from the first IMU ``header.stamp`` (log times when every stamp is zero), samples in
-log-time order, encoder ``theta`` from the JointState joint named ``table`` (else the first).
-Site / log / truth metadata come from rosbag2 ``custom_data`` or MCAP metadata records named
-``northfinder.site`` / ``northfinder.log`` / ``northfinder.truth`` when present; a ROS 1 bag
-has none (pass the latitude on the command line).
+Inputs (docs/formats.md): a ROS 1 ``.bag`` (uncompressed, bz2 or lz4 chunks) or a folder of them
+(a split recording), a rosbag2 folder (sqlite3 or MCAP storage, split or not, zstd file or
+message compression), and a ``.mcap.zstd`` (inflated and read by
+:func:`northfinder.graph.io.read_log`). Bags are read with ``rosbags`` (``AnyReader``) into the
+same :class:`~northfinder.factors.imu_log.ImuLog` as ``read_log``'s; site / log / truth
+metadata come from rosbag2 ``custom_data`` or MCAP metadata records (a ROS 1 bag has none).
 """
 from __future__ import annotations
 
@@ -36,7 +26,7 @@ from northfinder.graph.io.cdr import IMU_TYPES, JOINT_STATE_TYPES
 from northfinder.graph.io.container import LogScan
 from northfinder.graph.io.errors import LogReadError, LogWarning
 from northfinder.graph.io.metadata import META_LOG, META_SITE, META_TRUTH, decode_meta
-from northfinder.graph.io.reader import PieceMaker
+from northfinder.graph.io.reader import PieceMaker, check_type, missing_topic
 from northfinder.graph.io.rosdecode import (
     NS_PER_S,
     Decoded,
@@ -297,15 +287,11 @@ def _connections(reader: Any, topic: str, types: frozenset[str], what: str,
     if not conns:
         if not required:
             return []
-        present = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections}))
-        same = sorted({c.topic for c in reader.connections if c.msgtype in types})
-        hint = f"; try --{what}-topic {same[0]}" if same else ""
-        raise LogReadError(f"no {what.upper() if what == 'imu' else what} topic {topic!r} in "
-                           f"{name}; topics present: {present or 'none'}{hint}")
+        present = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
+        raise missing_topic(what, topic, name, ", ".join(present),
+                            sorted({c.topic for c in reader.connections if c.msgtype in types}))
     for c in conns:
-        if c.msgtype not in types:
-            raise LogReadError(f"topic {topic!r} has type {c.msgtype!r}, expected "
-                               f"{max(types)!r}")
+        check_type(topic, c.msgtype, types)
     return conns
 
 

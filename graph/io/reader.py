@@ -96,6 +96,21 @@ def _plan(fh: IO[bytes], p: Path,
     return scan, refs, stats
 
 
+def missing_topic(what: str, topic: str, name: str, present: str, same_type: list[str]
+                  ) -> LogReadError:
+    """The error for a missing ``what`` (imu, encoder) topic of log ``name``, with the topics
+    ``present`` and a hint at the first of ``same_type`` (topics of the right type)."""
+    hint = f"; try --{what}-topic {same_type[0]}" if same_type else ""
+    return LogReadError(f"no {what.upper() if what == 'imu' else what} topic {topic!r} in "
+                        f"{name}; topics present: {present or 'none'}{hint}")
+
+
+def check_type(topic: str, typ: str, types: frozenset[str]) -> None:
+    """LogReadError when ``topic``'s message type ``typ`` is none of ``types``."""
+    if typ not in types:
+        raise LogReadError(f"topic {topic!r} has type {typ!r}, expected {max(types)!r}")
+
+
 def find_channel(scan: LogScan, topic: str, types: frozenset[str], what: str,
                  required: bool) -> int | None:
     """A channel of ``topic`` (the busiest if several; the reader merges them all), after
@@ -105,17 +120,12 @@ def find_channel(scan: LogScan, topic: str, types: frozenset[str], what: str,
     if not cids:
         if not required:
             return None
-        present = ", ".join(f"{t.topic} ({t.type}, {t.count} msgs)" for t in scan.topics) or "none"
-        same_type = [t.topic for t in scan.topics if t.type in types]
-        hint = f"; try --{what}-topic {same_type[0]}" if same_type else ""
-        raise LogReadError(f"no {what.upper() if what == 'imu' else what} topic {topic!r} in "
-                           f"{Path(scan.path).name}; topics present: {present}{hint}")
+        raise missing_topic(what, topic, Path(scan.path).name,
+                            ", ".join(f"{t.topic} ({t.type}, {t.count} msgs)" for t in scan.topics),
+                            [t.topic for t in scan.topics if t.type in types])
     for cid in cids:
         sid = scan.channels[cid][1]
-        typ = scan.schemas.get(sid, ("(no schema)",))[0]
-        if typ not in types:
-            raise LogReadError(f"topic {topic!r} has type {typ!r}, expected "
-                               f"{sorted(types)[-1]!r}")
+        check_type(topic, scan.schemas.get(sid, ("(no schema)",))[0], types)
         if scan.channels[cid][2] != "cdr":
             raise LogReadError(f"topic {topic!r} has message encoding "
                                f"{scan.channels[cid][2]!r}, expected 'cdr' (ROS 2)")

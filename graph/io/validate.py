@@ -15,18 +15,14 @@ mean over ``(t_{k-1}, t_k]``, SI units, finite values. :func:`check_log` enforce
    the stamps are kept as they are, so the next sample still means the mean over the (longer)
    interval since the previous one. Longer gaps are reported; :func:`find_gaps` lists them as
    ``(t_start, t_end)`` and :func:`split_at_gaps` cuts the log into gap-free segments.
-5. **Stuck / saturated channels**: identical consecutive values for more than
-   ``STUCK_S`` (1 s) warn; a channel constant over the whole log while another axis of the same
-   triad varies refuses (dead axis). A channel pinned at its extreme value (at least 3
-   consecutive samples exactly at ``max |x|``, that level more than 5 robust sigmas from the
-   median) is saturated: warn, refuse above 1 % of samples. Logs whose site IMU model is
-   ``ideal`` (error-free simulation) are exempt from the repeated-value and dead-axis rules.
-6. **Units**: the median ``|f|`` must be near g: ``|f| in [0.8, 1.2]`` means g units,
-   ``[800, 1200]`` milli-g, outside ``g (1 +- 0.1)`` refuses. The gyro mean over stationary
-   parts (no table motion), as a norm per stationary segment, compared with earth rate:
-   28-115 x ``OMEGA_IE`` (i.e. 57.3 x within a factor 2) or a 99th-percentile ``|w|`` above
-   10 rad/s means deg/s. With a turning encoder, ``w_z`` regressed on ``dtheta/dt`` must have slope
-   ~1: ~57 means gyro in deg/s, ~1/57 encoder in degrees, ~-1 a sign mismatch.
+5. **Stuck / saturated channels**: a value repeated for more than ``STUCK_S`` warns; a channel
+   constant over the whole log while its triad varies refuses (dead axis); a channel pinned at
+   its extreme (runs of ``SAT_MIN_RUN`` at ``max |x|``, ``SAT_SIGMAS`` robust sigmas out) warns,
+   above 1 % refuses. An ``ideal`` (error-free) site IMU is exempt from the repeat rules.
+6. **Units**: a median ``|f|`` in g or milli-g bands, or off gravity by ``ACCEL_NORM_TOL``,
+   refuses; a stationary mean ``|w|`` of about 57 earth rates (or a 99th-percentile ``|w|``
+   above ``MAX_PLAUSIBLE_RATE``) means deg/s; with a turning encoder ``w_z`` regressed on
+   ``dtheta/dt`` must have slope ~1 (~57: gyro in deg/s, ~1/57: encoder in degrees, ~-1: sign).
 """
 from __future__ import annotations
 
@@ -76,19 +72,14 @@ class LogCheck:
     rate_hz: float = 0.0
     gaps: list[tuple[float, float]] = field(default_factory=list)
     bridged: int = 0
-    dropped_nonfinite: int = 0
-    dropped_repeats: int = 0
-    reordered: int = 0
 
 
 def claimed_rate_hz(log: ImuLog) -> float | None:
     """The sample rate [Hz] claimed by the log's site metadata, if any."""
     site = log.site or {}
-    for v in (site.get("rate_hz"), site.get("nominal_rate_hz"),
-              (site.get("imu") or {}).get("update_rate") if isinstance(site.get("imu"), dict)
-              else None,
-              (site.get("imu") or {}).get("rate_hz") if isinstance(site.get("imu"), dict)
-              else None):
+    imu = site.get("imu") if isinstance(site.get("imu"), dict) else {}
+    for v in (site.get("rate_hz"), site.get("nominal_rate_hz"), imu.get("update_rate"),
+              imu.get("rate_hz")):
         if v is not None:
             try:
                 r = float(v)
@@ -238,7 +229,6 @@ def inspect_log(log: ImuLog, *, nominal_rate_hz: float | None = None) -> LogChec
     refuse_nonfinite(nbad, n0)
     if nbad:
         warn.append(nonfinite_warning(nbad, n0))
-        res.dropped_nonfinite = nbad
     if nbad_enc:
         warn.append(encoder_nonfinite_warning(nbad_enc))
 
@@ -249,11 +239,9 @@ def inspect_log(log: ImuLog, *, nominal_rate_hz: float | None = None) -> LogChec
         refuse_reordering(nback, len(dt), worst, T_est)
         log = _take(log, np.argsort(log.t, kind="stable"))
         warn.append(reorder_warning(nback, worst))
-        res.reordered = nback
     log, nrep = drop_repeats(log)
     if nrep:
         warn.append(repeat_warning(nrep))
-        res.dropped_repeats = nrep
     log, nenc = clean_encoder_stamps(log)
     if nenc is not None:
         warn.append(encoder_stamp_warning(nenc))
@@ -600,22 +588,20 @@ def check_units(log: ImuLog, warn: list[str]) -> None:
             warn.append(f"stationary mean |w| is {ratio:.3g} x earth rate: a very large gyro bias "
                         "or wrong units; north-finding will not work")
     # gyro z against the encoder rate while turning
-    if log.has_encoder:
-        te, th = log.t_encoder, np.unwrap(log.theta_encoder)
-        if len(te) > 2:
-            rate = np.interp(log.t, te, np.gradient(th, te))
-            moving = np.abs(rate) > 10 * STATIONARY_RATE
-            if moving.sum() > 10:
-                x, y = rate[moving], w[moving, 2]
-                k = float(np.dot(x, y) / np.dot(x, x))
-                if 0.5 / DEG <= k <= 2.0 / DEG:
-                    raise NorthfinderError(f"gyro looks like deg/s: gyro z = {k:.3g} x the encoder "
-                                           "rate while turning")
-                if 0.5 * DEG <= k <= 2.0 * DEG:
-                    raise NorthfinderError(f"encoder looks like degrees, expected rad: gyro z = "
-                                           f"{k:.3g} x the encoder rate while turning")
-                if -1.2 <= k <= -0.8:
-                    warn.append("encoder angle turns opposite to gyro z (slope "
-                                f"{k:.3g}): theta must be right-handed about +z (conventions)")
-                elif not 0.8 <= k <= 1.2:
-                    warn.append(f"gyro z is {k:.3g} x the encoder rate while turning (expected 1)")
+    if log.has_encoder and len(log.t_encoder) > 2:
+        rate = _table_rate(log)
+        moving = np.abs(rate) > 10 * STATIONARY_RATE
+        if moving.sum() > 10:
+            x, y = rate[moving], w[moving, 2]
+            k = float(np.dot(x, y) / np.dot(x, x))
+            if 0.5 / DEG <= k <= 2.0 / DEG:
+                raise NorthfinderError(f"gyro looks like deg/s: gyro z = {k:.3g} x the encoder "
+                                       "rate while turning")
+            if 0.5 * DEG <= k <= 2.0 * DEG:
+                raise NorthfinderError(f"encoder looks like degrees, expected rad: gyro z = "
+                                       f"{k:.3g} x the encoder rate while turning")
+            if -1.2 <= k <= -0.8:
+                warn.append("encoder angle turns opposite to gyro z (slope "
+                            f"{k:.3g}): theta must be right-handed about +z (conventions)")
+            elif not 0.8 <= k <= 1.2:
+                warn.append(f"gyro z is {k:.3g} x the encoder rate while turning (expected 1)")
