@@ -25,7 +25,8 @@ def static_log_path(tmp_path_factory):
 
 
 def test_streamed_equals_whole_log(static_log_path):
-    """Pieces of 60 s without decimation give allan_of_log's curves and fits to round-off."""
+    """Pieces of 60 s without decimation give the whole log's curves and fits (allan_of_log, the
+    log as one piece) to round-off."""
     whole = allan_of_log(read_log(static_log_path))
     streamed = allan_of_pieces(iter_log(static_log_path, chunk_s=60.0))
     np.testing.assert_allclose(streamed.tau, whole.tau, rtol=1e-9)

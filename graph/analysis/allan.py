@@ -7,12 +7,9 @@
 each axis is fitted with ``3 Q^2/tau^2 + N^2/tau + (2 ln2/pi) B^2 + K^2 tau/3 + R^2 tau^2/2``
 by weighted least squares (:mod:`graph.analysis.ieee952`: quantisation, white noise, bias
 instability, rate random walk, rate ramp, each with a 95 % interval; sinusoidal bumps dropped).
-Interval-mean samples (conventions) give the continuous-time ADEV exactly at ``tau = m dt``.
-The noise file's white density is the white noise with the measured Allan variance at the
-shortest tau ``tau_0`` (the sample interval): ``sqrt(tau_0 sigma^2(tau_0))``. The estimators
-weigh every sample, so the density must hold all sample-to-sample scatter: white noise,
-quantisation (``N^2 + 3 Q^2 / tau_0`` for those two) and any fast residual; IEEE's ``N`` alone
-is reported beside it.
+The noise file's white density is ``sqrt(tau_0 sigma^2(tau_0))`` at the shortest tau (the
+sample interval): the estimators weigh every sample, so it must hold all sample-to-sample
+scatter (white noise, quantisation, any fast residual); IEEE's ``N`` alone is reported beside it.
 """
 from __future__ import annotations
 
@@ -292,32 +289,12 @@ class AllanResult:
 
 
 def allan_of_log(log: Any, per_decade: int = 10, progress: Any = None) -> AllanResult:
-    """Allan deviation and noise fits of every channel of an :class:`~factors.imu_log.ImuLog`.
+    """Allan deviation and noise fits of every channel of an :class:`~factors.imu_log.ImuLog`
+    (:func:`allan_of_pieces` of the log as one piece).
 
     The stamps must be uniform (the ADEV assumes it); a turning table is reported in ``notes``.
     """
-    from northfinder.factors.units import DEG
-
-    if log.n < 100:
-        raise ValueError(f"the log has {log.n} samples: too few for an Allan deviation")
-    dt = np.diff(log.t)
-    rate = 1.0 / float(np.median(dt))
-    notes = []
-    jitter = float(np.max(np.abs(dt * rate - 1.0)))
-    if jitter > 0.05:
-        notes.append(f"sample spacing varies by up to {100 * jitter:.0f} %: the Allan deviation "
-                     "assumes uniform sampling (gaps bias it)")
-    if log.has_encoder:
-        swing = float(np.ptp(np.unwrap(log.theta_encoder)))
-    else:  # z-gyro angle with its mean rate (earth rate, bias) removed
-        wz = log.omega_ib_b[:, 2]
-        swing = float(np.ptp(np.cumsum((wz - wz.mean()) * float(dt.mean()))))
-    static = swing < 1.0 * DEG
-    if not static:
-        notes.append("the table turns during this log: the Allan deviation contains the motion; "
-                     "record a static log for the noise densities")
-    Y = np.concatenate([log.omega_ib_b, log.f_ib_b], axis=1)
-    return _fit_all(Y, rate, 1, log.duration_s, static, notes, per_decade, progress)
+    return allan_of_pieces([log], per_decade, progress=progress)
 
 
 def _fit_all(Y: np.ndarray, rate_hz: float, decimate: int, duration_s: float, static: bool,
@@ -366,7 +343,7 @@ def _fit_notes(fits: list[NoiseFit]) -> list[str]:
 
 
 class _BlockMeans:
-    """Streaming block means of N samples of the six channels, and the checks of allan_of_log.
+    """Streaming block means of N samples of the six channels, and what the checks need.
 
     Holds the block means (6 floats per N samples), a remainder of fewer than N samples and a
     few scalars; every piece is dropped once added.
@@ -423,7 +400,7 @@ class _BlockMeans:
 
 def allan_of_pieces(pieces: Iterable[Any], per_decade: int = 10, decimate: int = 1,
                     progress: Any = None) -> AllanResult:
-    """:func:`allan_of_log` of a log streamed piece by piece (e.g. from ``iter_log``).
+    """Allan deviation and noise fits of a log streamed piece by piece (e.g. from ``iter_log``).
 
     Parameters
     ----------
@@ -438,8 +415,6 @@ def allan_of_pieces(pieces: Iterable[Any], per_decade: int = 10, decimate: int =
         slightly more scatter); the shortest tau becomes ``N dt``.
 
     Memory: one piece plus the block means (48 bytes per ``decimate`` samples), not the log.
-    With ``decimate = 1`` the numbers equal :func:`allan_of_log` of the whole log to
-    round-off.
     """
     from northfinder.factors.units import DEG
 

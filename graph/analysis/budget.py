@@ -9,10 +9,9 @@ accelerometer bias) is::
 
     S_q = (q(term at d) - q(no term)) / d
 
-the same noise-free log without the term as the reference, so the common zero-noise residue (the
-priors' pull on weakly observed combinations, discretisation) cancels. Every term is run at ``d``
-and ``2 d``; the term is called linear when the two sensitivities agree within
-:data:`LINEAR_REL_TOL` (plus a floor of the estimator's resolution, :data:`RESOLUTION`).
+against the same log without the term, so the common zero-noise residue cancels. A term run at
+``d`` and ``2 d`` is linear when the two agree within :data:`LINEAR_REL_TOL` (plus
+:data:`RESOLUTION`).
 
 ``model_uncertainty`` turns sensitivities and datasheet limits into a "model" sigma per quantity:
 ``sqrt(sum_t (S_q,t * limit_t)^2)``, never folded into the statistical sigma.

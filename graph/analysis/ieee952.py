@@ -6,23 +6,15 @@
 ``B`` [u], rate random walk ``K`` [u/s/sqrt(Hz)], rate ramp ``R`` [u/s]; u the rate unit). The
 unknowns ``c = (Q^2, N^2, B^2, K^2, R^2) >= 0`` enter linearly, so the fit is a bounded linear
 least squares in the variance domain. No term may lift the curve above the 99.9 % upper
-confidence bound of its measured value at any used tau, so where the curve holds more than the
-five terms (a moving base) the fit stays below the data instead of trading one term against
-another. An Allan variance from ``M`` independent clusters, ``M = floor(T / tau)``, has a
-relative standard deviation of about ``sqrt(2 / (M - 1))`` (chi-square with ``M - 1`` degrees
-of freedom; the overlapping estimator does somewhat better, so the fit's chi-square runs below
-1); each tau is weighted by that standard deviation of its measured value, so a value with few
-clusters counts little.
+confidence bound of its value at any used tau, so a curve that holds more than the five terms
+(a moving base) is not fitted by trading terms. Each tau is weighted by the relative standard
+deviation ``sqrt(2 / (M - 1))`` of a variance from ``M = floor(T / tau)`` clusters.
 
-Sinusoids (a ring-laser gyro's dither residual, a pump, a building's sway) are not a term of the
-model: a sinusoid of frequency ``f`` adds ``A^2 sin^4(pi f tau) / (pi f tau)^2``, which rises
-with ``tau^2`` to a peak at ``tau ~ 0.37 / f`` and falls as ``tau^-2``. A sum of the five power
-laws has a log-log slope that never decreases with tau, so a stretch where the curve rises and
-then falls (a local maximum) is such a bump: the taus from the start of the rise to one decade
-beyond the peak are dropped, and after each fit the taus adjoining a dropped range (within a
-factor :data:`EXTEND` of it) that lie more than :data:`BUMP_SIGMA` standard deviations above the
-model are dropped too (refit until stable). The minimum next to a bump is thus never read as a
-bias-instability floor.
+Sinusoids (dither residual, a pump, sway) add ``A^2 sin^4(pi f tau) / (pi f tau)^2``, a bump
+that peaks at ``tau ~ 0.37 / f``; the five power laws never make a local maximum, so each one
+is dropped from the start of its rise to a decade past its peak, with the adjoining taus
+(within :data:`EXTEND`) that lie :data:`BUMP_SIGMA` standard deviations above the model (refit
+until stable): the minimum next to a bump is never read as a bias-instability floor.
 
 The covariance of ``c`` is that of the weighted fit scaled by its reduced chi-square (when
 above 1) and by the correlation of overlapping estimates at neighbouring taus (about

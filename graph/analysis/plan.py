@@ -2,12 +2,10 @@
 
     P = (J^T W J)^-1  at the truth x0,   J = d e(x) / dx  of the north-finder graph,
 
-evaluated on a NOISE-FREE simulation of the planned motion (the IMU's white noise and bias random
-walks switched off, its constant errors kept) while the factors are weighted with the IMU's noise
-densities, so the marginal covariances (graph.information) are the Fisher-information bound of
-the estimator ``smooth`` runs on a real log of that motion. Sigmas, the observability verdict
-and its reason in plain words come from the very code ``smooth`` uses
-(:func:`graph.batch.estimate_from_solution`), so a plan and a run can never disagree on the rule.
+evaluated on a NOISE-FREE simulation of the planned motion (constant errors kept) with the
+factors weighted by the IMU's noise densities: the Fisher-information bound of ``smooth`` on a
+log of that motion. Sigmas and verdict come from ``smooth``'s own code
+(:func:`graph.batch.estimate_from_solution`), so a plan and a run never disagree on the rule.
 
 Reference: the gyrocompass bound ``sigma_heading >= N / (OMEGA_IE cos(lat) sqrt(T))`` with a
 modulation loss ``1 / sqrt(1 - |mean(exp(i theta(t)))|^2)`` when the horizontal gyro biases are
