@@ -16,9 +16,8 @@ estimates ten more, appended in this order (:data:`EXTENDED_PARAMETERS`, 24 entr
     x_ext = [x,  mount_tilt_x, mount_tilt_y,  gyro_xy_z_sensitivity_x, _y,  gyro_z_scale_asymmetry,
              encoder_harmonic_cos1, _sin1, _cos2, _sin2,  encoder_latency]
 
-(definitions: factors.mount, factors.preintegration, factors.encoder_factor; the simulator's
-``instrument`` truth). The :class:`~graph.results.Estimate` keeps the 14-vector; the batch reports
-the ten under ``extra["instrument"]`` from this table.
+(definitions: factors.mount, factors.preintegration, factors.encoder_factor); the batch reports
+the ten under ``extra["instrument"]``.
 """
 from __future__ import annotations
 

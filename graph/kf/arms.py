@@ -6,20 +6,18 @@ specific force at the table-axis point,
     f_a += u_a . ( omega x (omega x rho_a) + domega/dt x rho_a ) = (K rho_a)_a,
     K = [omega]x^2 + [domega/dt]x,
 
-and the paper's compensation is ``a0 = ap - omega x (omega x r)`` (eq. 20) per accelerometer, here
-with the ``domega/dt x r`` term for an outer arm. Arms per conventions::
+the paper's compensation ``a0 = ap - omega x (omega x r)`` (eq. 20) with the ``domega/dt x r``
+term for an outer arm. Arms per conventions::
 
     rho_x_b = [r1 + d_x, d_y, 0],  rho_y_b = [d_x, r2 + d_y, 0],  rho_z_b = [d_x, d_y, 0]
 
 so the arm effect is linear in ``p = [r1, r2, d_x, d_y]``: ``f_arm = A(t) p`` with ``A`` (3 x 4)
-from :func:`northfinder.factors.lever_arm.arm_regressor` (the factor graph's copy of the same
-math)::
+from :func:`northfinder.factors.lever_arm.arm_regressor` (the factor graph's, the same math)::
 
     A = [[K00, 0,   K00, K01],
          [0,   K11, K10, K11],
          [0,   0,   K20, K21]]
 
-(rotation about z: ``f_x -= w^2 (r1 + d_x) + dw/dt d_y``, ``f_y += dw/dt d_x - w^2 (r2 + d_y)``).
 ``domega/dt`` is a zero-phase Savitzky-Golay derivative of the gyro.
 """
 from __future__ import annotations

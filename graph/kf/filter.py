@@ -24,11 +24,10 @@ order while the table turns)::
 Process noise ``N_g^2 T`` (angle), ``N_a^2 T`` (velocity), ``K^2 T`` (bias random walks);
 measurement ``z = v_computed = dv + n`` (the table-axis point does not move).
 
-The attitude at ``t0``: ``xi = phi(0)`` starts fully correlated with ``phi`` and, being the
-carry-back error ``Exp([omega_ie_n]x t) phi(t) + C_nb(t0) int_0^t C_b0b (eps + n_g) dt`` (constant
-under the error dynamics, gyro noise included), is refined by every update through that
-correlation; ``C_nb(t0) = Exp(xi_hat) C_nb0`` with covariance ``P[xi, xi]``. With an encoder the
-base attitude is ``C_nt = C_nb(t) Rz(theta(t))^T`` at the last epoch instead.
+``xi = phi(0)`` starts fully correlated with ``phi``; as the carry-back error (constant under the
+error dynamics) it is refined by every update through that correlation, giving
+``C_nb(t0) = Exp(xi_hat) C_nb0`` with covariance ``P[xi, xi]``. With an encoder the base
+attitude ``C_nt = C_nb(t) Rz(theta(t))^T`` at the last epoch is reported instead.
 """
 from __future__ import annotations
 

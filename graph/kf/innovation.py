@@ -2,16 +2,12 @@
 
     NIS_j = r_j^T S_j^-1 r_j ~ chi2(m),    r_j = z_j - H x_j^-,   S_j = H P_j^- H^T + R
 
-for a filter whose model (dynamics, process and measurement noise) describes the data: the
-innovations of that filter are white, so the mean over ``J`` updates is ``chi2(m J) / J`` (mean
-``m``), and so is the mean over any window of them. A mean above its band says the filter
-believes itself more precise than its innovations show (a moving base, a bias that warms up,
-noise densities too small, arms ignored), below it that the noise model is too pessimistic;
-either way the reported covariance is not that of the estimate. The windowed means (the log cut
-into windows of :data:`WINDOW_S` or more, at most :data:`MAX_WINDOWS`) catch a drift that the
-whole log's mean averages away; their band is Bonferroni-corrected for the number of windows.
-A pass keeps the NIS as sums over blocks of consecutive updates (:class:`NisSums`, at most
-:data:`MAX_BLOCKS` blocks: memory does not grow with the log), and windows are whole blocks.
+for a filter whose model describes the data, so the mean over ``J`` updates (or any window of
+them) is ``chi2(m J) / J``. A mean above its band says the filter believes itself more precise
+than its innovations show (a moving base, a warming bias, noise too small, arms ignored).
+Windowed means (windows of :data:`WINDOW_S` or more, at most :data:`MAX_WINDOWS`, band
+Bonferroni-corrected) catch a drift the whole log's mean averages away. A pass keeps the NIS as
+sums over at most :data:`MAX_BLOCKS` blocks of updates (:class:`NisSums`).
 
 Only a mean above its band makes the estimate untrusted (:func:`nis_notes`): the sigmas are then
 too small. The zero-velocity noise ``R`` is a design floor the data do not hold, so a right

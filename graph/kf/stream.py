@@ -319,8 +319,8 @@ class IntervalStream:
         step, buf = self.step, self.buf
         j_all = (buf.end - 1) // step                      # complete intervals so far
         j_ready = j_all if final else max((buf.end - 1 - self.pad) // step, 0)
-        # the first chunk holds the coarse window, the others CHUNK_INTERVALS (a whole log
-        # given as one piece was one chunk: 105 MB of per-interval Phi per hour, 2x slower)
+        # the first chunk holds the coarse window, the others CHUNK_INTERVALS (bounded memory
+        # even for a whole log given as one piece)
         first = max(CHUNK_INTERVALS, math.ceil(self.first_chunk_s / (self.period_s * step)))
         while self.j_done < j_ready:
             j1 = min(self.j_done + (first if self.C_coarse is None else CHUNK_INTERVALS),
