@@ -65,11 +65,12 @@ def to_gtsam(stack: FactorStack, state: GraphState, with_priors: bool = True
     return custom_graph(stack, with_priors), state.to_values(Layout.of(stack))
 
 
-def _huber(threshold: float | None, dim: int) -> gtsam.noiseModel.Base | None:
+def _huber(threshold: float | None, noise: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base | None:
+    """``noise`` under a Huber loss of ``threshold``, or None without one."""
     if threshold is None:
         return None
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(threshold),
-                                          gtsam.noiseModel.Unit.Create(dim))
+                                          noise)
 
 
 def _add_interval_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
@@ -77,7 +78,7 @@ def _add_interval_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) ->
     xkey = (K.X,) if st.x_lin is not None else ()
     r, a = st.rot, st.acc
     n_z = a.c.shape[-1] if len(a.k) else 0
-    robust = _huber(st.robust_acc, n_z)
+    robust = _huber(st.robust_acc, gtsam.noiseModel.Unit.Create(n_z))
     for i in range(len(r.k)):
         k, j = int(r.k[i]), int(r.seg[i])
         kg, ka = K.gyro_bias_segment(j), K.accel_bias_segment(j)
@@ -104,7 +105,7 @@ def _add_tilt_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> Non
     if st.enc is not None:
         e = st.enc
         extra = ((K.M,) if e.mounted else ()) + ((K.E,) if e.rate is not None else ())
-        robust = _encoder_robust(st)
+        robust = _huber(st.robust_enc, gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
         for i in range(len(e.k)):
             k = int(e.k[i])
             t = float(tl.t_kf[k])
@@ -127,14 +128,6 @@ def _add_tilt_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> Non
         graph.add(prior[-1])
 
 
-def _encoder_robust(st: FactorStack) -> gtsam.noiseModel.Base | None:
-    """The encoder readings' Huber noise model, or None without a robust loss."""
-    if st.robust_enc is None or st.enc is None:
-        return None
-    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
-                                          gtsam.noiseModel.Diagonal.Sigmas(st.enc.sigmas))
-
-
 def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
     """Encoder, axis and gauge CustomFactors of ``st`` (the moving base's: _add_tilt_factors)."""
     if st.tilt is not None:
@@ -143,7 +136,7 @@ def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> No
         e = st.enc
         mount = (K.M,) if e.mounted else ()
         model = (K.E,) if e.rate is not None else ()
-        robust = _encoder_robust(st)
+        robust = _huber(st.robust_enc, gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
         for i in range(len(e.k)):
             rate = None if e.rate is None else float(e.rate[i])
             acc = 0.0 if e.accel is None else float(e.accel[i])
