@@ -436,6 +436,14 @@ def _summary_rows(est: Estimate, truth: dict[str, Any] | None) -> list[list[str]
     return out
 
 
+def _html_table(head: list[str], rows: list[list[str]]) -> list[str]:
+    """An HTML table of ``rows`` under the column names ``head``, escaped."""
+    e = html.escape
+    return ["<table>", "<tr>" + "".join(f"<th>{e(c)}</th>" for c in head) + "</tr>",
+            *("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows),
+            "</table>"]
+
+
 def _index_texts(log: ImuLog, est: Estimate, truth: dict[str, Any] | None,
                  figs: list[str], title: str) -> tuple[str, str]:
     head = ["parameter", "estimate", "sigma", "unit"]
@@ -468,16 +476,10 @@ def _index_texts(log: ImuLog, est: Estimate, truth: dict[str, Any] | None,
          "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
          "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:3px 8px;"
          "text-align:right}td:first-child{text-align:left}img{max-width:100%}</style>",
-         "</head><body>", f"<h1>{e(title)}</h1>", f"<p>{e(intro)}</p>", "<table>",
-         "<tr>" + "".join(f"<th>{e(c)}</th>" for c in head) + "</tr>"]
-    h += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows]
-    h.append("</table>")
+         "</head><body>", f"<h1>{e(title)}</h1>", f"<p>{e(intro)}</p>", *_html_table(head, rows)]
     irows = instrument_rows(est.extra, truth)
     if irows:
-        h += ["<h2>extended instrument model</h2>", "<table>",
-              "<tr>" + "".join(f"<th>{e(c)}</th>" for c in instrument_head(truth)) + "</tr>"]
-        h += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in irows]
-        h.append("</table>")
+        h += ["<h2>extended instrument model</h2>", *_html_table(instrument_head(truth), irows)]
     h += [f"<p>note: {e(n)}</p>" for n in est.notes]
     if "residuals.png" not in figs:
         h.append(f"<p>{e(NO_RESIDUALS)}</p>")

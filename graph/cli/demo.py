@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         raise NorthfinderError("--duration must be > 0")
     options.check_window(args)
     options.guard_outputs(args, {"--keep": args.keep, "--json": args.json},
-                  inputs={"--imu": None if args.imu in PRESETS else args.imu})
+                          inputs={"--imu": None if args.imu in PRESETS else args.imu})
     with tempfile.TemporaryDirectory(prefix="northfinder-demo-") as tmp:
         path = Path(args.keep) if args.keep else Path(tmp) / "demo.mcap"
         sim_argv = ["simulate", "-o", str(path), "--duration", str(args.duration), "--seed",

@@ -143,8 +143,6 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     add_instrument_model_argument(p)
 
 
-
-
 def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
     """``--model basic|extended`` (default: chosen from the log, :func:`model_options_from_args`)
     and ``--extended-model``, an alias of ``--model extended``."""

@@ -40,8 +40,8 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the smoother; print a summary; write JSON."""
     options.guard_outputs(args, {"--json": args.json, "--report": args.report,
-                         "--mcap-out": args.mcap_out}, dir_outputs=("--report",),
-                  inputs={"--tolerances": args.tolerances})
+                                 "--mcap-out": args.mcap_out}, dir_outputs=("--report",),
+                          inputs={"--tolerances": args.tolerances})
     options.check_model_arguments(args)
     options.check_window(args)
     tolerances = _read_tolerances(args)

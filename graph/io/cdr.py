@@ -193,7 +193,6 @@ def encode_joint_state_cdr(stamp_ns: np.ndarray, theta: np.ndarray, frame_id: st
     return out
 
 
-
 # ---- decoding ------------------------------------------------------------------------------
 
 class _Cursor:

@@ -27,6 +27,7 @@ import numpy as np
 from northfinder.factors.imu_log import GAP_FACTOR, ImuLog
 from northfinder.factors.units import ARCSEC, DEG, G0
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.io.cdr import NS_PER_S
 from northfinder.graph.io.validate import PHYSICAL_ACCEL_LIMIT, PHYSICAL_RATE_LIMIT, unusable_rows
 
 __all__ = [
@@ -51,7 +52,6 @@ SAMPLE_KINDS = ("mean", "instantaneous")
 COLUMN_KEYS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 #: stamps at least this far after the UNIX epoch [s] are absolute times
 ABSOLUTE_STAMP_S = 1e9
-NS_PER_S = 1_000_000_000
 
 
 class ConvertError(NorthfinderError):

@@ -26,6 +26,7 @@ import numpy as np
 
 from northfinder.factors.attitude import euler_from_C
 from northfinder.factors.units import DEG
+from northfinder.graph.io.cdr import NS_PER_S
 from northfinder.graph.io.metadata import encode_meta
 
 __all__ = ["ESTIMATE_TOPIC", "KEYFRAMES_TOPIC", "RESIDUALS_TOPIC", "META_ESTIMATE",
@@ -39,7 +40,6 @@ RESIDUALS_TOPIC = "/northfinder/residuals"
 META_ESTIMATE = "northfinder.estimate"
 #: MCAP header profile: not a ROS profile (the messages are JSON)
 PROFILE = ""
-_NS_PER_S = 1_000_000_000
 _AXES = ("x", "y", "z")
 _NUMBER = {"type": ["number", "null"]}
 
@@ -144,7 +144,7 @@ class _Out:
             msg = {k: _row_value(v[i]) for k, v in cols.items()}
             msg.update(constant)
             t = float(cols["t_s"][i])
-            ns = self.t0_ns + round(t * _NS_PER_S) if math.isfinite(t) else self.t0_ns
+            ns = self.t0_ns + round(t * NS_PER_S) if math.isfinite(t) else self.t0_ns
             self.w.add_message(cid, log_time=ns, publish_time=ns, sequence=i,
                                data=json.dumps(msg, allow_nan=False).encode())
 

@@ -33,7 +33,6 @@ def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
         return numba.njit(cache=False)(fn)
 
 
-
 @_jit
 def _inv3(S: np.ndarray, out: np.ndarray) -> None:
     """``out = S^-1`` (3, 3) by cofactors (as :func:`.passes._inv3`)."""
