@@ -1,14 +1,8 @@
 """Arm self-calibration: the batch solution's ``[r1, r2, d_x, d_y, s_z]`` and their joint
 marginal covariance ``P = Lambda^-1`` (graph.information), with the observability verdict, as an
-:class:`ArmCalibration`; and its file layout as a dict (Kalibr noise keys at the top level, a
-``northfinder:`` section). A calibration by the extended instrument model also carries its
-installation terms (mount tilt, x/y gyro z-sensitivity, z-scale asymmetry, encoder harmonics and
-latency; graph.parameters' INSTRUMENT_NAMES) as value and sigma each, under
-``northfinder: instrument:``.
-
-A later run holds a calibration as a Gaussian prior (``smooth --calib``; graph.model), e.g. a
-constant-rate run in which the arms merge with the accelerometer bias. Reading and writing files
-is graph.io.calibfile's job.
+:class:`ArmCalibration` (with the extended model, also its installation terms), and its file
+layout as a dict (Kalibr noise keys on top, a ``northfinder:`` section; files:
+graph.io.calibfile). A later run holds it as a Gaussian prior (``smooth --calib``).
 """
 from __future__ import annotations
 

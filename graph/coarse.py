@@ -4,11 +4,9 @@
     V_b0(t) = int_0^t C_b0b f_ib_b dt   (gyro-propagated, inertially frozen body frame b0),
     V_n0(t) = int_0^t Exp([omega_ie_n]x s) (-g_n) ds   (n frozen at t0; Rodrigues integrated)
 
-solved as Wahba's problem by SVD; ``C_nb(t0) = C_n0b0``. The earth's rotation turns gravity in
-inertial space by ``omega_ie cos(lat) t``, which fixes the heading. Rotation of the IMU averages
-its horizontal accelerometer biases out of ``V_b0``; lever-arm accelerations are bounded
-oscillations of ``V_b0`` or rotate with the table and average out. A tilting base is attitude
-here (the gyros integrate it), so the alignment is immune to it.
+solved as Wahba's problem by SVD; ``C_nb(t0) = C_n0b0``. The earth's rotation of gravity in
+inertial space fixes the heading; rotation averages the horizontal accelerometer biases and
+lever-arm accelerations out of ``V_b0``, and a tilting base is attitude the gyros integrate.
 
 :func:`inertial_attitude` is the alignment itself; :func:`inertial_alignment` feeds it from a
 log (per-block preintegration), the KF (:mod:`.kf.stream`) from its compensated increments.

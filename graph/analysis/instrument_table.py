@@ -3,11 +3,9 @@ INSTRUMENT_PARAMETERS) ::
 
     value / per_display  +-  sigma / per_display  [display unit],  observable | at prior: reason
 
-from ``Estimate.extra["instrument"]`` (batch or window with ``--extended-model``), and, when the
-log carries the simulator's truth, the true value the model's term stands for
-(:func:`instrument_values`: the mount tilt includes the co-rotating rotor wobble, the encoder's
-2nd harmonic the wobble's tiny z rotation, factors.mount.wobble_equivalent) and the error in
-sigmas.
+from ``Estimate.extra["instrument"]``, and with the simulator's truth the value the model's
+term stands for (:func:`instrument_values`, e.g. a mount tilt that includes the rotor wobble)
+and the error in sigmas.
 """
 from __future__ import annotations
 

@@ -4,12 +4,10 @@ Two wire formats: ROS 1 (no alignment, strings without NUL, ``uint32`` seconds) 
 (4-byte encapsulation header, strings with NUL, fields aligned from the byte after the header);
 the byte layouts of both are those of :mod:`graph.io.cdr` (one definition).
 
-Fast path: when every message of a batch has the same length and the same *structure bytes*
-(string lengths, frame id, names, sequence counts, padding: every byte that is not a stamp, a
-ROS 1 sequence number or a float payload) as the first one, the batch is one ``(N, L)`` byte
-matrix and the values are read with fixed offsets. Any other batch is decoded message by
-message with the rosbags typestore (the reference decoder), so the result never depends on the
-path taken.
+Fast path: when every message of a batch has the first one's length and *structure bytes*
+(every byte but stamps, ROS 1 sequence numbers and float payloads), the batch is one ``(N, L)``
+byte matrix read at fixed offsets; any other batch is decoded message by message with the
+rosbags typestore, so the result never depends on the path taken.
 """
 from __future__ import annotations
 
