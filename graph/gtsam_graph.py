@@ -22,8 +22,7 @@ of their own on the same keys and solve with any GTSAM optimiser::
     result = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
 
 (``GraphState.from_values(result, Layout.of(stack))`` takes the result back to numpy.) The
-CustomFactors call back into Python for every factor, so GTSAM's optimisers are slower than the
-bulk path by about the number of factors; fine for minutes of log.
+CustomFactors call back into Python per factor: fine for minutes of log.
 """
 from __future__ import annotations
 
@@ -66,11 +65,12 @@ def to_gtsam(stack: FactorStack, state: GraphState, with_priors: bool = True
     return custom_graph(stack, with_priors), state.to_values(Layout.of(stack))
 
 
-def _huber(threshold: float | None, dim: int) -> gtsam.noiseModel.Base | None:
+def _huber(threshold: float | None, noise: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base | None:
+    """``noise`` under a Huber loss of ``threshold``, or None without one."""
     if threshold is None:
         return None
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(threshold),
-                                          gtsam.noiseModel.Unit.Create(dim))
+                                          noise)
 
 
 def _add_interval_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> None:
@@ -78,7 +78,7 @@ def _add_interval_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) ->
     xkey = (K.X,) if st.x_lin is not None else ()
     r, a = st.rot, st.acc
     n_z = a.c.shape[-1] if len(a.k) else 0
-    robust = _huber(st.robust_acc, n_z)
+    robust = _huber(st.robust_acc, gtsam.noiseModel.Unit.Create(n_z))
     for i in range(len(r.k)):
         k, j = int(r.k[i]), int(r.seg[i])
         kg, ka = K.gyro_bias_segment(j), K.accel_bias_segment(j)
@@ -105,11 +105,7 @@ def _add_tilt_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> Non
     if st.enc is not None:
         e = st.enc
         extra = ((K.M,) if e.mounted else ()) + ((K.E,) if e.rate is not None else ())
-        robust = None
-        if st.robust_enc is not None:
-            robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
-                gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
+        robust = _huber(st.robust_enc, gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
         for i in range(len(e.k)):
             k = int(e.k[i])
             t = float(tl.t_kf[k])
@@ -140,11 +136,7 @@ def _add_table_factors(graph: gtsam.NonlinearFactorGraph, st: FactorStack) -> No
         e = st.enc
         mount = (K.M,) if e.mounted else ()
         model = (K.E,) if e.rate is not None else ()
-        robust = None
-        if st.robust_enc is not None:
-            robust = gtsam.noiseModel.Robust.Create(
-                gtsam.noiseModel.mEstimator.Huber.Create(st.robust_enc),
-                gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
+        robust = _huber(st.robust_enc, gtsam.noiseModel.Diagonal.Sigmas(e.sigmas))
         for i in range(len(e.k)):
             rate = None if e.rate is None else float(e.rate[i])
             acc = 0.0 if e.accel is None else float(e.accel[i])

@@ -1,16 +1,10 @@
 """``northfinder info LOG``: what is in a log: topics, samples, duration, rate, gaps, site, truth.
 
-Every log ``read_log`` reads is accepted: MCAP, ``.mcap.zstd``, ROS 1 bags (one file or a folder
-of a split recording) and rosbag2 folders (sqlite3 or MCAP); ``format`` names the container, and
-a bag's topic counts are those of its index. ``size_bytes`` of a folder is the sum of its files.
-
-The means ``mean_gyro_radps`` and ``mean_accel_mps2`` are plain averages over all finite IMU
-samples (SI units); ``gaps`` are dropouts longer than the bridgeable 5 samples (see
-:mod:`graph.validate`), as ``[t_start, t_end]`` seconds from the first sample. The log is also run
-through :func:`graph.validate.inspect_log`, the checks every estimator runs; its findings are
-listed under ``warnings``. A log the estimators would refuse is still summarised (and the
-``--json`` written) with the reason under ``problem``, and ``info`` then exits 2 with that
-reason as its one error line, as ``smooth`` would.
+Every log ``read_log`` reads is accepted (``format`` names the container; a bag's topic counts
+are those of its index). The means are plain averages over the finite IMU samples (SI); ``gaps``
+are dropouts longer than the bridgeable ones, ``[t_start, t_end]`` [s]; ``warnings`` are the
+findings of :func:`graph.io.validate.inspect_log`, the estimators' checks. A log they would
+refuse is still summarised, with the reason under ``problem``, and ``info`` then exits 2 with it.
 """
 from __future__ import annotations
 
@@ -22,11 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from northfinder.graph.cli.options import (
-    add_quiet_argument,
-    add_topic_arguments,
-    guard_outputs,
-)
+from northfinder.graph.cli import options
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
 
@@ -40,8 +30,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("log", metavar="LOG", help="input log: .mcap, .mcap.zstd, .bag, a rosbag2 "
                                               "folder or a folder of .bag files (not modified)")
     p.add_argument("--json", metavar="OUT", help="also write the summary as JSON (atomically)")
-    add_topic_arguments(p)
-    add_quiet_argument(p)
+    options.add_topic_arguments(p)
+    options.add_quiet_argument(p)
     p.set_defaults(func=run)
 
 
@@ -164,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the summary (and write --json); returns the exit code."""
     from northfinder.graph.io.atomic import write_json
 
-    guard_outputs(args, {"--json": args.json})
+    options.guard_outputs(args, {"--json": args.json})
     info = summarize(args.log, args.imu_topic, args.encoder_topic, args.joint)
     if not args.quiet:
         print(render(info))

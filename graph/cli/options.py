@@ -3,7 +3,7 @@ validating the log, the output guard, warnings and progress bars. The rules behi
 (IMU noise precedence, latitude, model options) are the library's, :mod:`graph.inputs`, so that
 the Python API applies the same ones; the functions here only hand them the parsed values.
 
-**IMU noise precedence** (:func:`noise_from_args`, used by every command that estimates):
+**IMU noise precedence** (:func:`model_inputs`, used by every command that estimates):
 ``--imu`` (a preset name or a Kalibr imu.yaml) > the log's ``northfinder.site`` metadata (its
 noise densities, else its preset name) > the ``navgrade`` preset
 (:func:`graph.inputs.resolve_noise`).
@@ -15,8 +15,9 @@ but a character device, the folder must exist.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,6 @@ from northfinder.graph.io.topics import (
     DEFAULT_IMU_TOPIC,
     TABLE_JOINT,
 )
-from northfinder.graph.results import estimate_document
 
 #: most deeply nested structure accepted in an --imu / --calib file
 MAX_NESTING = 20
@@ -104,6 +104,15 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def add_smoother_command(subparsers: Any, name: str, help: str, description: str | None
+                         ) -> argparse.ArgumentParser:
+    """A factor-graph command's parser with LOG and the log and model options."""
+    p = subparsers.add_parser(name, help=help, description=description)
+    add_log_arguments(p)
+    add_model_arguments(p)
+    return p
+
+
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """Factor-graph model options."""
     lo, hi = KEYFRAME_S_RANGE
@@ -134,8 +143,6 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                         "default: the base attitude held fixed")
     p.add_argument("--fixed-base", action="store_true", help=argparse.SUPPRESS)
     add_instrument_model_argument(p)
-
-
 
 
 def add_instrument_model_argument(p: argparse.ArgumentParser) -> None:
@@ -184,10 +191,6 @@ def check_window(args: argparse.Namespace) -> None:
         raise NorthfinderError(f"--window must be a positive number of seconds, got {w:g}")
 
 
-#: the JSON document of an estimate (the library's one builder)
-estimate_dict = estimate_document
-
-
 # --------------------------------------------------------------------------------------------
 # messages, progress
 # --------------------------------------------------------------------------------------------
@@ -204,6 +207,31 @@ def show_progress(args: argparse.Namespace) -> bool:
     if getattr(args, "quiet", False) or getattr(args, "no_progress", False):
         return False
     return bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+@contextlib.contextmanager
+def stage(args: argparse.Namespace, desc: str, unit: str, total: int | None = None
+          ) -> Iterator[Callable[[str], None]]:
+    """A library call with a progress bar (:func:`show_progress`): yields ``step(name)``, which
+    advances the bar by one and shows ``name``; a ValueError inside is the one-line error."""
+    bar = None
+    if show_progress(args):
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False)
+
+    def step(name: str) -> None:
+        if bar is not None:
+            bar.set_postfix_str(name)
+            bar.update(1)
+
+    try:
+        yield step
+    except ValueError as e:
+        raise NorthfinderError(str(e).splitlines()[0]) from None
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 # --------------------------------------------------------------------------------------------
@@ -259,14 +287,6 @@ def stream_args_log(args: argparse.Namespace, *, use_encoder: bool | None = None
 
     kw = log_reading_options(args, use_encoder)
     return stream_log(args.log, use_encoder=kw.pop("use_encoder"), **kw)
-
-
-def first_piece(args: argparse.Namespace, stream: Any) -> tuple[ImuLog, Iterator[ImuLog]]:
-    """The first piece of a :func:`stream_args_log` stream and an iterator over the rest; a
-    log without IMU samples is a one-line error."""
-    from northfinder.api import first_piece as _first_piece
-
-    return _first_piece(args.log, stream)
 
 
 def load_log(args: argparse.Namespace, *, use_encoder: bool | None = None) -> ImuLog:
@@ -372,22 +392,20 @@ def resolve_noise(spec: str | None, site: Any) -> tuple[ImuNoise, str, str | Non
     return _resolve_noise(spec, site, read=load_structured)
 
 
-def noise_from_args(args: argparse.Namespace, log: ImuLog) -> ImuNoise:
-    """The one noise lookup of every command (see the module docstring); warns on stderr."""
+def model_inputs(args: argparse.Namespace) -> tuple[ImuLog, ImuNoise, float, Any]:
+    """The checked log, its IMU noise (see the module docstring; a problem warns), latitude
+    [rad] (:func:`graph.inputs.latitude_rad`) and model options of a smoother command."""
+    check_model_arguments(args)
+    log = load_log(args)
     noise, _, problem = resolve_noise(getattr(args, "imu", None), log.site)
     if problem:
         warn(args, problem)
-    return noise
+    return log, noise, latitude_rad(args.lat, log.site), model_options_from_args(args, log)
 
 
 # --------------------------------------------------------------------------------------------
-# latitude, model options
+# model options
 # --------------------------------------------------------------------------------------------
-def lat_from_args(args: argparse.Namespace, log: ImuLog) -> float:
-    """Latitude [rad] from ``--lat`` or the site metadata (:func:`graph.inputs.latitude_rad`)."""
-    return latitude_rad(args.lat, log.site)
-
-
 def check_model_arguments(args: argparse.Namespace) -> None:
     """Range checks of :func:`add_model_arguments` (before any work)."""
     check_model_values(keyframe_s=args.keyframe_s, arm_prior_mm=args.arm_prior_mm,

@@ -11,9 +11,8 @@ after the 4-byte encapsulation header is::
     orientation_covariance:9f8 @p+32, angular_velocity:3f8 @p+104, (9f8), linear_acceleration:3f8
     @p+200, (9f8)                 with  p = 8 * ceil((12 + L) / 8)   (CDR alignment from byte 4)
 
-so a whole chunk of messages is one numpy structured array (encoding is byte-identical to the
-standard encoder; decoding is 40-70x faster than ``mcap_ros2``, benchmarks/bench_io.py).
-:class:`ChannelDecoder` checks the layout message by message and hands the rest to the standard
+so a whole chunk of messages is one numpy structured array (encoding byte-identical to the
+standard encoder's); :class:`ChannelDecoder` hands messages of another layout to the standard
 decoder.
 """
 from __future__ import annotations
@@ -192,7 +191,6 @@ def encode_joint_state_cdr(stamp_ns: np.ndarray, theta: np.ndarray, frame_id: st
     out["n_position"] = 1
     out["position"][:, 0] = theta
     return out
-
 
 
 # ---- decoding ------------------------------------------------------------------------------

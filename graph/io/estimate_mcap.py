@@ -10,11 +10,9 @@ channels carry a JSON Schema (schema encoding ``jsonschema``), which both tools 
 - ``/northfinder/residuals/<kind>``, one per data factor (batch): the norm and dimension of its
   whitened residual (``rotation``, ``accelerometer``, ``encoder``, ``axis``).
 
-Each message's ``log_time`` and ``publish_time`` are the input log's ``t0_ns`` plus its ``t_s``
-(seconds from the log's first sample), so the estimates line up with the log in a viewer. A
-vector of 3 becomes ``{"x", "y", "z"}``; other vectors stay arrays; NaN and infinities become
-``null``. The final estimate (the JSON ``smooth --json`` writes) is the metadata record
-``northfinder.estimate``, each top-level key JSON-encoded as in :mod:`graph.io.metadata`.
+Message times are the input log's ``t0_ns`` plus ``t_s``, so the estimates line up with the log
+in a viewer; a 3-vector becomes ``{"x", "y", "z"}``, NaN and infinities ``null``. The final
+estimate (``smooth --json``'s document) is the metadata record ``northfinder.estimate``.
 """
 from __future__ import annotations
 
@@ -28,6 +26,7 @@ import numpy as np
 
 from northfinder.factors.attitude import euler_from_C
 from northfinder.factors.units import DEG
+from northfinder.graph.io.cdr import NS_PER_S
 from northfinder.graph.io.metadata import encode_meta
 
 __all__ = ["ESTIMATE_TOPIC", "KEYFRAMES_TOPIC", "RESIDUALS_TOPIC", "META_ESTIMATE",
@@ -41,7 +40,6 @@ RESIDUALS_TOPIC = "/northfinder/residuals"
 META_ESTIMATE = "northfinder.estimate"
 #: MCAP header profile: not a ROS profile (the messages are JSON)
 PROFILE = ""
-_NS_PER_S = 1_000_000_000
 _AXES = ("x", "y", "z")
 _NUMBER = {"type": ["number", "null"]}
 
@@ -146,7 +144,7 @@ class _Out:
             msg = {k: _row_value(v[i]) for k, v in cols.items()}
             msg.update(constant)
             t = float(cols["t_s"][i])
-            ns = self.t0_ns + round(t * _NS_PER_S) if math.isfinite(t) else self.t0_ns
+            ns = self.t0_ns + round(t * NS_PER_S) if math.isfinite(t) else self.t0_ns
             self.w.add_message(cid, log_time=ns, publish_time=ns, sequence=i,
                                data=json.dumps(msg, allow_nan=False).encode())
 

@@ -1,21 +1,11 @@
 """Read the logs labs have besides plain MCAP: ROS 1 bags, rosbag2 folders, ``.mcap.zstd``.
 
-Accepted inputs (see docs/formats.md):
-
-- a ROS 1 ``.bag`` file (chunks uncompressed, bz2 or lz4), or a folder of ``.bag`` files
-  (a split recording: all files, merged in time order);
-- a rosbag2 folder (``metadata.yaml``) with sqlite3 (``.db3``, the default up to Humble) or MCAP
-  storage, split into several files or not, file- or message-compressed (zstd);
-- a single file-compressed ``.mcap.zstd`` / ``.mcap.zst`` (inflated to a temporary file and read
-  by :func:`northfinder.graph.io.read_log`, so its metadata is kept).
-
-Bags are read with the ``rosbags`` library (``AnyReader``). The result is the same
-:class:`~northfinder.factors.imu_log.ImuLog` that ``read_log`` returns, in our conventions:
-``t`` [s] from the first IMU ``header.stamp`` (log times when every stamp is zero), samples in
-log-time order, encoder ``theta`` from the JointState joint named ``table`` (else the first).
-Site / log / truth metadata come from rosbag2 ``custom_data`` or MCAP metadata records named
-``northfinder.site`` / ``northfinder.log`` / ``northfinder.truth`` when present; a ROS 1 bag
-has none (pass the latitude on the command line).
+Inputs (docs/formats.md): a ROS 1 ``.bag`` (uncompressed, bz2 or lz4 chunks) or a folder of them
+(a split recording), a rosbag2 folder (sqlite3 or MCAP storage, split or not, zstd file or
+message compression), and a ``.mcap.zstd`` (inflated and read by
+:func:`northfinder.graph.io.read_log`). Bags are read with ``rosbags`` (``AnyReader``) into the
+same :class:`~northfinder.factors.imu_log.ImuLog` as ``read_log``'s; site / log / truth
+metadata come from rosbag2 ``custom_data`` or MCAP metadata records (a ROS 1 bag has none).
 """
 from __future__ import annotations
 
@@ -32,9 +22,11 @@ from typing import Any
 
 import numpy as np
 from northfinder.factors.imu_log import ImuLog
+from northfinder.graph.io.cdr import IMU_TYPES, JOINT_STATE_TYPES
 from northfinder.graph.io.container import LogScan
 from northfinder.graph.io.errors import LogReadError, LogWarning
-from northfinder.graph.io.reader import PieceMaker
+from northfinder.graph.io.metadata import META_LOG, META_SITE, META_TRUTH, decode_meta
+from northfinder.graph.io.reader import PieceMaker, check_type, missing_topic
 from northfinder.graph.io.rosdecode import (
     NS_PER_S,
     Decoded,
@@ -46,12 +38,9 @@ from northfinder.graph.io.topics import DEFAULT_ENCODER_TOPIC, DEFAULT_IMU_TOPIC
 __all__ = ["describe_format", "is_foreign_log", "iter_foreign_log", "read_foreign_log",
            "read_foreign_log_scan"]
 
-_IMU_TYPES = {"sensor_msgs/msg/Imu", "sensor_msgs/Imu"}
-_JOINT_TYPES = {"sensor_msgs/msg/JointState", "sensor_msgs/JointState"}
 _ZSTD_SUFFIXES = (".mcap.zstd", ".mcap.zst")
 #: raw messages decoded together (one fast-path check per batch)
 _BATCH = 8192
-META_SITE, META_LOG, META_TRUTH = "northfinder.site", "northfinder.log", "northfinder.truth"
 
 
 def is_foreign_log(path: str | os.PathLike[str]) -> bool:
@@ -89,26 +78,8 @@ def read_foreign_log(path: str | os.PathLike[str], imu_topic: str = DEFAULT_IMU_
                      encoder_topic: str = DEFAULT_ENCODER_TOPIC,
                      instantaneous: bool | None = None, use_encoder: bool = True, *,
                      joint_name: str | None = None) -> ImuLog:
-    """Read a ROS 1 bag, rosbag2 folder or ``.mcap.zstd`` into an :class:`ImuLog`.
-
-    Parameters
-    ----------
-    path : str or Path
-        The bag file, the bag folder, or the ``.mcap.zstd`` file (never modified).
-    imu_topic, encoder_topic : str
-        ``sensor_msgs/Imu`` and ``sensor_msgs/JointState`` topics; a missing encoder is fine.
-    instantaneous : bool, optional
-        Override the sample convention (default: ``northfinder.log`` metadata, else interval
-        means as in the conventions).
-    use_encoder : bool
-        False ignores the encoder.
-    joint_name : str, optional
-        JointState joint to read (default ``"table"``, else the first).
-
-    Returns
-    -------
-    ImuLog
-        As :func:`northfinder.graph.io.read_log`.
+    """Read a ROS 1 bag, rosbag2 folder or ``.mcap.zstd`` (never modified) into an
+    :class:`ImuLog`; parameters and result as :func:`northfinder.graph.io.read_log`.
 
     Raises
     ------
@@ -129,11 +100,8 @@ def iter_foreign_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
                      joint_name: str | None = None) -> Iterator[ImuLog]:
     """Stream a foreign log in pieces of ``chunk_s`` seconds, as ``iter_log`` does.
 
-    Piece ``i`` holds the IMU samples with ``i*chunk_s <= t < (i+1)*chunk_s`` (cut at the first
-    sample, in log-time order, that reaches the piece end) and the encoder samples before the
-    piece end; concatenating the pieces gives :func:`read_foreign_log` exactly. Memory: one
-    piece plus one batch of messages (a file-compressed bag is inflated to a temporary file on
-    disk first, as rosbags does).
+    Concatenating the pieces gives :func:`read_foreign_log` exactly. Memory: one piece plus one
+    batch of messages (a file-compressed bag is first inflated to a temporary file).
 
     Raises
     ------
@@ -282,7 +250,7 @@ def _metadata(paths: list[Path]) -> dict[str, Any]:
         with contextlib.suppress(Exception), open(f, "rb") as fh:
             for rec in make_reader(fh).iter_metadata():
                 if rec.name in (META_SITE, META_LOG, META_TRUTH):
-                    out[rec.name] = _decode_values(rec.metadata)
+                    out[rec.name] = decode_meta(rec.metadata)
     return out
 
 
@@ -313,31 +281,17 @@ def custom_metadata(folder: Path) -> dict[str, Any]:
     return out
 
 
-def _decode_values(d: dict[str, str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        try:
-            out[k] = json.loads(v)
-        except (ValueError, RecursionError):
-            out[k] = v
-    return out
-
-
-def _connections(reader: Any, topic: str, types: set[str], what: str,
+def _connections(reader: Any, topic: str, types: frozenset[str], what: str,
                  required: bool, name: str) -> list[Any]:
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
         if not required:
             return []
-        present = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections}))
-        same = sorted({c.topic for c in reader.connections if c.msgtype in types})
-        hint = f"; try --{what}-topic {same[0]}" if same else ""
-        raise LogReadError(f"no {what.upper() if what == 'imu' else what} topic {topic!r} in "
-                           f"{name}; topics present: {present or 'none'}{hint}")
+        present = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
+        raise missing_topic(what, topic, name, ", ".join(present),
+                            sorted({c.topic for c in reader.connections if c.msgtype in types}))
     for c in conns:
-        if c.msgtype not in types:
-            raise LogReadError(f"topic {topic!r} has type {c.msgtype!r}, expected "
-                               f"{max(types)!r}")
+        check_type(topic, c.msgtype, types)
     return conns
 
 
@@ -456,8 +410,8 @@ def _bag_pieces(reader: Any, paths: list[Path], name: str, chunk_s: float, imu_t
                 enc_topic: str | None, instantaneous: bool | None,
                 joint_name: str | None) -> Iterator[ImuLog]:
     """Decode the bag's IMU and encoder messages in batches and cut them into pieces."""
-    imu_conns = _connections(reader, imu_topic, _IMU_TYPES, "imu", True, name)
-    enc_conns = (_connections(reader, enc_topic, _JOINT_TYPES, "encoder", False, name)
+    imu_conns = _connections(reader, imu_topic, IMU_TYPES, "imu", True, name)
+    enc_conns = (_connections(reader, enc_topic, JOINT_STATE_TYPES, "encoder", False, name)
                  if enc_topic is not None else [])
     meta = _metadata(paths)
     log_meta = meta.get(META_LOG, {})

@@ -2,28 +2,20 @@
 
     NIS_j = r_j^T S_j^-1 r_j ~ chi2(m),    r_j = z_j - H x_j^-,   S_j = H P_j^- H^T + R
 
-for a filter whose model (dynamics, process and measurement noise) describes the data: the
-innovations of that filter are white, so the mean over ``J`` updates is ``chi2(m J) / J`` (mean
-``m``), and so is the mean over any window of them. A mean above its band says the filter
-believes itself more precise than its innovations show (a moving base, a bias that warms up,
-noise densities too small, arms ignored), below it that the noise model is too pessimistic;
-either way the reported covariance is not that of the estimate. The windowed means (the log cut
-into windows of :data:`WINDOW_S` or more, at most :data:`MAX_WINDOWS`) catch a drift that the
-whole log's mean averages away; their band is Bonferroni-corrected for the number of windows.
-A pass keeps the NIS as sums over blocks of consecutive updates (:class:`NisSums`, at most
-:data:`MAX_BLOCKS` blocks: memory does not grow with the log), and windows are whole blocks.
+for a filter whose model describes the data, so the mean over ``J`` updates (or any window of
+them) is ``chi2(m J) / J``. A mean above its band says the filter believes itself more precise
+than its innovations show (a moving base, a warming bias, noise too small, arms ignored).
+Windowed means (windows of :data:`WINDOW_S` or more, at most :data:`MAX_WINDOWS`, band
+Bonferroni-corrected) catch a drift the whole log's mean averages away. A pass keeps the NIS as
+sums over at most :data:`MAX_BLOCKS` blocks of updates (:class:`NisSums`).
 
 Only a mean above its band makes the estimate untrusted (:func:`nis_notes`): the sigmas are then
-too small. The zero-velocity measurement noise ``R`` is a floor of the filter's design (the
-table-axis point does not move, so the data hold no such noise), and it alone holds the mean of
-a filter whose noise model is right 1-3 % below ``m`` (2.91-2.95 for 3 measured on 600-1800 s
-navigation-grade simulations), below the lower edge of a long log's band: a mean below the band
-says the sigmas are conservative, and is reported, not noted.
+too small. The zero-velocity noise ``R`` is a design floor the data do not hold, so a right
+model's mean sits 1-3 % below ``m``; a mean below the band is reported, not noted.
 
-Quantiles of ``chi2(k)`` by the Wilson-Hilferty cube-root normal approximation
-``k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3`` (relative error below 2e-4 for ``k >= 300`` down to the
-0.1 % tails; every band here has ``k >= 3 * MIN_WINDOW_UPDATES``), so that the KF needs no scipy
-import.
+Quantiles of ``chi2(k)`` by the Wilson-Hilferty approximation
+``k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3`` (relative error below 2e-4 for ``k >= 300``), so that
+the KF needs no scipy import.
 """
 from __future__ import annotations
 
