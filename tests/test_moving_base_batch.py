@@ -67,9 +67,9 @@ def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path
     """30 min of nav-FOG at 100 Hz on a base tilting 480 / 180 arcsec/h: smooth --moving-base
     (on the turning table with the extended model, which the nav-FOG's installation errors
     need) is within 3 sigma with chi2/dof in [0.8, 1.3] and reports the tilt change (0.071 deg
-    true) within 30 %; the fixed base with a rigid axis (``--tilt-arcsec 0.01``, the default on
-    the turning table) is more than 3 sigma off; at rest the default (the tilt free at each
-    keyframe) is within 3 sigma without the spline."""
+    true) within 30 %; the fixed base with a rigid axis (``--fixed-base --tilt-arcsec 0.01``) is
+    more than 3 sigma off; the default is within 3 sigma: at rest with the tilt free at each
+    keyframe, turning with the moving base the data turned on."""
     model = ("--model", "extended") if profile != "dwell" else ("--model", "basic")
     d, truth = _run(tmp_path, profile, encoder, "--moving-base", *model)
     z = _heading_error_sigma(d, truth)
@@ -83,11 +83,29 @@ def test_tilting_base_heading_within_3_sigma_where_the_fixed_base_fails(tmp_path
     # between the simulator's metadata and its sensors, not the moving base's)
     assert not any("not to be trusted" in n and "drift after the noise fit" not in n
                    for n in d["notes"])
-    f, _ = _run(tmp_path, profile, encoder, *model, "--tilt-arcsec", "0.01")
+    f, _ = _run(tmp_path, profile, encoder, *model, "--fixed-base", "--tilt-arcsec", "0.01")
     assert abs(_heading_error_sigma(f, truth)) > 3.0
+    g, _ = _run(tmp_path, profile, encoder, *model)   # the default
+    assert abs(_heading_error_sigma(g, truth)) < 3.0
     if profile == "dwell":
-        g, _ = _run(tmp_path, profile, encoder, *model)
-        assert g["tilt_choice"] and abs(_heading_error_sigma(g, truth)) < 3.0
+        assert g["tilt_choice"]
+    else:   # the data turn the moving base on
+        assert any(n.startswith("moving base turned on") for n in g["notes"]), g["notes"]
+        assert g["base_motion"]["significant"]
+
+
+def test_default_keeps_a_still_base_fixed(tmp_path):
+    """Plain smooth on 10 min of reciprocating nav-FOG whose base does not tilt: the moving
+    base is not turned on (no note, no base_motion in the JSON)."""
+    from northfinder.graph.cli.main import main
+
+    log, out = tmp_path / "still.mcap", tmp_path / "still.json"
+    assert main(["simulate", "-o", str(log), "--instrument", "nav-fog", "--duration", "600",
+                 "--rate", "100", "--lat", "34.25", "--quiet"]) == 0
+    assert main(["smooth", str(log), "--json", str(out), "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    assert not any(n.startswith("moving base turned on") for n in d["notes"])
+    assert "base_motion" not in d
 
 
 @pytest.mark.slow
