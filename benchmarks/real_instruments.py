@@ -43,7 +43,10 @@ from northfinder.factors.units import ARCSEC, MM, UG
 PROFILES: tuple[str, ...] = ("reciprocating", "indexed-4", "slow-oscillation", "constant")
 #: methods, in table order (``fg-twin``: the basic model on the same seed's log with every
 #: instrument term off, the same noise: ``fg-ext - fg-twin`` is what the terms move)
-METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "kf-none", "kf-comp", "kf-aug", "fg-twin")
+#: the method the tables and criteria judge (``--judge``)
+JUDGED = "fg-ext"
+METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "fg-smooth", "kf-none", "kf-comp", "kf-aug",
+                             "fg-twin")
 #: the installation errors' sizes at 1x, as measured on real hardware (datasheet units)
 SIZES: dict[str, float] = {"mount_tilt_arcsec": 90.0, "gyro_z_sensitivity_arcsec": 25.0,
                            "gyro_z_scale_ppm": 40.0, "gyro_z_asymmetry_ppm": 30.0,
@@ -117,6 +120,10 @@ def run_method(method: str, log, noise, keyframe_s: float) -> dict[str, Any]:
     or extended instrument model; ``kf-*``: benchmarks.common's KF variants)."""
     if method.startswith("kf-"):
         return C.run_method(method, log, noise)
+    if method == "fg-smooth":   # what plain `northfinder smooth LOG` runs (the log's metadata)
+        from northfinder.api import smooth
+
+        return smooth(log).to_json_dict()
     from northfinder.graph.batch import smooth_batch
     from northfinder.graph.model import ModelOptions
 
@@ -379,9 +386,10 @@ def paired(a: dict[str, float], b: dict[str, float], level: float = LEVEL) -> di
             "a_better": int(np.sum(d < 0)), "significant": bool(abs(t) > crit)}
 
 
-def paired_vs_kf(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[str, Any]]:
+def paired_vs_kf(rows: list[dict[str, Any]], method: str | None = None) -> list[dict[str, Any]]:
     """:func:`paired` of ``method`` against each KF variant per configuration (errors in
     arcsec, so ``mean_d`` in arcsec^2): ``{config, kf, rmse, rmse_kf, **paired}``."""
+    method = method or JUDGED
     by = {(r["config"], r["method"]): r for r in rows}
     out = []
     for cfg in dict.fromkeys(r["config"] for r in rows):
@@ -395,9 +403,10 @@ def paired_vs_kf(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dic
     return out
 
 
-def criteria(rows: list[dict[str, Any]], method: str = "fg-ext") -> list[dict[str, Any]]:
+def criteria(rows: list[dict[str, Any]], method: str | None = None) -> list[dict[str, Any]]:
     """The acceptance list per configuration for ``method``: each criterion as
     ``{config, criterion, met, value}`` (``value`` the numbers in words)."""
+    method = method or JUDGED
     by = {(r["config"], r["method"]): r for r in rows}
     out = []
     for cfg in dict.fromkeys(r["config"] for r in rows):
@@ -454,7 +463,7 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
     cfgs = list(dict.fromkeys(r["config"] for r in rows))
     t1 = []
     for c in cfgs:
-        f, b = by.get((c, "fg-ext"), {}), by.get((c, "fg-basic"), {})
+        f, b = by.get((c, JUDGED), {}), by.get((c, "fg-basic"), {})
         kf = [by.get((c, m), {}).get("rmse_arcsec", math.nan) for m in KF_METHODS]
         crb = _fmt(f.get("crb_arcsec", math.nan)) + ("" if f.get("crb_angle_known", True)
                                                       or not f else " (a)")
@@ -476,12 +485,12 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
     md += ("\n\nCRB ext: the extended model's bound with the table angle known (a perfect "
            "encoder); (a): with the angle a free function of time (a cubic spline with knots "
            f"every {NO_ENCODER_KNOT_S:g} s), for logs without an encoder.")
-    inst = [[c] + [_fmt(by[(c, "fg-ext")].get("instrument_nrms", {}).get(t, math.nan), ".2f")
-                   for t in INSTRUMENT_TERMS] for c in cfgs if (c, "fg-ext") in by]
+    inst = [[c] + [_fmt(by[(c, JUDGED)].get("instrument_nrms", {}).get(t, math.nan), ".2f")
+                   for t in INSTRUMENT_TERMS] for c in cfgs if (c, JUDGED) in by]
     md += ("\n\n### Extended terms: normalised RMS of (estimate - truth) / sigma (fg-ext; '-': "
            "held at the prior)\n\n" + C.md_table(["config", *INSTRUMENT_TERMS], inst))
-    sh = [[c] + [_fmt(by[(c, "fg-ext")]["shift_vs_twin"].get(k, math.nan), ".2f")
-                 for k in SHIFT_KEYS] for c in cfgs if "shift_vs_twin" in by.get((c, "fg-ext"), {})]
+    sh = [[c] + [_fmt(by[(c, JUDGED)]["shift_vs_twin"].get(k, math.nan), ".2f")
+                 for k in SHIFT_KEYS] for c in cfgs if "shift_vs_twin" in by.get((c, JUDGED), {})]
     if sh:
         md += ("\n\n### What the instrument terms move (fg-ext on the log minus fg-twin, the basic "
                "model on the same seed's log with every term off): RMS over seeds, in fg-ext's "
@@ -490,7 +499,7 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
     grid = {(c["config"], c["criterion"]): c for c in checks}
     t3 = [[c] + [_verdict(grid[(c, n)]) if (c, n) in grid else "-" for n in names]
           for c in cfgs]
-    md += "\n\n### Criteria of issue #12 (fg-ext)\n\n" + C.md_table(["config", *names], t3)
+    md += f"\n\n### Criteria ({JUDGED})\n\n" + C.md_table(["config", *names], t3)
     md += ("\n\nMISSED (n.s.): formally missed, but not significantly (the RMSE/CRB inside the "
            f"{LEVEL:.0%} sampling band of an estimator at exactly 1.1 CRB; a KF's lower RMSE "
            "with |paired t| below Student's quantile).")
@@ -507,9 +516,10 @@ def _verdict(check: dict[str, Any]) -> str:
     return "MISSED (n.s.)" if check.get("significant") is False else "MISSED"
 
 
-def significance_md(rows: list[dict[str, Any]], method: str = "fg-ext") -> str:
+def significance_md(rows: list[dict[str, Any]], method: str | None = None) -> str:
     """Table of the sampling tests per configuration: RMSE/CRB against the band of an
     estimator at 1.1 CRB (:func:`rmse_excess`) and ``method`` vs each KF (:func:`paired`)."""
+    method = method or JUDGED
     by = {(r["config"], r["method"]): r for r in rows}
     pv = {(q["config"], q["kf"]): q for q in paired_vs_kf(rows, method)}
     table = []
@@ -579,6 +589,9 @@ def _parser():
     p.add_argument("--scales", default="1,2", help="sizes relative to SIZES (1,2)")
     p.add_argument("--encoder", default="both", choices=("both", "yes", "no"))
     p.add_argument("--methods", default=None, help=f"subset of {','.join(METHODS)}")
+    p.add_argument("--judge", default=JUDGED, choices=("fg-basic", "fg-ext", "fg-smooth"),
+                   help=f"the method the tables and criteria judge ({JUDGED}; fg-smooth: plain "
+                        "`northfinder smooth` on the log)")
     p.add_argument("--workers", type=int, default=1, help="local processes (1)")
     p.add_argument("--keyframe-s", type=float, default=1.0, help="factor-graph keyframe [s] (1)")
     p.add_argument("--bias-instability", action="store_true",
@@ -634,7 +647,9 @@ def report(out: C.Output, settings: dict[str, Any], records: list[dict[str, Any]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse options, run (or merge) the Monte Carlo, write the tables and the JSON."""
+    global JUDGED
     args = _parser().parse_args(argv)
+    JUDGED = args.judge
     out = C.Output("real_instruments", args.out)
     if args.summarise:
         return _summarise_files(args.summarise, out)

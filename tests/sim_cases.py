@@ -5,7 +5,7 @@ import numpy as np
 
 from northfinder.factors.units import DEG, DPH, MM, UG
 from northfinder.sim import ImuErrors, Scenario, simulate
-from northfinder.sim.profiles import indexed, oscillate, reciprocate
+from northfinder.sim.profiles import dwell, indexed, oscillate, reciprocate
 
 #: proof masses whose sensitive axes do not intersect: r1 = r2 = 30 mm, outer arm (10, -8) mm,
 #: and small heights of the x / y masses
@@ -15,6 +15,7 @@ PROFILES = {
     "reciprocate": lambda d: reciprocate(60 * DEG, 1, d, ramp_s=3.0),
     "indexed": lambda d: indexed(90 * DEG, 4.0, 10.0, d),
     "oscillate": lambda d: oscillate(60 * DEG, 1.0 / (2 * np.pi), d),   # peak rate 60 deg/s
+    "dwell": dwell,
 }
 
 

@@ -11,14 +11,16 @@ import numpy as np
 import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
-from northfinder.factors.units import DPH, UG
+from northfinder.factors.units import ARCSEC, DPH, UG
 from northfinder.graph.batch import solve
+from northfinder.graph.linearize import Layout, rows_by_kind
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.noise_fit import (
     MIN_SEGMENT_S,
     MIN_SEGMENTS,
     WHITE_STRETCHES,
     WHITE_Z,
+    drifting,
     segment_length,
     smooth_adaptive,
     variance_components,
@@ -81,6 +83,22 @@ def test_whiteness_is_one_for_white_rows_and_grows_with_a_drift():
     drift = e + 0.2 * np.linspace(-1.0, 1.0, 3000)[:, None]
     assert whiteness(drift) > 1.0 + 1.5 * band
     assert whiteness(e[:10]) is None
+
+
+def test_drift_is_judged_against_white_noise_through_the_same_fit():
+    """At rest with the tilt free per keyframe the fit smooths the white rotation residuals
+    (little redundancy): their raw W is far outside the white band, but drifting(), which
+    divides W by W_0 of white draws through the same fit, finds no drift; a bias warm-up on the
+    same kind of log is still found."""
+    sc, log = _case(1.0, 3, duration_s=600.0, profile="dwell")
+    opts = ModelOptions(tilt_sigma_rad=3600.0 * ARCSEC, instrument_model="basic")
+    sol = solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad)
+    rows = rows_by_kind(sol.built.stack, sol.state, Layout.of(sol.built.stack))["rotation"]
+    band = 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * 3))
+    assert whiteness(rows.e) > 3.0 * band
+    assert drifting(sol) == {}
+    sc, log = _case(1.0, 3, duration_s=600.0, profile="dwell", sensor=WARMUP)
+    assert drifting(solve(log, NAVGRADE, opts, lat_rad=sc.latitude_rad))
 
 
 def test_redundancies_make_each_kind_fit_with_the_true_noise():

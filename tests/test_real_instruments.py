@@ -130,7 +130,7 @@ def test_quick_run_writes_the_tables(tmp_path):
                   "--out", str(tmp_path)])
     assert rc == 0
     md = (tmp_path / "real_instruments.md").read_text()
-    for head in ("CRB ext", "Extended terms", "Criteria of issue #12"):
+    for head in ("CRB ext", "Extended terms", "Criteria (fg-ext)"):
         assert head in md
     d = json.loads((tmp_path / "real_instruments.json").read_text())
     assert {r["method"] for r in d["records"]} == {"fg-ext", "kf-aug"}
