@@ -87,7 +87,8 @@ def test_the_base_tilts_during_the_recording(rec):
 def test_allan_curve_equals_allantools_and_drops_the_dither_bump(logs, tmp_path):
     """allan on the converted recording: its gyro curves equal allantools.oadev of the same
     rates to 1e-9; the dither bump near 0.15 s is left out of every gyro fit, and the dip after
-    it is not read as a bias-instability floor of tens of deg/h."""
+    it is not read as a bias-instability floor of tens of deg/h; the bumps over decades of tau
+    are said to make the gyro figures upper bounds."""
     allantools = pytest.importorskip("allantools")
     from northfinder.graph.cli.main import main
     from northfinder.graph.io import read_log
@@ -105,6 +106,8 @@ def test_allan_curve_equals_allantools_and_drops_the_dither_bump(logs, tmp_path)
     for c in range(3):
         assert any(lo <= 0.15 <= hi for lo, hi in g["bumps_tau_s"][c]), g["bumps_tau_s"][c]
         assert g["bias_instability_radps"][c] < 10.0 * DPH
+    # the sway covers the gyro curves over decades: said, and the figures called upper bounds
+    assert any("left out over" in n and "gyro x" in n for n in d["notes"]), d["notes"]
 
 
 def test_plain_smooth_matches_the_peer(logs, rec, tmp_path):
@@ -127,8 +130,9 @@ def test_plain_smooth_matches_the_peer(logs, rec, tmp_path):
 @pytest.mark.xfail(strict=True, reason="the file's gyro figures are this log's Allan curve, "
                    "which the base's sway and the dither dominate at every tau (bumps from 0.02 "
                    "to 80 s): its noise density is 70x the white noise the smoother's own fit "
-                   "finds, and no turn-on bias is known to it (1 deg/h default), so the heading "
-                   "is 90.3 deg with sigma 22 deg: within 3 sigma of the peer but over 1 deg")
+                   "finds and its bias instability the 95 % bound of that curve (~5 deg/h), "
+                   "which a static log cannot tell from heading: 90.3 deg with sigma 22 deg, "
+                   "within 3 sigma of the peer but over 1 deg")
 def test_smooth_with_the_allan_file_matches_the_peer(logs, rec, tmp_path):
     """The natural route (convert, allan, smooth --imu): a converged heading without 'not to be
     trusted', sigma <= 1 deg, within 3 sigma of the peer's alignment on the same data."""

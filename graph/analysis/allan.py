@@ -321,6 +321,8 @@ def _fit_all(Y: np.ndarray, rate_hz: float, decimate: int, duration_s: float, st
 
 
 _CHANNELS = ("gyro x", "gyro y", "gyro z", "accel x", "accel y", "accel z")
+#: bumps covering this many decades of tau make a channel's curve more motion than noise
+WIDE_BUMP_DECADES = 2.0
 
 
 def _fit_notes(fits: list[NoiseFit]) -> list[str]:
@@ -339,6 +341,13 @@ def _fit_notes(fits: list[NoiseFit]) -> list[str]:
     if not all(f.rw_found for f in fits):
         out.append("no rate random walk resolved for some axes: their random walk is the 95 % "
                    "upper bound (record longer for a measurement)")
+    wide = [n for n, f in zip(_CHANNELS, fits, strict=True)
+            if sum(math.log10(hi / lo) for lo, hi in f.fit.bumps) >= WIDE_BUMP_DECADES]
+    if wide:
+        out.append("the curve of " + ", ".join(wide) + " is left out over "
+                   f"{WIDE_BUMP_DECADES:g}+ decades of tau: it is the base's motion or the "
+                   "dither more than the sensor's noise, so its figures are upper bounds; "
+                   "`smooth` without --imu takes the noise levels from its own residuals")
     return out
 
 
