@@ -85,6 +85,27 @@ def accepted_step(err: float, new_err: float, step_max: float, rel_tol: float,
     return True, bool(dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or step_max < abs_tol)
 
 
+#: the longest stretch of an accepted step (:func:`stretched`)
+MAX_STRETCH = 16.0
+
+
+def stretched(problem: Problem, x: Any, delta: gtsam.VectorValues, cand: Any,
+              cand_err: float) -> tuple[Any, float]:
+    """The accepted step ``delta`` from ``x`` (giving ``cand``, ``cand_err``) stretched 2x, 4x,
+    ... up to :data:`MAX_STRETCH` while the error keeps falling. A Huber loss linearised as
+    GTSAM's ``Robust`` (rows scaled by ``sqrt(w)``) over-weights the radial direction of rows in
+    its linear part, so Gauss-Newton's steps fall short by a constant factor and LM converges
+    only linearly there (on a 31-min static recording: 46 iterations, 19 with the stretch)."""
+    a = 2.0
+    while a <= MAX_STRETCH:
+        trial, _ = problem.retract(x, delta.scale(a))
+        e = problem.error(trial)
+        if not (np.isfinite(e) and e < cand_err):
+            break
+        cand, cand_err, a = trial, e, 2.0 * a
+    return cand, cand_err
+
+
 def levenberg_marquardt(problem: Problem, x: Any, *, max_iterations: int = 50,
                         rel_tol: float = 1e-10, abs_tol: float = 1e-9, lambda0: float = 1e-6,
                         refresh: Callable[[Any], Problem | None] | None = None) -> LMResult:
@@ -117,6 +138,8 @@ def levenberg_marquardt(problem: Problem, x: Any, *, max_iterations: int = 50,
             new_err = problem.error(cand)
             ok, converged = accepted_step(err, new_err, step_max, rel_tol, abs_tol)
             if ok:
+                if not converged:
+                    cand, new_err = stretched(problem, x, delta, cand, new_err)
                 x, improved, at_state = cand, True, False
                 lam = max(lam / 10.0, 1e-12)
                 err = new_err
@@ -230,6 +253,6 @@ def levenberg_marquardt_stack(stack: FactorStack, state: lz.GraphState, *,
 
 
 
-__all__ = ["levenberg_marquardt", "levenberg_marquardt_stack", "LMResult",
-           "Problem", "LayoutProblem", "StackProblem", "accepted_step",
+__all__ = ["levenberg_marquardt", "stretched", "MAX_STRETCH", "levenberg_marquardt_stack",
+           "LMResult", "Problem", "LayoutProblem", "StackProblem", "accepted_step",
            "nothing_to_gain", "chain_ordering", "damping", "LM_GROUP"]
