@@ -511,6 +511,18 @@ def _mid_attitudes(P: np.ndarray, theta: np.ndarray, a: np.ndarray, dt: np.ndarr
     return so3.quat_to_matrix(Qq)
 
 
+def delta_rotations(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g: np.ndarray,
+                    s_z: float, interval_mean: bool = True,
+                    gyro_extra: np.ndarray | None = None) -> np.ndarray:
+    """``DeltaR`` (K, 3, 3) of each block exactly as :func:`preintegrate` gives it, without its
+    Jacobians and per-sample attitudes (what gyro propagation of keyframe attitudes needs: a
+    third of the work)."""
+    ext = None if gyro_extra is None else np.asarray(gyro_extra, dtype=float).reshape(3)
+    _, _, _, phi = _increments(t, omega_ib_b, blocks, np.asarray(b_g, dtype=float).reshape(3),
+                               s_z, ext, interval_mean)
+    return so3.quat_to_matrix(so3.quat_cumprod(so3.quat_exp(phi))[:, -1])
+
+
 def block_rotations(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex,
                     alpha: np.ndarray, interval_mean: bool = True
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -28,8 +28,8 @@ from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.mount import mount_rotation
 from northfinder.factors.preintegration import (
     BlockIndex,
+    delta_rotations,
     keyframe_indices,
-    preintegrate,
     sample_dt,
     smoothed_angular_acceleration,
 )
@@ -87,14 +87,13 @@ def propagate_attitudes(log: ImuLog, kf: np.ndarray, C0: np.ndarray, b_g: np.nda
     (``gyro_extra``: the extended model's ``[m_x, m_y, a]``)."""
     from northfinder.factors.earth import omega_ie_n
 
-    blocks = BlockIndex.from_keyframes(kf)
-    rot, _ = preintegrate(log.t, log.omega_ib_b, blocks, b_g, s_z, 1.0, with_samples=False,
-                          interval_mean=log.interval_mean, gyro_extra=gyro_extra)
-    E = so3.exp(-rot.dt[:, None] * omega_ie_n(lat_rad))
+    dR = delta_rotations(log.t, log.omega_ib_b, BlockIndex.from_keyframes(kf), b_g, s_z,
+                         log.interval_mean, gyro_extra)
+    E = so3.exp(-np.diff(log.t[kf])[:, None] * omega_ie_n(lat_rad))
     out = np.empty((len(kf), 3, 3))
     out[0] = C0
     for k in range(len(kf) - 1):
-        out[k + 1] = E[k] @ out[k] @ rot.dR[k]
+        out[k + 1] = E[k] @ out[k] @ dR[k]
     return out
 
 

@@ -27,13 +27,10 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from northfinder.factors import so3
 from northfinder.factors.attitude import Rz
 from northfinder.factors.blas import one_blas_thread
-from northfinder.factors.earth import omega_ie_n
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
-from northfinder.factors.preintegration import BlockIndex, preintegrate
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
@@ -43,6 +40,7 @@ from northfinder.graph.batch import (
     constant_blocks,
     constant_values,
     instrument_dict,
+    propagate_attitudes,
 )
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
@@ -250,7 +248,6 @@ class WindowSmoother:
         # from the first keyframe the encoder covers on)
         self.att_key = K.T if self.use_enc else K.R(0)
         self.blocks = constant_blocks(opts)   #: constants' keys and parameter-vector slices
-        self.w_ie = omega_ie_n(lat_rad)
         self.b_g, self.s_z, self.R_last = np.zeros(3), 0.0, C0
         #: extended model: the x/y gyro z-sensitivity and z asymmetry's linearisation point
         #: (re-read after every update, like the bias and z scale)
@@ -293,16 +290,8 @@ class WindowSmoother:
 
     def _propagated(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> np.ndarray:
         """Keyframe attitudes (k1 - k0 + 1, 3, 3) by gyro propagation from the last one."""
-        blocks = BlockIndex.from_keyframes(kf_loc[k0:k1 + 1])
-        rot, _ = preintegrate(sub.t, sub.omega_ib_b, blocks, self.b_g, self.s_z, 1.0,
-                              with_samples=False, interval_mean=sub.interval_mean,
-                              gyro_extra=self.x_g)
-        E = so3.exp(-rot.dt[:, None] * self.w_ie)
-        R_kf = np.empty((k1 - k0 + 1, 3, 3))
-        R_kf[0] = self.R_last
-        for i in range(k1 - k0):
-            R_kf[i + 1] = E[i] @ R_kf[i] @ rot.dR[i]
-        return R_kf
+        return propagate_attitudes(sub, kf_loc[k0:k1 + 1], self.R_last, self.b_g, self.s_z,
+                                   self.lat_rad, self.x_g)
 
     def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> float:
         """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``), iterate
