@@ -54,8 +54,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
 from northfinder.graph import keys as K
@@ -128,6 +126,9 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
         ``rotation``, ``accelerometer`` (with the compression's set-aside part), ``walk_gyro``,
         ``walk_accel`` (zero rows without bias segments), and ``other`` (table rows, priors).
     """
+    import scipy.sparse as sp  # here: a log the model fits never needs it (0.4 s to import)
+    import scipy.sparse.linalg as spla
+
     st, x = sol.built.stack, sol.state
     lay = Layout.of(st)
     kinds = rows_by_kind(st, x, lay)
