@@ -463,7 +463,7 @@ def preintegrate(t: np.ndarray, omega_ib_b: np.ndarray, blocks: BlockIndex, b_g:
         Jg = (Qt @ half_g) * -np.diag(D)                              # -Q^T half_g D
         Jx = None
     else:
-        half_g, half_s, half_x = _half_sums(S, T, cast(np.ndarray, Wx), Wg, Pprev_m, dt, sens,
+        half_g, half_s, half_x = _half_sums(S, T, cast(np.ndarray, Wx), Wz, Pprev_m, dt, sens,
                                             interval_mean)
         Jg = Qt @ half_g
         Jx = Qt @ half_x
@@ -570,16 +570,17 @@ def _times_skew(P: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _extended_sums(Wg: np.ndarray, w: np.ndarray, mask: np.ndarray, s_z: float, ext: np.ndarray
-                   ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray,
-                              np.ndarray]:
-    """Extended model: the rate sensitivities (:func:`rate_sensitivities`) and the running sums
-    ``S = cumsum(P J_r (dw/db) dt)`` (K, M, 3, 3), the per-sample scale term ``Wz`` (K, M, 3)
-    (sign as the basic model's) and ``X = cumsum(P J_r (dw/dx) dt)`` (K, M, 3, 3)."""
+                   ) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray]:
+    """Extended model: the rate sensitivities (:func:`rate_sensitivities`) with each sample's
+    own terms ``P J_r (dw/db) dt``, ``P J_r (dw/dx) dt`` (K, M, 3, 3), and the running sums
+    ``S`` (K, M, 3, 3) of the first, the per-sample scale term ``Wz`` (K, M, 3) (sign as the
+    basic model's) and the running sums ``X`` (K, M, 3, 3) of the second."""
     D_b, d_s, D_x = rate_sensitivities(w, s_z, ext)
     D_b = np.where(mask[..., None, None], D_b, 0.0)
-    S = np.cumsum(_times_sensitivity(Wg, D_b), axis=1)         # already carries -D
+    own_b, own_x = _times_sensitivity(Wg, D_b), _times_sensitivity(Wg, D_x)  # carry -D
     Wz = -np.einsum("kmij,kmj->kmi", Wg, d_s)
-    return (D_b, d_s, D_x), S, Wz, np.cumsum(_times_sensitivity(Wg, D_x), axis=1)
+    return ((D_b, d_s, D_x, own_b, own_x), np.cumsum(own_b, axis=1), Wz,
+            np.cumsum(own_x, axis=1))
 
 
 def _times_sensitivity(M: np.ndarray, D: np.ndarray) -> np.ndarray:
@@ -607,17 +608,16 @@ def _corrected_alpha(alpha: np.ndarray, w: np.ndarray, s_z: float,
     return a
 
 
-def _half_sums(S: np.ndarray, T: np.ndarray, X: np.ndarray, Wg: np.ndarray, Pprev_m: np.ndarray,
-               dt: np.ndarray, sens: tuple[np.ndarray, np.ndarray, np.ndarray],
-               interval_mean: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _half_sums(S: np.ndarray, T: np.ndarray, X: np.ndarray, Wz: np.ndarray, Pprev_m: np.ndarray,
+               dt: np.ndarray, sens: tuple[np.ndarray, ...], interval_mean: bool
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Extended model: the bias / scale / extra-term sums up to each sample's mid-time
-    (``P J_r (dw/dp) dt`` summed over the earlier samples plus half of the sample's own)."""
-    D_b, d_s, D_x = sens
+    (``P J_r (dw/dp) dt`` summed over the earlier samples plus half of the sample's own;
+    ``sens`` and ``Wz`` as :func:`_extended_sums` gives them)."""
+    D_b, d_s, D_x, own_b, own_x = sens
     if not interval_mean:
         return S, T, X
-    own_b, own_x = _times_sensitivity(Wg, D_b), _times_sensitivity(Wg, D_x)
-    own_s = -np.einsum("kmij,kmj->kmi", Wg, d_s)
     hdt = 0.5 * dt[..., None, None]
     return (S - own_b + _times_sensitivity(Pprev_m, D_b) * hdt,
-            T - own_s - np.einsum("kmij,kmj->kmi", Pprev_m, d_s) * hdt[..., 0],
+            T - Wz - np.einsum("kmij,kmj->kmi", Pprev_m, d_s) * hdt[..., 0],
             X - own_x + _times_sensitivity(Pprev_m, D_x) * hdt)
