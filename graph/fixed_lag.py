@@ -212,6 +212,9 @@ class FixedLagWindow(LayoutProblem):
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))   #: keyframe times [s] (n,)
     #: the last optimisation's linear system, when taken at the current state
     linear: gtsam.GaussianFactorGraph | None = None
+    #: the last linearisation's data factors (one per keyframe carrying rows, stack by stack)
+    #: and the state they were taken at: marginalisation takes the leaving keyframes' from it
+    data_lin: tuple[lz.GraphState, gtsam.GaussianFactorGraph] | None = None
     #: each bias segment that left: its (gyro, accel) biases then
     left: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     #: the moving base (None: a fixed base), its knots (set by the first update), the global
@@ -366,9 +369,12 @@ class FixedLagWindow(LayoutProblem):
     def linearize(self, x: lz.GraphState) -> gtsam.GaussianFactorGraph:
         """The window's linear system at ``x`` (keys ``R(k)`` local, ``C``)."""
         lay = self.lay
-        g = gtsam.GaussianFactorGraph()
+        data = gtsam.GaussianFactorGraph()
         for s in self._stacks_now():
-            g.push_back(linearize_stack(s, x, lay))
+            data.push_back(linearize_stack(s, x, lay))
+        self.data_lin = (x, data)
+        g = gtsam.GaussianFactorGraph()
+        g.push_back(data)
         c = self._constant_stack(self.prior is None)
         if c is not None:
             e_c, D_c = lz.constant_rows(c, x, lay)
@@ -407,11 +413,18 @@ class FixedLagWindow(LayoutProblem):
         stop = self.a + c                     # the first window keyframe that stays
         first_out = 1 if self.anchor else 0   # the anchor is never eliminated
         touching = gtsam.GaussianFactorGraph()
+        reuse = self.data_lin is not None and self.data_lin[0] is x
+        if reuse:   # linearised at x already: its factors of keyframes < stop, in their order
+            data = cast(tuple, self.data_lin)[1]
+            for i in range(data.size()):
+                if data.at(i).keys()[0] < K.R(stop):
+                    touching.push_back(data.at(i))
         gone, staying = 0.0, []
         for s in self._stacks_now():     # the rows at keyframes < stop (factor k: interval k
             part = restack(s, lay.n_kf, 0, 0, stop)   # and keyframe k's rows)
             if part is not None:
-                touching.push_back(linearize_stack(part, x, lay))
+                if not reuse:
+                    touching.push_back(linearize_stack(part, x, lay))
                 gone += 2.0 * lz.error(part, x, lay)
             rest = restack(s, lay.n_kf, 0, stop)
             if rest is not None:
