@@ -556,29 +556,28 @@ def linearize(st: FactorStack, x: GraphState, lay: Layout | None = None
     grouping."""
     lay = Layout.of(st) if lay is None else lay
     A, b, has_j, A_c, b_c = linear_system(st, x, lay)
-    G, bg, couple = _grouped(A, b, has_j, lay)
+    V, W, C, bg, couple = _grouped(A, b, has_j, lay)
     gfg = gtsam.GaussianFactorGraph()
-    unit = _unit(G.shape[1])
-    kc, g3 = K.C, 3 * lay.group
+    unit = _unit(V.shape[1])
+    kc = K.C
     for j in range(lay.n_var):
         d, key = lay.var_dim(j), lay.var_key(j)
         if couple[j]:
-            d1 = lay.var_dim(j + 1)
-            gfg.add(gtsam.JacobianFactor(key, G[j, :, :d], lay.var_key(j + 1),
-                                         G[j, :, g3:g3 + d1], kc, G[j, :, 2 * g3:], bg[j],
-                                         unit))
+            gfg.add(gtsam.JacobianFactor(key, V[j, :, :d], lay.var_key(j + 1),
+                                         W[j, :, :lay.var_dim(j + 1)], kc, C[j], bg[j], unit))
         else:
-            gfg.add(gtsam.JacobianFactor(key, G[j, :, :d], kc, G[j, :, 2 * g3:], bg[j], unit))
+            gfg.add(gtsam.JacobianFactor(key, V[j, :, :d], kc, C[j], bg[j], unit))
     if len(b_c):
         gfg.add(gtsam.JacobianFactor(kc, A_c, b_c, _unit(len(b_c))))
     return gfg
 
 
 def _grouped(A: np.ndarray, b: np.ndarray, has_j: np.ndarray, lay: Layout
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The per-keyframe rows of :func:`linear_system` stacked per keyframe variable: ``G``
-    (n_var, g m, 3 g + 3 g + dim) over ``[v_j | v_j+1 | C]``, ``b`` (n_var, g m) and whether
-    ``v_j+1`` appears (n_var,); keyframes past the end are zero rows."""
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The per-keyframe rows of :func:`linear_system` stacked per keyframe variable: the
+    blocks ``V`` (n_var, g m, 3 g) on ``v_j``, ``W`` (n_var, g m, 3 g) on ``v_j+1`` and ``C``
+    (n_var, g m, dim) on the constants (a view of ``A`` where it can be), ``b`` (n_var, g m)
+    and whether ``v_j+1`` appears (n_var,); keyframes past the end are zero rows."""
     g, n, m = lay.group, lay.n_kf, A.shape[1]
     nv = lay.n_var
     pad = nv * g - n
@@ -589,13 +588,15 @@ def _grouped(A: np.ndarray, b: np.ndarray, has_j: np.ndarray, lay: Layout
     A = A.reshape(nv, g, m, A.shape[-1])
     has_j = has_j.reshape(nv, g).copy()
     has_j[-1, (n - 1) - g * (nv - 1)] = False        # the last keyframe has no successor
-    G = np.zeros((nv, g, m, 6 * g + lay.dim))
+    V = np.zeros((nv, g, m, 3 * g))
+    W = np.zeros((nv, g, m, 3 * g))
     for i in range(g):
-        G[:, i, :, 3 * i:3 * i + 3] = A[:, i, :, 0:3]
-        G[:, i, :, 3 * (i + 1):3 * (i + 1) + 3] = A[:, i, :, 3:6]   # v_j's next or v_j+1's first
-    G[..., 6 * g:] = A[..., 6:]
+        V[:, i, :, 3 * i:3 * i + 3] = A[:, i, :, 0:3]
+        nxt = V[:, i, :, 3 * (i + 1):3 * (i + 1) + 3] if i + 1 < g else W[:, i, :, 0:3]
+        nxt[...] = A[:, i, :, 3:6]                    # v_j's next or v_j+1's first
     couple = has_j[:, -1] & (np.arange(nv) + 1 < nv)
-    return (np.ascontiguousarray(G.reshape(nv, g * m, -1)), b.reshape(nv, g * m), couple)
+    return (V.reshape(nv, g * m, -1), W.reshape(nv, g * m, -1),
+            A[..., 6:].reshape(nv, g * m, -1), b.reshape(nv, g * m), couple)
 
 
 def split_step(delta: gtsam.VectorValues, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
