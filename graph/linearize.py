@@ -18,6 +18,7 @@ factor), so the elimination stays in C++ with K+1 factors.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import gtsam
@@ -114,14 +115,16 @@ class Layout:
                         slice(o + d * i, o + d * (i + 1))))
         return out
 
+    @functools.cached_property
+    def _columns(self) -> dict[int, slice]:
+        """:meth:`columns` of every constant (the linearisation asks for some per factor kind)."""
+        return {K.T: slice(0, 3), **dict(self.vector_slots())}
+
     def columns(self, key: int) -> slice:
         """Columns of constant ``key`` (``K.T`` included) in ``C``."""
-        if key == K.T:
-            return slice(0, 3)
-        for k, sl in self.vector_slots():
-            if k == key:
-                return sl
-        raise KeyError(f"{gtsam.Symbol(key)} is not a constant of this layout")
+        if key not in self._columns:
+            raise KeyError(f"{gtsam.Symbol(key)} is not a constant of this layout")
+        return self._columns[key]
 
     @property
     def m(self) -> slice:
@@ -244,6 +247,14 @@ def _put(A: np.ndarray, kk: slice | np.ndarray, sl: slice, c0: int,
             continue
         n = blk.shape[0]
         rows = np.arange(A.shape[0])[kk]
+        if cols.ndim == 2:   # a few column runs (bias segments): a slice assignment per run
+            runs, which = np.unique(cols, axis=0, return_inverse=True)
+            if np.all(np.diff(runs, axis=1) == 1):
+                which = which.reshape(-1)
+                for u, run in enumerate(runs):
+                    m = which == u
+                    A[rows[m], sl, c0 + run[0]:c0 + run[-1] + 1] += blk[m]
+                continue
         cols = np.broadcast_to(cols, (n, blk.shape[-1]))
         idx = np.arange(A.shape[1])[sl]
         A[rows[:, None, None], idx[None, :, None], c0 + cols[:, None, :]] += blk
