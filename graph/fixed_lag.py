@@ -102,12 +102,15 @@ def linearize_stack(st: FactorStack, x: lz.GraphState, lay: lz.Layout
     A, b, has_j, _, _ = lz.linear_system(local, lz.GraphState(x.R[lo:lo + n], x.T, x.v),
                                            replace(lay, n_kf=n))
     unit = gtsam.noiseModel.Unit.Create(A.shape[1])
-    for k in ks - lo:
-        if has_j[k] and k + 1 < n:
-            g.add(gtsam.JacobianFactor(K.R(lo + k), A[k, :, 0:3], K.R(lo + k + 1), A[k, :, 3:6],
-                                       K.C, A[k, :, 6:], b[k], unit))
+    r_lo, kc = K.R(lo), K.C            # K.R(lo + k) == K.R(lo) + k
+    A_i, A_j, A_c = A[..., 0:3], A[..., 3:6], A[..., 6:]
+    couple = (has_j & (np.arange(len(has_j)) + 1 < n)).tolist()
+    for k in (ks - lo).tolist():
+        if couple[k]:
+            g.add(gtsam.JacobianFactor(r_lo + k, A_i[k], r_lo + k + 1, A_j[k], kc, A_c[k], b[k],
+                                       unit))
         else:
-            g.add(gtsam.JacobianFactor(K.R(lo + k), A[k, :, 0:3], K.C, A[k, :, 6:], b[k], unit))
+            g.add(gtsam.JacobianFactor(r_lo + k, A_i[k], kc, A_c[k], b[k], unit))
     return g
 
 

@@ -247,14 +247,12 @@ def _put(A: np.ndarray, kk: slice | np.ndarray, sl: slice, c0: int,
             continue
         n = blk.shape[0]
         rows = np.arange(A.shape[0])[kk]
-        if cols.ndim == 2:   # a few column runs (bias segments): a slice assignment per run
-            runs, which = np.unique(cols, axis=0, return_inverse=True)
-            if np.all(np.diff(runs, axis=1) == 1):
-                which = which.reshape(-1)
-                for u, run in enumerate(runs):
-                    m = which == u
-                    A[rows[m], sl, c0 + run[0]:c0 + run[-1] + 1] += blk[m]
-                continue
+        if cols.ndim == 2 and np.all(np.diff(cols, axis=1) == 1):
+            first = cols[:, 0]   # a few column runs (bias segments): one slice each
+            for c in np.unique(first):
+                m = first == c
+                A[rows[m], sl, c0 + c:c0 + c + cols.shape[1]] += blk[m]
+            continue
         cols = np.broadcast_to(cols, (n, blk.shape[-1]))
         idx = np.arange(A.shape[1])[sl]
         A[rows[:, None, None], idx[None, :, None], c0 + cols[:, None, :]] += blk
