@@ -9,9 +9,11 @@ For a navgrade reciprocating log (200 Hz, with encoder) of each size it measures
   (preintegrate, build, solve, covariances; the KF's integrate, pass1, pass2, results) and
   ``write`` (its JSON document written to a file); a stage an estimator does not report is
   "-". Every number is a ratio to ``read`` of the same log in the same run.
-* **end to end**: ``northfinder info``, ``smooth``, ``smooth --window 60`` and ``kf`` as
+* **end to end**: ``northfinder info``, ``smooth``, ``smooth --window 60`` (also with
+  ``--bias-segment-s 300``), each of them again with ``--no-encoder``, and ``kf`` as
   subprocesses (wall time from fork to exit, the peak RSS of that process from ``os.wait4``), the
-  minimum over ``--repeat`` runs, as ratios to ``info``.
+  minimum over ``--repeat`` runs, as ratios to ``info`` (targets: the batch and the KF 3x, the
+  window 4x).
 * **linearity**: seconds per hour of log at each size, worst / best, and the fit
   ``wall = fixed + marginal x hours`` with its largest deviation: each command end to end and
   each estimator's call in process (without the interpreter's fixed start).
@@ -21,8 +23,8 @@ and prints their peak RSS against the memory targets (300 MB, 2 GB). ``--gtsam``
 cross-check with gtsam's C++ ImuFactor chain (:mod:`.gtsam_chain`; off by default: it feeds
 the samples one Python call each).
 
-Run: ``python -m northfinder.benchmarks.speed [--quick] [--sizes 10,60,240] [--repeat N]``
-(sizes in minutes; quick: 0.3 and 0.6 min).
+Run: ``python -m northfinder.benchmarks.speed [--quick] [--sizes 10,60,240] [--repeat N]
+[--rate-hz 200]`` (sizes in minutes; quick: 0.3 and 0.6 min).
 """
 from __future__ import annotations
 
@@ -45,21 +47,31 @@ from northfinder.factors.units import ARCSEC
 STAGES = ("validate", "preintegrate", "build", "solve", "covariances", "integrate", "pass1",
           "pass2", "results", "write", "total")
 #: end-to-end commands: label -> arguments after ``northfinder``
-COMMANDS: dict[str, list[str]] = {"info": ["info"], "smooth": ["smooth"],
-                                  "smooth --window 60": ["smooth", "--window", "60"],
-                                  "kf": ["kf"]}
-#: the speed targets, end to end on the 1 h log (ratio to info)
-TARGETS = {"smooth": 3.0, "smooth --window 60": 4.0, "kf": 3.0}
+COMMANDS: dict[str, list[str]] = {
+    "info": ["info"], "smooth": ["smooth"], "smooth --window 60": ["smooth", "--window", "60"],
+    "smooth --window 60 --bias-segment-s 300": ["smooth", "--window", "60", "--bias-segment-s",
+                                                "300"],
+    "smooth --no-encoder": ["smooth", "--no-encoder"],
+    "smooth --window 60 --no-encoder": ["smooth", "--window", "60", "--no-encoder"],
+    "smooth --window 60 --bias-segment-s 300 --no-encoder": [
+        "smooth", "--window", "60", "--bias-segment-s", "300", "--no-encoder"],
+    "kf": ["kf"]}
+#: the speed targets, end to end on the 1 h log (ratio to info): the batch 3x, the window 4x,
+#: with and without the encoder
+TARGETS = {c: (3.0 if c.split(" --no")[0] in ("smooth", "kf") else 4.0)
+           for c in COMMANDS if c != "info"}
 #: the memory targets [MB]: the window on 24 h, the batch on 4 h
 MEMORY_TARGETS_MB = {"smooth --window 60": (1440.0, 300.0), "smooth": (240.0, 2000.0)}
 
 
-def write_log(minutes: float, tmpdir: Path, seed: int = 7) -> tuple[Path, Any, float]:
-    """Simulate and write the benchmark log; (path, scenario, seconds it took)."""
+def write_log(minutes: float, tmpdir: Path, seed: int = 7,
+              rate_hz: float = C.RATE_HZ) -> tuple[Path, Any, float]:
+    """Simulate and write the benchmark log (``rate_hz`` [Hz]); (path, scenario, seconds it
+    took)."""
     from northfinder.graph.io import LogWriter
     from northfinder.sim import simulate_chunks
 
-    sc = C.make_scenario("reciprocating", seed, minutes * 60.0)
+    sc = C.make_scenario("reciprocating", seed, minutes * 60.0, rate_hz=rate_hz)
     path = tmpdir / f"speed_{minutes:g}min.mcap"
     t0 = time.perf_counter()
     with LogWriter(path, site=sc.site_dict(), truth=sc.truth_dict()) as wr:
@@ -318,6 +330,8 @@ def _parser() -> Any:
                    help="also the gtsam ImuFactor chain cross-check (slow)")
     p.add_argument("--memory", action="store_true",
                    help="only the memory targets: smooth --window 60 on 24 h, smooth on 4 h")
+    p.add_argument("--rate-hz", type=float, default=C.RATE_HZ,
+                   help=f"sample rate of the benchmark log [Hz] ({C.RATE_HZ:g})")
     p.add_argument("--tmp", default=None, help="directory for the temporary MCAP files")
     return p
 
@@ -329,6 +343,8 @@ def _parse(argv: Sequence[str] | None) -> tuple[Any, list[float], list[str], lis
         args.repeat = 1
     if not 1 <= args.repeat <= 20:
         raise ValueError("--repeat must be 1-20")
+    if not 10.0 <= args.rate_hz <= 2000.0:
+        raise ValueError("--rate-hz must be 10-2000")
     est = [e.strip() for e in args.estimators.split(",") if e.strip()]
     bad = [e for e in est if e not in ("batch", "window", "kf")]
     cmds = ["info", *(c.strip() for c in args.commands.split(",")
@@ -377,7 +393,7 @@ def _body(stages: list[dict[str, Any]], cmds: list[dict[str, Any]],
     return md, {"spread": spread, "affine": affine}
 
 
-def _plot(out: Any, cmds: Sequence[dict[str, Any]]) -> None:
+def _plot(out: Any, cmds: Sequence[dict[str, Any]], rate_hz: float) -> None:
     C.use_agg()
     import matplotlib.pyplot as plt
 
@@ -388,7 +404,7 @@ def _plot(out: Any, cmds: Sequence[dict[str, Any]]) -> None:
                     [r["wall_s"] / (r["minutes"] / 60.0) for r in rr], "o-", label=c)
     ax.set_xlabel("log length [min]")
     ax.set_ylabel("wall time per hour of log [s]")
-    ax.set_title("End to end, 200 Hz navgrade reciprocating log (flat = linear)")
+    ax.set_title(f"End to end, {rate_hz:g} Hz navgrade reciprocating log (flat = linear)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     out.png(fig, "speed")
@@ -400,7 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = C.Output("speed", args.out)
     settings = {"sizes_min": ",".join(f"{s:g}" for s in sizes), "repeat": args.repeat,
                 "estimators": ",".join(names), "commands": ",".join(commands),
-                "profile": "reciprocating", "imu": "navgrade", "rate_hz": C.RATE_HZ,
+                "profile": "reciprocating", "imu": "navgrade", "rate_hz": args.rate_hz,
                 "machine_now": _machine_line(), "versions": _versions(),
                 "note": "shared machines: compare ratios within one run, not wall times"}
     print(C.header("speed", settings, out.machine), flush=True)
@@ -412,7 +428,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cmds: list[dict[str, Any]] = []
         gtsam: list[list[Any]] = []
         for m in sizes:
-            path, sc, t_sim = write_log(m, tmpdir)
+            path, sc, t_sim = write_log(m, tmpdir, rate_hz=args.rate_hz)
             print(f"  {m:g} min: log {path.stat().st_size / 1e6:.1f} MB written in "
                   f"{t_sim:.1f} s", flush=True)
             cmds += command_rows(path, m, tmpdir, args.repeat, commands)
@@ -421,7 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 gtsam += _gtsam_rows(path, m, sc.heading_rad)
             path.unlink()
     md, lin = _body(stages, cmds, gtsam)
-    _plot(out, cmds)
+    _plot(out, cmds, args.rate_hz)
     out.write(settings, md, {"stages": stages, "commands": cmds, "linearity": lin["spread"],
                              "linearity_fit": lin["affine"], "gtsam": gtsam})
     print(md)
