@@ -31,6 +31,7 @@ from northfinder.factors.attitude import Rz
 from northfinder.factors.blas import one_blas_thread
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
+from northfinder.factors.mount import mount_rotation
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
@@ -274,8 +275,10 @@ class WindowSmoother:
         if not covered.any() and self.has_T:
             return self._propagated(sub, kf_loc, k0, k1), None
         T_now = None if self.fw.x is None else self.fw.x.T
+        C_rb = np.eye(3) if self.fw.x is None or not self.opts.extended else \
+            mount_rotation(self.fw.x.get(self.fw.lay.m))    # C_nb = C_nt Rz(theta) C_rb
         if covered.all() and self.has_T:   # the encoder places every one: no propagation
-            return np.array([T_now @ Rz(a) for a in th]), None
+            return np.array([T_now @ Rz(a) @ C_rb for a in th]), None
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
         if not self.has_T:
@@ -284,7 +287,7 @@ class WindowSmoother:
             first = int(np.argmax(covered))   # the first keyframe the encoder covers fixes
             U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)   # the base's start
             T_now = T_new = U @ Vt
-        R_kf = np.array([T_now @ Rz(a) for a in th])
+        R_kf = np.array([T_now @ Rz(a) @ C_rb for a in th])
         R_kf[~covered] = R_gyro[~covered]
         return R_kf, T_new
 
