@@ -416,17 +416,15 @@ class FixedLagWindow(LayoutProblem):
         stop = self.a + c                     # the first window keyframe that stays
         first_out = 1 if self.anchor else 0   # the anchor is never eliminated
         touching = gtsam.GaussianFactorGraph()
-        reuse = self.data_lin is not None and self.data_lin[0] is x
-        if reuse:   # linearised at x already: its factors of keyframes < stop, in their order
-            data = cast(tuple, self.data_lin)[1]
-            for i in range(data.size()):
-                if data.at(i).keys()[0] < K.R(stop):
-                    touching.push_back(data.at(i))
+        data = self.data_lin[1] if self.data_lin is not None and self.data_lin[0] is x else None
+        for f in [] if data is None else [data.at(i) for i in range(data.size())]:
+            if f.keys()[0] < K.R(stop):   # linearised at x already: keyframes < stop, in order
+                touching.push_back(f)
         gone, staying = 0.0, []
         for s in self._stacks_now():     # the rows at keyframes < stop (factor k: interval k
             part = restack(s, lay.n_kf, 0, 0, stop)   # and keyframe k's rows)
             if part is not None:
-                if not reuse:
+                if data is None:
                     touching.push_back(linearize_stack(part, x, lay))
                 gone += 2.0 * lz.error(part, x, lay)
             rest = restack(s, lay.n_kf, 0, stop)
