@@ -102,12 +102,15 @@ def linearize_stack(st: FactorStack, x: lz.GraphState, lay: lz.Layout
     A, b, has_j, _, _ = lz.linear_system(local, lz.GraphState(x.R[lo:lo + n], x.T, x.v),
                                            replace(lay, n_kf=n))
     unit = gtsam.noiseModel.Unit.Create(A.shape[1])
-    for k in ks - lo:
-        if has_j[k] and k + 1 < n:
-            g.add(gtsam.JacobianFactor(K.R(lo + k), A[k, :, 0:3], K.R(lo + k + 1), A[k, :, 3:6],
-                                       K.C, A[k, :, 6:], b[k], unit))
+    r_lo, kc = K.R(lo), K.C            # K.R(lo + k) == K.R(lo) + k
+    A_i, A_j, A_c = A[..., 0:3], A[..., 3:6], A[..., 6:]
+    couple = (has_j & (np.arange(len(has_j)) + 1 < n)).tolist()
+    for k in (ks - lo).tolist():
+        if couple[k]:
+            g.add(gtsam.JacobianFactor(r_lo + k, A_i[k], r_lo + k + 1, A_j[k], kc, A_c[k], b[k],
+                                       unit))
         else:
-            g.add(gtsam.JacobianFactor(K.R(lo + k), A[k, :, 0:3], K.C, A[k, :, 6:], b[k], unit))
+            g.add(gtsam.JacobianFactor(r_lo + k, A_i[k], kc, A_c[k], b[k], unit))
     return g
 
 
@@ -212,6 +215,9 @@ class FixedLagWindow(LayoutProblem):
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))   #: keyframe times [s] (n,)
     #: the last optimisation's linear system, when taken at the current state
     linear: gtsam.GaussianFactorGraph | None = None
+    #: the last linearisation's data factors (one per keyframe carrying rows, stack by stack)
+    #: and the state they were taken at: marginalisation takes the leaving keyframes' from it
+    data_lin: tuple[lz.GraphState, gtsam.GaussianFactorGraph] | None = None
     #: each bias segment that left: its (gyro, accel) biases then
     left: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     #: the moving base (None: a fixed base), its knots (set by the first update), the global
@@ -366,9 +372,12 @@ class FixedLagWindow(LayoutProblem):
     def linearize(self, x: lz.GraphState) -> gtsam.GaussianFactorGraph:
         """The window's linear system at ``x`` (keys ``R(k)`` local, ``C``)."""
         lay = self.lay
-        g = gtsam.GaussianFactorGraph()
+        data = gtsam.GaussianFactorGraph()
         for s in self._stacks_now():
-            g.push_back(linearize_stack(s, x, lay))
+            data.push_back(linearize_stack(s, x, lay))
+        self.data_lin = (x, data)
+        g = gtsam.GaussianFactorGraph()
+        g.push_back(data)
         c = self._constant_stack(self.prior is None)
         if c is not None:
             e_c, D_c = lz.constant_rows(c, x, lay)
@@ -407,11 +416,16 @@ class FixedLagWindow(LayoutProblem):
         stop = self.a + c                     # the first window keyframe that stays
         first_out = 1 if self.anchor else 0   # the anchor is never eliminated
         touching = gtsam.GaussianFactorGraph()
+        data = self.data_lin[1] if self.data_lin is not None and self.data_lin[0] is x else None
+        for f in [] if data is None else [data.at(i) for i in range(data.size())]:
+            if f.keys()[0] < K.R(stop):   # linearised at x already: keyframes < stop, in order
+                touching.push_back(f)
         gone, staying = 0.0, []
         for s in self._stacks_now():     # the rows at keyframes < stop (factor k: interval k
             part = restack(s, lay.n_kf, 0, 0, stop)   # and keyframe k's rows)
             if part is not None:
-                touching.push_back(linearize_stack(part, x, lay))
+                if data is None:
+                    touching.push_back(linearize_stack(part, x, lay))
                 gone += 2.0 * lz.error(part, x, lay)
             rest = restack(s, lay.n_kf, 0, stop)
             if rest is not None:

@@ -59,8 +59,6 @@ from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from northfinder.factors.base_motion import BaseMotion
 from northfinder.factors.imu_log import ImuLog
@@ -138,6 +136,9 @@ class _Draws:
 
 def _draws(sol: Solution, draws: int, seed: int) -> _Draws:
     """The fit's projection applied to ``draws`` seeded unit white-noise vectors."""
+    import scipy.sparse as sp  # here: a log the model fits never needs it (0.4 s to import)
+    import scipy.sparse.linalg as spla
+
     st, x = sol.built.stack, sol.state
     lay = Layout.of(st)
     kinds = rows_by_kind(st, x, lay)
@@ -225,6 +226,11 @@ def whiteness(e: np.ndarray, stretches: int = WHITE_STRETCHES) -> float | None:
     return float(np.mean(z2)) / level
 
 
+def _band(e: np.ndarray) -> float:
+    """The top of the white band of ``W`` for rows ``e`` (n, d): ``1 + WHITE_Z sqrt(2 / (M d))``."""
+    return 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * e.shape[-1]))
+
+
 def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dict[str, float]:
     """The kinds (``rotation``, ``accelerometer``) whose residuals drift: their ``W`` over
     ``W_0``, the mean ``W`` of white noise through the same fit, above the band ``1 + WHITE_Z
@@ -233,6 +239,10 @@ def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dic
     kinds = rows_by_kind(st, sol.state, Layout.of(st))
     tested = {k: kinds[k] for k in ("rotation", "accelerometer")
               if k in kinds and whiteness(kinds[k].e) is not None}
+    if st.walk is None and st.tilt is None:
+        # constant biases on a fixed base take out little of a drift (W_0 is about 1 or more):
+        # residuals inside the white band need no draws
+        tested = {k: r for k, r in tested.items() if cast(float, whiteness(r.e)) > _band(r.e)}
     if not tested:
         return {}
     dr = _draws(sol, draws, seed)
@@ -242,8 +252,7 @@ def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dic
         d = dr.width[kind]
         W0 = [whiteness(e[dr.slices[kind]].reshape(-1, d)) for e in dr.residuals]
         W_white = float(np.mean([v for v in W0 if v is not None] or [1.0]))
-        band = 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * rows.e.shape[-1]))
-        if W / W_white > band:
+        if W / W_white > _band(rows.e):
             out[kind] = W / W_white
     return out
 

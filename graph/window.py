@@ -27,13 +27,11 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from northfinder.factors import so3
 from northfinder.factors.attitude import Rz
 from northfinder.factors.blas import one_blas_thread
-from northfinder.factors.earth import omega_ie_n
 from northfinder.factors.imu_log import ImuLog
 from northfinder.factors.imu_noise import ImuNoise
-from northfinder.factors.preintegration import BlockIndex, preintegrate
+from northfinder.factors.mount import mount_rotation
 from northfinder.factors.units import DEG
 from northfinder.graph import keys as K
 from northfinder.graph import parameters as P
@@ -43,6 +41,7 @@ from northfinder.graph.batch import (
     constant_blocks,
     constant_values,
     instrument_dict,
+    propagate_attitudes,
 )
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.errors import NorthfinderError
@@ -250,7 +249,6 @@ class WindowSmoother:
         # from the first keyframe the encoder covers on)
         self.att_key = K.T if self.use_enc else K.R(0)
         self.blocks = constant_blocks(opts)   #: constants' keys and parameter-vector slices
-        self.w_ie = omega_ie_n(lat_rad)
         self.b_g, self.s_z, self.R_last = np.zeros(3), 0.0, C0
         #: extended model: the x/y gyro z-sensitivity and z asymmetry's linearisation point
         #: (re-read after every update, like the bias and z scale)
@@ -277,8 +275,10 @@ class WindowSmoother:
         if not covered.any() and self.has_T:
             return self._propagated(sub, kf_loc, k0, k1), None
         T_now = None if self.fw.x is None else self.fw.x.T
+        C_rb = np.eye(3) if self.fw.x is None or not self.opts.extended else \
+            mount_rotation(self.fw.x.get(self.fw.lay.m))    # C_nb = C_nt Rz(theta) C_rb
         if covered.all() and self.has_T:   # the encoder places every one: no propagation
-            return np.array([T_now @ Rz(a) for a in th]), None
+            return np.array([T_now @ Rz(a) @ C_rb for a in th]), None
         R_gyro = self._propagated(sub, kf_loc, k0, k1)
         T_new = None
         if not self.has_T:
@@ -287,22 +287,14 @@ class WindowSmoother:
             first = int(np.argmax(covered))   # the first keyframe the encoder covers fixes
             U, _, Vt = np.linalg.svd(R_gyro[first] @ Rz(th[first]).T)   # the base's start
             T_now = T_new = U @ Vt
-        R_kf = np.array([T_now @ Rz(a) for a in th])
+        R_kf = np.array([T_now @ Rz(a) @ C_rb for a in th])
         R_kf[~covered] = R_gyro[~covered]
         return R_kf, T_new
 
     def _propagated(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> np.ndarray:
         """Keyframe attitudes (k1 - k0 + 1, 3, 3) by gyro propagation from the last one."""
-        blocks = BlockIndex.from_keyframes(kf_loc[k0:k1 + 1])
-        rot, _ = preintegrate(sub.t, sub.omega_ib_b, blocks, self.b_g, self.s_z, 1.0,
-                              with_samples=False, interval_mean=sub.interval_mean,
-                              gyro_extra=self.x_g)
-        E = so3.exp(-rot.dt[:, None] * self.w_ie)
-        R_kf = np.empty((k1 - k0 + 1, 3, 3))
-        R_kf[0] = self.R_last
-        for i in range(k1 - k0):
-            R_kf[i + 1] = E[i] @ R_kf[i] @ rot.dR[i]
-        return R_kf
+        return propagate_attitudes(sub, kf_loc[k0:k1 + 1], self.R_last, self.b_g, self.s_z,
+                                   self.lat_rad, self.x_g)
 
     def add(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int) -> float:
         """Add keyframe intervals ``k0 .. k1`` (sample indices ``kf_loc`` in ``sub``), iterate
