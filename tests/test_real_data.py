@@ -147,6 +147,30 @@ def test_smooth_with_the_allan_file_matches_the_peer(logs, rec, tmp_path):
     assert abs(d["heading_deg"] - peer) <= 3.0 * d["heading_sigma_deg"]
 
 
+def test_allan_file_with_the_datasheet_bias_matches_the_peer(logs, rec, tmp_path):
+    """The natural route with what a static log cannot measure taken from a datasheet, as the
+    file's comments ask (turn-on bias 0.01 deg/h and 50 ug, bias instability 0.002 deg/h for
+    the bound the log gives): converged, no 'not to be trusted', sigma <= 1 deg, within 3
+    sigma of the peer."""
+    from northfinder.factors.units import DPH
+    from northfinder.graph.cli.main import main
+
+    noise = tmp_path / "imu.yaml"
+    assert main(["allan", str(logs["whole"]), "-o", str(noise), "--quiet"]) == 0
+    text = noise.read_text()
+    assert "# gyroscope_bias_sigma:" in text and "# accelerometer_bias_sigma:" in text
+    lines = [ln[2:] if ln.startswith(("# gyroscope_bias_sigma:", "# accelerometer_bias_sigma:"))
+             else (f"gyroscope_bias_instability: {0.002 * DPH / 0.664:.6e}"
+                   if ln.startswith("gyroscope_bias_instability:") else ln)
+             for ln in text.splitlines()]
+    noise.write_text("\n".join(lines) + "\n")
+    d = _smooth(logs["whole"], tmp_path, "--imu", str(noise))
+    peer = _peer(rec, 0, None)[0]
+    assert d["converged"] and not any("not to be trusted" in n for n in d["notes"]), d["notes"]
+    assert d["heading_sigma_deg"] <= 1.0
+    assert abs(d["heading_deg"] - peer) <= 3.0 * d["heading_sigma_deg"]
+
+
 def test_smooth_first_and_last_halves_agree(logs, rec, tmp_path):
     """Plain smooth on the first and last halves (the tilt free per keyframe at rest, the noise
     levels from the log): trusted headings that agree within 3 combined sigma, each within 3

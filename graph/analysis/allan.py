@@ -499,7 +499,13 @@ def kalibr_yaml_text(res: AllanResult, *, name: str, imu_topic: str, source: str
         f"gyroscope_quantisation: {k['gyroscope_quantisation']:.6e}  # [rad]\n"
         f"accelerometer_quantisation: {k['accelerometer_quantisation']:.6e}  # [m/s]\n"
         f"gyroscope_rate_ramp: {k['gyroscope_rate_ramp']:.6e}  # [rad/s^2]\n"
-        f"accelerometer_rate_ramp: {k['accelerometer_rate_ramp']:.6e}  # [m/s^3]\n")
+        f"accelerometer_rate_ramp: {k['accelerometer_rate_ramp']:.6e}  # [m/s^3]\n"
+        "# The turn-on bias 1-sigma is not in an Allan curve: without these keys smooth assumes\n"
+        "# 1 deg/h and 1000 ug, and on a table at rest the heading's sigma rests on the gyro's\n"
+        "# (with the bias instability above: where that is only a bound, the datasheet's serves\n"
+        "# better). Give your datasheet's figures, e.g. for 0.01 deg/h and 50 ug:\n"
+        "# gyroscope_bias_sigma: 4.848137e-08  # [rad/s]\n"
+        "# accelerometer_bias_sigma: 4.903325e-04  # [m/s^2]\n")
 
 
 def plot_allan(res: AllanResult, path: Any, title: str = "") -> None:
