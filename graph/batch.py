@@ -602,7 +602,5 @@ def chi2_per_dof(sol: Solution) -> float:
 
 __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",
            "encoder_start", "estimate_from_solution", "check_duration", "CONSTANT_BLOCKS",
-           "EXTENDED_BLOCKS", "constant_blocks", "instrument_dict",
-           "covariance_of_information", "constant_values", "data_dof", "misfit",
-           "misfit_notes", "MAX_CHI2_PER_DOF", "convergence_notes", "MAX_LM_ITERATIONS",
-           "chi2_per_dof"]
+           "EXTENDED_BLOCKS", "constant_blocks", "instrument_dict", "constant_values",
+           "MAX_LM_ITERATIONS", "chi2_per_dof"]

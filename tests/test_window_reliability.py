@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from northfinder.factors.imu_noise import NAVGRADE
-from northfinder.graph.batch import MAX_CHI2_PER_DOF, smooth_batch
+from northfinder.graph.batch import smooth_batch
+from northfinder.graph.misfit import MAX_CHI2_PER_DOF
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.results import heading_error
 from northfinder.graph.window import iter_chunks, smooth_window
