@@ -87,6 +87,8 @@ WHITE_Z = 5.0
 #: shortest bias segment chosen [s] and fewest segments of a log
 MIN_SEGMENT_S = 60.0
 MIN_SEGMENTS = 8
+#: an axis wobble tolerance up to this is rigid for the drift test's shortcut [rad] (1 arcsec)
+RIGID_AXIS_RAD = 4.84813681109536e-06
 #: the scale kinds: factor kind -> the ImuNoise figure it sets
 KINDS = {"rotation": "gyro", "accelerometer": "accel", "walk_gyro": "gyro_walk",
          "walk_accel": "accel_walk"}
@@ -239,9 +241,11 @@ def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dic
     kinds = rows_by_kind(st, sol.state, Layout.of(st))
     tested = {k: kinds[k] for k in ("rotation", "accelerometer")
               if k in kinds and whiteness(kinds[k].e) is not None}
-    if st.walk is None and st.tilt is None:
-        # constant biases on a fixed base take out little of a drift (W_0 is about 1 or more):
-        # residuals inside the white band need no draws
+    rigid = st.axis is None or st.axis.sigma <= RIGID_AXIS_RAD
+    if st.walk is None and st.tilt is None and rigid:
+        # constant biases on a fixed, rigid base take out little of a drift (W_0 is about 1 or
+        # more): residuals inside the white band need no draws (a free tilt, a spline or bias
+        # segments take out the low frequencies, and W_0 falls below 1)
         tested = {k: r for k, r in tested.items() if cast(float, whiteness(r.e)) > _band(r.e)}
     if not tested:
         return {}
@@ -295,6 +299,54 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
     return trial, trial_opts, (f"moving base turned on: the accelerometer residuals drift on a "
                                f"turning table and a slowly tilting base explains them (the "
                                f"fit gains {gain:.3g} in chi2 for {n} spline coefficients)")
+
+
+def _fit_levels(log: Any, base: ImuNoise, scale: dict[str, float], opts: ModelOptions,
+                sol: Solution, lat_rad: float, C0: np.ndarray
+                ) -> tuple[Solution, ImuNoise, int]:
+    """Variance components -> rescale ``scale`` (in place) -> re-solve, to the fixed point
+    (at most :data:`MAX_PASSES`); the last solution, its noise model and the passes taken."""
+    noise, passes = base, 0
+    for _ in range(MAX_PASSES):
+        comp = variance_components(sol)
+        step = {fig: math.sqrt(comp.ratio(kind)) for kind, fig in KINDS.items()
+                if comp.dof.get(kind, 0.0) >= 1.0}
+        for fig, f in step.items():
+            scale[fig] *= f
+        noise = _scaled(base, scale)
+        sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0, start=sol)
+        passes += 1
+        if all(abs(f - 1.0) < SCALE_TOL for f in step.values()):
+            break
+    return sol, noise, passes
+
+
+def _halved_segments(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solution,
+                     lat_rad: float, C0: np.ndarray, after: dict[str, float]
+                     ) -> tuple[Solution, ModelOptions, dict[str, float], int]:
+    """The biases drift faster than the segments follow: halve them (down to
+    :data:`MIN_SEGMENT_S`) while the residuals still drift; the solution, options, what still
+    drifts and the passes taken (``after``: what drifts at ``sol``)."""
+    passes = 0
+    while after and (opts.bias_segment_s or 0.0) > MIN_SEGMENT_S:
+        T = max(float(opts.bias_segment_s or 0.0) / 2.0, MIN_SEGMENT_S)
+        opts = dataclasses.replace(opts, bias_segment_s=T)
+        sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
+        passes += 1
+        after = drifting(sol)
+    return sol, opts, after, passes
+
+
+def _levels(noise: ImuNoise, scale: dict[str, float], after: dict[str, float]
+            ) -> dict[str, Any]:
+    """The ``extra["noise"]`` figures of the model solved with and what still drifts."""
+    return {"whiteness_after": {k: float(v) for k, v in after.items()},
+            "gyroscope_noise_density": noise.gyroscope_noise_density,
+            "accelerometer_noise_density": noise.accelerometer_noise_density,
+            "gyroscope_random_walk": noise.gyroscope_random_walk,
+            "accelerometer_random_walk": noise.accelerometer_random_walk,
+            "gyro_scale": scale["gyro"], "accel_scale": scale["accel"],
+            "gyro_walk_scale": scale["gyro_walk"], "accel_walk_scale": scale["accel_walk"]}
 
 
 def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions(), *,
@@ -373,32 +425,21 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     if not noise_fixed and (walk["source"] == "log"
                             or not MIN_CHI2_PER_DOF < fit < MAX_CHI2_PER_DOF):
         estimated = True
-        for _ in range(MAX_PASSES):
-            comp = variance_components(sol)
-            step = {fig: math.sqrt(comp.ratio(kind)) for kind, fig in KINDS.items()
-                    if comp.dof.get(kind, 0.0) >= 1.0}
-            for fig, f in step.items():
-                scale[fig] *= f
-            noise = _scaled(base, scale)
-            sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0, start=sol)
-            passes += 1
-            if all(abs(f - 1.0) < SCALE_TOL for f in step.values()):
-                break
+        sol, noise, n = _fit_levels(log, base, scale, opts, sol, lat_rad, C0)
+        passes += n
         notes.append(f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of the "
                      f"{base.name} model, accel {scale['accel']:.3g}x, bias walks "
                      f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
                      f"{base.name} model gave chi2/dof = {fit0:.3g}")
         noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
     after = drifting(sol) if passes else {}
-    while after and walk["source"] == "log" and (opts.bias_segment_s or 0.0) > MIN_SEGMENT_S:
-        # the biases drift faster than the segments follow: halve them (down to MIN_SEGMENT_S)
-        T = max(float(opts.bias_segment_s or 0.0) / 2.0, MIN_SEGMENT_S)
-        opts = dataclasses.replace(opts, bias_segment_s=T)
-        walk["bias_segment_s"] = T
-        notes[walk_note] = f"bias random walk turned on ({T:.0f}-s bias segments): {walk['reason']}"
-        sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
-        passes += 1
-        after = drifting(sol)
+    if after and walk["source"] == "log":
+        sol, opts, after, n = _halved_segments(log, noise, opts, sol, lat_rad, C0,
+                                                 after)
+        passes += n
+        walk["bias_segment_s"] = opts.bias_segment_s
+        notes[walk_note] = (f"bias random walk turned on ({opts.bias_segment_s:.0f}-s bias "
+                            f"segments): {walk['reason']}")
     if after:
         notes.append("the residuals still drift after the noise fit ("
                      + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())
@@ -406,16 +447,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
                        "segments; the sigmas are not to be trusted")
     extra_s = time.perf_counter() - t_first
     est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
-    info: dict[str, Any] = {
-        "source": "log" if estimated else ("file" if noise_fixed else "model"),
-        "model": base.name, "passes": passes, "chi2_per_dof_before": fit0,
-        "extra_passes_s": extra_s, "whiteness_after": {k: float(v) for k, v in after.items()},
-        "gyroscope_noise_density": noise.gyroscope_noise_density,
-        "accelerometer_noise_density": noise.accelerometer_noise_density,
-        "gyroscope_random_walk": noise.gyroscope_random_walk,
-        "accelerometer_random_walk": noise.accelerometer_random_walk,
-        "gyro_scale": scale["gyro"], "accel_scale": scale["accel"],
-        "gyro_walk_scale": scale["gyro_walk"], "accel_walk_scale": scale["accel_walk"]}
+    info = {"source": "log" if estimated else ("file" if noise_fixed else "model"),
+            "model": base.name, "passes": passes, "chi2_per_dof_before": fit0,
+            "extra_passes_s": extra_s, **_levels(noise, scale, after)}
     est = dataclasses.replace(est, notes=tuple(notes) + est.notes,
                               extra={**est.extra, "noise": info, "bias_walk": walk})
     return AdaptiveFit(est, sol, noise, opts)
