@@ -120,10 +120,14 @@ def run_method(method: str, log, noise, keyframe_s: float) -> dict[str, Any]:
     or extended instrument model; ``kf-*``: benchmarks.common's KF variants)."""
     if method.startswith("kf-"):
         return C.run_method(method, log, noise)
-    if method == "fg-smooth":   # what plain `northfinder smooth LOG` runs (the log's metadata)
-        from northfinder.api import smooth
+    if method == "fg-smooth":   # what plain `northfinder smooth LOG` runs (graph.inputs' rules)
+        from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
+        from northfinder.graph.noise_fit import smooth_adaptive
 
-        return smooth(log).to_json_dict()
+        site_noise, _, _ = resolve_noise(None, log.site)
+        opts = model_options(motion_log=log, tilt_log=log, rate_hz=log.rate_hz)
+        return smooth_adaptive(log, site_noise, opts,
+                               lat_rad=latitude_rad(None, log.site)).estimate.to_json_dict()
     from northfinder.graph.batch import smooth_batch
     from northfinder.graph.model import ModelOptions
 
