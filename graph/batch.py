@@ -64,6 +64,7 @@ from northfinder.graph.model import (
     encoder_at,
     encoder_covered,
     gap_intervals,
+    model_choices,
     prior_information,
     prior_vectors,
     tilt_rows,
@@ -458,12 +459,9 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
              "converged": sol.converged,
              "keyframe_s": opts.keyframe_s, "latitude_deg": lat_rad / DEG,
              "timing_s": dict(sol.timing_s)}
-    extra["instrument_model"] = opts.instrument_model
-    if opts.model_choice:
-        extra["instrument_model_choice"] = opts.model_choice
-    if opts.tilt_choice:
-        extra["tilt_choice"] = opts.tilt_choice
-        notes += [opts.tilt_choice]
+    chosen, said = model_choices(opts)
+    extra.update(chosen)
+    notes += said
     if sol.built.stack.tilt is not None:
         extra["base_motion"] = base_motion_report(sol, use_enc)
         notes += base_motion_notes(extra["base_motion"])

@@ -21,7 +21,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -185,6 +185,17 @@ class ModelOptions:
 AT_REST_CHOICE: str = ("chosen: the table does not move, so none of the extended model's "
                        "installation terms is seen (mount tilt, z-sensitivity, asymmetry, "
                        "encoder harmonics and latency all rest on their priors)")
+
+
+def model_choices(opts: ModelOptions) -> tuple[dict[str, Any], list[str]]:
+    """The ``extra`` keys (``instrument_model``, with ``instrument_model_choice`` and
+    ``tilt_choice`` where the log's motion chose them) and the notes of an estimate."""
+    extra: dict[str, Any] = {"instrument_model": opts.instrument_model}
+    if opts.model_choice:
+        extra["instrument_model_choice"] = opts.model_choice
+    if opts.tilt_choice:
+        extra["tilt_choice"] = opts.tilt_choice
+    return extra, [opts.tilt_choice] if opts.tilt_choice else []
 
 
 def instrument_model_for(log: ImuLog) -> tuple[str, str | None]:

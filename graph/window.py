@@ -61,6 +61,7 @@ from northfinder.graph.model import (
     build_graph,
     encoder_at,
     encoder_covered,
+    model_choices,
     prior_information,
     prior_vectors,
 )
@@ -484,12 +485,9 @@ class WindowSmoother:
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
             "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
             "bias_segments": self.segment_biases(self.good.fit.fw)}
-        extra["instrument_model"] = opts.instrument_model
-        if opts.model_choice:
-                extra["instrument_model_choice"] = opts.model_choice
-        if opts.tilt_choice:
-            extra["tilt_choice"] = opts.tilt_choice
-            notes += [opts.tilt_choice]
+        chosen, said = model_choices(opts)
+        extra.update(chosen)
+        notes += said
         if opts.extended:   # as the batch: the instrument terms beside the 14 parameters
             extra["instrument"] = instrument_dict(values, cov, verdict)
         basic = slice(0, P.N_PARAMS)
