@@ -126,3 +126,18 @@ class ImuLog:
             te, th = self.t_encoder[me], self.theta_encoder[me]
         return ImuLog(self.t[m], self.omega_ib_b[m], self.f_ib_b[m], te, th,
                       self.interval_mean, self.site, self.truth, self.t0_ns)
+
+
+def concat_logs(pieces: list[ImuLog]) -> ImuLog:
+    """One ImuLog of consecutive pieces of one log (same time origin; the first piece's
+    metadata; ``t_encoder`` None when no piece has one). Empty pieces are skipped."""
+    full = [p for p in pieces if p.n] or pieces[-1:]
+    first = full[0]
+    enc = [p for p in full if p.t_encoder is not None]
+    te = np.concatenate([p.t_encoder for p in enc]) if enc else None
+    th = np.concatenate([p.theta_encoder for p in enc]) if enc else None
+    return ImuLog(t=np.concatenate([p.t for p in full]),
+                  omega_ib_b=np.concatenate([p.omega_ib_b for p in full]),
+                  f_ib_b=np.concatenate([p.f_ib_b for p in full]), t_encoder=te,
+                  theta_encoder=th, interval_mean=first.interval_mean, site=first.site,
+                  truth=first.truth, t0_ns=first.t0_ns)

@@ -61,7 +61,7 @@ from typing import Any, cast
 import numpy as np
 
 from northfinder.factors.base_motion import BaseMotion
-from northfinder.factors.imu_log import ImuLog
+from northfinder.factors.imu_log import ImuLog, concat_logs
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
 from northfinder.graph import keys as K
 from northfinder.graph.batch import Solution, chi2_per_dof, estimate_from_solution, solve
@@ -136,14 +136,14 @@ class _Draws:
     residuals: list[np.ndarray]
 
 
-def _draws(sol: Solution, draws: int, seed: int) -> _Draws:
-    """The fit's projection applied to ``draws`` seeded unit white-noise vectors."""
+def _draws(sol: Solution, kinds: dict[str, Any], draws: int, seed: int) -> _Draws:
+    """The fit's projection applied to ``draws`` seeded unit white-noise vectors (``kinds``:
+    graph.linearize.rows_by_kind at ``sol``)."""
     import scipy.sparse as sp  # here: a log the model fits never needs it (0.4 s to import)
     import scipy.sparse.linalg as spla
 
     st, x = sol.built.stack, sol.state
     lay = Layout.of(st)
-    kinds = rows_by_kind(st, x, lay)
     A, _, has_j, A_c, _ = linear_system(st, x, lay)
     n, m, w = A.shape
     dim = lay.dim
@@ -202,7 +202,7 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     st, x = sol.built.stack, sol.state
     lay = Layout.of(st)
     kinds = rows_by_kind(st, x, lay)
-    dr = _draws(sol, draws, seed)
+    dr = _draws(sol, kinds, draws, seed)
     dof = {k: sum(float(np.sum(e[dr.slices[k]] ** 2)) for e in dr.residuals) / draws
            for k in (*kinds, "walk_gyro", "walk_accel")}
     chi2 = {k: float(np.sum(r.e ** 2)) for k, r in kinds.items()}
@@ -249,7 +249,7 @@ def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dic
         tested = {k: r for k, r in tested.items() if cast(float, whiteness(r.e)) > _band(r.e)}
     if not tested:
         return {}
-    dr = _draws(sol, draws, seed)
+    dr = _draws(sol, kinds, draws, seed)
     out: dict[str, float] = {}
     for kind, rows in tested.items():
         W = cast(float, whiteness(rows.e))
@@ -463,17 +463,16 @@ def head_of(pieces: Iterable[ImuLog], seconds: float = HEAD_S
             ) -> tuple[ImuLog | None, Iterator[ImuLog]]:
     """The first ``seconds`` of a stream of consecutive pieces as one log (None for an empty
     stream), and the whole stream again (the pieces read are replayed first)."""
-    from northfinder.graph.window import _concat
-
     it = iter(pieces)
     taken: list[ImuLog] = []
-    head: ImuLog | None = None
+    t0: float | None = None
     for piece in it:
         taken.append(piece)
-        head = _concat(head, piece)
-        if head.duration_s >= seconds:
-            break
-    return head, itertools.chain(taken, it)
+        if piece.n:
+            t0 = float(piece.t[0]) if t0 is None else t0
+            if float(piece.t[-1]) - t0 >= seconds:
+                break
+    return (concat_logs(taken) if taken else None), itertools.chain(taken, it)
 
 
 def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,

@@ -29,7 +29,7 @@ import numpy as np
 
 from northfinder.factors.attitude import Rz
 from northfinder.factors.blas import one_blas_thread
-from northfinder.factors.imu_log import ImuLog
+from northfinder.factors.imu_log import ImuLog, concat_logs
 from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.mount import mount_rotation
 from northfinder.factors.units import DEG
@@ -86,20 +86,6 @@ class WindowResult:
 
     estimate: Estimate
     series: dict[str, np.ndarray]
-
-
-def _concat(a: ImuLog | None, b: ImuLog) -> ImuLog:
-    """Samples of ``a`` then ``b`` (same time origin)."""
-    if a is None or a.n == 0:
-        return b
-    te = th = None
-    if a.t_encoder is not None or b.t_encoder is not None:
-        parts = [x for x in (a, b) if x.t_encoder is not None]
-        te = np.concatenate([x.t_encoder for x in parts])
-        th = np.concatenate([x.theta_encoder for x in parts])
-    return ImuLog(np.concatenate([a.t, b.t]), np.concatenate([a.omega_ib_b, b.omega_ib_b]),
-                  np.concatenate([a.f_ib_b, b.f_ib_b]), te, th, b.interval_mean, b.site, b.truth,
-                  b.t0_ns)
 
 
 def _tail(log: ImuLog, i0: int) -> ImuLog:
@@ -166,7 +152,8 @@ class KeyframeStream:
     def read(self) -> None:
         """Append the next slice (sets ``ended`` when there is none)."""
         try:
-            self.buf = _concat(self.buf, next(self.chunks))
+            piece = next(self.chunks)
+            self.buf = piece if self.buf is None else concat_logs([self.buf, piece])
         except StopIteration:
             self.ended = True
 

@@ -20,11 +20,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from northfinder.factors.imu_log import ImuLog, gap_steps
+from northfinder.factors.imu_log import ImuLog, concat_logs, gap_steps
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.io import validate as v
 from northfinder.graph.io.errors import LogWarning
-from northfinder.graph.io.reader import concat_logs
 
 __all__ = ["CheckedStream", "iter_checked_log"]
 

@@ -22,7 +22,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from northfinder.factors.imu_log import ImuLog
+from northfinder.factors.imu_log import ImuLog, concat_logs
 from northfinder.graph.io.cdr import IMU_TYPES, JOINT_STATE_TYPES, NS_PER_S, ChannelDecoder
 from northfinder.graph.io.container import (MAGIC, ChunkRef, LogScan, Piece, load_ref,
                                             plan_sequential, plan_summary)
@@ -505,19 +505,6 @@ def iter_log(path: str | os.PathLike[str], chunk_s: float = 60.0,
     stream = _open_stream(path, chunk_s, imu_topic, encoder_topic, instantaneous, use_encoder,
                           joint_name)
     return stream.run(progress)
-
-
-def concat_logs(pieces: list[ImuLog]) -> ImuLog:
-    """One ImuLog of consecutive pieces of one file (``t_encoder`` None when no piece has one)."""
-    first = pieces[0]
-    enc = [p for p in pieces if p.t_encoder is not None]
-    te = np.concatenate([p.t_encoder for p in enc]) if enc else None
-    th = np.concatenate([p.theta_encoder for p in enc]) if enc else None
-    return ImuLog(t=np.concatenate([p.t for p in pieces]),
-                  omega_ib_b=np.concatenate([p.omega_ib_b for p in pieces]),
-                  f_ib_b=np.concatenate([p.f_ib_b for p in pieces]), t_encoder=te,
-                  theta_encoder=th, interval_mean=first.interval_mean, site=first.site,
-                  truth=first.truth, t0_ns=first.t0_ns)
 
 
 def read_log_scan(path: str | os.PathLike[str], imu_topic: str = DEFAULT_IMU_TOPIC,
