@@ -79,13 +79,19 @@ def test_signal_at_a_random_time(case: int, logs: dict[str, Path], tmp_path: Pat
 
 def test_ctrl_c_keeps_the_window_estimate_sigterm_does_not(logs: dict[str, Path],
                                                           tmp_path: Path) -> None:
-    """`smooth --window` 4 s into a long log: Ctrl-C exits 130 and writes the estimate of the
-    last completed update (marked interrupted); SIGTERM exits 143 and writes nothing."""
+    """`smooth --window` into a long log: Ctrl-C after the first update exits 130 and writes
+    the estimate of the last completed update (marked interrupted); SIGTERM exits 143 and
+    writes nothing. The signal comes 4 s in, later (8, 16, 32 s) where a loaded machine had
+    not finished the first update by then (that run must say it wrote nothing)."""
     import json
 
     argv = ["smooth", str(logs["long"]), "--window", "30", "--json"]
     a, b = tmp_path / "int.json", tmp_path / "term.json"
-    rc, err = _run_and_signal([*argv, str(a)], tmp_path, signal.SIGINT, 4.0)
+    for after in (4.0, 8.0, 16.0, 32.0):
+        rc, err = _run_and_signal([*argv, str(a)], tmp_path, signal.SIGINT, after)
+        if "no output written" not in err:
+            break
+        assert rc == 130 and not a.exists(), (after, rc, err)
     assert rc == 130 and "wrote the estimate from the data so far" in err, err
     assert json.loads(a.read_text())["interrupted"] is True
     rc, err = _run_and_signal([*argv, str(b)], tmp_path, signal.SIGTERM, 4.0)
