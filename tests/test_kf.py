@@ -4,7 +4,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import time
 from functools import cache
 
 import numpy as np
@@ -284,14 +283,11 @@ def test_bad_inputs_raise_one_clear_error():
         ArmSpec(np.zeros(3), np.zeros(3))
 
 
-def test_real_time_factor_of_a_ten_minute_200hz_log():
-    """A 10-minute 200 Hz log runs at least 50x faster than real time (measured ~500x)."""
+def test_augmented_kf_on_a_ten_minute_200hz_log_is_within_3_sigma():
+    """kf-aug on a 10-minute 200 Hz reciprocating log: the heading within 3 sigma (its speed is
+    benchmarks.speed's, not a unit test's)."""
     log = simulate(_scenario("navgrade", 10.0, 600.0, (0.03, 0.02), (0.01, -0.008), seed=9))
-    t0 = time.perf_counter()
     res = run_kf(log, NAVGRADE, augment=True)
-    dt = time.perf_counter() - t0
-    print(f"kf-aug real-time factor: {600.0 / dt:.0f}x ({dt:.2f} s for 600 s at 200 Hz)")
-    assert 600.0 / dt > 50.0
     assert abs(_herr_deg(res, log.truth)) < 3 * res.heading_sigma_deg
 
 
