@@ -290,7 +290,8 @@ ACCEL_BIAS_Z_INCLUDES: str = ("accel_bias_z is what the log shows of the z accel
 
 def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> list[str]:
     """Plain-word notes for the reader on what the motion leaves unobservable, and on what the
-    z accelerometer bias stands for (:data:`ACCEL_BIAS_Z_INCLUDES`)."""
+    z accelerometer bias stands for (:data:`ACCEL_BIAS_Z_INCLUDES`); ``gyro_bias_prior_sigma``
+    [rad/s] is the prior the gyro bias was given (ImuNoise.bias_prior_sigmas)."""
     obs = verdict.observable
     out = []
     held = [n for n, r in verdict.reasons.items() if r == CALIBRATED_REASON]
@@ -301,10 +302,11 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
         out.append(ACCEL_BIAS_Z_INCLUDES)
     arms_bad = [n for n in P.ARM_NAMES if not obs[n] and n not in held]
     if not motion.turns:
+        prior_dph = gyro_bias_prior_sigma / P.BY_NAME["gyro_bias_x"].per_display
         out.append("the table does not turn: horizontal gyro biases cannot be separated from "
-                   "heading, whose sigma then rests on the gyro-bias prior "
-                   f"({gyro_bias_prior_sigma / P.BY_NAME['gyro_bias_x'].per_display:.3g} deg/h); "
-                   "the arms are not seen")
+                   f"heading, whose sigma then rests on the gyro-bias prior ({prior_dph:.3g} "
+                   "deg/h: the noise model's turn-on spread and bias instability); the arms "
+                   "are not seen")
     elif not motion.varies and arms_bad:
         out.append("the table turns at a constant rate: the arms (r w^2 terms) merge with the "
                    "accelerometer bias; calibrate the arms on a run with varying rate "

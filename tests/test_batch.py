@@ -11,7 +11,7 @@ import pytest
 from northfinder.factors.attitude import Rz, euler_from_C, wrap_pi
 from northfinder.factors.earth import OMEGA_IE
 from northfinder.factors.imu_noise import NAVGRADE
-from northfinder.factors.units import ARCSEC, DEG, MM, UG
+from northfinder.factors.units import ARCSEC, DEG, DPH, MM, UG
 from northfinder.graph.batch import smooth_batch
 from northfinder.graph.coarse import inertial_alignment
 from northfinder.graph.model import ModelOptions
@@ -119,16 +119,21 @@ def test_constant_rate_arms_not_observable():
 
 
 def test_no_rotation_gyro_bias_vs_heading():
-    """No rotation: horizontal gyro biases are not separable from heading; the verdict says so and
-    the heading sigma reflects the gyro-bias prior."""
+    """No rotation: horizontal gyro biases are not separable from heading; the verdict says so,
+    naming the prior the bias was given (turn-on spread and bias instability, root-sum-squared),
+    and the heading sigma reflects that prior."""
     imu = ImuErrors.preset("navgrade", seed=6)
     sc = Scenario.with_arms(45 * DEG, 50.0, 30 * DEG, 0.5 * DEG, -0.3 * DEG, dwell(300.0), imu,
                             r1_m=30 * MM, r2_m=30 * MM, seed=6)
     log = simulate(sc)
-    est = smooth_batch(log, NAVGRADE)
+    noise = replace(NAVGRADE, gyroscope_bias_instability=0.02 * DPH)
+    est = smooth_batch(log, noise)
     assert not est.observable["gyro_bias_x"] and not est.observable["gyro_bias_y"]
-    assert any("does not turn" in n for n in est.notes)
-    bias_limit = NAVGRADE.gyroscope_bias_sigma / (OMEGA_IE * math.cos(sc.latitude_rad))
+    prior = noise.bias_prior_sigmas()[0]
+    assert prior > 2.0 * noise.gyroscope_bias_sigma
+    assert any("does not turn" in n and f"prior ({prior / DPH:.3g} deg/h" in n
+               for n in est.notes), est.notes
+    bias_limit = prior / (OMEGA_IE * math.cos(sc.latitude_rad))
     assert est.heading_sigma > 0.5 * bias_limit
     assert np.isfinite(est.heading) and abs(wrap_pi(est.heading - 30 * DEG)) < 4 * est.heading_sigma
 
