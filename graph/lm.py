@@ -8,7 +8,8 @@ other object with the :class:`Problem` methods can be minimised the same way (a 
 the same problem, graph.gtsam_graph.to_gtsam, is solved with GTSAM's own optimisers). Damping
 ``lambda I`` is one prior-like JacobianFactor per variable. A rejected step whose predicted
 decrease on the linear system is below the stopping tolerance ends the run
-(:func:`nothing_to_gain`) instead of raising lambda to 1e12 on a converged state.
+(:func:`nothing_to_gain`) instead of raising lambda to 1e12 on a converged state; a run that
+only creeps (:func:`crawling`) ends as not converged instead of spending its iteration budget.
 """
 from __future__ import annotations
 
@@ -85,6 +86,26 @@ def accepted_step(err: float, new_err: float, step_max: float, rel_tol: float,
     return True, bool(dec <= rel_tol * max(err, 1e-300) or dec < 1e-12 or step_max < abs_tol)
 
 
+#: LM gives up (not converged) after at least :data:`CRAWL_AFTER` iterations when its last
+#: :data:`CRAWL_STEPS` accepted steps together lowered the error by less than
+#: :data:`CRAWL_REL` of it (:func:`crawling`)
+CRAWL_AFTER, CRAWL_STEPS, CRAWL_REL = 50, 20, 1e-6
+
+
+def crawling(iterations: int, decreases: list[float], err: float) -> bool:
+    """Whether LM crawls: past :data:`CRAWL_AFTER` iterations, each accepted step still above
+    the stopping tolerance, but the last :data:`CRAWL_STEPS` of them (``decreases``, the
+    error drop of every accepted step so far) lowered the error by less than
+    :data:`CRAWL_REL` relative in all. A stiff constraint against the data (a rigid table axis
+    on a base that tilts, with the extended model's terms free) makes Gauss-Newton creep along
+    it by ~1e-8 of the error per step; the budget of iterations would only be spent, so the
+    run ends as not converged (its note says so) at once. A well-posed problem converges far
+    sooner and never reaches this rule."""
+    if iterations < CRAWL_AFTER or len(decreases) < CRAWL_STEPS:
+        return False
+    return sum(decreases[-CRAWL_STEPS:]) < CRAWL_REL * max(err, 1e-300)
+
+
 #: the longest stretch of an accepted step (:func:`stretched`)
 MAX_STRETCH = 16.0
 
@@ -120,7 +141,11 @@ def levenberg_marquardt(problem: Problem, x: Any, *, max_iterations: int = 50,
     converged = False
     lin = None
     at_state = False
+    drops: list[float] = []
     while it < max_iterations:
+        if crawling(it, drops, err):
+            converged = False
+            break
         it += 1
         lin = problem.linearize(x)
         at_state = True
@@ -142,6 +167,7 @@ def levenberg_marquardt(problem: Problem, x: Any, *, max_iterations: int = 50,
                     cand, new_err = stretched(problem, x, delta, cand, new_err)
                 x, improved, at_state = cand, True, False
                 lam = max(lam / 10.0, 1e-12)
+                drops.append(err - new_err)
                 err = new_err
                 new_problem = refresh(x) if refresh is not None else None
                 if new_problem is not None:
@@ -253,6 +279,6 @@ def levenberg_marquardt_stack(stack: FactorStack, state: lz.GraphState, *,
 
 
 
-__all__ = ["levenberg_marquardt", "stretched", "MAX_STRETCH", "levenberg_marquardt_stack",
-           "LMResult", "Problem", "LayoutProblem", "StackProblem", "accepted_step",
-           "nothing_to_gain", "chain_ordering", "damping", "LM_GROUP"]
+__all__ = ["levenberg_marquardt", "stretched", "MAX_STRETCH", "crawling", "CRAWL_AFTER",
+           "levenberg_marquardt_stack", "LMResult", "Problem", "LayoutProblem", "StackProblem",
+           "accepted_step", "nothing_to_gain", "chain_ordering", "damping", "LM_GROUP"]

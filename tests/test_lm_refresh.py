@@ -1,6 +1,6 @@
 """graph.lm's ``refresh`` hook (the batch's lever shift inside one LM run): a problem handed back
 after an accepted step is the one LM goes on minimising, and a step that changed it never ends
-the run."""
+the run; and its crawl rule: a run that only creeps ends, not converged, long before its budget."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -78,3 +78,37 @@ def test_refreshed_graph_is_minimised() -> None:
     np.testing.assert_allclose(res.state.atVector(KEY), moved, atol=1e-9)
     assert res.error < 1e-12 and res.converged
     assert res.iterations > plain.iterations and len(calls) >= 2
+
+
+@dataclass
+class CreepingProblem(GraphProblem):
+    """The prior's problem whose linear system understates the residual by ``shrink``: every
+    Gauss-Newton step goes ``shrink`` of the way (x16 with graph.lm's step stretch) and lowers
+    the error by ~``32 shrink`` of it, as LM creeps along a stiff constraint."""
+
+    shrink: float = 1e-9
+
+    def linearize(self, x: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The true Jacobian with the right-hand side scaled by ``shrink``."""
+        r = x.atVector(KEY) - np.array([100.0, 0.0, 0.0])
+        g = gtsam.GaussianFactorGraph()
+        g.add(gtsam.JacobianFactor(KEY, np.eye(3) / 0.1, -self.shrink * r / 0.1,
+                                   gtsam.noiseModel.Unit.Create(3)))
+        return g
+
+
+def test_a_creeping_run_ends_not_converged_after_the_crawl_rule() -> None:
+    """A run whose every step lowers the error by only ~3e-8 of it (above the stopping
+    tolerance) ends, not converged, at graph.lm.CRAWL_AFTER iterations instead of spending its
+    budget; the same problem with honest steps (shrink 1) converges in a few."""
+    from northfinder.graph.lm import CRAWL_AFTER
+
+    x0 = gtsam.Values()
+    x0.insert(KEY, np.zeros(3))
+    graph = _graph(np.array([100.0, 0.0, 0.0]))
+    dims = {KEY: 3}
+    slow = levenberg_marquardt(CreepingProblem(graph, dims), x0, max_iterations=1000)
+    assert not slow.converged and slow.iterations == CRAWL_AFTER, slow.iterations
+    assert slow.error < GraphProblem(graph, dims).error(x0)
+    fast = levenberg_marquardt(CreepingProblem(graph, dims, shrink=1.0), x0, max_iterations=1000)
+    assert fast.converged and fast.iterations < 10 and fast.error < 1e-12
