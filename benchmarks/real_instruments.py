@@ -22,8 +22,33 @@ The bound: ``benchmarks.crb.crb(model="extended")`` at each profile and size's s
 with the table angle known (logs with an encoder) or a free function of time (without:
 ``theta_knot_s`` = :data:`NO_ENCODER_KNOT_S`).
 
+Every term (``--every-term``, :func:`every_term_keys`): each seed's instrument also gets what
+real sensors and benches add, drawn per seed within :data:`EVERY_TERM_SIZES` times ``scale``
+(the 1x sizes are those of a laboratory SINS on a pier, the public PSINS recording's):
+
+- a base that settles: ``(0.1 + 0.4 u) deg`` in a random direction with a time constant of
+  10-40 min (sim.installation's ``base_settle_*``), plus a thermal tilt cycle of up to
+  20 arcsec per axis (random sign) with a period of 0.5-2 h (``base_tilt_amplitude_*``);
+- quantised output counts on the running integrals (sim.quantisation): an angle count of
+  0.05-0.1 arcsec and a coarse velocity count of 0.5-1 x 125 ug*s (0.6-1.2 mm/s);
+- an exponential bias warm-up after power-on: up to 0.02 deg/h per gyro and 20 ug per
+  accelerometer (uniform, random sign), time constant 10-20 min;
+- the class's bias instability (Gauss-Markov floors 0.002 deg/h, 5 ug) on;
+- no dither residual by default: the class is a fibre-optic gyro, which has no mechanical
+  dither; ``--dither-arcsec A`` adds the residual of a dithered ring-laser gyro (amplitude
+  0.5-1 x A per axis at 402.3 Hz, aliased to 2.3 Hz at 200 Hz) to test that case too.
+
+The CRB stays that of the installation terms alone (the extended model has no base motion,
+counts or warm-up): with every term it is a reference, not a bound the estimator can reach.
+
+``fg-window`` is what ``northfinder smooth LOG --window 120`` runs on a log
+(:func:`window_method`): noise levels and the base model from the log's first
+graph.noise_fit.HEAD_S seconds, then graph.window.smooth_window; its record holds
+``sigma_ratio``, its heading sigma over ``fg-smooth``'s on the same log.
+
 Run: ``python -m northfinder.benchmarks.real_instruments [--seeds 8] [--minutes 10]
-[--workers 2] [--profiles ...] [--scales 1,2] [--encoder both|yes|no]``.
+[--workers 2] [--profiles ...] [--scales 1,2] [--encoder both|yes|no] [--every-term]
+[--dither-arcsec A]``.
 """
 from __future__ import annotations
 
@@ -45,8 +70,12 @@ PROFILES: tuple[str, ...] = ("reciprocating", "indexed-4", "slow-oscillation", "
 #: instrument term off, the same noise: ``fg-ext - fg-twin`` is what the terms move)
 #: the method the tables and criteria judge (``--judge``)
 JUDGED = "fg-ext"
-METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "fg-smooth", "kf-none", "kf-comp", "kf-aug",
-                             "fg-twin")
+METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "fg-smooth", "fg-window", "kf-none", "kf-comp",
+                             "kf-aug", "fg-twin")
+#: the window's lag [s] (``smooth --window 120``)
+WINDOW_S: float = 120.0
+#: largest |window sigma / batch sigma - 1| accepted
+MAX_WINDOW_SIGMA_DEV: float = 0.05
 #: the installation errors' sizes at 1x, as measured on real hardware (datasheet units)
 SIZES: dict[str, float] = {"mount_tilt_arcsec": 90.0, "gyro_z_sensitivity_arcsec": 25.0,
                            "gyro_z_scale_ppm": 40.0, "gyro_z_asymmetry_ppm": 30.0,
@@ -97,10 +126,57 @@ def instrument_keys(seed: int, scale: float, bias_instability: bool = False) -> 
             "encoder_latency_ms": SIZES["encoder_latency_ms"] * s * float(u[10])}
 
 
+#: the every-term sizes at 1x (datasheet units; see the module docstring): base settling
+#: range [deg] and time-constant range [min], thermal tilt amplitude [arcsec] and period range
+#: [h], angle and velocity count ranges [arcsec], [m/s], warm-up amplitudes [deg/h], [ug] and
+#: time-constant range [min], the dither frequency [Hz]
+EVERY_TERM_SIZES: dict[str, Any] = {
+    "base_settle_deg": (0.1, 0.5), "base_settle_time_min": (10.0, 40.0),
+    "base_tilt_amplitude_arcsec": 20.0, "base_tilt_period_h": (0.5, 2.0),
+    "angle_count_arcsec": (0.05, 0.1), "velocity_count_mps": (0.5 * 125e-6 * 9.780327,
+                                                              125e-6 * 9.780327),
+    "gyro_warmup_dph": 0.02, "accel_warmup_ug": 20.0, "warmup_time_min": (10.0, 20.0),
+    "dither_frequency_hz": 402.3}
+
+
+def _within(lo_hi: tuple[float, float], u: float) -> float:
+    return float(lo_hi[0] + (lo_hi[1] - lo_hi[0]) * u)
+
+
+def every_term_keys(seed: int, scale: float, dither_arcsec: float = 0.0) -> dict[str, Any]:
+    """The every-term datasheet keys of seed ``seed`` (drawn within ``scale`` x
+    :data:`EVERY_TERM_SIZES`, own random stream: the installation draws of
+    :func:`instrument_keys` are unchanged); a dither residual only with ``dither_arcsec``."""
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(0x2222,)))
+    u = rng.uniform(size=15)
+    s, z = float(scale), EVERY_TERM_SIZES
+    settle = _within(z["base_settle_deg"], u[0]) * 3600.0 * s
+    az = 2.0 * math.pi * u[1]
+    sign = np.where(u[2:10] < 0.5, -1.0, 1.0)
+    keys: dict[str, Any] = {
+        "base_settle_arcsec": [settle * math.cos(az), settle * math.sin(az)],
+        "base_settle_time_min": _within(z["base_settle_time_min"], u[10]),
+        "base_tilt_amplitude_arcsec": list(z["base_tilt_amplitude_arcsec"] * s * u[11:13]
+                                           * sign[0:2]),
+        "base_tilt_period_h": _within(z["base_tilt_period_h"], u[13]),
+        "angle_quantum_arcsec": _within(z["angle_count_arcsec"], u[14]) * s,
+        "velocity_quantum_mps": _within(z["velocity_count_mps"], rng.uniform()) * s,
+        "gyro_warmup_dph": list(z["gyro_warmup_dph"] * s * rng.uniform(size=3) * sign[2:5]),
+        "accel_warmup_ug": list(z["accel_warmup_ug"] * s * rng.uniform(size=3) * sign[5:8]),
+        "warmup_time_min": _within(z["warmup_time_min"], rng.uniform())}
+    if dither_arcsec > 0:
+        keys.update(gyro_dither_arcsec=list(float(dither_arcsec) * s
+                                            * rng.uniform(0.5, 1.0, size=3)),
+                    gyro_dither_frequency_hz=z["dither_frequency_hz"])
+    return keys
+
+
 def make_scenario(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
-                  bias_instability: bool = False):
+                  bias_instability: bool = False, every_term: bool = False,
+                  dither_arcsec: float = 0.0):
     """The benchmark scenario (benchmarks.common: 45 deg N, 3 cm arms, outer arm (10, -8) mm,
-    200 Hz, heading per seed) with seed ``seed``'s instrument; and the estimators' noise model.
+    200 Hz, heading per seed) with seed ``seed``'s instrument (with ``every_term``: plus
+    :func:`every_term_keys` and the class's bias instability); and the estimators' noise model.
 
     Returns
     -------
@@ -108,7 +184,9 @@ def make_scenario(profile: str, seed: int, duration_s: float, scale: float, enco
     """
     from northfinder.sim.instruments import instrument_from_keys, with_instrument
 
-    keys = instrument_keys(seed, scale, bias_instability)
+    keys = instrument_keys(seed, scale, bias_instability or every_term)
+    if every_term:
+        keys.update(every_term_keys(seed, scale, dither_arcsec))
     sc = with_instrument(C.make_scenario(profile, seed, duration_s), keys)
     if not encoder:
         sc = replace(sc, encoder=None)
@@ -120,6 +198,8 @@ def run_method(method: str, log, noise, keyframe_s: float) -> dict[str, Any]:
     or extended instrument model; ``kf-*``: benchmarks.common's KF variants)."""
     if method.startswith("kf-"):
         return C.run_method(method, log, noise)
+    if method == "fg-window":
+        return window_method(log)
     if method == "fg-smooth":   # what plain `northfinder smooth LOG` runs (graph.inputs' rules)
         from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
         from northfinder.graph.noise_fit import smooth_adaptive
@@ -136,6 +216,29 @@ def run_method(method: str, log, noise, keyframe_s: float) -> dict[str, Any]:
         raise ValueError(f"unknown method {method!r}: use {', '.join(METHODS)}")
     opts = ModelOptions(keyframe_s=keyframe_s, instrument_model=model)
     return smooth_batch(log, noise, opts).to_json_dict()
+
+
+def window_method(log, window_s: float = WINDOW_S) -> dict[str, Any]:
+    """What ``northfinder smooth LOG --window window_s`` runs on the log ``log`` (graph.inputs'
+    rules as the batch; the noise levels and base model from the log's first
+    graph.noise_fit.HEAD_S seconds, graph.noise_fit.noise_from_head; then
+    graph.window.smooth_window), as its JSON dict with the head's notes first."""
+    from dataclasses import replace as dc_replace
+
+    from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
+    from northfinder.graph.noise_fit import HEAD_S, noise_from_head
+    from northfinder.graph.window import smooth_window
+
+    site_noise, _, _ = resolve_noise(None, log.site)
+    opts = model_options(motion_log=log, tilt_log=log, rate_hz=log.rate_hz)
+    lat = latitude_rad(None, log.site)
+    t0 = float(log.t[0])
+    noise, opts, said = noise_from_head(log.slice_time(t0, t0 + HEAD_S), site_noise, opts,
+                                        lat_rad=lat)
+    est = smooth_window(log, noise, opts, window_s=window_s, lat_rad=lat).estimate
+    if said:
+        est = dc_replace(est, notes=(*said, *est.notes))
+    return est.to_json_dict()
 
 
 def true_instrument(sc) -> dict[str, float]:
@@ -181,16 +284,20 @@ def record_of(d: dict[str, Any], sc, method: str) -> dict[str, Any]:
 
 
 def run_task(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
-             methods: Sequence[str], keyframe_s: float = 1.0, bias_instability: bool = False
-             ) -> list[dict[str, Any]]:
-    """Simulate one log and run every method on it; one record per method (failures kept)."""
+             methods: Sequence[str], keyframe_s: float = 1.0, bias_instability: bool = False,
+             every_term: bool = False, dither_arcsec: float = 0.0) -> list[dict[str, Any]]:
+    """Simulate one log and run every method on it; one record per method (failures kept);
+    ``fg-window``'s record gets ``sigma_ratio`` (its heading sigma over ``fg-smooth``'s) when
+    both ran."""
     from northfinder.sim import simulate
 
-    sc, noise = make_scenario(profile, seed, duration_s, scale, encoder, bias_instability)
+    sc, noise = make_scenario(profile, seed, duration_s, scale, encoder, bias_instability,
+                              every_term, dither_arcsec)
     log = simulate(sc)
     out = []
     base = {"profile": profile, "encoder": bool(encoder), "scale": float(scale),
-            "seed": int(seed), "bias_instability": bool(bias_instability)}
+            "seed": int(seed), "bias_instability": bool(bias_instability or every_term),
+            "every_term": bool(every_term), "dither_arcsec": float(dither_arcsec)}
     for m in methods:
         if m == "fg-twin":
             continue
@@ -205,9 +312,19 @@ def run_task(profile: str, seed: int, duration_s: float, scale: float, encoder: 
             d = r
         rec.update(ok=d is not None, error=err, wall_s=time.perf_counter() - t0, **(d or {}))
         out.append(rec)
+    _add_sigma_ratio(out)
     if "fg-twin" in methods:
         out.append(_twin_record(sc, noise, keyframe_s, base))
     return out
+
+
+def _add_sigma_ratio(records: list[dict[str, Any]]) -> None:
+    """Set ``sigma_ratio`` = window heading sigma / batch (``fg-smooth``) heading sigma on the
+    ``fg-window`` record of one log's ``records`` when both succeeded."""
+    by = {r["method"]: r for r in records}
+    w, b = by.get("fg-window"), by.get("fg-smooth")
+    if w and b and w["ok"] and b["ok"]:
+        w["sigma_ratio"] = w["heading_sigma_rad"] / b["heading_sigma_rad"]
 
 
 def ideal_twin(sc):
@@ -292,6 +409,12 @@ def summarise(records: list[dict[str, Any]], crbs: dict[str, dict[str, Any]]
                      and (r["profile"], r["encoder"], r["scale"]) == (prof, enc, scale)}
             if m == "fg-ext" and twins:
                 row["shift_vs_twin"] = shift_vs_twin(ok, twins)
+            ratios = [r["sigma_ratio"] for r in ok if "sigma_ratio" in r]
+            if ratios:
+                dev = np.abs(np.asarray(ratios) - 1.0)
+                row.update(sigma_ratio_n=len(ratios), sigma_ratio_median=float(
+                    np.median(ratios)), sigma_dev_median=float(np.median(dev)),
+                    sigma_dev_max=float(dev.max()))
         rows.append(row)
     return rows
 
@@ -452,7 +575,24 @@ def criteria(rows: list[dict[str, Any]], method: str | None = None) -> list[dict
             f"r1 {f['r1_nrms']:.2f}, r2 {f['r2_nrms']:.2f}")
         add("accel bias nRMS <= 1.5", max(f["ba_nrms"]) <= MAX_NRMS,
             "x {:.2f}, y {:.2f}, z {:.2f}".format(*f["ba_nrms"]))
+        w = by.get((cfg, "fg-window"))
+        if method != "fg-window" and w is not None:
+            _window_criteria(w, add)
     return out
+
+
+def _window_criteria(w: dict[str, Any], add: Any) -> None:
+    """The window's two criteria (its row ``w``): heading sigma within
+    :data:`MAX_WINDOW_SIGMA_DEV` of the batch's on every log, heading NEES in its band."""
+    if not w.get("ok") or "sigma_dev_max" not in w:
+        add("window σ within 5 %", False, "no window run with a batch run on the same log")
+        add("window NEES in band", False, "no successful window run")
+        return
+    add("window σ within 5 %", w["sigma_dev_max"] <= MAX_WINDOW_SIGMA_DEV,
+        f"|ratio - 1| median {w['sigma_dev_median']:.3f}, max {w['sigma_dev_max']:.3f} "
+        f"(n {w['sigma_ratio_n']})")
+    add("window NEES in band", w["nees_ok"],
+        f"{w['nees']:.2f} in [{w['nees_lo']:.2f}, {w['nees_hi']:.2f}]")
 
 
 def _fmt(v: Any, spec: str = ".3g") -> str:
@@ -499,6 +639,20 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
         md += ("\n\n### What the instrument terms move (fg-ext on the log minus fg-twin, the basic "
                "model on the same seed's log with every term off): RMS over seeds, in fg-ext's "
                "sigmas\n\n" + C.md_table(["config", *SHIFT_KEYS], sh))
+    win = [[c, f"{w['ok']}/{w['runs']}", _fmt(w.get("rmse_arcsec", math.nan)),
+            _fmt(w.get("mean_sigma_arcsec", math.nan)),
+            _fmt(w.get("nees", math.nan)) + (" ok" if w.get("nees_ok") else " OUT"),
+            f"{_fmt(w.get('chi2_min', math.nan))}-{_fmt(w.get('chi2_max', math.nan))}",
+            str(w.get("untrusted", "-")), _fmt(w.get("sigma_ratio_median", math.nan), ".3f"),
+            _fmt(w.get("sigma_dev_median", math.nan), ".3f"),
+            _fmt(w.get("sigma_dev_max", math.nan), ".3f")]
+           for c in cfgs if (w := by.get((c, "fg-window"))) is not None]
+    if win:
+        md += (f"\n\n### The window (fg-window: `smooth --window {WINDOW_S:g}`) against the batch "
+               "(fg-smooth) on the same logs\n\n"
+               + C.md_table(["config", "ok", "RMSE [\"]", "mean σ [\"]", "NEES", "chi2/dof",
+                             "untrusted", "σ_win/σ_batch median", "|ratio-1| median",
+                             "|ratio-1| max"], win))
     names = list(dict.fromkeys(c["criterion"] for c in checks))
     grid = {(c["config"], c["criterion"]): c for c in checks}
     t3 = [[c] + [_verdict(grid[(c, n)]) if (c, n) in grid else "-" for n in names]
@@ -593,7 +747,8 @@ def _parser():
     p.add_argument("--scales", default="1,2", help="sizes relative to SIZES (1,2)")
     p.add_argument("--encoder", default="both", choices=("both", "yes", "no"))
     p.add_argument("--methods", default=None, help=f"subset of {','.join(METHODS)}")
-    p.add_argument("--judge", default=JUDGED, choices=("fg-basic", "fg-ext", "fg-smooth"),
+    p.add_argument("--judge", default=JUDGED,
+                   choices=("fg-basic", "fg-ext", "fg-smooth", "fg-window"),
                    help=f"the method the tables and criteria judge ({JUDGED}; fg-smooth: plain "
                         "`northfinder smooth` on the log)")
     p.add_argument("--workers", type=int, default=1, help="local processes (1)")
@@ -601,6 +756,12 @@ def _parser():
     p.add_argument("--bias-instability", action="store_true",
                    help="add the class's bias instability (Gauss-Markov floor; the model has "
                         "constant biases)")
+    p.add_argument("--every-term", action="store_true",
+                   help="add what real sensors and benches add (a settling and breathing base, "
+                        "output counts, bias warm-up, bias instability; module docstring)")
+    p.add_argument("--dither-arcsec", type=float, default=0.0,
+                   help="with --every-term: a ring-laser gyro's dither residual of 0.5-1 x this "
+                        "amplitude [arcsec] (0: none, the class is a FOG)")
     p.add_argument("--crb-block", type=int, default=4, help="samples per CRB block mean (4)")
     p.add_argument("--crb-from", metavar="JSON", default=None,
                    help="reuse the CRBs of an earlier real_instruments (partial) JSON")
@@ -628,12 +789,20 @@ def _settings(args) -> dict[str, Any]:
             0 < s <= 4 for s in scales):
         raise ValueError("need --seeds >= 1, --workers >= 1, --minutes in 0.5-120, "
                          "--scales in (0, 4]")
+    if args.every_term and max(scales) > 2:
+        raise ValueError("--every-term needs --scales <= 2 (the base settles by up to 0.5 deg "
+                         "x scale; the simulator takes up to 1 deg)")
+    if not 0.0 <= args.dither_arcsec <= 5.0 or (args.dither_arcsec and not args.every_term):
+        raise ValueError("--dither-arcsec must be in [0, 5] and goes with --every-term")
     enc = {"both": [True, False], "yes": [True], "no": [False]}[args.encoder]
     return {"seeds": seeds, "first_seed": args.first_seed, "minutes": minutes,
             "profiles": profiles, "scales": scales, "encoder": enc, "methods": methods,
             "workers": args.workers, "keyframe_s": args.keyframe_s, "crb_block": args.crb_block,
-            "bias_instability": bool(args.bias_instability),
-            "instrument": f"{BASE_CLASS} noise + estimable terms within scale x {SIZES}",
+            "bias_instability": bool(args.bias_instability or args.every_term),
+            "every_term": bool(args.every_term), "dither_arcsec": float(args.dither_arcsec),
+            "instrument": f"{BASE_CLASS} noise + estimable terms within scale x {SIZES}"
+                          + (f" + every term within scale x {EVERY_TERM_SIZES}"
+                             if args.every_term else ""),
             "rate_hz": C.RATE_HZ, "latitude_deg": 45.0}
 
 
@@ -665,7 +834,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      for e in st["encoder"] for p in st["profiles"]
                                      for s in st["scales"] if crb_key(p, s, e) not in known]
     jobs += [("mc", (p, seed, dur, s, e, tuple(st["methods"]), st["keyframe_s"],
-                     st["bias_instability"]))
+                     st["bias_instability"], st["every_term"], st["dither_arcsec"]))
              for seed in range(st["first_seed"], st["first_seed"] + st["seeds"])
              for p in st["profiles"] for s in st["scales"] for e in st["encoder"]]
     t0 = time.perf_counter()
