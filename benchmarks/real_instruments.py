@@ -98,6 +98,8 @@ SHIFT_KEYS: tuple[str, ...] = ("heading", "r1", "r2", "accel_bias_x", "accel_bia
                                "accel_bias_z")
 #: "not to be trusted": the words of every note that says a result must not be used
 UNTRUSTED = "not to be trusted"
+#: the words of the note that says the data turned the moving base on (graph.noise_fit)
+MOVING_BASE_ON = "moving base turned on"
 
 
 def instrument_keys(seed: int, scale: float, bias_instability: bool = False) -> dict[str, Any]:
@@ -456,6 +458,7 @@ def _metrics(ok: list[dict[str, Any]], crb: dict[str, Any]) -> dict[str, Any]:
         "nees_ok": bool(lo <= nees <= hi),
         "chi2_min": min(chi) if chi else math.nan, "chi2_max": max(chi) if chi else math.nan,
         "untrusted": sum(bool(r["untrusted"]) for r in ok),
+        "moving_base_on": sum(any(MOVING_BASE_ON in n for n in r.get("notes", ())) for r in ok),
         "r1_nrms": _nrms([r["r1_z"] for r in ok]), "r2_nrms": _nrms([r["r2_z"] for r in ok]),
         "r1_rmse_mm": _nrms([r["r1_err_m"] for r in ok]) / MM,
         "r2_rmse_mm": _nrms([r["r2_err_m"] for r in ok]) / MM,
@@ -639,7 +642,10 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
         md += ("\n\n### What the instrument terms move (fg-ext on the log minus fg-twin, the basic "
                "model on the same seed's log with every term off): RMS over seeds, in fg-ext's "
                "sigmas\n\n" + C.md_table(["config", *SHIFT_KEYS], sh))
-    win = [[c, f"{w['ok']}/{w['runs']}", _fmt(w.get("rmse_arcsec", math.nan)),
+    win = [[c, f"{w['ok']}/{w['runs']}",
+            f"{w.get('moving_base_on', '-')} / "
+            f"{by.get((c, 'fg-smooth'), {}).get('moving_base_on', '-')}",
+            _fmt(w.get("rmse_arcsec", math.nan)),
             _fmt(w.get("mean_sigma_arcsec", math.nan)),
             _fmt(w.get("nees", math.nan)) + (" ok" if w.get("nees_ok") else " OUT"),
             f"{_fmt(w.get('chi2_min', math.nan))}-{_fmt(w.get('chi2_max', math.nan))}",
@@ -650,7 +656,8 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
     if win:
         md += (f"\n\n### The window (fg-window: `smooth --window {WINDOW_S:g}`) against the batch "
                "(fg-smooth) on the same logs\n\n"
-               + C.md_table(["config", "ok", "RMSE [\"]", "mean σ [\"]", "NEES", "chi2/dof",
+               + C.md_table(["config", "ok", "moving base on: window / batch", "RMSE [\"]",
+                             "mean σ [\"]", "NEES", "chi2/dof",
                              "untrusted", "σ_win/σ_batch median", "|ratio-1| median",
                              "|ratio-1| max"], win))
     names = list(dict.fromkeys(c["criterion"] for c in checks))

@@ -113,3 +113,18 @@ def test_window_record_has_its_sigma_ratio_to_the_batch(tmp_path):
     assert "The window (fg-window" in md and "window σ within 5 %" in md
     assert C.cli_main(RI.main, ["--dither-arcsec", "0.5"]) == 2          # needs --every-term
     assert C.cli_main(RI.main, ["--every-term", "--scales", "3"]) == 2   # settling over 1 deg
+
+
+def test_summary_counts_the_runs_whose_moving_base_the_data_turned_on():
+    """summarise counts per row the records with graph.noise_fit's moving-base note (0 of a
+    run without it), so the window table can set the window's choice beside the batch's."""
+    def rec(seed: int, notes: list[str]) -> dict:
+        return {"profile": "reciprocating", "encoder": True, "scale": 1.0, "seed": seed,
+                "method": "fg-smooth", "ok": True, "heading_err_rad": 1e-5,
+                "heading_sigma_rad": 1e-5, "chi2_per_dof": 1.0, "untrusted": False,
+                "notes": notes, "r1_z": 0.0, "r2_z": 0.0, "r1_err_m": 0.0, "r2_err_m": 0.0,
+                "accel_bias_z": [0.0] * 3, "accel_bias_err_mps2": [0.0] * 3, "runtime_s": 1.0}
+
+    rows = RI.summarise([rec(0, [f"{RI.MOVING_BASE_ON}: the residuals drift"]),
+                         rec(1, ["noise levels estimated from the log"]), rec(2, [])], {})
+    assert rows[0]["moving_base_on"] == 1 and rows[0]["ok"] == 3
