@@ -658,8 +658,8 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
                "(fg-smooth) on the same logs\n\n"
                + C.md_table(["config", "ok", "moving base on: window / batch", "RMSE [\"]",
                              "mean σ [\"]", "NEES", "chi2/dof",
-                             "untrusted", "σ_win/σ_batch median", "|ratio-1| median",
-                             "|ratio-1| max"], win))
+                             "untrusted", "σ_win/σ_batch median", "abs(ratio-1) median",
+                             "abs(ratio-1) max"], win))
     names = list(dict.fromkeys(c["criterion"] for c in checks))
     grid = {(c["config"], c["criterion"]): c for c in checks}
     t3 = [[c] + [_verdict(grid[(c, n)]) if (c, n) in grid else "-" for n in names]
