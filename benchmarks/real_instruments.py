@@ -22,27 +22,17 @@ The bound: ``benchmarks.crb.crb(model="extended")`` at each profile and size's s
 with the table angle known (logs with an encoder) or a free function of time (without:
 ``theta_knot_s`` = :data:`NO_ENCODER_KNOT_S`).
 
-Every term (``--every-term``, :func:`every_term_keys`): each seed's instrument also gets what
-real sensors and benches add, drawn per seed within :data:`EVERY_TERM_SIZES` times ``scale``
-(the 1x sizes are those of a laboratory SINS on a pier, the public PSINS recording's):
-
-- a base that settles: ``(0.1 + 0.4 u) deg`` in a random direction with a time constant of
-  10-40 min (sim.installation's ``base_settle_*``), plus a thermal tilt cycle of up to
-  20 arcsec per axis (random sign) with a period of 0.5-2 h (``base_tilt_amplitude_*``);
-- quantised output counts on the running integrals (sim.quantisation): an angle count of
-  0.05-0.1 arcsec and a coarse velocity count of 0.5-1 x 125 ug*s (0.6-1.2 mm/s);
-- an exponential bias warm-up after power-on: up to 0.02 deg/h per gyro and 20 ug per
-  accelerometer (uniform, random sign), time constant 10-20 min;
-- the class's bias instability (Gauss-Markov floors 0.002 deg/h, 5 ug) on;
-- no dither residual by default: the class is a fibre-optic gyro, which has no mechanical
-  dither; ``--dither-arcsec A`` adds the residual of a dithered ring-laser gyro (amplitude
-  0.5-1 x A per axis at 402.3 Hz, aliased to 2.3 Hz at 200 Hz) to test that case too.
+Every term (``--every-term``): each seed's instrument also gets what real sensors and benches
+add (benchmarks.every_term: a settling and breathing base, output counts, bias warm-up) and the
+class's bias instability, drawn per seed within ``scale`` x its sizes. No dither residual by
+default: the class is a fibre-optic gyro, which has no mechanical dither; ``--dither-arcsec A``
+adds a dithered ring-laser gyro's residual to test that case too.
 
 The CRB stays that of the installation terms alone (the extended model has no base motion,
 counts or warm-up): with every term it is a reference, not a bound the estimator can reach.
 
 ``fg-window`` is what ``northfinder smooth LOG --window 120`` runs on a log
-(:func:`window_method`): noise levels and the base model from the log's first
+(benchmarks.window_vs_batch): noise levels and the base model from the log's first
 graph.noise_fit.HEAD_S seconds, then graph.window.smooth_window; its record holds
 ``sigma_ratio``, its heading sigma over ``fg-smooth``'s on the same log.
 
@@ -62,6 +52,13 @@ from typing import Any
 import numpy as np
 
 from northfinder.benchmarks import common as C
+from northfinder.benchmarks.every_term import EVERY_TERM_SIZES, every_term_keys
+from northfinder.benchmarks.window_vs_batch import (
+    WINDOW_S,
+    add_sigma_ratio,
+    window_criteria,
+    window_method,
+)
 from northfinder.factors.units import ARCSEC, MM, UG
 
 #: profiles of the acceptance list (names of benchmarks.common)
@@ -72,10 +69,6 @@ PROFILES: tuple[str, ...] = ("reciprocating", "indexed-4", "slow-oscillation", "
 JUDGED = "fg-ext"
 METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "fg-smooth", "fg-window", "kf-none", "kf-comp",
                              "kf-aug", "fg-twin")
-#: the window's lag [s] (``smooth --window 120``)
-WINDOW_S: float = 120.0
-#: largest |window sigma / batch sigma - 1| accepted
-MAX_WINDOW_SIGMA_DEV: float = 0.05
 #: the installation errors' sizes at 1x, as measured on real hardware (datasheet units)
 SIZES: dict[str, float] = {"mount_tilt_arcsec": 90.0, "gyro_z_sensitivity_arcsec": 25.0,
                            "gyro_z_scale_ppm": 40.0, "gyro_z_asymmetry_ppm": 30.0,
@@ -128,51 +121,6 @@ def instrument_keys(seed: int, scale: float, bias_instability: bool = False) -> 
             "encoder_latency_ms": SIZES["encoder_latency_ms"] * s * float(u[10])}
 
 
-#: the every-term sizes at 1x (datasheet units; see the module docstring): base settling
-#: range [deg] and time-constant range [min], thermal tilt amplitude [arcsec] and period range
-#: [h], angle and velocity count ranges [arcsec], [m/s], warm-up amplitudes [deg/h], [ug] and
-#: time-constant range [min], the dither frequency [Hz]
-EVERY_TERM_SIZES: dict[str, Any] = {
-    "base_settle_deg": (0.1, 0.5), "base_settle_time_min": (10.0, 40.0),
-    "base_tilt_amplitude_arcsec": 20.0, "base_tilt_period_h": (0.5, 2.0),
-    "angle_count_arcsec": (0.05, 0.1), "velocity_count_mps": (0.5 * 125e-6 * 9.780327,
-                                                              125e-6 * 9.780327),
-    "gyro_warmup_dph": 0.02, "accel_warmup_ug": 20.0, "warmup_time_min": (10.0, 20.0),
-    "dither_frequency_hz": 402.3}
-
-
-def _within(lo_hi: tuple[float, float], u: float) -> float:
-    return float(lo_hi[0] + (lo_hi[1] - lo_hi[0]) * u)
-
-
-def every_term_keys(seed: int, scale: float, dither_arcsec: float = 0.0) -> dict[str, Any]:
-    """The every-term datasheet keys of seed ``seed`` (drawn within ``scale`` x
-    :data:`EVERY_TERM_SIZES`, own random stream: the installation draws of
-    :func:`instrument_keys` are unchanged); a dither residual only with ``dither_arcsec``."""
-    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(0x2222,)))
-    u = rng.uniform(size=15)
-    s, z = float(scale), EVERY_TERM_SIZES
-    settle = _within(z["base_settle_deg"], u[0]) * 3600.0 * s
-    az = 2.0 * math.pi * u[1]
-    sign = np.where(u[2:10] < 0.5, -1.0, 1.0)
-    keys: dict[str, Any] = {
-        "base_settle_arcsec": [settle * math.cos(az), settle * math.sin(az)],
-        "base_settle_time_min": _within(z["base_settle_time_min"], u[10]),
-        "base_tilt_amplitude_arcsec": list(z["base_tilt_amplitude_arcsec"] * s * u[11:13]
-                                           * sign[0:2]),
-        "base_tilt_period_h": _within(z["base_tilt_period_h"], u[13]),
-        "angle_quantum_arcsec": _within(z["angle_count_arcsec"], u[14]) * s,
-        "velocity_quantum_mps": _within(z["velocity_count_mps"], rng.uniform()) * s,
-        "gyro_warmup_dph": list(z["gyro_warmup_dph"] * s * rng.uniform(size=3) * sign[2:5]),
-        "accel_warmup_ug": list(z["accel_warmup_ug"] * s * rng.uniform(size=3) * sign[5:8]),
-        "warmup_time_min": _within(z["warmup_time_min"], rng.uniform())}
-    if dither_arcsec > 0:
-        keys.update(gyro_dither_arcsec=list(float(dither_arcsec) * s
-                                            * rng.uniform(0.5, 1.0, size=3)),
-                    gyro_dither_frequency_hz=z["dither_frequency_hz"])
-    return keys
-
-
 def make_scenario(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
                   bias_instability: bool = False, every_term: bool = False,
                   dither_arcsec: float = 0.0):
@@ -218,29 +166,6 @@ def run_method(method: str, log, noise, keyframe_s: float) -> dict[str, Any]:
         raise ValueError(f"unknown method {method!r}: use {', '.join(METHODS)}")
     opts = ModelOptions(keyframe_s=keyframe_s, instrument_model=model)
     return smooth_batch(log, noise, opts).to_json_dict()
-
-
-def window_method(log, window_s: float = WINDOW_S) -> dict[str, Any]:
-    """What ``northfinder smooth LOG --window window_s`` runs on the log ``log`` (graph.inputs'
-    rules as the batch; the noise levels and base model from the log's first
-    graph.noise_fit.HEAD_S seconds, graph.noise_fit.noise_from_head; then
-    graph.window.smooth_window), as its JSON dict with the head's notes first."""
-    from dataclasses import replace as dc_replace
-
-    from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
-    from northfinder.graph.noise_fit import HEAD_S, noise_from_head
-    from northfinder.graph.window import smooth_window
-
-    site_noise, _, _ = resolve_noise(None, log.site)
-    opts = model_options(motion_log=log, tilt_log=log, rate_hz=log.rate_hz)
-    lat = latitude_rad(None, log.site)
-    t0 = float(log.t[0])
-    noise, opts, said = noise_from_head(log.slice_time(t0, t0 + HEAD_S), site_noise, opts,
-                                        lat_rad=lat)
-    est = smooth_window(log, noise, opts, window_s=window_s, lat_rad=lat).estimate
-    if said:
-        est = dc_replace(est, notes=(*said, *est.notes))
-    return est.to_json_dict()
 
 
 def true_instrument(sc) -> dict[str, float]:
@@ -314,19 +239,10 @@ def run_task(profile: str, seed: int, duration_s: float, scale: float, encoder: 
             d = r
         rec.update(ok=d is not None, error=err, wall_s=time.perf_counter() - t0, **(d or {}))
         out.append(rec)
-    _add_sigma_ratio(out)
+    add_sigma_ratio(out)
     if "fg-twin" in methods:
         out.append(_twin_record(sc, noise, keyframe_s, base))
     return out
-
-
-def _add_sigma_ratio(records: list[dict[str, Any]]) -> None:
-    """Set ``sigma_ratio`` = window heading sigma / batch (``fg-smooth``) heading sigma on the
-    ``fg-window`` record of one log's ``records`` when both succeeded."""
-    by = {r["method"]: r for r in records}
-    w, b = by.get("fg-window"), by.get("fg-smooth")
-    if w and b and w["ok"] and b["ok"]:
-        w["sigma_ratio"] = w["heading_sigma_rad"] / b["heading_sigma_rad"]
 
 
 def ideal_twin(sc):
@@ -580,22 +496,8 @@ def criteria(rows: list[dict[str, Any]], method: str | None = None) -> list[dict
             "x {:.2f}, y {:.2f}, z {:.2f}".format(*f["ba_nrms"]))
         w = by.get((cfg, "fg-window"))
         if method != "fg-window" and w is not None:
-            _window_criteria(w, add)
+            window_criteria(w, add)
     return out
-
-
-def _window_criteria(w: dict[str, Any], add: Any) -> None:
-    """The window's two criteria (its row ``w``): heading sigma within
-    :data:`MAX_WINDOW_SIGMA_DEV` of the batch's on every log, heading NEES in its band."""
-    if not w.get("ok") or "sigma_dev_max" not in w:
-        add("window σ within 5 %", False, "no window run with a batch run on the same log")
-        add("window NEES in band", False, "no successful window run")
-        return
-    add("window σ within 5 %", w["sigma_dev_max"] <= MAX_WINDOW_SIGMA_DEV,
-        f"|ratio - 1| median {w['sigma_dev_median']:.3f}, max {w['sigma_dev_max']:.3f} "
-        f"(n {w['sigma_ratio_n']})")
-    add("window NEES in band", w["nees_ok"],
-        f"{w['nees']:.2f} in [{w['nees_lo']:.2f}, {w['nees_hi']:.2f}]")
 
 
 def _fmt(v: Any, spec: str = ".3g") -> str:
