@@ -94,10 +94,11 @@ def test_window_criteria_flag_a_sigma_off_by_more_than_5_percent():
     assert "window σ within 5 %" not in got(rows(0.01)[:1])
 
 
-def test_window_record_has_its_sigma_ratio_to_the_batch(tmp_path):
+def test_window_record_has_its_sigma_ratio_to_the_batch(tmp_path, monkeypatch):
     """A 150-s every-term log run by the command line with fg-smooth and fg-window: the window's
     record holds sigma_ratio = its heading sigma / the batch's on the same log, and the markdown
     has the window table and its criteria."""
+    monkeypatch.setattr(RI, "JUDGED", RI.JUDGED)   # main's --judge sets the module's judge
     rc = RI.main(["--seeds", "1", "--minutes", "2.5", "--profiles", "reciprocating",
                   "--scales", "1", "--encoder", "yes", "--methods", "fg-smooth,fg-window",
                   "--judge", "fg-smooth", "--every-term", "--out", str(tmp_path)])
