@@ -22,8 +22,23 @@ The bound: ``benchmarks.crb.crb(model="extended")`` at each profile and size's s
 with the table angle known (logs with an encoder) or a free function of time (without:
 ``theta_knot_s`` = :data:`NO_ENCODER_KNOT_S`).
 
+Every term (``--every-term``): each seed's instrument also gets what real sensors and benches
+add (benchmarks.every_term: a settling and breathing base, output counts, bias warm-up) and the
+class's bias instability, drawn per seed within ``scale`` x its sizes. No dither residual by
+default: the class is a fibre-optic gyro, which has no mechanical dither; ``--dither-arcsec A``
+adds a dithered ring-laser gyro's residual to test that case too.
+
+The CRB stays that of the installation terms alone (the extended model has no base motion,
+counts or warm-up): with every term it is a reference, not a bound the estimator can reach.
+
+``fg-window`` is what ``northfinder smooth LOG --window 120`` runs on a log
+(benchmarks.window_vs_batch): noise levels and the base model from the log's first
+graph.noise_fit.HEAD_S seconds, then graph.window.smooth_window; its record holds
+``sigma_ratio``, its heading sigma over ``fg-smooth``'s on the same log.
+
 Run: ``python -m northfinder.benchmarks.real_instruments [--seeds 8] [--minutes 10]
-[--workers 2] [--profiles ...] [--scales 1,2] [--encoder both|yes|no]``.
+[--workers 2] [--profiles ...] [--scales 1,2] [--encoder both|yes|no] [--every-term]
+[--dither-arcsec A]``.
 """
 from __future__ import annotations
 
@@ -37,6 +52,13 @@ from typing import Any
 import numpy as np
 
 from northfinder.benchmarks import common as C
+from northfinder.benchmarks.every_term import EVERY_TERM_SIZES, every_term_keys
+from northfinder.benchmarks.window_vs_batch import (
+    WINDOW_S,
+    add_sigma_ratio,
+    window_criteria,
+    window_method,
+)
 from northfinder.factors.units import ARCSEC, MM, UG
 
 #: profiles of the acceptance list (names of benchmarks.common)
@@ -45,8 +67,8 @@ PROFILES: tuple[str, ...] = ("reciprocating", "indexed-4", "slow-oscillation", "
 #: instrument term off, the same noise: ``fg-ext - fg-twin`` is what the terms move)
 #: the method the tables and criteria judge (``--judge``)
 JUDGED = "fg-ext"
-METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "fg-smooth", "kf-none", "kf-comp", "kf-aug",
-                             "fg-twin")
+METHODS: tuple[str, ...] = ("fg-basic", "fg-ext", "fg-smooth", "fg-window", "kf-none", "kf-comp",
+                             "kf-aug", "fg-twin")
 #: the installation errors' sizes at 1x, as measured on real hardware (datasheet units)
 SIZES: dict[str, float] = {"mount_tilt_arcsec": 90.0, "gyro_z_sensitivity_arcsec": 25.0,
                            "gyro_z_scale_ppm": 40.0, "gyro_z_asymmetry_ppm": 30.0,
@@ -69,6 +91,8 @@ SHIFT_KEYS: tuple[str, ...] = ("heading", "r1", "r2", "accel_bias_x", "accel_bia
                                "accel_bias_z")
 #: "not to be trusted": the words of every note that says a result must not be used
 UNTRUSTED = "not to be trusted"
+#: the words of the note that says the data turned the moving base on (graph.noise_fit)
+MOVING_BASE_ON = "moving base turned on"
 
 
 def instrument_keys(seed: int, scale: float, bias_instability: bool = False) -> dict[str, Any]:
@@ -98,9 +122,11 @@ def instrument_keys(seed: int, scale: float, bias_instability: bool = False) -> 
 
 
 def make_scenario(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
-                  bias_instability: bool = False):
+                  bias_instability: bool = False, every_term: bool = False,
+                  dither_arcsec: float = 0.0):
     """The benchmark scenario (benchmarks.common: 45 deg N, 3 cm arms, outer arm (10, -8) mm,
-    200 Hz, heading per seed) with seed ``seed``'s instrument; and the estimators' noise model.
+    200 Hz, heading per seed) with seed ``seed``'s instrument (with ``every_term``: plus
+    :func:`every_term_keys` and the class's bias instability); and the estimators' noise model.
 
     Returns
     -------
@@ -108,7 +134,9 @@ def make_scenario(profile: str, seed: int, duration_s: float, scale: float, enco
     """
     from northfinder.sim.instruments import instrument_from_keys, with_instrument
 
-    keys = instrument_keys(seed, scale, bias_instability)
+    keys = instrument_keys(seed, scale, bias_instability or every_term)
+    if every_term:
+        keys.update(every_term_keys(seed, scale, dither_arcsec))
     sc = with_instrument(C.make_scenario(profile, seed, duration_s), keys)
     if not encoder:
         sc = replace(sc, encoder=None)
@@ -120,6 +148,8 @@ def run_method(method: str, log, noise, keyframe_s: float) -> dict[str, Any]:
     or extended instrument model; ``kf-*``: benchmarks.common's KF variants)."""
     if method.startswith("kf-"):
         return C.run_method(method, log, noise)
+    if method == "fg-window":
+        return window_method(log)
     if method == "fg-smooth":   # what plain `northfinder smooth LOG` runs (graph.inputs' rules)
         from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
         from northfinder.graph.noise_fit import smooth_adaptive
@@ -181,16 +211,20 @@ def record_of(d: dict[str, Any], sc, method: str) -> dict[str, Any]:
 
 
 def run_task(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
-             methods: Sequence[str], keyframe_s: float = 1.0, bias_instability: bool = False
-             ) -> list[dict[str, Any]]:
-    """Simulate one log and run every method on it; one record per method (failures kept)."""
+             methods: Sequence[str], keyframe_s: float = 1.0, bias_instability: bool = False,
+             every_term: bool = False, dither_arcsec: float = 0.0) -> list[dict[str, Any]]:
+    """Simulate one log and run every method on it; one record per method (failures kept);
+    ``fg-window``'s record gets ``sigma_ratio`` (its heading sigma over ``fg-smooth``'s) when
+    both ran."""
     from northfinder.sim import simulate
 
-    sc, noise = make_scenario(profile, seed, duration_s, scale, encoder, bias_instability)
+    sc, noise = make_scenario(profile, seed, duration_s, scale, encoder, bias_instability,
+                              every_term, dither_arcsec)
     log = simulate(sc)
     out = []
     base = {"profile": profile, "encoder": bool(encoder), "scale": float(scale),
-            "seed": int(seed), "bias_instability": bool(bias_instability)}
+            "seed": int(seed), "bias_instability": bool(bias_instability or every_term),
+            "every_term": bool(every_term), "dither_arcsec": float(dither_arcsec)}
     for m in methods:
         if m == "fg-twin":
             continue
@@ -205,6 +239,7 @@ def run_task(profile: str, seed: int, duration_s: float, scale: float, encoder: 
             d = r
         rec.update(ok=d is not None, error=err, wall_s=time.perf_counter() - t0, **(d or {}))
         out.append(rec)
+    add_sigma_ratio(out)
     if "fg-twin" in methods:
         out.append(_twin_record(sc, noise, keyframe_s, base))
     return out
@@ -292,6 +327,12 @@ def summarise(records: list[dict[str, Any]], crbs: dict[str, dict[str, Any]]
                      and (r["profile"], r["encoder"], r["scale"]) == (prof, enc, scale)}
             if m == "fg-ext" and twins:
                 row["shift_vs_twin"] = shift_vs_twin(ok, twins)
+            ratios = [r["sigma_ratio"] for r in ok if "sigma_ratio" in r]
+            if ratios:
+                dev = np.abs(np.asarray(ratios) - 1.0)
+                row.update(sigma_ratio_n=len(ratios), sigma_ratio_median=float(
+                    np.median(ratios)), sigma_dev_median=float(np.median(dev)),
+                    sigma_dev_max=float(dev.max()))
         rows.append(row)
     return rows
 
@@ -333,6 +374,7 @@ def _metrics(ok: list[dict[str, Any]], crb: dict[str, Any]) -> dict[str, Any]:
         "nees_ok": bool(lo <= nees <= hi),
         "chi2_min": min(chi) if chi else math.nan, "chi2_max": max(chi) if chi else math.nan,
         "untrusted": sum(bool(r["untrusted"]) for r in ok),
+        "moving_base_on": sum(any(MOVING_BASE_ON in n for n in r.get("notes", ())) for r in ok),
         "r1_nrms": _nrms([r["r1_z"] for r in ok]), "r2_nrms": _nrms([r["r2_z"] for r in ok]),
         "r1_rmse_mm": _nrms([r["r1_err_m"] for r in ok]) / MM,
         "r2_rmse_mm": _nrms([r["r2_err_m"] for r in ok]) / MM,
@@ -452,6 +494,9 @@ def criteria(rows: list[dict[str, Any]], method: str | None = None) -> list[dict
             f"r1 {f['r1_nrms']:.2f}, r2 {f['r2_nrms']:.2f}")
         add("accel bias nRMS <= 1.5", max(f["ba_nrms"]) <= MAX_NRMS,
             "x {:.2f}, y {:.2f}, z {:.2f}".format(*f["ba_nrms"]))
+        w = by.get((cfg, "fg-window"))
+        if method != "fg-window" and w is not None:
+            window_criteria(w, add)
     return out
 
 
@@ -499,6 +544,24 @@ def markdown(rows: list[dict[str, Any]], checks: list[dict[str, Any]]) -> str:
         md += ("\n\n### What the instrument terms move (fg-ext on the log minus fg-twin, the basic "
                "model on the same seed's log with every term off): RMS over seeds, in fg-ext's "
                "sigmas\n\n" + C.md_table(["config", *SHIFT_KEYS], sh))
+    win = [[c, f"{w['ok']}/{w['runs']}",
+            f"{w.get('moving_base_on', '-')} / "
+            f"{by.get((c, 'fg-smooth'), {}).get('moving_base_on', '-')}",
+            _fmt(w.get("rmse_arcsec", math.nan)),
+            _fmt(w.get("mean_sigma_arcsec", math.nan)),
+            _fmt(w.get("nees", math.nan)) + (" ok" if w.get("nees_ok") else " OUT"),
+            f"{_fmt(w.get('chi2_min', math.nan))}-{_fmt(w.get('chi2_max', math.nan))}",
+            str(w.get("untrusted", "-")), _fmt(w.get("sigma_ratio_median", math.nan), ".3f"),
+            _fmt(w.get("sigma_dev_median", math.nan), ".3f"),
+            _fmt(w.get("sigma_dev_max", math.nan), ".3f")]
+           for c in cfgs if (w := by.get((c, "fg-window"))) is not None]
+    if win:
+        md += (f"\n\n### The window (fg-window: `smooth --window {WINDOW_S:g}`) against the batch "
+               "(fg-smooth) on the same logs\n\n"
+               + C.md_table(["config", "ok", "moving base on: window / batch", "RMSE [\"]",
+                             "mean σ [\"]", "NEES", "chi2/dof",
+                             "untrusted", "σ_win/σ_batch median", "abs(ratio-1) median",
+                             "abs(ratio-1) max"], win))
     names = list(dict.fromkeys(c["criterion"] for c in checks))
     grid = {(c["config"], c["criterion"]): c for c in checks}
     t3 = [[c] + [_verdict(grid[(c, n)]) if (c, n) in grid else "-" for n in names]
@@ -593,7 +656,8 @@ def _parser():
     p.add_argument("--scales", default="1,2", help="sizes relative to SIZES (1,2)")
     p.add_argument("--encoder", default="both", choices=("both", "yes", "no"))
     p.add_argument("--methods", default=None, help=f"subset of {','.join(METHODS)}")
-    p.add_argument("--judge", default=JUDGED, choices=("fg-basic", "fg-ext", "fg-smooth"),
+    p.add_argument("--judge", default=JUDGED,
+                   choices=("fg-basic", "fg-ext", "fg-smooth", "fg-window"),
                    help=f"the method the tables and criteria judge ({JUDGED}; fg-smooth: plain "
                         "`northfinder smooth` on the log)")
     p.add_argument("--workers", type=int, default=1, help="local processes (1)")
@@ -601,6 +665,12 @@ def _parser():
     p.add_argument("--bias-instability", action="store_true",
                    help="add the class's bias instability (Gauss-Markov floor; the model has "
                         "constant biases)")
+    p.add_argument("--every-term", action="store_true",
+                   help="add what real sensors and benches add (a settling and breathing base, "
+                        "output counts, bias warm-up, bias instability; module docstring)")
+    p.add_argument("--dither-arcsec", type=float, default=0.0,
+                   help="with --every-term: a ring-laser gyro's dither residual of 0.5-1 x this "
+                        "amplitude [arcsec] (0: none, the class is a FOG)")
     p.add_argument("--crb-block", type=int, default=4, help="samples per CRB block mean (4)")
     p.add_argument("--crb-from", metavar="JSON", default=None,
                    help="reuse the CRBs of an earlier real_instruments (partial) JSON")
@@ -628,12 +698,20 @@ def _settings(args) -> dict[str, Any]:
             0 < s <= 4 for s in scales):
         raise ValueError("need --seeds >= 1, --workers >= 1, --minutes in 0.5-120, "
                          "--scales in (0, 4]")
+    if args.every_term and max(scales) > 2:
+        raise ValueError("--every-term needs --scales <= 2 (the base settles by up to 0.5 deg "
+                         "x scale; the simulator takes up to 1 deg)")
+    if not 0.0 <= args.dither_arcsec <= 5.0 or (args.dither_arcsec and not args.every_term):
+        raise ValueError("--dither-arcsec must be in [0, 5] and goes with --every-term")
     enc = {"both": [True, False], "yes": [True], "no": [False]}[args.encoder]
     return {"seeds": seeds, "first_seed": args.first_seed, "minutes": minutes,
             "profiles": profiles, "scales": scales, "encoder": enc, "methods": methods,
             "workers": args.workers, "keyframe_s": args.keyframe_s, "crb_block": args.crb_block,
-            "bias_instability": bool(args.bias_instability),
-            "instrument": f"{BASE_CLASS} noise + estimable terms within scale x {SIZES}",
+            "bias_instability": bool(args.bias_instability or args.every_term),
+            "every_term": bool(args.every_term), "dither_arcsec": float(args.dither_arcsec),
+            "instrument": f"{BASE_CLASS} noise + estimable terms within scale x {SIZES}"
+                          + (f" + every term within scale x {EVERY_TERM_SIZES}"
+                             if args.every_term else ""),
             "rate_hz": C.RATE_HZ, "latitude_deg": 45.0}
 
 
@@ -665,7 +743,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      for e in st["encoder"] for p in st["profiles"]
                                      for s in st["scales"] if crb_key(p, s, e) not in known]
     jobs += [("mc", (p, seed, dur, s, e, tuple(st["methods"]), st["keyframe_s"],
-                     st["bias_instability"]))
+                     st["bias_instability"], st["every_term"], st["dither_arcsec"]))
              for seed in range(st["first_seed"], st["first_seed"] + st["seeds"])
              for p in st["profiles"] for s in st["scales"] for e in st["encoder"]]
     t0 = time.perf_counter()
