@@ -284,11 +284,18 @@ def _scaled(noise: ImuNoise, scale: dict[str, float]) -> ImuNoise:
 
 
 def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solution,
-                       lat_rad: float, C0: np.ndarray) -> tuple[Solution, ModelOptions, str | None]:
+                       lat_rad: float, C0: np.ndarray, drift: dict[str, float]
+                       ) -> tuple[Solution, ModelOptions, str | None]:
     """The same log with the moving base (factors.base_motion's default prior), kept when its
-    likelihood-ratio gain ``2 (E_fixed - E_moving)`` exceeds the spline's ``n`` coefficients by
-    ``WHITE_Z sqrt(2 n)`` (for a fixed base the gain is at most about ``n``: the prior's random
-    walk makes it less); else ``sol`` and ``opts`` as they were, and no note."""
+    likelihood-ratio gain ``2 (E_fixed - E_moving)`` exceeds the spline's ``n`` coefficients
+    by ``WHITE_Z sqrt(2 n)`` (for a fixed base the gain is at most about ``n``: the prior's
+    random walk makes it less); else ``sol`` and ``opts`` as they were, and no note. Tried on
+    every turning table: a base that settles is absorbed into the fixed base's attitude and
+    biases with white residuals and chi2/dof near 1 (benchmarks.real_instruments --every-term:
+    2.4-105 sigma off with no note), so the residuals cannot be what asks for it. The gain is
+    not divided by the fixed fit's misfit: a noise model too small for the log (coarse output
+    counts make chi2/dof large) would hide a settling base, while a spline turned on by a
+    misfit only widens the sigmas. ``drift``: what drifted, for the note."""
     trial_opts = dataclasses.replace(opts, base_motion=BaseMotion())
     trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0)
     tilt = trial.built.stack.tilt
@@ -296,9 +303,11 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
     gain = 2.0 * (sol.error - trial.error)
     if n == 0 or gain <= n + WHITE_Z * math.sqrt(2.0 * n):
         return sol, opts, None
-    return trial, trial_opts, (f"moving base turned on: the accelerometer residuals drift on a "
-                               f"turning table and a slowly tilting base explains them (the "
-                               f"fit gains {gain:.3g} in chi2 for {n} spline coefficients)")
+    why = ("the accelerometer residuals drift on a turning table and a slowly tilting base "
+           "explains them" if "accelerometer" in drift else
+           "on a turning table a slowly tilting base explains the data")
+    return trial, trial_opts, (f"moving base turned on: {why} (the fit gains {gain:.3g} in "
+                               f"chi2 for {n} spline coefficients)")
 
 
 def _fit_levels(log: Any, base: ImuNoise, scale: dict[str, float], opts: ModelOptions,
@@ -371,8 +380,8 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         The bias segment length is the user's (``--bias-segment-s``): never changed.
     base_fixed : bool
         The base model is the user's (``--fixed-base``, or ``opts.base_motion`` set): never
-        changed; else, on a turning table whose accelerometer residuals drift, the moving base
-        is tried and kept where it explains them (:func:`_moving_base_trial`).
+        changed; else, on a turning table, the moving base is tried and kept where it explains
+        the data (:func:`_moving_base_trial`).
     method : str
         The estimate's method name.
 
@@ -395,8 +404,8 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     walk_note = -1   # the index of the walk's note, once turned on
     base_free = not base_fixed and opts.base_motion is None
     drift = {} if walk_fixed and not base_free else drifting(sol)
-    if base_free and "accelerometer" in drift and Motion.of(log).moves:
-        sol, opts, said = _moving_base_trial(log, noise, opts, sol, lat_rad, C0)
+    if base_free and Motion.of(log).moves:
+        sol, opts, said = _moving_base_trial(log, noise, opts, sol, lat_rad, C0, drift)
         if said:
             notes.append(said)
             drift = drifting(sol)

@@ -169,3 +169,38 @@ def test_fixed_base_flag_reaches_the_model(tmp_path):
     assert bm["tilt_x_rad"][0] == pytest.approx(0.0, abs=1e-5)   # the gauge
     assert all(s > 0 for s in bm["tilt_sigma_rad"][1:])
     assert 0.0 <= bm["total_tilt_change_deg"] < 0.05   # 0.025 deg true over 3 min
+
+
+SETTLING = """lat = 34.25
+duration = 600
+rate = 100
+profile = "reciprocate"
+seed = 3
+heading = 40.0
+[instrument]
+preset = "nav-fog"
+base_settle_arcsec = [900, -500]
+base_settle_time_min = 20
+"""
+
+
+def test_a_settling_base_on_a_turning_table_turns_the_moving_base_on(tmp_path):
+    """10 min of reciprocating nav-FOG on a base settling 0.29 deg (20 min time constant):
+    the fixed base absorbs it with no note and is more than 3 sigma off (`--fixed-base`), so
+    plain smooth tries the moving base on a turning table whatever the residuals say: it is
+    turned on, and the heading is within 3 sigma."""
+    from northfinder.graph.cli.main import main
+
+    toml, log = tmp_path / "settle.toml", tmp_path / "settle.mcap"
+    toml.write_text(SETTLING)
+    assert main(["simulate", "--scenario", str(toml), "-o", str(log), "--quiet"]) == 0
+    runs = {}
+    for name, extra in (("default", []), ("fixed", ["--fixed-base"])):
+        out = tmp_path / f"{name}.json"
+        assert main(["smooth", str(log), *extra, "--json", str(out), "--quiet"]) == 0
+        runs[name] = json.loads(out.read_text())
+    d, f = runs["default"], runs["fixed"]
+    assert any(n.startswith("moving base turned on") for n in d["notes"]), d["notes"]
+    assert abs(_heading_error_sigma(d, 40.0)) < 3.0
+    assert abs(_heading_error_sigma(f, 40.0)) > 3.0
+    assert not any("not to be trusted" in n for n in f["notes"])   # the fixed base says nothing
