@@ -222,7 +222,8 @@ def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           max_iterations: int = MAX_LM_ITERATIONS, start: Solution | None = None) -> Solution:
     """Coarse-align (unless ``C0`` is given), then LM over the bulk linear system (graph.linearize)
     with re-linearisation. ``start``: a solution of the same log and layout (other noise
-    levels) to start from instead, with no coarse start or pre-pass. BLAS runs on one thread:
+    levels, or a fixed base where ``opts`` asks for a moving one) to start from instead, with no
+    coarse start or pre-pass. BLAS runs on one thread:
     the matrices are small, and its idle threads would spin against the compression's
     (:func:`graph.threads.chunk_workers`). NorthfinderError on a log shorter than two keyframe
     intervals (:func:`check_duration`)."""
@@ -246,8 +247,8 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     tilt = tilt_rows(log.t[kf], base_motion_of(noise, opts))
     n_tilt, tilt_dim = (0, 2) if tilt is None else (tilt.n_coef, tilt.dim)
     lay = Layout(len(kf), n_seg, opts.extended, 1, n_tilt, 0, tilt_dim)
-    if start is not None and Layout.of(start.built.stack) == lay:
-        state = start.state
+    state = None if start is None else _start_state(start, lay)
+    if state is not None:
         lin = Linearization(state.get(lay.g(0)).copy(), float(state.get(slice(3, 4))[0]),
                             state.R, state.get(lay.x).copy() if opts.extended else None)
     else:
@@ -285,6 +286,20 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
         if not moved:
             break
     return Solution(built, state, state.to_values(lay), err, its, outer, conv, linear, timing)
+
+
+def _start_state(start: Solution, lay: Layout) -> GraphState | None:
+    """``start``'s state where it fits ``lay``: as it is on the same layout, with zero tilt
+    coefficients appended where ``lay`` adds a moving base to ``start``'s fixed one (the fixed
+    base is the moving one at zero tilt: the trial of graph.noise_fit starts from the fixed
+    solution instead of a new coarse start); else None."""
+    have = Layout.of(start.built.stack)
+    if have == lay:
+        return start.state
+    if lay.n_tilt and have == dataclasses.replace(lay, n_tilt=0, tilt_first=0, tilt_dim=2):
+        st = start.state
+        return GraphState(st.R, st.T, np.concatenate([st.v, np.zeros(lay.n_tilt * lay.tilt_dim)]))
+    return None
 
 
 @dataclass

@@ -297,7 +297,7 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
     counts make chi2/dof large) would hide a settling base, while a spline turned on by a
     misfit only widens the sigmas. ``drift``: what drifted, for the note."""
     trial_opts = dataclasses.replace(opts, base_motion=BaseMotion())
-    trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0)
+    trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0, start=sol)
     tilt = trial.built.stack.tilt
     n = 0 if tilt is None else tilt.n_coef * tilt.dim
     gain = 2.0 * (sol.error - trial.error)

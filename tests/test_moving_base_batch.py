@@ -204,3 +204,36 @@ def test_a_settling_base_on_a_turning_table_turns_the_moving_base_on(tmp_path):
     assert abs(_heading_error_sigma(d, 40.0)) < 3.0
     assert abs(_heading_error_sigma(f, 40.0)) > 3.0
     assert not any("not to be trusted" in n for n in f["notes"])   # the fixed base says nothing
+
+
+def test_the_moving_base_started_from_the_fixed_solution_reaches_the_same_minimum(tmp_path):
+    """The moving-base trial starts from the fixed solution (zero tilt appended) instead of a
+    new coarse start: on the settling log it reaches the from-scratch minimum (heading within
+    0.01 sigma, its sigma within 1e-3; the error within 0.5 %: the blocks' lever terms are
+    linearised where each run left them) and skips the coarse start."""
+    import dataclasses
+    import math
+
+    from northfinder.factors.base_motion import BaseMotion
+    from northfinder.graph import batch
+    from northfinder.graph.cli.main import main
+    from northfinder.graph.inputs import model_options
+    from northfinder.graph.io import read_log
+
+    toml, path = tmp_path / "settle.toml", tmp_path / "settle.mcap"
+    toml.write_text(SETTLING)
+    assert main(["simulate", "--scenario", str(toml), "-o", str(path), "--quiet"]) == 0
+    log = read_log(str(path))
+    noise = ImuNoise.from_dict(dict(log.site["imu"]))
+    opts = model_options(motion_log=log, tilt_log=log)
+    lat = math.radians(34.25)
+    fixed = batch.solve(log, noise, opts, lat_rad=lat)
+    moving = dataclasses.replace(opts, base_motion=BaseMotion())
+    scratch = batch.solve(log, noise, moving, lat_rad=lat)
+    warm = batch.solve(log, noise, moving, lat_rad=lat, start=fixed)
+    assert warm.timing_s["coarse"] < 0.5 * scratch.timing_s["coarse"]
+    assert warm.error == pytest.approx(scratch.error, rel=5e-3)
+    est = batch.estimate_from_solution(log, noise, moving, scratch, lat, 0.0, "fg-batch")
+    hw = batch.estimate_from_solution(log, noise, moving, warm, lat, 0.0, "fg-batch")
+    assert abs(hw.heading - est.heading) < 0.01 * est.heading_sigma, (hw.heading, est.heading)
+    assert hw.heading_sigma == pytest.approx(est.heading_sigma, rel=1e-3)
