@@ -465,7 +465,7 @@ def estimate_from_solution(log: ImuLog, noise: ImuNoise, opts: ModelOptions, sol
     verdict = judge(info_data, prior_information(noise, opts), J, prior_sigma,
                     np.sqrt(np.clip(np.diag(cov), 0.0, None)), motion)
     values, cov = hold_at_prior(values, cov, verdict, prior_mean, prior_sigma)
-    notes = verdict_notes(verdict, motion, noise.bias_prior_sigmas()[0])
+    notes = verdict_notes(verdict, motion, noise)
     fit = chi2_per_dof(sol)
     stationary = bool(fit < MAX_CHI2_PER_DOF)
     notes += misfit_notes(fit) + convergence_notes(sol.converged, sol.iterations)

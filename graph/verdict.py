@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from northfinder.factors.imu_log import ImuLog
+from northfinder.factors.imu_noise import ImuNoise
 from northfinder.factors.units import DEG
 from northfinder.graph import parameters as P
 
@@ -288,10 +289,10 @@ ACCEL_BIAS_Z_INCLUDES: str = ("accel_bias_z is what the log shows of the z accel
                               "apart; the sigma is that of the sum)")
 
 
-def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> list[str]:
+def notes(verdict: Verdict, motion: Motion, noise: ImuNoise) -> list[str]:
     """Plain-word notes for the reader on what the motion leaves unobservable, and on what the
-    z accelerometer bias stands for (:data:`ACCEL_BIAS_Z_INCLUDES`); ``gyro_bias_prior_sigma``
-    [rad/s] is the prior the gyro bias was given (ImuNoise.bias_prior_sigmas)."""
+    z accelerometer bias stands for (:data:`ACCEL_BIAS_Z_INCLUDES`); ``noise`` is the model
+    solved with, whose gyro-bias prior (ImuNoise.bias_prior_sigmas) the at-rest note names."""
     obs = verdict.observable
     out = []
     held = [n for n, r in verdict.reasons.items() if r == CALIBRATED_REASON]
@@ -302,7 +303,7 @@ def notes(verdict: Verdict, motion: Motion, gyro_bias_prior_sigma: float) -> lis
         out.append(ACCEL_BIAS_Z_INCLUDES)
     arms_bad = [n for n in P.ARM_NAMES if not obs[n] and n not in held]
     if not motion.turns:
-        prior_dph = gyro_bias_prior_sigma / P.BY_NAME["gyro_bias_x"].per_display
+        prior_dph = noise.bias_prior_sigmas()[0] / P.BY_NAME["gyro_bias_x"].per_display
         out.append("the table does not turn: horizontal gyro biases cannot be separated from "
                    f"heading, whose sigma then rests on the gyro-bias prior ({prior_dph:.3g} "
                    "deg/h: the noise model's turn-on spread and bias instability); the arms "

@@ -463,7 +463,7 @@ class WindowSmoother:
         verdict = judge(info_post - info_prior, info_prior, J, prior_sigma, sig, motion)
         values, cov = hold_at_prior(constant_values(est, hpr, self.blocks), cov, verdict,
                                     prior_mean, prior_sigma)
-        notes = verdict_notes(verdict, motion, noise.bias_prior_sigmas()[0])
+        notes = verdict_notes(verdict, motion, noise)
         fit = self.good.fit.value()
         self.timing["covariances"] += time.perf_counter() - tic
         notes += misfit_notes(fit) + convergence_notes(self.converged, self.settle_steps)
