@@ -18,23 +18,18 @@ MAX_WINDOW_SIGMA_DEV: float = 0.05
 def window_method(log, window_s: float = WINDOW_S) -> dict[str, Any]:
     """What ``northfinder smooth LOG --window window_s`` runs on the log ``log`` (graph.inputs'
     rules as the batch; the noise levels and base model from the log's first
-    graph.noise_fit.HEAD_S seconds, graph.noise_fit.noise_from_head; then
-    graph.window.smooth_window), as its JSON dict with the head's notes first."""
-    from dataclasses import replace as dc_replace
-
+    graph.noise_fit.HEAD_S seconds, then the window: graph.noise_fit.window_adaptive), as its
+    JSON dict with the head's notes first."""
     from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
-    from northfinder.graph.noise_fit import HEAD_S, noise_from_head
-    from northfinder.graph.window import smooth_window
+    from northfinder.graph.noise_fit import HEAD_S, window_adaptive
 
     site_noise, _, _ = resolve_noise(None, log.site)
     opts = model_options(motion_log=log, tilt_log=log, rate_hz=log.rate_hz)
     lat = latitude_rad(None, log.site)
     t0 = float(log.t[0])
-    noise, opts, said = noise_from_head(log.slice_time(t0, t0 + HEAD_S), site_noise, opts,
-                                        lat_rad=lat)
-    est = smooth_window(log, noise, opts, window_s=window_s, lat_rad=lat).estimate
-    if said:
-        est = dc_replace(est, notes=(*said, *est.notes))
+    res, _ = window_adaptive(log, log.slice_time(t0, t0 + HEAD_S), site_noise, opts,
+                             window_s=window_s, lat_rad=lat)
+    est = res.estimate
     return est.to_json_dict()
 
 

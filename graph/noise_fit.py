@@ -56,7 +56,7 @@ import math
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -70,6 +70,9 @@ from northfinder.graph.misfit import MAX_CHI2_PER_DOF
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.results import Estimate
 from northfinder.graph.verdict import Motion
+
+if TYPE_CHECKING:   # graph.window is imported where the window runs: the batch never needs it
+    from northfinder.graph.window import WindowResult
 
 #: chi2/dof below which the noise model is too pessimistic to keep (the mirror of the misfit
 #: threshold graph.misfit.MAX_CHI2_PER_DOF)
@@ -502,6 +505,30 @@ def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_ra
     return (fit.noise if fit.estimate.extra["noise"]["source"] == "log" else noise), opts, said
 
 
-__all__ = ["AdaptiveFit", "head_of", "noise_from_head", "HEAD_S", "Components",
+def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: ModelOptions, *,
+                    window_s: float, lat_rad: float, base_fixed: bool = False,
+                    update_s: float | None = None, progress: bool = False,
+                    prefetch: bool = False) -> tuple[WindowResult, ImuNoise]:
+    """The sliding window with the batch's choices of noise levels and base model taken on
+    ``head`` (:func:`noise_from_head`; None: ``noise`` and ``opts`` as given), what
+    ``smooth --window`` runs: graph.window.smooth_window over ``source`` (a log or its
+    consecutive pieces), the head's notes first. Returns the result and the noise model
+    solved with."""
+    from northfinder.graph.window import smooth_window
+
+    said: list[str] = []
+    if head is not None:
+        noise, opts, said = noise_from_head(head, noise, opts, lat_rad=lat_rad,
+                                            base_fixed=base_fixed)
+    res = smooth_window(source, noise, opts, window_s=window_s, update_s=update_s,
+                        lat_rad=lat_rad, progress=progress, prefetch=prefetch)
+    if said:
+        est = res.estimate
+        res = dataclasses.replace(res, estimate=dataclasses.replace(
+            est, notes=(*said, *est.notes)))
+    return res, noise
+
+
+__all__ = ["AdaptiveFit", "head_of", "noise_from_head", "window_adaptive", "HEAD_S", "Components",
            "smooth_adaptive", "variance_components", "whiteness", "drifting", "segment_length",
            "MIN_CHI2_PER_DOF", "MAX_PASSES"]

@@ -11,7 +11,6 @@ issued as :class:`~northfinder.graph.io.LogWarning` (``warnings``); what cannot 
 """
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import os
 import warnings
@@ -365,37 +364,31 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
                update_s: float | None = None, progress: bool = False, **read: Any) -> Run:
     """:func:`smooth` with ``window_s`` (what ``smooth --window`` runs), as a :class:`Run`:
     a file is streamed in checked pieces, a log is checked whole."""
-    from northfinder.graph.window import smooth_window
-
     if not (window_s > 0 and window_s < float("inf")):
         raise NorthfinderError(f"--window must be a positive number of seconds, got {window_s:g}")
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
              "moving_base": bool(moving_base), "calib": calib}
-    from northfinder.graph.noise_fit import HEAD_S, head_of, noise_from_head
+    from northfinder.graph.noise_fit import HEAD_S, head_of, window_adaptive
 
     checked, first, data = _pieces(source, use_encoder, read)
     noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
     o = _options(first, opts, use_encoder, model, whole_log=checked is None)
-    said: list[str] = []
+    head = None
     if imu is None:   # as the batch: noise levels from the log where the model misfits
         if checked is not None:
             head, data = head_of(data)
         else:
             head = first.slice_time(float(first.t[0]), float(first.t[0]) + HEAD_S)
-        if head is not None:
-            noise, o, said = noise_from_head(head, noise, o, lat_rad=lat,
-                                             base_fixed=moving_base is False or opts is not None)
-    res = smooth_window(data, noise, o, window_s=window_s, update_s=update_s, lat_rad=lat,
-                        progress=progress, prefetch=checked is not None)
+    res, noise = window_adaptive(data, head, noise, o, window_s=window_s, lat_rad=lat,
+                                 base_fixed=moving_base is False or opts is not None,
+                                 update_s=update_s, progress=progress,
+                                 prefetch=checked is not None)
     if checked is not None:
         _warn_all(checked.warnings)
-    est = res.estimate
-    if said:
-        est = dataclasses.replace(est, notes=(*said, *est.notes))
-    return Run(est, noise, noise_source, first, res.series)
+    return Run(res.estimate, noise, noise_source, first, res.series)
 
 
 def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
