@@ -216,6 +216,17 @@ class Solution:
     linear: gtsam.GaussianFactorGraph | None = None
     timing_s: dict[str, float] = field(default_factory=dict)   #: seconds per stage
 
+    @property
+    def chi2(self) -> float:
+        """Whitened residual sum of squares of every row at the solution: ``2 error`` plus what
+        the block compression set aside (``built.rest_chi2``). Only this total compares
+        solutions of graphs built at different linearisation points (another model, another
+        start): the split between the compressed residual and the set-aside part moves with
+        the blocks' column space, by far more than a likelihood-ratio test's threshold when
+        the noise model is small for the log (a 300 s head: the compressed errors alone made a
+        settling base look 3 100 worse with the spline; the totals, 206 000 better)."""
+        return 2.0 * self.error + self.built.rest_chi2
+
 
 def solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
           C0: np.ndarray | None = None, max_outer: int = 4,
@@ -610,7 +621,7 @@ def _segment_biases(v: gtsam.Values) -> dict[str, list] | None:
 def chi2_per_dof(sol: Solution) -> float:
     """Whitened residual sum of squares per degree of freedom at the solution (about 1 if the
     noise model is right), including what the block compression set aside."""
-    return misfit(2.0 * sol.error + sol.built.rest_chi2, data_dof(sol.built), sol.values.dim())
+    return misfit(sol.chi2, data_dof(sol.built), sol.values.dim())
 
 
 __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",

@@ -290,7 +290,8 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
                        lat_rad: float, C0: np.ndarray, drift: dict[str, float]
                        ) -> tuple[Solution, ModelOptions, str | None]:
     """The same log with the moving base (factors.base_motion's default prior), kept when its
-    likelihood-ratio gain ``2 (E_fixed - E_moving)`` exceeds the spline's ``n`` coefficients
+    likelihood-ratio gain ``chi2_fixed - chi2_moving`` (:attr:`Solution.chi2`, every row's
+    total) exceeds the spline's ``n`` coefficients
     by ``WHITE_Z sqrt(2 n)`` (for a fixed base the gain is at most about ``n``: the prior's
     random walk makes it less); else ``sol`` and ``opts`` as they were, and no note. Tried on
     every turning table: a base that settles is absorbed into the fixed base's attitude and
@@ -303,7 +304,7 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
     trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0, start=sol)
     tilt = trial.built.stack.tilt
     n = 0 if tilt is None else tilt.n_coef * tilt.dim
-    gain = 2.0 * (sol.error - trial.error)
+    gain = sol.chi2 - trial.chi2   # the totals: Solution.chi2
     if n == 0 or gain <= n + WHITE_Z * math.sqrt(2.0 * n):
         return sol, opts, None
     why = ("the accelerometer residuals drift on a turning table and a slowly tilting base "
@@ -314,12 +315,12 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
 
 
 def _fit_levels(log: Any, base: ImuNoise, scale: dict[str, float], opts: ModelOptions,
-                sol: Solution, lat_rad: float, C0: np.ndarray
+                sol: Solution, lat_rad: float, C0: np.ndarray, max_passes: int = MAX_PASSES
                 ) -> tuple[Solution, ImuNoise, int]:
     """Variance components -> rescale ``scale`` (in place) -> re-solve, to the fixed point
-    (at most :data:`MAX_PASSES`); the last solution, its noise model and the passes taken."""
-    noise, passes = base, 0
-    for _ in range(MAX_PASSES):
+    (at most ``max_passes``); the last solution, its noise model and the passes taken."""
+    noise, passes = _scaled(base, scale), 0
+    for _ in range(max_passes):
         comp = variance_components(sol)
         step = {fig: math.sqrt(comp.ratio(kind)) for kind, fig in KINDS.items()
                 if comp.dof.get(kind, 0.0) >= 1.0}
@@ -407,16 +408,26 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     walk_note = -1   # the index of the walk's note, once turned on
     base_free = not base_fixed and opts.base_motion is None
     drift = {} if walk_fixed and not base_free else drifting(sol)
+    base = noise
+    scale = {"gyro": 1.0, "accel": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
+    estimated, passes = False, 0
     if base_free and Motion.of(log).moves:
+        if not noise_fixed and not fits:
+            # the likelihood ratio is a chi2 only at the noise levels the log shows: with a
+            # model far too small for the log (coarse output counts: chi2/dof ~ 2 000), a
+            # relinearisation moves the totals by more than the test's threshold either way
+            # (benchmarks.real_instruments --every-term, 300 s: -23 600 unscaled, +178 scaled)
+            sol, noise, n = _fit_levels(log, base, scale, opts, sol, lat_rad, C0, max_passes=1)
+            estimated, passes = True, passes + n
         sol, opts, said = _moving_base_trial(log, noise, opts, sol, lat_rad, C0, drift)
         if said:
             notes.append(said)
             drift = drifting(sol)
-            fits = MIN_CHI2_PER_DOF < chi2_per_dof(sol) < MAX_CHI2_PER_DOF
+            if not estimated:
+                fits = MIN_CHI2_PER_DOF < chi2_per_dof(sol) < MAX_CHI2_PER_DOF
     if walk_fixed:
         drift = {}
     instability = noise.gyroscope_bias_instability > 0 or noise.accelerometer_bias_instability > 0
-    passes = 0
     if not walk_fixed and (drift or (instability and not fits)):
         T = segment_length(noise, log.duration_s, opts.keyframe_s)
         ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
@@ -431,10 +442,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
         passes += 1
     fit = chi2_per_dof(sol)
-    base = noise
-    scale = {"gyro": 1.0, "accel": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
-    estimated = False
-    if not noise_fixed and (walk["source"] == "log"
+    if not noise_fixed and (estimated or walk["source"] == "log"
                             or not MIN_CHI2_PER_DOF < fit < MAX_CHI2_PER_DOF):
         estimated = True
         sol, noise, n = _fit_levels(log, base, scale, opts, sol, lat_rad, C0)

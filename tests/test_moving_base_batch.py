@@ -237,3 +237,58 @@ def test_the_moving_base_started_from_the_fixed_solution_reaches_the_same_minimu
     hw = batch.estimate_from_solution(log, noise, moving, warm, lat, 0.0, "fg-batch")
     assert abs(hw.heading - est.heading) < 0.01 * est.heading_sigma, (hw.heading, est.heading)
     assert hw.heading_sigma == pytest.approx(est.heading_sigma, rel=1e-3)
+
+
+def test_the_likelihood_ratio_compares_every_rows_total(tmp_path):
+    """The moving-base trial's gain compares ``Solution.chi2`` (compressed residual plus what
+    the block compression set aside): on a still base, where the models are nested, it is
+    about the spline's n coefficients (inside n -+ 5 sqrt(2 n)); and the two parts of one
+    solution add up to the whitened sum over every sample that ``chi2_per_dof`` reports."""
+    import dataclasses
+    import math
+
+    from northfinder.graph import batch
+    from northfinder.graph.cli.main import main
+    from northfinder.graph.inputs import model_options
+    from northfinder.graph.io import read_log
+
+    toml, path = tmp_path / "still.toml", tmp_path / "still.mcap"
+    # the default instrument: white noise and constant biases (a nav-FOG's bias instability
+    # is a drift the spline takes a part of, and the models are then not nested)
+    toml.write_text(SCENARIO.format(duration=900, profile="reciprocate", seed=3, heading=30.0)
+                    .split("[instrument]")[0])
+    assert main(["simulate", "--scenario", str(toml), "-o", str(path), "--quiet"]) == 0
+    log = read_log(str(path))
+    noise = ImuNoise.from_dict(dict(log.site["imu"]))
+    opts = model_options(motion_log=log, tilt_log=log)
+    lat = math.radians(34.25)
+    fixed = batch.solve(log, noise, opts, lat_rad=lat)
+    trial = batch.solve(log, noise, dataclasses.replace(opts, base_motion=BaseMotion()),
+                        lat_rad=lat, start=fixed)
+    n = trial.built.stack.tilt.n_coef * trial.built.stack.tilt.dim
+    gain = fixed.chi2 - trial.chi2
+    assert abs(gain - n) < 5.0 * math.sqrt(2.0 * n), (gain, n)
+    assert fixed.chi2 == pytest.approx(2.0 * fixed.error + fixed.built.rest_chi2)
+
+
+@pytest.mark.slow
+def test_the_window_head_sees_a_settling_base_under_coarse_counts():
+    """The window decides its base model on the log's first 300 s (graph.noise_fit.
+    noise_from_head). Under coarse accelerometer counts (the noise model ~2 500x too small in
+    chi2) the every-term Monte Carlo's indexed-4 seed-5 head made the spline look worse
+    (compressed errors, unscaled); tested at the log's noise levels with every row's total,
+    the settling base is found and the moving base is turned on."""
+    from northfinder.benchmarks.real_instruments import make_scenario
+    from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
+    from northfinder.graph.noise_fit import noise_from_head
+    from northfinder.sim import simulate
+
+    sc, _ = make_scenario("indexed-4", 5, 600.0, 1.0, True, every_term=True)
+    log = simulate(sc)
+    head = log.slice_time(float(log.t[0]), float(log.t[0]) + 300.0)
+    site_noise, _, _ = resolve_noise(None, log.site)
+    opts = model_options(motion_log=head, tilt_log=head, rate_hz=head.rate_hz)
+    _, chosen, said = noise_from_head(head, site_noise, opts,
+                                      lat_rad=latitude_rad(None, log.site))
+    assert chosen.base_motion is not None, said
+    assert any(n.startswith("moving base turned on from the log's first 300 s") for n in said)
