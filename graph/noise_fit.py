@@ -87,6 +87,12 @@ REDUNDANCY_DRAWS = 4
 WHITE_STRETCHES = 16
 #: z-score of the whiteness test (its statistic's sd is sqrt(2 / (M d)))
 WHITE_Z = 5.0
+#: the moving-base trial runs only where the score test (:func:`score_gain`) reaches this
+#: z-score, below the likelihood ratio's :data:`WHITE_Z` that decides: the two agreed within
+#: 1 in chi2 on still and settling logs (n = 16-126), and a still base passes the screen
+#: about 2 % of the time (then the trial runs and keeps the base fixed); on a 1 h log the
+#: screen took 0.5 s where the trial took 3.1 s
+SCREEN_Z = 2.0
 #: shortest bias segment chosen [s] and fewest segments of a log
 MIN_SEGMENT_S = 60.0
 MIN_SEGMENTS = 8
@@ -286,21 +292,58 @@ def _scaled(noise: ImuNoise, scale: dict[str, float]) -> ImuNoise:
                         gyro_walk=scale["gyro_walk"], accel_walk=scale["accel_walk"])
 
 
+def score_gain(log: Any, noise: ImuNoise, moving: ModelOptions, sol: Solution
+               ) -> tuple[float, int]:
+    """The moving base's score test at the fixed solution ``sol``: the chi2 decrease that one
+    Gauss-Newton step of the moving-base model (``moving``) predicts from ``sol`` with zero
+    tilt, less the fixed model's own (about 0 at a converged ``sol``), and the spline's
+    coefficient count ``n``. It is the likelihood ratio to second order (about ``n`` on a still
+    base), from one linearisation of the solved factors with the spline's rows added (its
+    columns enter only through the base attitude of the table rows, factors.base_motion): no
+    rebuild and no iterations."""
+    import gtsam
+
+    from northfinder.graph.batch import _start_state
+    from northfinder.graph.linearize import linearize
+    from northfinder.graph.lm import LM_GROUP, chain_ordering
+    from northfinder.graph.model import base_motion_of, tilt_rows
+
+    st = sol.built.stack
+    tilt = tilt_rows(log.t[sol.built.kf], base_motion_of(noise, moving))
+    if tilt is None:
+        return 0.0, 0
+    stm = dataclasses.replace(st, tilt=tilt)
+    x = _start_state(sol, Layout.of(stm))
+    assert x is not None, "the fixed solution's layout is the moving one's without the spline"
+
+    def predicted(stack: Any, state: Any) -> float:
+        lay = Layout.of(stack, LM_GROUP)
+        lin = linearize(stack, state, lay)
+        delta = lin.optimize(chain_ordering(lay))
+        return 2.0 * (lin.error(gtsam.VectorValues.Zero(delta)) - lin.error(delta))
+
+    own = 0.0 if sol.converged else predicted(st, sol.state)
+    return predicted(stm, x) - own, tilt.n_coef * tilt.dim
+
+
 def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solution,
                        lat_rad: float, C0: np.ndarray, drift: dict[str, float]
                        ) -> tuple[Solution, ModelOptions, str | None]:
-    """The same log with the moving base (factors.base_motion's default prior), kept when its
+    """The same log with the moving base (factors.base_motion's default prior), solved where
+    the score test (:func:`score_gain`) passes its screen :data:`SCREEN_Z`, and kept when its
     likelihood-ratio gain ``chi2_fixed - chi2_moving`` (:attr:`Solution.chi2`, every row's
-    total) exceeds the spline's ``n`` coefficients
-    by ``WHITE_Z sqrt(2 n)`` (for a fixed base the gain is at most about ``n``: the prior's
-    random walk makes it less); else ``sol`` and ``opts`` as they were, and no note. Tried on
-    every turning table: a base that settles is absorbed into the fixed base's attitude and
-    biases with white residuals and chi2/dof near 1 (benchmarks.real_instruments --every-term:
-    2.4-105 sigma off with no note), so the residuals cannot be what asks for it. The gain is
-    not divided by the fixed fit's misfit: a noise model too small for the log (coarse output
-    counts make chi2/dof large) would hide a settling base, while a spline turned on by a
-    misfit only widens the sigmas. ``drift``: what drifted, for the note."""
+    total) exceeds the spline's ``n`` coefficients by ``WHITE_Z sqrt(2 n)`` (for a fixed base
+    the gain is about ``n``: the prior's random walk makes it less); else ``sol`` and ``opts``
+    as they were, and no note. Tried on every turning table: a base that settles is absorbed
+    into the fixed base's attitude and biases with white residuals and chi2/dof near 1
+    (benchmarks.real_instruments --every-term: 2.4-105 sigma off with no note), so the
+    residuals cannot be what asks for it. ``noise`` must be the log's levels (chi2/dof near 1;
+    :func:`smooth_adaptive` scales a model that misfits first): the ratio is a chi2 only
+    there. ``drift``: what drifted, for the note."""
     trial_opts = dataclasses.replace(opts, base_motion=BaseMotion())
+    score, n = score_gain(log, noise, trial_opts, sol)
+    if n == 0 or score < n + SCREEN_Z * math.sqrt(2.0 * n):
+        return sol, opts, None
     trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0, start=sol)
     tilt = trial.built.stack.tilt
     n = 0 if tilt is None else tilt.n_coef * tilt.dim
@@ -538,5 +581,5 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
 
 
 __all__ = ["AdaptiveFit", "head_of", "noise_from_head", "window_adaptive", "HEAD_S", "Components",
-           "smooth_adaptive", "variance_components", "whiteness", "drifting", "segment_length",
-           "MIN_CHI2_PER_DOF", "MAX_PASSES"]
+           "smooth_adaptive", "score_gain", "variance_components", "whiteness", "drifting",
+           "segment_length", "MIN_CHI2_PER_DOF", "MAX_PASSES", "SCREEN_Z"]

@@ -269,6 +269,43 @@ def test_the_likelihood_ratio_compares_every_rows_total(tmp_path):
     gain = fixed.chi2 - trial.chi2
     assert abs(gain - n) < 5.0 * math.sqrt(2.0 * n), (gain, n)
     assert fixed.chi2 == pytest.approx(2.0 * fixed.error + fixed.built.rest_chi2)
+    # the score test predicts that gain from the fixed solution with one linearisation
+    from northfinder.graph.noise_fit import score_gain
+
+    score, n_score = score_gain(log, noise, dataclasses.replace(opts, base_motion=BaseMotion()),
+                                fixed)
+    assert n_score == n
+    assert abs(score - gain) < max(2.0, 0.05 * gain), (score, gain)
+
+
+def test_a_still_base_is_screened_without_the_trial(tmp_path, monkeypatch):
+    """Plain smooth on a still base runs no moving-base solve: the score test keeps it below
+    the screen (the trial would cost more than the fixed solve), and the base stays fixed."""
+    import math
+
+    from northfinder.graph import noise_fit
+    from northfinder.graph.cli.main import main
+    from northfinder.graph.inputs import model_options
+    from northfinder.graph.io import read_log
+
+    toml, path = tmp_path / "still.toml", tmp_path / "still.mcap"
+    toml.write_text(SCENARIO.format(duration=900, profile="reciprocate", seed=3, heading=30.0)
+                    .split("[instrument]")[0])
+    assert main(["simulate", "--scenario", str(toml), "-o", str(path), "--quiet"]) == 0
+    log = read_log(str(path))
+    noise = ImuNoise.from_dict(dict(log.site["imu"]))
+    solved = []
+    real_solve = noise_fit.solve
+
+    def counting(lg, nz, opts, **kw):
+        solved.append(opts.base_motion is not None)
+        return real_solve(lg, nz, opts, **kw)
+
+    monkeypatch.setattr(noise_fit, "solve", counting)
+    fit = noise_fit.smooth_adaptive(log, noise, model_options(motion_log=log, tilt_log=log),
+                                    lat_rad=math.radians(34.25))
+    assert solved and not any(solved), solved
+    assert fit.opts.base_motion is None
 
 
 @pytest.mark.slow
