@@ -450,7 +450,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     walk_fixed = segment_fixed or opts.bias_segment_s is not None
     walk_note = -1   # the index of the walk's note, once turned on
     base_free = not base_fixed and opts.base_motion is None
-    drift = {} if walk_fixed and not base_free else drifting(sol)
+    # what drifts decides the bias walk; with the walk fixed it would only word the moving
+    # base's note (the window's head: the draws and scipy.sparse cost 0.3-0.7 s)
+    drift = {} if walk_fixed else drifting(sol)
     base = noise
     scale = {"gyro": 1.0, "accel": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
     estimated, passes = False, 0
@@ -465,11 +467,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         sol, opts, said = _moving_base_trial(log, noise, opts, sol, lat_rad, C0, drift)
         if said:
             notes.append(said)
-            drift = drifting(sol)
+            drift = {} if walk_fixed else drifting(sol)
             if not estimated:
                 fits = MIN_CHI2_PER_DOF < chi2_per_dof(sol) < MAX_CHI2_PER_DOF
-    if walk_fixed:
-        drift = {}
     instability = noise.gyroscope_bias_instability > 0 or noise.accelerometer_bias_instability > 0
     if not walk_fixed and (drift or (instability and not fits)):
         T = segment_length(noise, log.duration_s, opts.keyframe_s)
