@@ -123,7 +123,7 @@ def instrument_keys(seed: int, scale: float, bias_instability: bool = False) -> 
 
 def make_scenario(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
                   bias_instability: bool = False, every_term: bool = False,
-                  dither_arcsec: float = 0.0):
+                  dither_arcsec: float = 0.0, without: Sequence[str] = ()):
     """The benchmark scenario (benchmarks.common: 45 deg N, 3 cm arms, outer arm (10, -8) mm,
     200 Hz, heading per seed) with seed ``seed``'s instrument (with ``every_term``: plus
     :func:`every_term_keys` and the class's bias instability); and the estimators' noise model.
@@ -137,6 +137,8 @@ def make_scenario(profile: str, seed: int, duration_s: float, scale: float, enco
     keys = instrument_keys(seed, scale, bias_instability or every_term)
     if every_term:
         keys.update(every_term_keys(seed, scale, dither_arcsec))
+        for name in without:   # a term left out, to measure what it costs
+            keys[name] = [0.0] * len(keys[name]) if isinstance(keys[name], list) else 0.0
     sc = with_instrument(C.make_scenario(profile, seed, duration_s), keys)
     if not encoder:
         sc = replace(sc, encoder=None)
@@ -212,19 +214,21 @@ def record_of(d: dict[str, Any], sc, method: str) -> dict[str, Any]:
 
 def run_task(profile: str, seed: int, duration_s: float, scale: float, encoder: bool,
              methods: Sequence[str], keyframe_s: float = 1.0, bias_instability: bool = False,
-             every_term: bool = False, dither_arcsec: float = 0.0) -> list[dict[str, Any]]:
+             every_term: bool = False, dither_arcsec: float = 0.0,
+             without: Sequence[str] = ()) -> list[dict[str, Any]]:
     """Simulate one log and run every method on it; one record per method (failures kept);
     ``fg-window``'s record gets ``sigma_ratio`` (its heading sigma over ``fg-smooth``'s) when
     both ran."""
     from northfinder.sim import simulate
 
     sc, noise = make_scenario(profile, seed, duration_s, scale, encoder, bias_instability,
-                              every_term, dither_arcsec)
+                              every_term, dither_arcsec, without)
     log = simulate(sc)
     out = []
     base = {"profile": profile, "encoder": bool(encoder), "scale": float(scale),
             "seed": int(seed), "bias_instability": bool(bias_instability or every_term),
-            "every_term": bool(every_term), "dither_arcsec": float(dither_arcsec)}
+            "every_term": bool(every_term), "dither_arcsec": float(dither_arcsec),
+            "without": list(without)}
     for m in methods:
         if m == "fg-twin":
             continue
@@ -671,6 +675,9 @@ def _parser():
     p.add_argument("--dither-arcsec", type=float, default=0.0,
                    help="with --every-term: a ring-laser gyro's dither residual of 0.5-1 x this "
                         "amplitude [arcsec] (0: none, the class is a FOG)")
+    p.add_argument("--without", default="",
+                   help="with --every-term: comma-separated every-term keys set to zero (e.g. "
+                        "velocity_quantum_mps,angle_quantum_arcsec: no output counts)")
     p.add_argument("--crb-block", type=int, default=4, help="samples per CRB block mean (4)")
     p.add_argument("--crb-from", metavar="JSON", default=None,
                    help="reuse the CRBs of an earlier real_instruments (partial) JSON")
@@ -703,12 +710,20 @@ def _settings(args) -> dict[str, Any]:
                          "x scale; the simulator takes up to 1 deg)")
     if not 0.0 <= args.dither_arcsec <= 5.0 or (args.dither_arcsec and not args.every_term):
         raise ValueError("--dither-arcsec must be in [0, 5] and goes with --every-term")
+    without = [w.strip() for w in args.without.split(",") if w.strip()]
+    if without:
+        known_terms = every_term_keys(0, 1.0)
+        bad = [w for w in without if w not in known_terms]
+        if bad or not args.every_term:
+            raise ValueError(f"--without takes every-term keys with --every-term "
+                             f"({', '.join(known_terms)}), got {', '.join(bad) or without[0]}")
     enc = {"both": [True, False], "yes": [True], "no": [False]}[args.encoder]
     return {"seeds": seeds, "first_seed": args.first_seed, "minutes": minutes,
             "profiles": profiles, "scales": scales, "encoder": enc, "methods": methods,
             "workers": args.workers, "keyframe_s": args.keyframe_s, "crb_block": args.crb_block,
             "bias_instability": bool(args.bias_instability or args.every_term),
             "every_term": bool(args.every_term), "dither_arcsec": float(args.dither_arcsec),
+            "without": without,
             "instrument": f"{BASE_CLASS} noise + estimable terms within scale x {SIZES}"
                           + (f" + every term within scale x {EVERY_TERM_SIZES}"
                              if args.every_term else ""),
@@ -743,7 +758,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      for e in st["encoder"] for p in st["profiles"]
                                      for s in st["scales"] if crb_key(p, s, e) not in known]
     jobs += [("mc", (p, seed, dur, s, e, tuple(st["methods"]), st["keyframe_s"],
-                     st["bias_instability"], st["every_term"], st["dither_arcsec"]))
+                     st["bias_instability"], st["every_term"], st["dither_arcsec"],
+                     tuple(st["without"])))
              for seed in range(st["first_seed"], st["first_seed"] + st["seeds"])
              for p in st["profiles"] for s in st["scales"] for e in st["encoder"]]
     t0 = time.perf_counter()

@@ -129,3 +129,16 @@ def test_summary_counts_the_runs_whose_moving_base_the_data_turned_on():
     rows = RI.summarise([rec(0, [f"{RI.MOVING_BASE_ON}: the residuals drift"]),
                          rec(1, ["noise levels estimated from the log"]), rec(2, [])], {})
     assert rows[0]["moving_base_on"] == 1 and rows[0]["ok"] == 3
+
+
+def test_without_leaves_the_named_terms_out_and_keeps_the_rest():
+    """`--without velocity_quantum_mps,base_settle_arcsec` zeroes those draws of a seed and
+    leaves every other every-term draw as it was; an unknown key is refused in words."""
+    sc, _ = RI.make_scenario("reciprocating", 2, 5.0, 1.0, True, every_term=True)
+    wo, _ = RI.make_scenario("reciprocating", 2, 5.0, 1.0, True, every_term=True,
+                             without=("velocity_quantum_mps", "base_settle_arcsec"))
+    assert sc.sensor.velocity_quantum_mps > 0 and wo.sensor.velocity_quantum_mps == 0
+    assert any(sc.installation.base_settle_rad) and wo.installation.base_settle_rad == (0.0, 0.0)
+    assert wo.sensor.angle_quantum_rad == sc.sensor.angle_quantum_rad > 0
+    with pytest.raises(ValueError, match="--without takes every-term keys"):
+        RI._settings(RI._parser().parse_args(["--every-term", "--without", "no_such_term"]))
