@@ -34,7 +34,9 @@ warm-up, a flicker floor). A fit makes its residuals ``(I - A N^-1 A^T) w`` of w
 smooth where the kind's rows have little redundancy (a free tilt per keyframe takes most of the
 rotation rows' scatter), so ``W`` is compared with ``W_0``, its mean over the same seeded unit
 draws through the fit: ``W / W_0 > 1 + WHITE_Z sqrt(2 / (M d))`` (d the row width), or a bias
-instability in the noise model together with a misfit, turns on bias segments of length ``T``,
+instability in the noise model together with a misfit (of the model's own levels: once they were
+fitted to the log for the moving-base test, only a drift counts), turns on bias segments of
+length ``T``,
 where the segment step equals the white noise's bias resolution over ``T``::
 
     N^2 / T = K^2 T + 2 (0.664 B)^2,
@@ -357,6 +359,21 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
                                f"chi2 for {n} spline coefficients)")
 
 
+def _walk_on(noise: ImuNoise, opts: ModelOptions, duration_s: float, drift: dict[str, float],
+             fit0: float) -> tuple[ModelOptions, dict[str, Any]]:
+    """Bias segments of :func:`segment_length` turned on: the options and the
+    ``extra["bias_walk"]`` record, with why (what drifts, or else the model's misfit
+    ``fit0`` with a bias instability)."""
+    T = segment_length(noise, duration_s, opts.keyframe_s)
+    ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
+    why = (f"the residuals drift over the log ({ws})" if drift
+           else "the noise model has a bias instability and the constant bias misfits "
+                f"(chi2/dof = {fit0:.3g})")
+    return dataclasses.replace(opts, bias_segment_s=T), {
+        "bias_segment_s": T, "source": "log", "reason": why,
+        "whiteness": {k: float(v) for k, v in drift.items()}}
+
+
 def _fit_levels(log: Any, base: ImuNoise, scale: dict[str, float], opts: ModelOptions,
                 sol: Solution, lat_rad: float, C0: np.ndarray, max_passes: int = MAX_PASSES
                 ) -> tuple[Solution, ImuNoise, int]:
@@ -467,35 +484,50 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         sol, opts, said = _moving_base_trial(log, noise, opts, sol, lat_rad, C0, drift)
         if said:
             notes.append(said)
-            drift = {} if walk_fixed else drifting(sol)
-            if not estimated:
-                fits = MIN_CHI2_PER_DOF < chi2_per_dof(sol) < MAX_CHI2_PER_DOF
+        if (said or estimated) and not walk_fixed:   # what drifts at the new levels or base
+            drift = drifting(sol)
+        if said and not estimated:
+            fits = MIN_CHI2_PER_DOF < chi2_per_dof(sol) < MAX_CHI2_PER_DOF
     instability = noise.gyroscope_bias_instability > 0 or noise.accelerometer_bias_instability > 0
-    if not walk_fixed and (drift or (instability and not fits)):
-        T = segment_length(noise, log.duration_s, opts.keyframe_s)
-        ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
-        why = (f"the residuals drift over the log ({ws})" if drift
-               else "the noise model has a bias instability and the constant bias misfits "
-                    f"(chi2/dof = {fit0:.3g})")
-        opts = dataclasses.replace(opts, bias_segment_s=T)
-        walk = {"bias_segment_s": T, "source": "log", "reason": why,
-                "whiteness": {k: float(v) for k, v in drift.items()}}
+    # a misfit calls for the walk only where the levels are the model's: once they were fitted
+    # to the log for the moving-base test, a misfit of the model's levels (coarse output
+    # counts) says nothing of the biases, and only a drift does
+    if not walk_fixed and (drift or (instability and not fits and not estimated)):
+        opts, walk = _walk_on(noise, opts, log.duration_s, drift, fit0)
         walk_note = len(notes)
-        notes.append(f"bias random walk turned on ({T:.0f}-s bias segments): {why}")
+        notes.append(f"bias random walk turned on ({opts.bias_segment_s:.0f}-s bias segments): "
+                     f"{walk['reason']}")
         sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
         passes += 1
     fit = chi2_per_dof(sol)
+    level_note = -1
     if not noise_fixed and (estimated or walk["source"] == "log"
                             or not MIN_CHI2_PER_DOF < fit < MAX_CHI2_PER_DOF):
         estimated = True
         sol, noise, n = _fit_levels(log, base, scale, opts, sol, lat_rad, C0)
         passes += n
-        notes.append(f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of the "
-                     f"{base.name} model, accel {scale['accel']:.3g}x, bias walks "
-                     f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
-                     f"{base.name} model gave chi2/dof = {fit0:.3g}")
-        noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
+        level_note = len(notes)
+        notes.append("")
     after = drifting(sol) if passes else {}
+    if after and not walk_fixed and walk["source"] == "off":
+        # a drift that shows only at the log's own levels: the walk is tried now
+        opts, walk = _walk_on(noise, opts, log.duration_s, after, fit0)
+        walk_note = level_note if level_note >= 0 else len(notes)
+        notes.insert(walk_note, f"bias random walk turned on ({opts.bias_segment_s:.0f}-s bias "
+                                f"segments): {walk['reason']}")
+        level_note += 1 if level_note >= 0 else 0
+        sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
+        passes += 1
+        if estimated:
+            sol, noise, n = _fit_levels(log, base, scale, opts, sol, lat_rad, C0)
+            passes += n
+        after = drifting(sol)
+    if level_note >= 0:
+        notes[level_note] = (f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of "
+                             f"the {base.name} model, accel {scale['accel']:.3g}x, bias walks "
+                             f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
+                             f"{base.name} model gave chi2/dof = {fit0:.3g}")
+        noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
     if after and walk["source"] == "log":
         sol, opts, after, n = _halved_segments(log, noise, opts, sol, lat_rad, C0,
                                                  after)
