@@ -18,6 +18,7 @@ aliased to 2.3 Hz at 200 Hz; the benchmark's class is a fibre-optic gyro, which 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -66,3 +67,43 @@ def every_term_keys(seed: int, scale: float, dither_arcsec: float = 0.0) -> dict
                                             * rng.uniform(0.5, 1.0, size=3)),
                     gyro_dither_frequency_hz=z["dither_frequency_hz"])
     return keys
+
+
+def leave_out(keys: dict[str, Any], names: Sequence[str]) -> dict[str, Any]:
+    """``keys`` (:func:`every_term_keys`) with the draws ``names`` set to zero, to measure what
+    a term costs (``real_instruments --without``); ValueError naming the keys on another name."""
+    bad = [n for n in names if n not in keys]
+    if bad:
+        raise ValueError(f"--without takes every-term keys ({', '.join(keys)}), got "
+                         f"{', '.join(bad)}")
+    return {k: ([0.0] * len(v) if isinstance(v, list) else 0.0) if k in names else v
+            for k, v in keys.items()}
+
+
+def add_every_term_options(p: Any) -> None:
+    """``--every-term``, ``--dither-arcsec`` and ``--without`` on an argparse parser."""
+    p.add_argument("--every-term", action="store_true",
+                   help="add what real sensors and benches add (a settling and breathing base, "
+                        "output counts, bias warm-up, bias instability; module docstring)")
+    p.add_argument("--dither-arcsec", type=float, default=0.0,
+                   help="with --every-term: a ring-laser gyro's dither residual of 0.5-1 x this "
+                        "amplitude [arcsec] (0: none, the class is a FOG)")
+    p.add_argument("--without", default="",
+                   help="with --every-term: comma-separated every-term keys set to zero (e.g. "
+                        "velocity_quantum_mps,angle_quantum_arcsec: no output counts)")
+
+
+def every_term_options(args: Any, scales: Sequence[float]) -> list[str]:
+    """Check the options of :func:`add_every_term_options` (ValueError saying what is wrong);
+    the keys ``--without`` names."""
+    if args.every_term and max(scales) > 2:
+        raise ValueError("--every-term needs --scales <= 2 (the base settles by up to 0.5 deg "
+                         "x scale; the simulator takes up to 1 deg)")
+    if not 0.0 <= args.dither_arcsec <= 5.0 or (args.dither_arcsec and not args.every_term):
+        raise ValueError("--dither-arcsec must be in [0, 5] and goes with --every-term")
+    without = [w.strip() for w in args.without.split(",") if w.strip()]
+    if without and not args.every_term:
+        raise ValueError("--without goes with --every-term")
+    leave_out(every_term_keys(0, 1.0), without)
+    return without
+

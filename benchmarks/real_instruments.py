@@ -52,7 +52,13 @@ from typing import Any
 import numpy as np
 
 from northfinder.benchmarks import common as C
-from northfinder.benchmarks.every_term import EVERY_TERM_SIZES, every_term_keys
+from northfinder.benchmarks.every_term import (
+    EVERY_TERM_SIZES,
+    add_every_term_options,
+    every_term_keys,
+    every_term_options,
+    leave_out,
+)
 from northfinder.benchmarks.window_vs_batch import (
     WINDOW_S,
     add_sigma_ratio,
@@ -136,9 +142,7 @@ def make_scenario(profile: str, seed: int, duration_s: float, scale: float, enco
 
     keys = instrument_keys(seed, scale, bias_instability or every_term)
     if every_term:
-        keys.update(every_term_keys(seed, scale, dither_arcsec))
-        for name in without:   # a term left out, to measure what it costs
-            keys[name] = [0.0] * len(keys[name]) if isinstance(keys[name], list) else 0.0
+        keys.update(leave_out(every_term_keys(seed, scale, dither_arcsec), without))
     sc = with_instrument(C.make_scenario(profile, seed, duration_s), keys)
     if not encoder:
         sc = replace(sc, encoder=None)
@@ -669,15 +673,7 @@ def _parser():
     p.add_argument("--bias-instability", action="store_true",
                    help="add the class's bias instability (Gauss-Markov floor; the model has "
                         "constant biases)")
-    p.add_argument("--every-term", action="store_true",
-                   help="add what real sensors and benches add (a settling and breathing base, "
-                        "output counts, bias warm-up, bias instability; module docstring)")
-    p.add_argument("--dither-arcsec", type=float, default=0.0,
-                   help="with --every-term: a ring-laser gyro's dither residual of 0.5-1 x this "
-                        "amplitude [arcsec] (0: none, the class is a FOG)")
-    p.add_argument("--without", default="",
-                   help="with --every-term: comma-separated every-term keys set to zero (e.g. "
-                        "velocity_quantum_mps,angle_quantum_arcsec: no output counts)")
+    add_every_term_options(p)
     p.add_argument("--crb-block", type=int, default=4, help="samples per CRB block mean (4)")
     p.add_argument("--crb-from", metavar="JSON", default=None,
                    help="reuse the CRBs of an earlier real_instruments (partial) JSON")
@@ -705,18 +701,7 @@ def _settings(args) -> dict[str, Any]:
             0 < s <= 4 for s in scales):
         raise ValueError("need --seeds >= 1, --workers >= 1, --minutes in 0.5-120, "
                          "--scales in (0, 4]")
-    if args.every_term and max(scales) > 2:
-        raise ValueError("--every-term needs --scales <= 2 (the base settles by up to 0.5 deg "
-                         "x scale; the simulator takes up to 1 deg)")
-    if not 0.0 <= args.dither_arcsec <= 5.0 or (args.dither_arcsec and not args.every_term):
-        raise ValueError("--dither-arcsec must be in [0, 5] and goes with --every-term")
-    without = [w.strip() for w in args.without.split(",") if w.strip()]
-    if without:
-        known_terms = every_term_keys(0, 1.0)
-        bad = [w for w in without if w not in known_terms]
-        if bad or not args.every_term:
-            raise ValueError(f"--without takes every-term keys with --every-term "
-                             f"({', '.join(known_terms)}), got {', '.join(bad) or without[0]}")
+    without = every_term_options(args, scales)
     enc = {"both": [True, False], "yes": [True], "no": [False]}[args.encoder]
     return {"seeds": seeds, "first_seed": args.first_seed, "minutes": minutes,
             "profiles": profiles, "scales": scales, "encoder": enc, "methods": methods,

@@ -95,6 +95,10 @@ WHITE_Z = 5.0
 #: about 2 % of the time (then the trial runs and keeps the base fixed); on a 1 h log the
 #: screen took 0.5 s where the trial took 3.1 s
 SCREEN_Z = 2.0
+#: the score test's Gauss-Newton step is damped as LM's first (``lambda0``): a direction
+#: neither model determines (the basic model's gauge, keyframes before a late encoder) would
+#: make the undamped system indeterminate
+SCORE_DAMPING = 1e-6
 #: shortest bias segment chosen [s] and fewest segments of a log
 MIN_SEGMENT_S = 60.0
 MIN_SEGMENTS = 8
@@ -307,7 +311,7 @@ def score_gain(log: Any, noise: ImuNoise, moving: ModelOptions, sol: Solution
 
     from northfinder.graph.batch import _start_state
     from northfinder.graph.linearize import linearize
-    from northfinder.graph.lm import LM_GROUP, chain_ordering
+    from northfinder.graph.lm import LM_GROUP, chain_ordering, damping
     from northfinder.graph.model import base_motion_of, tilt_rows
 
     st = sol.built.stack
@@ -321,8 +325,18 @@ def score_gain(log: Any, noise: ImuNoise, moving: ModelOptions, sol: Solution
     def predicted(stack: Any, state: Any) -> float:
         lay = Layout.of(stack, LM_GROUP)
         lin = linearize(stack, state, lay)
-        delta = lin.optimize(chain_ordering(lay))
-        return 2.0 * (lin.error(gtsam.VectorValues.Zero(delta)) - lin.error(delta))
+        lam = SCORE_DAMPING   # as LM: a direction neither model determines (a gauge) has no
+        while lam <= 1e6:     # gradient, and the damping keeps its step finite
+            damped = gtsam.GaussianFactorGraph()
+            damped.push_back(lin)
+            damped.push_back(damping(lay, lam))
+            try:
+                delta = damped.optimize(chain_ordering(lay))
+            except RuntimeError:   # numerically indeterminate at this damping: damp more
+                lam *= 100.0
+                continue
+            return 2.0 * (lin.error(gtsam.VectorValues.Zero(delta)) - lin.error(delta))
+        return math.inf   # no prediction: the trial decides
 
     own = 0.0 if sol.converged else predicted(st, sol.state)
     return predicted(stm, x) - own, tilt.n_coef * tilt.dim
@@ -360,10 +374,10 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
 
 
 def _walk_on(noise: ImuNoise, opts: ModelOptions, duration_s: float, drift: dict[str, float],
-             fit0: float) -> tuple[ModelOptions, dict[str, Any]]:
-    """Bias segments of :func:`segment_length` turned on: the options and the
-    ``extra["bias_walk"]`` record, with why (what drifts, or else the model's misfit
-    ``fit0`` with a bias instability)."""
+             fit0: float) -> tuple[ModelOptions, dict[str, Any], str]:
+    """Bias segments of :func:`segment_length` turned on: the options, the
+    ``extra["bias_walk"]`` record with why (what drifts, or else the model's misfit ``fit0``
+    with a bias instability), and the note."""
     T = segment_length(noise, duration_s, opts.keyframe_s)
     ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
     why = (f"the residuals drift over the log ({ws})" if drift
@@ -371,7 +385,17 @@ def _walk_on(noise: ImuNoise, opts: ModelOptions, duration_s: float, drift: dict
                 f"(chi2/dof = {fit0:.3g})")
     return dataclasses.replace(opts, bias_segment_s=T), {
         "bias_segment_s": T, "source": "log", "reason": why,
-        "whiteness": {k: float(v) for k, v in drift.items()}}
+        "whiteness": {k: float(v) for k, v in drift.items()}}, _walk_note(T, why)
+
+
+def _walk_note(T: float, why: str) -> str:
+    return f"bias random walk turned on ({T:.0f}-s bias segments): {why}"
+
+
+def _levels_note(base: ImuNoise, scale: dict[str, float], fit0: float) -> str:
+    return (f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of the {base.name} "
+            f"model, accel {scale['accel']:.3g}x, bias walks {scale['gyro_walk']:.3g}x and "
+            f"{scale['accel_walk']:.3g}x): the {base.name} model gave chi2/dof = {fit0:.3g}")
 
 
 def _fit_levels(log: Any, base: ImuNoise, scale: dict[str, float], opts: ModelOptions,
@@ -493,10 +517,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     # to the log for the moving-base test, a misfit of the model's levels (coarse output
     # counts) says nothing of the biases, and only a drift does
     if not walk_fixed and (drift or (instability and not fits and not estimated)):
-        opts, walk = _walk_on(noise, opts, log.duration_s, drift, fit0)
+        opts, walk, walk_said = _walk_on(noise, opts, log.duration_s, drift, fit0)
         walk_note = len(notes)
-        notes.append(f"bias random walk turned on ({opts.bias_segment_s:.0f}-s bias segments): "
-                     f"{walk['reason']}")
+        notes.append(walk_said)
         sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
         passes += 1
     fit = chi2_per_dof(sol)
@@ -511,11 +534,10 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     after = drifting(sol) if passes else {}
     if after and not walk_fixed and walk["source"] == "off":
         # a drift that shows only at the log's own levels: the walk is tried now
-        opts, walk = _walk_on(noise, opts, log.duration_s, after, fit0)
+        opts, walk, walk_said = _walk_on(noise, opts, log.duration_s, after, fit0)
         walk_note = level_note if level_note >= 0 else len(notes)
-        notes.insert(walk_note, f"bias random walk turned on ({opts.bias_segment_s:.0f}-s bias "
-                                f"segments): {walk['reason']}")
-        level_note += 1 if level_note >= 0 else 0
+        notes.insert(walk_note, walk_said)
+        level_note += int(level_note >= 0)
         sol = solve(log, noise, opts, lat_rad=lat_rad, C0=C0)
         passes += 1
         if estimated:
@@ -523,18 +545,14 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
             passes += n
         after = drifting(sol)
     if level_note >= 0:
-        notes[level_note] = (f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of "
-                             f"the {base.name} model, accel {scale['accel']:.3g}x, bias walks "
-                             f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the "
-                             f"{base.name} model gave chi2/dof = {fit0:.3g}")
+        notes[level_note] = _levels_note(base, scale, fit0)
         noise = dataclasses.replace(noise, name=f"{base.name} scaled to the log")
     if after and walk["source"] == "log":
         sol, opts, after, n = _halved_segments(log, noise, opts, sol, lat_rad, C0,
                                                  after)
         passes += n
         walk["bias_segment_s"] = opts.bias_segment_s
-        notes[walk_note] = (f"bias random walk turned on ({opts.bias_segment_s:.0f}-s bias "
-                            f"segments): {walk['reason']}")
+        notes[walk_note] = _walk_note(float(opts.bias_segment_s or 0.0), walk["reason"])
     if after:
         notes.append("the residuals still drift after the noise fit ("
                      + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())

@@ -142,3 +142,27 @@ def test_without_leaves_the_named_terms_out_and_keeps_the_rest():
     assert wo.sensor.angle_quantum_rad == sc.sensor.angle_quantum_rad > 0
     with pytest.raises(ValueError, match="--without takes every-term keys"):
         RI._settings(RI._parser().parse_args(["--every-term", "--without", "no_such_term"]))
+
+
+@pytest.mark.slow
+def test_the_bias_walk_follows_a_drift_not_the_counts_misfit():
+    """On an every-term constant-rate log (seed 4, encoder) the coarse counts make the model
+    misfit ~2 000x; once the levels are fitted to the log that misfit no longer turns the bias
+    walk on by itself, while the drift that shows only after the noise fit does: the walk's
+    note names the drift, none blames the constant bias, and no 'not to be trusted'."""
+    from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
+    from northfinder.graph.noise_fit import smooth_adaptive
+    from northfinder.sim import simulate
+
+    sc, _ = RI.make_scenario("constant", 4, 600.0, 1.0, True, every_term=True)
+    log = simulate(sc)
+    site_noise, _, _ = resolve_noise(None, log.site)
+    fit = smooth_adaptive(log, site_noise, model_options(motion_log=log, tilt_log=log,
+                                                         rate_hz=log.rate_hz),
+                          lat_rad=latitude_rad(None, log.site))
+    notes = fit.estimate.notes
+    assert fit.estimate.extra["noise"]["chi2_per_dof_before"] > 100.0
+    walk = [n for n in notes if n.startswith("bias random walk turned on")]
+    assert walk and "the residuals drift" in walk[0], notes
+    assert not any("constant bias misfits" in n for n in notes)
+    assert not any("not to be trusted" in n for n in notes), notes
