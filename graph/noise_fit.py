@@ -93,7 +93,7 @@ WHITE_Z = 5.0
 #: z-score, below the likelihood ratio's :data:`WHITE_Z` that decides: the two agreed within
 #: 1 in chi2 on still and settling logs (n = 16-126), and a still base passes the screen
 #: about 2 % of the time (then the trial runs and keeps the base fixed); on a 1 h log the
-#: screen took 0.5 s where the trial took 3.1 s
+#: screen took 0.8-1.0 s where the trial took 3.1 s
 SCREEN_Z = 2.0
 #: the score test's Gauss-Newton step is damped as LM's first (``lambda0``): a direction
 #: neither model determines (the basic model's gauge, keyframes before a late encoder) would
