@@ -239,6 +239,21 @@ def test_the_moving_base_started_from_the_fixed_solution_reaches_the_same_minimu
     assert hw.heading_sigma == pytest.approx(est.heading_sigma, rel=1e-3)
 
 
+def _still_log(tmp_path):
+    """15 min reciprocating on a still base with the default instrument (white noise, constant
+    biases: a nav-FOG's bias instability is a drift the spline takes a part of, and the models
+    are then not nested); (log, its noise model)."""
+    from northfinder.graph.cli.main import main
+    from northfinder.graph.io import read_log
+
+    toml, path = tmp_path / "still.toml", tmp_path / "still.mcap"
+    toml.write_text(SCENARIO.format(duration=900, profile="reciprocate", seed=3, heading=30.0)
+                    .split("[instrument]")[0])
+    assert main(["simulate", "--scenario", str(toml), "-o", str(path), "--quiet"]) == 0
+    log = read_log(str(path))
+    return log, ImuNoise.from_dict(dict(log.site["imu"]))
+
+
 def test_the_likelihood_ratio_compares_every_rows_total(tmp_path):
     """The moving-base trial's gain compares ``Solution.chi2`` (compressed residual plus what
     the block compression set aside): on a still base, where the models are nested, it is
@@ -248,18 +263,9 @@ def test_the_likelihood_ratio_compares_every_rows_total(tmp_path):
     import math
 
     from northfinder.graph import batch
-    from northfinder.graph.cli.main import main
     from northfinder.graph.inputs import model_options
-    from northfinder.graph.io import read_log
 
-    toml, path = tmp_path / "still.toml", tmp_path / "still.mcap"
-    # the default instrument: white noise and constant biases (a nav-FOG's bias instability
-    # is a drift the spline takes a part of, and the models are then not nested)
-    toml.write_text(SCENARIO.format(duration=900, profile="reciprocate", seed=3, heading=30.0)
-                    .split("[instrument]")[0])
-    assert main(["simulate", "--scenario", str(toml), "-o", str(path), "--quiet"]) == 0
-    log = read_log(str(path))
-    noise = ImuNoise.from_dict(dict(log.site["imu"]))
+    log, noise = _still_log(tmp_path)
     opts = model_options(motion_log=log, tilt_log=log)
     lat = math.radians(34.25)
     fixed = batch.solve(log, noise, opts, lat_rad=lat)
@@ -284,16 +290,9 @@ def test_a_still_base_is_screened_without_the_trial(tmp_path, monkeypatch):
     import math
 
     from northfinder.graph import noise_fit
-    from northfinder.graph.cli.main import main
     from northfinder.graph.inputs import model_options
-    from northfinder.graph.io import read_log
 
-    toml, path = tmp_path / "still.toml", tmp_path / "still.mcap"
-    toml.write_text(SCENARIO.format(duration=900, profile="reciprocate", seed=3, heading=30.0)
-                    .split("[instrument]")[0])
-    assert main(["simulate", "--scenario", str(toml), "-o", str(path), "--quiet"]) == 0
-    log = read_log(str(path))
-    noise = ImuNoise.from_dict(dict(log.site["imu"]))
+    log, noise = _still_log(tmp_path)
     solved = []
     real_solve = noise_fit.solve
 
