@@ -258,7 +258,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     tilt = tilt_rows(log.t[kf], base_motion_of(noise, opts))
     n_tilt, tilt_dim = (0, 2) if tilt is None else (tilt.n_coef, tilt.dim)
     lay = Layout(len(kf), n_seg, opts.extended, 1, n_tilt, 0, tilt_dim)
-    state = None if start is None else _start_state(start, lay)
+    state = None if start is None else start_state(start, lay)
     if state is not None:
         lin = Linearization(state.get(lay.g(0)).copy(), float(state.get(slice(3, 4))[0]),
                             state.R, state.get(lay.x).copy() if opts.extended else None)
@@ -299,7 +299,7 @@ def _solve(log: ImuLog, noise: ImuNoise, opts: ModelOptions, lat_rad: float,
     return Solution(built, state, state.to_values(lay), err, its, outer, conv, linear, timing)
 
 
-def _start_state(start: Solution, lay: Layout) -> GraphState | None:
+def start_state(start: Solution, lay: Layout) -> GraphState | None:
     """``start``'s state where it fits ``lay``: as it is on the same layout, with zero tilt
     coefficients appended where ``lay`` adds a moving base to ``start``'s fixed one (the fixed
     base is the moving one at zero tilt: the trial of graph.noise_fit starts from the fixed
@@ -627,4 +627,4 @@ def chi2_per_dof(sol: Solution) -> float:
 __all__ = ["smooth_batch", "solve", "Solution", "initial_values", "propagate_attitudes",
            "encoder_start", "estimate_from_solution", "check_duration", "CONSTANT_BLOCKS",
            "EXTENDED_BLOCKS", "constant_blocks", "instrument_dict", "constant_values",
-           "MAX_LM_ITERATIONS", "chi2_per_dof"]
+           "MAX_LM_ITERATIONS", "chi2_per_dof", "start_state"]

@@ -60,16 +60,30 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, cast
 
+import gtsam
 import numpy as np
 
 from northfinder.factors.base_motion import BaseMotion
 from northfinder.factors.imu_log import ImuLog, concat_logs
 from northfinder.factors.imu_noise import FLICKER_FLOOR, ImuNoise
 from northfinder.graph import keys as K
-from northfinder.graph.batch import Solution, chi2_per_dof, estimate_from_solution, solve
-from northfinder.graph.linearize import Layout, constant_rows, linear_system, rows_by_kind
+from northfinder.graph.batch import (
+    Solution,
+    chi2_per_dof,
+    estimate_from_solution,
+    solve,
+    start_state,
+)
+from northfinder.graph.linearize import (
+    Layout,
+    constant_rows,
+    linear_system,
+    linearize,
+    rows_by_kind,
+)
+from northfinder.graph.lm import LM_GROUP, chain_ordering, damping
 from northfinder.graph.misfit import MAX_CHI2_PER_DOF
-from northfinder.graph.model import ModelOptions
+from northfinder.graph.model import ModelOptions, base_motion_of, tilt_rows
 from northfinder.graph.results import Estimate
 from northfinder.graph.verdict import Motion
 
@@ -307,19 +321,12 @@ def score_gain(log: Any, noise: ImuNoise, moving: ModelOptions, sol: Solution
     base), from one linearisation of the solved factors with the spline's rows added (its
     columns enter only through the base attitude of the table rows, factors.base_motion): no
     rebuild and no iterations."""
-    import gtsam
-
-    from northfinder.graph.batch import _start_state
-    from northfinder.graph.linearize import linearize
-    from northfinder.graph.lm import LM_GROUP, chain_ordering, damping
-    from northfinder.graph.model import base_motion_of, tilt_rows
-
     st = sol.built.stack
     tilt = tilt_rows(log.t[sol.built.kf], base_motion_of(noise, moving))
     if tilt is None:
         return 0.0, 0
     stm = dataclasses.replace(st, tilt=tilt)
-    x = _start_state(sol, Layout.of(stm))
+    x = start_state(sol, Layout.of(stm))
     assert x is not None, "the fixed solution's layout is the moving one's without the spline"
 
     def predicted(stack: Any, state: Any) -> float:
@@ -361,10 +368,8 @@ def _moving_base_trial(log: Any, noise: ImuNoise, opts: ModelOptions, sol: Solut
     if n == 0 or score < n + SCREEN_Z * math.sqrt(2.0 * n):
         return sol, opts, None
     trial = solve(log, noise, trial_opts, lat_rad=lat_rad, C0=C0, start=sol)
-    tilt = trial.built.stack.tilt
-    n = 0 if tilt is None else tilt.n_coef * tilt.dim
     gain = sol.chi2 - trial.chi2   # the totals: Solution.chi2
-    if n == 0 or gain <= n + WHITE_Z * math.sqrt(2.0 * n):
+    if gain <= n + WHITE_Z * math.sqrt(2.0 * n):   # n: the spline's, as score_gain counted
         return sol, opts, None
     why = ("the accelerometer residuals drift on a turning table and a slowly tilting base "
            "explains them" if "accelerometer" in drift else
