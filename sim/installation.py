@@ -9,7 +9,8 @@ The chain from the earth to the IMU case (each factor a rigid rotation, see conv
   and y axes, ``d(t) = rate t + amplitude sin(2 pi t / period) + settle (1 - exp(-t / tau_s))``
   per axis [rad]; right-handed signs. The settling term is a pier or table that creeps towards
   its rest after set-up (0.1-0.5 deg over tens of minutes on real benches), the sinusoid a
-  thermal cycle. Its exact rates and accelerations go into the rigid-body chain, so the
+  thermal cycle; with an onset ``t_0`` the settling starts then (``t - t_0`` for ``t`` and
+  nothing before: a bump, a load put on the bench mid-run). Its exact rates and accelerations go into the rigid-body chain, so the
   accelerometers see the tilt and the gyros its rate, from the same motion.
 - ``W(theta) = Rx(eps cos(theta + phi)) Ry(eps sin(theta + phi))``: the rotor axis wobble
   (bearing runout, first harmonic: the axis cones once per table turn); set by the scenario's
@@ -88,6 +89,8 @@ class Installation:
         Final tilt of the exponential settling about base x, y [rad].
     base_settle_time_s : float
         Settling time constant ``tau_s`` [s], > 0.
+    base_settle_start_s : float
+        Onset ``t_0`` of the settling [s], >= 0 (0: from the start of the log).
     """
 
     mount_tilt_rad: tuple[float, float] = (0.0, 0.0)
@@ -100,13 +103,14 @@ class Installation:
     base_tilt_period_s: float = 86400.0
     base_settle_rad: tuple[float, float] = (0.0, 0.0)
     base_settle_time_s: float = 1200.0
+    base_settle_start_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("mount_tilt_rad", "encoder_harmonics_rad", "encoder_harmonic_phases_rad",
                      "base_tilt_rate_radps", "base_tilt_amplitude_rad", "base_settle_rad"):
             object.__setattr__(self, name, _pair(name, getattr(self, name)))
         for name in ("mount_azimuth_rad", "encoder_latency_s", "base_tilt_period_s",
-                     "base_settle_time_s"):
+                     "base_settle_time_s", "base_settle_start_s"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         for name in ("mount_tilt_rad", "base_tilt_amplitude_rad", "base_settle_rad"):
             if max(abs(x) for x in getattr(self, name)) > MAX_TILT_RAD:
@@ -121,6 +125,8 @@ class Installation:
             raise ValueError(f"base_tilt_period_s must be > 0, got {self.base_tilt_period_s:g}")
         if self.base_settle_time_s <= 0:
             raise ValueError(f"base_settle_time_s must be > 0, got {self.base_settle_time_s:g}")
+        if self.base_settle_start_s < 0:
+            raise ValueError(f"base_settle_start_s must be >= 0, got {self.base_settle_start_s:g}")
 
     @classmethod
     def from_datasheet(cls, *, mount_tilt_arcsec: Any = (0.0, 0.0),
@@ -130,7 +136,8 @@ class Installation:
                        base_tilt_rate_arcsec_per_h: Any = (0.0, 0.0),
                        base_tilt_amplitude_arcsec: Any = (0.0, 0.0),
                        base_tilt_period_h: float = 24.0, base_settle_arcsec: Any = (0.0, 0.0),
-                       base_settle_time_min: float = 20.0) -> "Installation":
+                       base_settle_time_min: float = 20.0,
+                       base_settle_start_min: float = 0.0) -> "Installation":
         """Build from installation-sheet units: arcsec, deg, ms, arcsec/h, h, min."""
         return cls(
             mount_tilt_rad=tuple(np.array(_pair("mount_tilt_arcsec", mount_tilt_arcsec)) * ARCSEC),
@@ -148,7 +155,8 @@ class Installation:
             base_tilt_period_s=_finite("base_tilt_period_h", base_tilt_period_h) * 3600.0,
             base_settle_rad=tuple(np.array(_pair("base_settle_arcsec", base_settle_arcsec))
                                   * ARCSEC),
-            base_settle_time_s=_finite("base_settle_time_min", base_settle_time_min) * 60.0)
+            base_settle_time_s=_finite("base_settle_time_min", base_settle_time_min) * 60.0,
+            base_settle_start_s=_finite("base_settle_start_min", base_settle_start_min) * 60.0)
 
     # ----------------------------------------------------------------------------------------
     @property
@@ -194,11 +202,14 @@ class Installation:
         W = 2.0 * math.pi / self.base_tilt_period_s
         s, c = np.sin(W * t), np.cos(W * t)
         ts = self.base_settle_time_s
-        e = np.exp(-t / ts)
+        since = np.asarray(t, float) - self.base_settle_start_s
+        on = since >= 0.0
+        e = np.where(on, np.exp(-np.maximum(since, 0.0) / ts), 0.0)
+        settled = np.where(on, 1.0 - e, 0.0)
         out = []
         for r, A, S in zip(self.base_tilt_rate_radps, self.base_tilt_amplitude_rad,
                            self.base_settle_rad, strict=True):
-            out.append((r * t + A * s + S * (1.0 - e), r + A * W * c + (S / ts) * e,
+            out.append((r * t + A * s + S * settled, r + A * W * c + (S / ts) * e,
                         -A * W * W * s - (S / ts**2) * e))
         return tuple(out)
 
@@ -228,4 +239,5 @@ class Installation:
             "base_tilt_period_s": self.base_tilt_period_s,
             "base_settle_rad": list(self.base_settle_rad),
             "base_settle_time_s": self.base_settle_time_s,
+            "base_settle_start_s": self.base_settle_start_s,
         }

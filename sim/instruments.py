@@ -207,7 +207,7 @@ DEFAULT_Z_SCALE_PRIOR_PPM: float = 1000.0
 _INSTALL_KEYS = ("mount_tilt_arcsec", "mount_azimuth_deg", "encoder_harmonics_arcsec",
                  "encoder_harmonic_phases_deg", "encoder_latency_ms",
                  "base_tilt_rate_arcsec_per_h", "base_tilt_amplitude_arcsec", "base_tilt_period_h",
-                 "base_settle_arcsec", "base_settle_time_min")
+                 "base_settle_arcsec", "base_settle_time_min", "base_settle_start_min")
 _SENSOR_KEYS = ("gyro_scale_ppm", "gyro_misalignment_arcsec", "gyro_z_sensitivity_arcsec",
                 "gyro_z_asymmetry_ppm", "accel_scale_ppm", "accel_misalignment_arcsec",
                 "accel_k2_ug_per_g2", "gyro_g_sensitivity_dph_per_g",

@@ -172,6 +172,29 @@ def test_settling_and_thermal_base_match_numerical_differentiation_of_the_chain(
         assert np.max(np.abs(f[0] - f_fd)) < 1e-9, t0
 
 
+def test_settling_with_an_onset_starts_then_and_is_one_rigid_motion():
+    """A settling that starts at t0 = 2 s: no tilt and no tilt rate before t0, S (1 - exp(-(t -
+    t0) / tau)) after it, and the sensors equal d/dt of the chain (finite differences) on both
+    sides; the datasheet key is in minutes."""
+    inst = Installation(base_settle_rad=(3e-3, -2e-3), base_settle_time_s=4.0,
+                        base_settle_start_s=2.0)
+    (dx, rx, ax), (dy, _, _) = inst.base_tilt(np.array([0.0, 1.9, 2.0, 6.0]))
+    assert np.all(dx[:2] == 0.0) and np.all(rx[:2] == 0.0) and np.all(ax[:2] == 0.0)
+    assert dx[2] == 0.0 and rx[2] == pytest.approx(3e-3 / 4.0)
+    assert dx[3] == pytest.approx(3e-3 * (1 - np.exp(-1.0)))
+    assert dy[3] == pytest.approx(-2e-3 * (1 - np.exp(-1.0)))
+    sc = Scenario.with_arms(LAT, H, 30 * DEG, 0.01, -0.02, dwell(8.0), ImuErrors.preset("ideal"),
+                            r1_m=0.05, r2_m=0.04, outer_arm_m=(0.01, -0.02), installation=inst)
+    for t0 in (0.7, 3.1, 6.5):
+        om, f = instantaneous_truth(sc, np.array([t0]))
+        om_fd, f_fd = _fd_truth(sc, t0)
+        assert np.max(np.abs(om[0] - om_fd)) < 1e-10, t0
+        assert np.max(np.abs(f[0] - f_fd)) < 1e-9, t0
+    assert Installation.from_datasheet(base_settle_start_min=15).base_settle_start_s == 900.0
+    with pytest.raises(ValueError, match="base_settle_start_s"):
+        Installation(base_settle_start_s=-1.0)
+
+
 def test_rlg_lab_presets_carry_the_real_sensor_terms():
     """rlg-lab: 0.1" / 1.2 mm/s counts, a 0.5" dither residual, warm-up with 15 min; its
     -installed variant adds a 0.2 / 0.08 deg settling base with 15 min and a 1 h thermal cycle;
