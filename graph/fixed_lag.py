@@ -350,6 +350,25 @@ class FixedLagWindow(LayoutProblem):
             return None
         return replace(self.template, walk=self.walk, priors=priors, tilt=tilt)
 
+    def residuals(self, c: int | None = None) -> dict[str, np.ndarray]:
+        """Whitened residual rows (n, d) of the rotation and accelerometer factors at the
+        current state, in time order: those of the first ``c`` window keyframes (the rows
+        :meth:`marginalise` takes out), or of the whole window (None)."""
+        assert self.x is not None
+        parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for s in self._stacks_now():
+            part = s if c is None else restack(s, self.lay.n_kf, 0, 0, self.a + c)
+            if part is None:
+                continue
+            for kind, r in lz.rows_by_kind(part, self.x, self.lay).items():
+                if kind in ("rotation", "accelerometer"):
+                    parts.setdefault(kind, []).append((r.k, r.e))
+        out = {}
+        for kind, got in parts.items():
+            k = np.concatenate([g[0] for g in got])
+            out[kind] = np.concatenate([g[1] for g in got])[np.argsort(k, kind="stable")]
+        return out
+
     def rows_error(self, x: lz.GraphState) -> float:
         """Error of the window's factors at ``x`` (the linear prior left out; the priors in
         until they joined it)."""

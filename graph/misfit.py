@@ -5,10 +5,21 @@
 the whitened residual sum of squares (including what the accelerometer-block compression set
 aside) per degree of freedom: about 1 when the noise model holds. The batch and the window
 report it the same way, with the same notes for a misfit and for a solver that did not converge.
+
+Whether the residuals of one factor kind are white, from their sums over ``M`` consecutive
+stretches of the log (``n_m`` rows each)::
+
+    W = mean_m( (sum_{i in m} e_i)^2 / n_m ) / mean_i(e_i^2),
+
+about 1 for white residuals, growing with the stretch length for a drift (a bias warm-up, a
+base that tilts); its sd is ``sqrt(2 / (M d))`` for rows ``d`` wide.
 """
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 if TYPE_CHECKING:
     from northfinder.graph.model import BuiltGraph
@@ -16,6 +27,10 @@ if TYPE_CHECKING:
 #: whitened residual sum of squares per degree of freedom above which the base is declared
 #: not stationary (about 1 when the model holds; the Huber loss caps short shocks)
 MAX_CHI2_PER_DOF = 3.0
+#: stretches of the whiteness test
+WHITE_STRETCHES = 16
+#: z-score of the whiteness test (its statistic's sd is sqrt(2 / (M d)))
+WHITE_Z = 5.0
 
 
 def data_dof(built: BuiltGraph, with_gauge: bool = True) -> int:
@@ -41,6 +56,23 @@ def misfit_notes(fit: float) -> list[str]:
             "the sigmas are not to be trusted"]
 
 
+def whiteness(e: np.ndarray, stretches: int = WHITE_STRETCHES) -> float | None:
+    """The whiteness statistic ``W`` of whitened residual rows ``e`` (n, d) in time order
+    (module docstring; about 1 when white, larger for a drift), None with too few rows."""
+    if len(e) < 4 * stretches:
+        return None
+    level = float(np.mean(e ** 2))
+    if level <= 0.0:
+        return None
+    z2 = [np.sum(q, axis=0) ** 2 / len(q) for q in np.array_split(e, stretches)]
+    return float(np.mean(z2)) / level
+
+
+def white_band(e: np.ndarray) -> float:
+    """The top of the white band of ``W`` for rows ``e`` (n, d): ``1 + WHITE_Z sqrt(2 / (M d))``."""
+    return 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * e.shape[-1]))
+
+
 def convergence_notes(converged: bool, iterations: int) -> list[str]:
     """The note of a solver that stopped before meeting its tolerance, else none."""
     if converged:
@@ -49,4 +81,5 @@ def convergence_notes(converged: bool, iterations: int) -> list[str]:
             "sigmas are not to be trusted (a longer log is easier)"]
 
 
-__all__ = ["MAX_CHI2_PER_DOF", "data_dof", "misfit", "misfit_notes", "convergence_notes"]
+__all__ = ["MAX_CHI2_PER_DOF", "WHITE_STRETCHES", "WHITE_Z", "data_dof", "misfit",
+           "misfit_notes", "convergence_notes", "whiteness", "white_band"]

@@ -56,7 +56,7 @@ import dataclasses
 import itertools
 import math
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, cast
 
@@ -82,7 +82,12 @@ from northfinder.graph.linearize import (
     rows_by_kind,
 )
 from northfinder.graph.lm import LM_GROUP, chain_ordering, damping
-from northfinder.graph.misfit import MAX_CHI2_PER_DOF
+from northfinder.graph.misfit import (
+    MAX_CHI2_PER_DOF,
+    WHITE_Z,
+    white_band,
+    whiteness,
+)
 from northfinder.graph.model import ModelOptions, base_motion_of, tilt_rows
 from northfinder.graph.results import Estimate
 from northfinder.graph.verdict import Motion
@@ -99,10 +104,6 @@ MAX_PASSES = 4
 SCALE_TOL = 0.03
 #: unit-noise draws of the redundancy (module docstring)
 REDUNDANCY_DRAWS = 4
-#: stretches of the whiteness test
-WHITE_STRETCHES = 16
-#: z-score of the whiteness test (its statistic's sd is sqrt(2 / (M d)))
-WHITE_Z = 5.0
 #: the moving-base trial runs only where the score test (:func:`score_gain`) reaches this
 #: z-score, below the likelihood ratio's :data:`WHITE_Z` that decides: the two agreed within
 #: 1 in chi2 on still and settling logs (n = 16-126), and a still base passes the screen
@@ -245,23 +246,6 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     return Components(chi2, dof)
 
 
-def whiteness(e: np.ndarray, stretches: int = WHITE_STRETCHES) -> float | None:
-    """The whiteness statistic ``W`` of whitened residual rows ``e`` (n, d) in time order
-    (module docstring; about 1 when white, larger for a drift), None with too few rows."""
-    if len(e) < 4 * stretches:
-        return None
-    level = float(np.mean(e ** 2))
-    if level <= 0.0:
-        return None
-    z2 = [np.sum(q, axis=0) ** 2 / len(q) for q in np.array_split(e, stretches)]
-    return float(np.mean(z2)) / level
-
-
-def _band(e: np.ndarray) -> float:
-    """The top of the white band of ``W`` for rows ``e`` (n, d): ``1 + WHITE_Z sqrt(2 / (M d))``."""
-    return 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * e.shape[-1]))
-
-
 def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dict[str, float]:
     """The kinds (``rotation``, ``accelerometer``) whose residuals drift: their ``W`` over
     ``W_0``, the mean ``W`` of white noise through the same fit, above the band ``1 + WHITE_Z
@@ -275,7 +259,8 @@ def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dic
         # constant biases on a fixed, rigid base take out little of a drift (W_0 is about 1 or
         # more): residuals inside the white band need no draws (a free tilt, a spline or bias
         # segments take out the low frequencies, and W_0 falls below 1)
-        tested = {k: r for k, r in tested.items() if cast(float, whiteness(r.e)) > _band(r.e)}
+        tested = {k: r for k, r in tested.items()
+                  if cast(float, whiteness(r.e)) > white_band(r.e)}
     if not tested:
         return {}
     dr = _draws(sol, kinds, draws, seed)
@@ -285,7 +270,7 @@ def drifting(sol: Solution, draws: int = REDUNDANCY_DRAWS, seed: int = 1) -> dic
         d = dr.width[kind]
         W0 = [whiteness(e[dr.slices[kind]].reshape(-1, d)) for e in dr.residuals]
         W_white = float(np.mean([v for v in W0 if v is not None] or [1.0]))
-        if W / W_white > _band(rows.e):
+        if W / W_white > white_band(rows.e):
             out[kind] = W / W_white
     return out
 
@@ -614,20 +599,36 @@ def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_ra
 def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: ModelOptions, *,
                     window_s: float, lat_rad: float, base_fixed: bool = False,
                     update_s: float | None = None, progress: bool = False,
-                    prefetch: bool = False) -> tuple[WindowResult, ImuNoise]:
+                    prefetch: bool = False, replay: Callable[[], Any] | None = None
+                    ) -> tuple[WindowResult, ImuNoise]:
     """The sliding window with the batch's choices of noise levels and base model taken on
     ``head`` (:func:`noise_from_head`; None: ``noise`` and ``opts`` as given), what
     ``smooth --window`` runs: graph.window.smooth_window over ``source`` (a log or its
-    consecutive pieces), the head's notes first. Returns the result and the noise model
+    consecutive pieces), the head's notes first. Where the head kept the base fixed on a
+    turning table but the whole log's residuals drift (:func:`_late_motion`), the window runs
+    again over ``replay()`` (the source anew) with the moving base, kept when the likelihood
+    ratio says so (a log in memory is its own replay). Returns the result and the noise model
     solved with."""
     from northfinder.graph.window import smooth_window
+
+    if replay is None and isinstance(source, ImuLog):
+        replay = lambda: source  # noqa: E731 - the log is the source again
 
     said: list[str] = []
     if head is not None:
         noise, opts, said = noise_from_head(head, noise, opts, lat_rad=lat_rad,
                                             base_fixed=base_fixed)
-    res = smooth_window(source, noise, opts, window_s=window_s, update_s=update_s,
-                        lat_rad=lat_rad, progress=progress, prefetch=prefetch)
+
+    def run(src: Any, o: ModelOptions) -> WindowResult:
+        return smooth_window(src, noise, o, window_s=window_s, update_s=update_s,
+                             lat_rad=lat_rad, progress=progress, prefetch=prefetch)
+
+    res = run(source, opts)
+    seen = head if head is not None else source if isinstance(source, ImuLog) else None
+    if (replay is not None and not base_fixed and opts.base_motion is None
+            and seen is not None and Motion.of(seen).moves):
+        res, late = _late_motion(res, lambda o: run(replay(), o), opts)
+        said += late
     if said:
         est = res.estimate
         res = dataclasses.replace(res, estimate=dataclasses.replace(
@@ -635,6 +636,36 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
     return res, noise
 
 
+def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult],
+                 opts: ModelOptions) -> tuple[WindowResult, list[str]]:
+    """A base that starts to move after the window's head (on a turning table): where the
+    residuals drift over the log (``extra["drift"]``: graph.misfit's ``W`` above the white
+    band) or the log misfits (chi2/dof at or above graph.misfit.MAX_CHI2_PER_DOF), the window
+    with the moving base (``rerun``), kept where its chi2 gain exceeds the spline's ``n``
+    coefficients by ``WHITE_Z sqrt(2 n)`` (:func:`_moving_base_trial`'s test on the window's
+    totals); else ``res``, with a note where the residuals drift. The notes to add."""
+    extra = res.estimate.extra
+    drift = extra.get("drift", {})
+    if not drift and extra["chi2_per_dof"] < MAX_CHI2_PER_DOF:
+        return res, []
+    trial = rerun(dataclasses.replace(opts, base_motion=BaseMotion()))
+    n = int(trial.estimate.extra.get("tilt_coefficients", 0))
+    gain = float(extra["chi2"]) - float(trial.estimate.extra["chi2"])
+    ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
+    why = (f"the residuals drift ({ws})" if drift
+           else f"the model misfits (chi2/dof = {extra['chi2_per_dof']:.3g})")
+    if n and gain > n + WHITE_Z * math.sqrt(2.0 * n):
+        return trial, [f"moving base turned on over the whole log: {why} though the log's "
+                       "first minutes showed a still base, and a slowly tilting base explains "
+                       f"it (the window gains {gain:.3g} in chi2 for {n} spline coefficients; "
+                       "it ran twice)"]
+    if not drift:   # the misfit note says the rest
+        return res, []
+    return res, [f"the residuals drift over the log ({ws}) and a moving base does not explain "
+                 "it: a bias drift the window's first minutes did not show (the batch, "
+                 "`smooth` without --window, models it); the sigmas may be too small"]
+
+
 __all__ = ["AdaptiveFit", "head_of", "noise_from_head", "window_adaptive", "HEAD_S", "Components",
-           "smooth_adaptive", "score_gain", "variance_components", "whiteness", "drifting",
+           "smooth_adaptive", "score_gain", "variance_components", "drifting",
            "segment_length", "MIN_CHI2_PER_DOF", "MAX_PASSES", "SCREEN_Z"]

@@ -146,6 +146,14 @@ def estimate_schema() -> dict[str, Any]:
     }
     props["noise"] = noise_fit_schema()
     props["bias_walk"] = bias_walk_schema()
+    props["drift"] = {"type": "object", "additionalProperties": _NONNEG,
+                      "description": "the window: the factor kinds (rotation, accelerometer) "
+                                     "whose whitened residuals drift over the log, with their "
+                                     "whiteness W (above the white band; empty: white)"}
+    props["chi2"] = {**_NONNEG, "description": "the window: every row's whitened chi2 (the "
+                                               "total behind chi2_per_dof)"}
+    props["tilt_coefficients"] = {**_INT, "description": "the window: moving-base spline "
+                                                        "coefficients held (0: a fixed base)"}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": "northfinder/estimate.schema.json",

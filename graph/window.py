@@ -53,6 +53,8 @@ from northfinder.graph.misfit import (
     data_dof,
     misfit,
     misfit_notes,
+    white_band,
+    whiteness,
 )
 from northfinder.graph.model import (
     Linearization,
@@ -250,6 +252,8 @@ class WindowSmoother:
         #: wall time per stage [s] (Estimate.extra["timing_s"])
         self.timing: dict[str, float] = dict.fromkeys(TIMING_STAGES, 0.0)
         self.t_first = math.nan   #: time of the first keyframe [s]
+        #: whitened rotation and accelerometer residuals of the rows that left, in time order
+        self.left_rows: dict[str, list[np.ndarray]] = {}
 
     def _keyframe_attitudes(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int
                             ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -342,6 +346,8 @@ class WindowSmoother:
         tic = time.perf_counter()
         c = fw.leaving(t_now - self.lag)
         if c > 0:
+            for kind, e in fw.residuals(c).items():
+                self.left_rows.setdefault(kind, []).append(e)
             fit.chi2 += fw.marginalise(c)
         self.timing["marginalise"] += time.perf_counter() - tic
         self.good = _Snapshot(values, t_now, fit.copy(), self.converged, self.settle_steps,
@@ -401,6 +407,22 @@ class WindowSmoother:
         if self.good is None:
             raise NorthfinderError("log is too short for the sliding window")
         self.converged, self.settle_steps = self.good.converged, self.good.iterations
+
+    def drift(self) -> dict[str, float]:
+        """The kinds (``rotation``, ``accelerometer``) whose residuals over the log drift:
+        graph.misfit's whiteness ``W`` above the white band (the rows that left at their
+        estimates then, the rest at the last update's); their ``W``."""
+        assert self.good is not None and self.good.fit.fw is not None
+        rows = {k: list(v) for k, v in self.left_rows.items()}
+        for kind, e in self.good.fit.fw.residuals().items():
+            rows.setdefault(kind, []).append(e)
+        out = {}
+        for kind, es in rows.items():
+            e = np.concatenate(es)
+            W = whiteness(e)
+            if W is not None and W > white_band(e):
+                out[kind] = W
+        return out
 
     def row(self, est: gtsam.Values, cov: np.ndarray, t_now: float) -> None:
         """Append the series row of ``est`` with the joint posterior covariance ``cov`` (of
@@ -467,9 +489,12 @@ class WindowSmoother:
         fit = self.good.fit.value()
         self.timing["covariances"] += time.perf_counter() - tic
         notes += misfit_notes(fit) + convergence_notes(self.converged, self.settle_steps)
+        fw = self.good.fit.fw
         extra: dict[str, Any] = {
             "window_s": self.lag, "keyframe_s": opts.keyframe_s,
             "latitude_deg": math.degrees(self.lat_rad), "chi2_per_dof": fit,
+            "chi2": self.good.fit.total(), "drift": self.drift(),
+            "tilt_coefficients": fw.lay.tilt_dim * (fw.tilt_first + fw.n_tilt),
             "stationary": bool(fit < MAX_CHI2_PER_DOF), "timing_s": dict(self.timing),
             "bias_segments": self.segment_biases(self.good.fit.fw)}
         chosen, said = model_choices(opts)
@@ -502,15 +527,19 @@ class WindowMisfit:
         """An independent copy (the window's arrays are never changed in place)."""
         return replace(self, fw=None if self.fw is None else replace(self.fw))
 
-    def value(self) -> float:
-        """chi2/dof with the rows still in the window evaluated at its estimate."""
+    def total(self) -> float:
+        """Every row's chi2, those still in the window evaluated at its estimate."""
         final = 0.0
         fw = self.fw
         if fw is not None and fw.x is not None:
             final = 2.0 * fw.rows_error(fw.x)
             if fw.prior is not None:   # the priors joined the linear prior
                 final += fw.prior_chi2()
-        return misfit(self.chi2 + final, self.dof, self.n_par)
+        return self.chi2 + final
+
+    def value(self) -> float:
+        """chi2/dof with the rows still in the window evaluated at its estimate."""
+        return misfit(self.total(), self.dof, self.n_par)
 
 
 @dataclass(frozen=True)

@@ -385,7 +385,8 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
     res, noise = window_adaptive(data, head, noise, o, window_s=window_s, lat_rad=lat,
                                  base_fixed=moving_base is False or opts is not None,
                                  update_s=update_s, progress=progress,
-                                 prefetch=checked is not None)
+                                 prefetch=checked is not None,
+                                 replay=lambda: _pieces(source, use_encoder, read)[2])
     if checked is not None:
         _warn_all(checked.warnings)
     return Run(res.estimate, noise, noise_source, first, res.series)

@@ -14,17 +14,15 @@ from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.factors.units import ARCSEC, DPH, UG
 from northfinder.graph.batch import solve
 from northfinder.graph.linearize import Layout, rows_by_kind
+from northfinder.graph.misfit import WHITE_STRETCHES, WHITE_Z, whiteness
 from northfinder.graph.model import ModelOptions
 from northfinder.graph.noise_fit import (
     MIN_SEGMENT_S,
     MIN_SEGMENTS,
-    WHITE_STRETCHES,
-    WHITE_Z,
     drifting,
     segment_length,
     smooth_adaptive,
     variance_components,
-    whiteness,
 )
 from northfinder.graph.results import heading_error
 from northfinder.sim import ImuErrors, simulate
