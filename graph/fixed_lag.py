@@ -350,10 +350,12 @@ class FixedLagWindow(LayoutProblem):
             return None
         return replace(self.template, walk=self.walk, priors=priors, tilt=tilt)
 
-    def residuals(self, c: int | None = None) -> dict[str, np.ndarray]:
-        """Whitened residual rows (n, d) of the rotation and accelerometer factors at the
-        current state, in time order: those of the first ``c`` window keyframes (the rows
-        :meth:`marginalise` takes out), or of the whole window (None)."""
+    def residuals(self, c: int | None = None,
+                  kinds: tuple[str, ...] = ("rotation", "accelerometer")
+                  ) -> dict[str, np.ndarray]:
+        """Whitened residual rows (n, d) of the factor ``kinds`` (graph.linearize.rows_by_kind)
+        at the current state, in time order: those of the first ``c`` window keyframes (the
+        rows :meth:`marginalise` takes out), or of the whole window (None)."""
         assert self.x is not None
         parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         for s in self._stacks_now():
@@ -361,7 +363,7 @@ class FixedLagWindow(LayoutProblem):
             if part is None:
                 continue
             for kind, r in lz.rows_by_kind(part, self.x, self.lay).items():
-                if kind in ("rotation", "accelerometer"):
+                if kind in kinds:
                     parts.setdefault(kind, []).append((r.k, r.e))
         out = {}
         for kind, got in parts.items():

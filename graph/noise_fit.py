@@ -114,6 +114,10 @@ SCREEN_Z = 2.0
 #: neither model determines (the basic model's gauge, keyframes before a late encoder) would
 #: make the undamped system indeterminate
 SCORE_DAMPING = 1e-6
+#: the window's heading wander (graph.window.heading_wander, N(0, 1) per update for a still
+#: base; still logs gave 1.5-2.6 over 9-34 updates) above which the whole-log moving base is
+#: tried
+WANDER_Z = 4.0
 #: shortest bias segment chosen [s] and fewest segments of a log
 MIN_SEGMENT_S = 60.0
 MIN_SEGMENTS = 8
@@ -640,19 +644,23 @@ def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult
                  opts: ModelOptions) -> tuple[WindowResult, list[str]]:
     """A base that starts to move after the window's head (on a turning table): where the
     residuals drift over the log (``extra["drift"]``: graph.misfit's ``W`` above the white
-    band) or the log misfits (chi2/dof at or above graph.misfit.MAX_CHI2_PER_DOF), the window
+    band), the heading wandered (``extra["heading_wander"]`` above :data:`WANDER_Z`: a drifting
+    base is absorbed by the sliding estimate with white residuals on a constant-rate table) or
+    the log misfits (chi2/dof at or above graph.misfit.MAX_CHI2_PER_DOF), the window
     with the moving base (``rerun``), kept where its chi2 gain exceeds the spline's ``n``
     coefficients by ``WHITE_Z sqrt(2 n)`` (:func:`_moving_base_trial`'s test on the window's
     totals); else ``res``, with a note where the residuals drift. The notes to add."""
     extra = res.estimate.extra
     drift = extra.get("drift", {})
-    if not drift and extra["chi2_per_dof"] < MAX_CHI2_PER_DOF:
+    wander = float(extra.get("heading_wander", 0.0))
+    if not drift and wander <= WANDER_Z and extra["chi2_per_dof"] < MAX_CHI2_PER_DOF:
         return res, []
     trial = rerun(dataclasses.replace(opts, base_motion=BaseMotion()))
     n = int(trial.estimate.extra.get("tilt_coefficients", 0))
     gain = float(extra["chi2"]) - float(trial.estimate.extra["chi2"])
     ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
-    why = (f"the residuals drift ({ws})" if drift
+    why = (f"the residuals drift ({ws})" if drift else
+           f"the heading wandered by {wander:.3g} of its sigmas" if wander > WANDER_Z
            else f"the model misfits (chi2/dof = {extra['chi2_per_dof']:.3g})")
     if n and gain > n + WHITE_Z * math.sqrt(2.0 * n):
         return trial, [f"moving base turned on over the whole log: {why} though the log's "

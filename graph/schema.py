@@ -147,9 +147,14 @@ def estimate_schema() -> dict[str, Any]:
     props["noise"] = noise_fit_schema()
     props["bias_walk"] = bias_walk_schema()
     props["drift"] = {"type": "object", "additionalProperties": _NONNEG,
-                      "description": "the window: the factor kinds (rotation, accelerometer) "
-                                     "whose whitened residuals drift over the log, with their "
-                                     "whiteness W (above the white band; empty: white)"}
+                      "description": "the window: the factor kinds (rotation, accelerometer, "
+                                     "encoder, axis) whose whitened residuals drift over the "
+                                     "log, with their whiteness W (above the white band; "
+                                     "empty: white)"}
+    props["heading_wander"] = {**_NONNEG, "description": "the window: the largest move of the "
+                                                        "heading from an update to the end, in "
+                                                        "sigmas of that difference (N(0, 1) "
+                                                        "per update for a still base)"}
     props["chi2"] = {**_NONNEG, "description": "the window: every row's whitened chi2 (the "
                                                "total behind chi2_per_dof)"}
     props["tilt_coefficients"] = {**_INT, "description": "the window: moving-base spline "

@@ -209,6 +209,29 @@ class KeyframeStream:
             self.off = keep_from
 
 
+#: the factor kinds whose residuals the window tests for a drift over the log
+DRIFT_KINDS = ("rotation", "accelerometer", "encoder", "axis")
+#: an update's information must exceed the final's by this share for :func:`heading_wander`
+WANDER_MIN_GAIN = 0.05
+
+
+def heading_wander(series: dict[str, np.ndarray]) -> float:
+    """How far the window's heading wandered over the log, in its own sigmas: the largest
+    ``|h_i - h_end| / sqrt(s_i^2 - s_end^2)`` over the updates ``i`` (heading ``h``, sigma
+    ``s``; updates whose variance exceeds the final one by less than
+    :data:`WANDER_MIN_GAIN` of it left out). For constants and nested data ``h_i - h_end`` is
+    independent of ``h_end`` with that variance, so each ratio is N(0, 1); a base that starts
+    to move drags the heading along (0 with fewer than two updates)."""
+    h = np.asarray(series.get("heading_deg", ()), float)
+    s = np.asarray(series.get("heading_sigma_deg", ()), float)
+    if len(h) < 2:
+        return 0.0
+    d = (h - h[-1] + 180.0) % 360.0 - 180.0
+    var = s ** 2 - s[-1] ** 2
+    ok = var > WANDER_MIN_GAIN * s[-1] ** 2
+    return float(np.max(np.abs(d[ok]) / np.sqrt(var[ok]), initial=0.0))
+
+
 class WindowSmoother:
     """Fixed-lag smoother (graph.fixed_lag) over keyframe intervals with the constants kept in
     the window.
@@ -346,7 +369,7 @@ class WindowSmoother:
         tic = time.perf_counter()
         c = fw.leaving(t_now - self.lag)
         if c > 0:
-            for kind, e in fw.residuals(c).items():
+            for kind, e in fw.residuals(c, DRIFT_KINDS).items():
                 self.left_rows.setdefault(kind, []).append(e)
             fit.chi2 += fw.marginalise(c)
         self.timing["marginalise"] += time.perf_counter() - tic
@@ -414,7 +437,7 @@ class WindowSmoother:
         estimates then, the rest at the last update's); their ``W``."""
         assert self.good is not None and self.good.fit.fw is not None
         rows = {k: list(v) for k, v in self.left_rows.items()}
-        for kind, e in self.good.fit.fw.residuals().items():
+        for kind, e in self.good.fit.fw.residuals(None, DRIFT_KINDS).items():
             rows.setdefault(kind, []).append(e)
         out = {}
         for kind, es in rows.items():
@@ -727,9 +750,10 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
         series = {k: v[:int(np.searchsorted(series["t_s"], t_end, "right"))]
                   for k, v in series.items()}
     duration = float(t_end - t_origin) if interrupted else float(stream.log.t[-1] - t_origin)
-    estimate = replace(smoother.estimate(Motion.of(first_log), t_start, method,
-                                         duration_s=duration, samples=stream.off + stream.log.n),
-                       series=series)
+    estimate = smoother.estimate(Motion.of(first_log), t_start, method, duration_s=duration,
+                                 samples=stream.off + stream.log.n)
+    estimate = replace(estimate, series=series,
+                       extra={**estimate.extra, "heading_wander": heading_wander(series)})
     if interrupted:
         estimate = replace(estimate, notes=estimate.notes + (
             f"interrupted: estimate from the first {duration:.1f} s of the log",),
@@ -737,4 +761,5 @@ def smooth_window(source: ImuLog | Iterable[ImuLog], noise: ImuNoise,
     return WindowResult(estimate, series)
 
 
-__all__ = ["smooth_window", "WindowSmoother", "KeyframeStream", "WindowResult", "iter_chunks"]
+__all__ = ["smooth_window", "WindowSmoother", "KeyframeStream", "WindowResult", "iter_chunks",
+           "heading_wander", "DRIFT_KINDS"]

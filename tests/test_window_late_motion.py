@@ -127,3 +127,25 @@ def test_whiteness_flags_a_step_in_residuals_above_its_band():
     stepped[450:, 0] += 0.3 * 20 ** 0.5
     W_step = whiteness(stepped)
     assert W_step is not None and W_step > white_band(stepped)
+
+
+def test_heading_wander_is_unit_normal_for_nested_estimates_and_grows_with_a_drift():
+    """graph.window.heading_wander on synthetic series: estimates of a constant from nested
+    data (h_i = mean of the first n_i unit draws, sigma 1/sqrt(n_i)) wander by about 1-3 of
+    their sigmas over 30 updates; the same series dragged by 5 final sigmas over its second
+    half wander by more than 4 (the whole-log check's threshold)."""
+    from northfinder.graph.noise_fit import WANDER_Z
+    from northfinder.graph.window import heading_wander
+
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(30_000)
+    n = np.linspace(1_000, 30_000, 30).astype(int)
+    h = np.array([x[:k].mean() for k in n])
+    s = 1.0 / np.sqrt(n)
+    still = heading_wander({"heading_deg": 40.0 + h, "heading_sigma_deg": s})
+    assert 0.5 < still < 3.5, still
+    drag = np.clip((n - 15_000) / 15_000, 0.0, None) * 5.0 * s[-1]
+    moved = heading_wander({"heading_deg": 40.0 + h + drag, "heading_sigma_deg": s})
+    assert moved > WANDER_Z, moved
+    assert heading_wander({"heading_deg": np.array([1.0]),
+                           "heading_sigma_deg": np.array([1.0])}) == 0.0
