@@ -80,6 +80,12 @@ class ImuNoise:
     base_tilt_random_walk : float
         Random-walk density of the base's tilt [rad/sqrt(s)] (the installation's, for the
         moving-base model, factors.base_motion; 0: none given, the model's default).
+    accelerometer_sample_excess : float
+        The accelerometer's noise at the sample rate over ``accelerometer_noise_density``
+        [ratio], > 0: what a keyframe's block compression sets aside (the part of the samples
+        no state can explain) is whitened with the density times this. 1 for white noise;
+        larger where output counts or a dither put power above the keyframe scale that the
+        keyframes' own rows (which carry the estimate) do not see (graph.noise_fit).
     """
 
     gyroscope_noise_density: float
@@ -93,6 +99,7 @@ class ImuNoise:
     gyroscope_bias_instability: float = 0.0
     accelerometer_bias_instability: float = 0.0
     base_tilt_random_walk: float = 0.0
+    accelerometer_sample_excess: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -104,6 +111,9 @@ class ImuNoise:
                 raise ValueError(f"{f.name} must be a finite number >= 0, got {v!r}")
         if self.gyroscope_noise_density <= 0 or self.accelerometer_noise_density <= 0:
             raise ValueError("noise densities must be > 0 (use a tiny value for an ideal IMU)")
+        if self.accelerometer_sample_excess <= 0:
+            raise ValueError("accelerometer_sample_excess must be > 0 (1: white noise), got "
+                             f"{self.accelerometer_sample_excess!r}")
 
     @classmethod
     def from_datasheet(cls, arw_dpsh: float, vrw_ugpshz: float, *,

@@ -456,6 +456,8 @@ class BuiltGraph:
     kf: np.ndarray
     lin: Linearization
     has_encoder: bool
+    #: what the accelerometer blocks' compression set aside: its chi2 (whitened with the
+    #: density times ``ImuNoise.accelerometer_sample_excess``) and dof
     rest_chi2: float
     rest_dof: int
     n_rot: int
@@ -564,8 +566,8 @@ def _chunk_rows(log: ImuLog, noise: ImuNoise, opts: ModelOptions, kf: np.ndarray
             ("k", np.arange(c0, c1)), ("dR", rot.dR), ("J_g", rot.J_g), ("J_s", rot.J_s),
             ("E", so3.exp(-rot.dt[:, None] * w_ie)), ("sig", rot.sigma), ("J_x", rot.J_x),
             ("R_u", acc.R_u), ("c", acc.c), ("B", acc.B)) if arr is not None]
-        return (rows, float(acc.rest_chi2[keep].sum()), int(acc.rest_dof[keep].sum()),
-                t1 - t0, time.perf_counter() - t0)
+        rest = float(acc.rest_chi2[keep].sum()) / noise.accelerometer_sample_excess ** 2
+        return (rows, rest, int(acc.rest_dof[keep].sum()), t1 - t0, time.perf_counter() - t0)
 
     n_workers = chunk_workers()
     # a window's update (a few minutes of log) is split between the threads too

@@ -3,9 +3,15 @@
     s_k^2  <-  s_k^2 * (e_k^T e_k) / r_k,        r_k = n_k - tr(A_k N^-1 A_k^T),
 
 for each factor kind ``k`` whose whitening comes from one noise figure: the rotation rows from
-``gyroscope_noise_density``, the accelerometer blocks (with what their compression set aside)
-from ``accelerometer_noise_density``, the bias-walk ties from the random walk and instability of
-each sensor. ``e_k`` are the kind's whitened residuals at the solution, ``A_k`` its whitened
+``gyroscope_noise_density``, the accelerometer blocks' compressed rows from
+``accelerometer_noise_density``, what their compression set aside (the samples' residual no
+state explains) from ``accelerometer_sample_excess``, the bias-walk ties from the random walk
+and instability of each sensor. The compressed rows carry the estimate and see the noise at the
+keyframe scale; the set-aside part sees the sample rate, where output counts put most of their
+power (a velocity count of 1 mm/s at 200 Hz reads as 700 ug/sqrt(Hz) there, while its sum over
+a keyframe telescopes to two counts): one figure for both let the set-aside part, which has most
+of the rows, read the counts into the density and the sigmas. ``e_k`` are the kind's whitened
+residuals at the solution, ``A_k`` its whitened
 Jacobian rows, ``N = A^T A`` the information of all rows, and ``r_k`` the kind's redundancy: the
 degrees of freedom of its residual (Foerstner's estimator; the ``r_k`` of all rows, the priors'
 included, sum to ``n_rows - n_params``, as in graph.misfit's denominator). ``E[e_k^T e_k] =
@@ -124,8 +130,8 @@ MIN_SEGMENTS = 8
 #: an axis wobble tolerance up to this is rigid for the drift test's shortcut [rad] (1 arcsec)
 RIGID_AXIS_RAD = 4.84813681109536e-06
 #: the scale kinds: factor kind -> the ImuNoise figure it sets
-KINDS = {"rotation": "gyro", "accelerometer": "accel", "walk_gyro": "gyro_walk",
-         "walk_accel": "accel_walk"}
+KINDS = {"rotation": "gyro", "accelerometer": "accel", "accel_rest": "accel_rest",
+         "walk_gyro": "gyro_walk", "walk_accel": "accel_walk"}
 
 
 @dataclass(frozen=True)
@@ -229,9 +235,9 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     Returns
     -------
     Components
-        ``rotation``, ``accelerometer`` (with the compression's set-aside part), ``axis``,
-        ``walk_gyro``, ``walk_accel`` (zero rows without bias segments), and the other table
-        rows and priors.
+        ``rotation``, ``accelerometer`` (the compressed rows), ``accel_rest`` (what the
+        compression set aside), ``axis``, ``walk_gyro``, ``walk_accel`` (zero rows without bias
+        segments), and the other table rows and priors.
     """
     st, x = sol.built.stack, sol.state
     lay = Layout.of(st)
@@ -244,9 +250,7 @@ def variance_components(sol: Solution, draws: int = REDUNDANCY_DRAWS,
     e_c, _ = constant_rows(st, x, lay)
     chi2["walk_gyro"], chi2["walk_accel"] = float(np.sum(e_c[wg] ** 2)), float(
         np.sum(e_c[wa] ** 2))
-    if "accelerometer" in chi2:
-        chi2["accelerometer"] += sol.built.rest_chi2
-        dof["accelerometer"] += sol.built.rest_dof
+    chi2["accel_rest"], dof["accel_rest"] = sol.built.rest_chi2, float(sol.built.rest_dof)
     return Components(chi2, dof)
 
 
@@ -297,8 +301,10 @@ def segment_length(noise: ImuNoise, duration_s: float, keyframe_s: float) -> flo
 
 
 def _scaled(noise: ImuNoise, scale: dict[str, float]) -> ImuNoise:
-    return noise.scaled(gyro=scale["gyro"], accel=scale["accel"],
-                        gyro_walk=scale["gyro_walk"], accel_walk=scale["accel_walk"])
+    out = noise.scaled(gyro=scale["gyro"], accel=scale["accel"],
+                       gyro_walk=scale["gyro_walk"], accel_walk=scale["accel_walk"])
+    return dataclasses.replace(out, accelerometer_sample_excess=(
+        noise.accelerometer_sample_excess * scale["accel_rest"] / scale["accel"]))
 
 
 def score_gain(log: Any, noise: ImuNoise, moving: ModelOptions, sol: Solution
@@ -388,8 +394,10 @@ def _walk_note(T: float, why: str) -> str:
 
 def _levels_note(base: ImuNoise, scale: dict[str, float], fit0: float) -> str:
     return (f"noise levels estimated from the log (gyro {scale['gyro']:.3g}x of the {base.name} "
-            f"model, accel {scale['accel']:.3g}x, bias walks {scale['gyro_walk']:.3g}x and "
-            f"{scale['accel_walk']:.3g}x): the {base.name} model gave chi2/dof = {fit0:.3g}")
+            f"model, accel {scale['accel']:.3g}x at the keyframes and "
+            f"{scale['accel_rest']:.3g}x at the sample rate, bias walks "
+            f"{scale['gyro_walk']:.3g}x and {scale['accel_walk']:.3g}x): the {base.name} model "
+            f"gave chi2/dof = {fit0:.3g}")
 
 
 def _fit_levels(log: Any, base: ImuNoise, scale: dict[str, float], opts: ModelOptions,
@@ -436,7 +444,9 @@ def _levels(noise: ImuNoise, scale: dict[str, float], after: dict[str, float]
             "accelerometer_noise_density": noise.accelerometer_noise_density,
             "gyroscope_random_walk": noise.gyroscope_random_walk,
             "accelerometer_random_walk": noise.accelerometer_random_walk,
+            "accelerometer_sample_excess": noise.accelerometer_sample_excess,
             "gyro_scale": scale["gyro"], "accel_scale": scale["accel"],
+            "accel_sample_scale": scale["accel_rest"],
             "gyro_walk_scale": scale["gyro_walk"], "accel_walk_scale": scale["accel_walk"]}
 
 
@@ -489,7 +499,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     # base's note (the window's head: the draws and scipy.sparse cost 0.3-0.7 s)
     drift = {} if walk_fixed else drifting(sol)
     base = noise
-    scale = {"gyro": 1.0, "accel": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
+    scale = {"gyro": 1.0, "accel": 1.0, "accel_rest": 1.0, "gyro_walk": 1.0, "accel_walk": 1.0}
     estimated, passes = False, 0
     if base_free and Motion.of(log).moves:
         if not noise_fixed and not fits:

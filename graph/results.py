@@ -25,7 +25,7 @@ def attitude_with_sigma(C: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 #: version of the JSON contract (the unversioned one before it counts as 1)
-SCHEMA_VERSION = "2.0"
+SCHEMA_VERSION = "2.1"
 
 
 _H, _PI, _RO = P.index("heading"), P.index("pitch"), P.index("roll")

@@ -6,7 +6,9 @@ command writes which kind).
 
 An estimate's version "2.0" has ``schema_version``, the full ``covariance`` of the 14 reported
 parameters with their names and units, ``at_prior`` (reasons), and the optional ``series`` and
-``timing_s`` (seconds per stage, which readers may ignore); a document without
+``timing_s`` (seconds per stage, which readers may ignore); "2.1" adds the window's optional
+``drift``, ``heading_wander``, ``chi2`` and ``tilt_coefficients`` and the noise fit's
+``accel_sample_scale`` and ``accelerometer_sample_excess``; a document without
 ``schema_version`` is version 1. The other kinds start at "1.0" (a document of theirs without a
 version is version 0).
 """
@@ -85,7 +87,10 @@ def noise_fit_schema() -> dict[str, Any]:
     ``source`` ``log`` (estimated from the residuals), ``file`` (``--imu``, never rescaled) or
     ``model`` (the metadata's or default model, kept because it fits); ``passes`` the solves
     after the first and ``extra_passes_s`` their wall seconds (with the variance components);
-    ``whiteness_after`` the kinds whose residuals still drift after them (graph.noise_fit)."""
+    ``whiteness_after`` the kinds whose residuals still drift after them (graph.noise_fit);
+    ``accel_sample_scale`` the accelerometer's level at the sample rate (what the keyframe
+    compression sets aside) over the model's density, ``accelerometer_sample_excess`` its ratio
+    to the keyframes' ``accel_scale``."""
     scales = ("gyro_scale", "accel_scale", "gyro_walk_scale", "accel_walk_scale")
     dens = ("gyroscope_noise_density", "accelerometer_noise_density", "gyroscope_random_walk",
             "accelerometer_random_walk")
@@ -97,6 +102,7 @@ def noise_fit_schema() -> dict[str, Any]:
                            "chi2_per_dof_before": _NONNEG, "extra_passes_s": _NONNEG,
                            "whiteness_after": {"type": "object",
                                                "additionalProperties": _NONNEG},
+                           "accelerometer_sample_excess": _NONNEG, "accel_sample_scale": _NONNEG,
                            **{k: _NONNEG for k in dens + scales}},
             "additionalProperties": False}
 

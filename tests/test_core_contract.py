@@ -107,7 +107,7 @@ def _log():
 
 def _check(d):
     validate_estimate(json.loads(json.dumps(d)))
-    assert d["schema_version"] == "2.0" and d["covariance"]["names"] == list(P.NAMES)
+    assert d["schema_version"] == "2.1" and d["covariance"]["names"] == list(P.NAMES)
     C = np.array(d["covariance"]["matrix"])
     assert np.allclose(np.sqrt(np.diag(C))[P.ARMS][:2], [d["r1_sigma_m"], d["r2_sigma_m"]])
     assert set(d["at_prior"]) == {k for k, v in d["observable"].items() if not v}

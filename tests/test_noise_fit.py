@@ -101,13 +101,16 @@ def test_drift_is_judged_against_white_noise_through_the_same_fit():
 
 def test_redundancies_make_each_kind_fit_with_the_true_noise():
     """With the simulator's own noise model the rotation and accelerometer kinds' residual sums
-    of squares match their redundancies (chi2 / r near 1: the dof are counted right), and the
+    of squares match their redundancies (chi2 / r near 1: the dof are counted right; the
+    accelerometer's compressed rows and what their compression set aside each), and the
     redundancies of all kinds stay below their row counts."""
     sc, log = _case(1.0, 5, duration_s=300.0)
     sol = solve(log, NAVGRADE, ModelOptions(), lat_rad=sc.latitude_rad)
     comp = variance_components(sol)
     assert abs(comp.ratio("rotation") - 1.0) < 0.15, comp
-    assert abs(comp.ratio("accelerometer") - 1.0) < 0.03, comp
+    assert abs(comp.ratio("accelerometer") - 1.0) < 0.08, comp   # sd ~0.02 (6 000 dof)
+    assert abs(comp.ratio("accel_rest") - 1.0) < 0.03, comp      # sd ~0.005
+    assert comp.dof["accel_rest"] == sol.built.rest_dof
     assert comp.dof["rotation"] < 3 * sol.built.n_rot
 
 
@@ -148,6 +151,7 @@ def test_wrong_default_densities_are_recovered_from_the_log(factor):
         assert info["source"] == "log" and info["passes"] >= 1, info
         assert info["gyro_scale"] == pytest.approx(factor, rel=0.10), info
         assert info["accel_scale"] == pytest.approx(factor, rel=0.10), info
+        assert info["accel_sample_scale"] == pytest.approx(factor, rel=0.10), info
         assert 0.8 <= est.extra["chi2_per_dof"] <= 1.3, est.extra["chi2_per_dof"]
         assert any("noise levels estimated from the log" in n for n in est.notes), est.notes
         assert not any("not to be trusted" in n for n in est.notes), est.notes
@@ -157,6 +161,23 @@ def test_wrong_default_densities_are_recovered_from_the_log(factor):
 
 WARMUP = SensorErrors(gyro_warmup=(0.05 * DPH, -0.05 * DPH, 0.025 * DPH),
                       accel_warmup=(50.0 * UG, -50.0 * UG, 25.0 * UG), warmup_time_s=600.0)
+
+
+def test_output_counts_go_to_the_sample_rate_figure_not_the_keyframes_density():
+    """A 5-min navgrade log whose velocity increments come in coarse counts (1.2 mm/s): what the
+    block compression sets aside (the sample rate) reads the counts, while the keyframes' rows,
+    over which the counts telescope, read far less of them (accel_sample_scale over 1.5x
+    accel_scale); the fit is in [0.8, 1.3] and the heading within 3 sigma."""
+    sc, log = _case(1.0, 2, duration_s=300.0, sensor=SensorErrors(velocity_quantum_mps=1.2e-3))
+    fit = smooth_adaptive(log, NAVGRADE, lat_rad=sc.latitude_rad)
+    info, est = fit.estimate.extra["noise"], fit.estimate
+    assert info["source"] == "log", info
+    assert info["accel_sample_scale"] > 1.5 * info["accel_scale"], info
+    assert fit.noise.accelerometer_sample_excess == pytest.approx(
+        info["accel_sample_scale"] / info["accel_scale"])
+    assert 0.8 <= est.extra["chi2_per_dof"] <= 1.3, est.extra["chi2_per_dof"]
+    z = heading_error(est.heading, sc.heading_rad) / est.heading_sigma
+    assert abs(z) < 3.0, z
 
 
 @pytest.mark.slow
