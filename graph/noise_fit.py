@@ -593,13 +593,15 @@ def head_of(pieces: Iterable[ImuLog], seconds: float = HEAD_S
 
 
 def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_rad: float,
-                    base_fixed: bool = False) -> tuple[ImuNoise, ModelOptions, list[str]]:
+                    base_fixed: bool = False, noise_fixed: bool = False
+                    ) -> tuple[ImuNoise, ModelOptions, list[str]]:
     """The window's noise model and base model (graph.window streams the log once): the
-    batch's choices (:func:`smooth_adaptive`, bias model kept) on ``head``, the log's first
+    batch's choices (:func:`smooth_adaptive`, bias model kept; ``noise_fixed``: the user's
+    noise file, never rescaled, the base still tried) on ``head``, the log's first
     :data:`HEAD_S`; ``noise`` and ``opts`` unchanged where the model fits there. Returns them
     and the notes that say what was chosen."""
-    fit = smooth_adaptive(head, noise, opts, lat_rad=lat_rad, segment_fixed=True,
-                          base_fixed=base_fixed)
+    fit = smooth_adaptive(head, noise, opts, lat_rad=lat_rad, noise_fixed=noise_fixed,
+                          segment_fixed=True, base_fixed=base_fixed)
     where = f"from the log's first {head.duration_s:.0f} s"
     said = [n.replace("from the log", where, 1) for n in fit.estimate.notes
             if n.startswith(("noise levels estimated", "moving base turned on"))]
@@ -612,11 +614,12 @@ def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_ra
 
 def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: ModelOptions, *,
                     window_s: float, lat_rad: float, base_fixed: bool = False,
-                    update_s: float | None = None, progress: bool = False,
-                    prefetch: bool = False, replay: Callable[[], Any] | None = None
-                    ) -> tuple[WindowResult, ImuNoise]:
+                    noise_fixed: bool = False, update_s: float | None = None,
+                    progress: bool = False, prefetch: bool = False,
+                    replay: Callable[[], Any] | None = None) -> tuple[WindowResult, ImuNoise]:
     """The sliding window with the batch's choices of noise levels and base model taken on
-    ``head`` (:func:`noise_from_head`; None: ``noise`` and ``opts`` as given), what
+    ``head`` (:func:`noise_from_head`, ``noise`` kept where ``noise_fixed``; None: ``noise``
+    and ``opts`` as given), what
     ``smooth --window`` runs: graph.window.smooth_window over ``source`` (a log or its
     consecutive pieces), the head's notes first. Where the head kept the base fixed on a
     turning table but the whole log's residuals drift (:func:`_late_motion`), the window runs
@@ -631,7 +634,7 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
     said: list[str] = []
     if head is not None:
         noise, opts, said = noise_from_head(head, noise, opts, lat_rad=lat_rad,
-                                            base_fixed=base_fixed)
+                                            base_fixed=base_fixed, noise_fixed=noise_fixed)
 
     def run(src: Any, o: ModelOptions) -> WindowResult:
         return smooth_window(src, noise, o, window_s=window_s, update_s=update_s,

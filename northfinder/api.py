@@ -376,15 +376,16 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
     noise, noise_source = _noise_of(imu, first.site)
     lat = latitude_rad(lat_deg, first.site)
     o = _options(first, opts, use_encoder, model, whole_log=checked is None)
-    head = None
-    if imu is None:   # as the batch: noise levels from the log where the model misfits
-        if checked is not None:
-            head, data = head_of(data)
-        else:
-            head = first.slice_time(float(first.t[0]), float(first.t[0]) + HEAD_S)
+    # as the batch: noise levels from the log where the model misfits (not a noise file's),
+    # and the moving base tried on a turning table, on the head
+    if checked is not None:
+        head, data = head_of(data)
+    else:
+        head = first.slice_time(float(first.t[0]), float(first.t[0]) + HEAD_S)
     res, noise = window_adaptive(data, head, noise, o, window_s=window_s, lat_rad=lat,
                                  base_fixed=moving_base is False or opts is not None,
-                                 update_s=update_s, progress=progress,
+                                 noise_fixed=imu is not None, update_s=update_s,
+                                 progress=progress,
                                  prefetch=checked is not None,
                                  replay=lambda: _pieces(source, use_encoder, read)[2])
     if checked is not None:

@@ -161,11 +161,16 @@ def test_base_settling_tilt_seen_by_accelerometers_and_its_rate_by_gyros_agree()
 def test_settling_and_thermal_base_match_numerical_differentiation_of_the_chain():
     """Settling plus a thermal cycle: gyros and accelerometers equal d/dt of the explicit chain
     C_eb(t) (finite differences), so the tilt and its rate come from one rigid-body motion."""
-    inst = Installation(base_settle_rad=(3e-3, -2e-3), base_settle_time_s=4.0,
-                        base_tilt_amplitude_rad=(1e-3, 5e-4), base_tilt_period_s=3.0)
+    _assert_one_rigid_motion(Installation(base_settle_rad=(3e-3, -2e-3), base_settle_time_s=4.0,
+                                          base_tilt_amplitude_rad=(1e-3, 5e-4),
+                                          base_tilt_period_s=3.0), (0.3, 1.7, 5.2))
+
+
+def _assert_one_rigid_motion(inst: Installation, times: tuple[float, ...]) -> None:
+    """Gyros and accelerometers of a dwell on ``inst`` equal d/dt of the chain at ``times``."""
     sc = Scenario.with_arms(LAT, H, 30 * DEG, 0.01, -0.02, dwell(8.0), ImuErrors.preset("ideal"),
                             r1_m=0.05, r2_m=0.04, outer_arm_m=(0.01, -0.02), installation=inst)
-    for t0 in (0.3, 1.7, 5.2):
+    for t0 in times:
         om, f = instantaneous_truth(sc, np.array([t0]))
         om_fd, f_fd = _fd_truth(sc, t0)
         assert np.max(np.abs(om[0] - om_fd)) < 1e-10, t0
@@ -183,13 +188,7 @@ def test_settling_with_an_onset_starts_then_and_is_one_rigid_motion():
     assert dx[2] == 0.0 and rx[2] == pytest.approx(3e-3 / 4.0)
     assert dx[3] == pytest.approx(3e-3 * (1 - np.exp(-1.0)))
     assert dy[3] == pytest.approx(-2e-3 * (1 - np.exp(-1.0)))
-    sc = Scenario.with_arms(LAT, H, 30 * DEG, 0.01, -0.02, dwell(8.0), ImuErrors.preset("ideal"),
-                            r1_m=0.05, r2_m=0.04, outer_arm_m=(0.01, -0.02), installation=inst)
-    for t0 in (0.7, 3.1, 6.5):
-        om, f = instantaneous_truth(sc, np.array([t0]))
-        om_fd, f_fd = _fd_truth(sc, t0)
-        assert np.max(np.abs(om[0] - om_fd)) < 1e-10, t0
-        assert np.max(np.abs(f[0] - f_fd)) < 1e-9, t0
+    _assert_one_rigid_motion(inst, (0.7, 3.1, 6.5))
     assert Installation.from_datasheet(base_settle_start_min=15).base_settle_start_s == 900.0
     with pytest.raises(ValueError, match="base_settle_start_s"):
         Installation(base_settle_start_s=-1.0)

@@ -6,23 +6,16 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
+from northfinder.factors.imu_noise import NAVGRADE
 from northfinder.graph.misfit import white_band, whiteness
+from tests.test_moving_base_batch import SETTLING
 
 #: 15 min of reciprocating nav-FOG, encoder, on a base that starts settling 0.29 deg (10 min
 #: time constant) at 6 min: the window's first 300 s are still
-LATE = """lat = 34.25
-duration = 900
-rate = 100
-profile = "reciprocate"
-seed = 3
-heading = 40.0
-[instrument]
-preset = "nav-fog"
-base_settle_arcsec = [900, -500]
-base_settle_time_min = 10
-base_settle_start_min = 6
-"""
+LATE = SETTLING.replace("duration = 600", "duration = 900").replace(
+    "base_settle_time_min = 20\n", "base_settle_time_min = 10\nbase_settle_start_min = 6\n")
 
 #: 10 min of reciprocating nav-FOG on a still base; its biases' random walk and instability
 #: (flicker) drift enough in 10 min for the residuals to show it (``NO_WALK`` turns both off)
@@ -149,3 +142,22 @@ def test_heading_wander_is_unit_normal_for_nested_estimates_and_grows_with_a_dri
     assert moved > WANDER_Z, moved
     assert heading_wander({"heading_deg": np.array([1.0]),
                            "heading_sigma_deg": np.array([1.0])}) == 0.0
+
+
+def test_a_noise_file_keeps_its_levels_and_the_window_still_tries_the_moving_base(tmp_path):
+    """`smooth --window 60 --imu FILE` on a base settling from the start: the head keeps the
+    file's noise levels (the noise source is the file, no levels note) but tries the moving base
+    as the batch does with a file, turns it on, and the window is within 3 sigma."""
+    from northfinder.graph.cli.main import main
+
+    log = _simulate(tmp_path, SETTLING, "settle")
+    out = tmp_path / "w.json"
+    assert main(["smooth", str(log), "--window", "60", "--imu", "navgrade", "--json", str(out),
+                 "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    assert any(n.startswith("moving base turned on from the log's first") for n in d["notes"]), \
+        d["notes"]
+    assert not any(n.startswith("noise levels estimated") for n in d["notes"]), d["notes"]
+    assert d["imu_noise"]["accelerometer_noise_density"] == pytest.approx(
+        NAVGRADE.accelerometer_noise_density)
+    assert abs(_z(d)) < 3.0, _z(d)
