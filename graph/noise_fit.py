@@ -642,10 +642,19 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
 
     res = run(source, opts)
     seen = head if head is not None else source if isinstance(source, ImuLog) else None
-    if (replay is not None and not base_fixed and opts.base_motion is None
-            and seen is not None and Motion.of(seen).moves):
-        res, late = _late_motion(res, lambda o: run(replay(), o), opts)
-        said += late
+    if replay is not None:
+        again = replay
+
+        def rerun(o: ModelOptions) -> WindowResult:
+            return run(again(), o)
+
+        if (not base_fixed and opts.base_motion is None and seen is not None
+                and Motion.of(seen).moves):
+            res, opts, late = _late_motion(res, rerun, opts)
+            said += late
+        if opts.bias_segment_s is None and res.estimate.extra.get("drift"):
+            res, late = _late_walk(res, rerun, noise, opts)
+            said += late
     if said:
         est = res.estimate
         res = dataclasses.replace(res, estimate=dataclasses.replace(
@@ -654,7 +663,7 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
 
 
 def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult],
-                 opts: ModelOptions) -> tuple[WindowResult, list[str]]:
+                 opts: ModelOptions) -> tuple[WindowResult, ModelOptions, list[str]]:
     """A base that starts to move after the window's head (on a turning table): where the
     residuals drift over the log (``extra["drift"]``: graph.misfit's ``W`` above the white
     band), the heading wandered (``extra["heading_wander"]`` above :data:`WANDER_Z`: a drifting
@@ -662,13 +671,14 @@ def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult
     the log misfits (chi2/dof at or above graph.misfit.MAX_CHI2_PER_DOF), the window
     with the moving base (``rerun``), kept where its chi2 gain exceeds the spline's ``n``
     coefficients by ``WHITE_Z sqrt(2 n)`` (:func:`_moving_base_trial`'s test on the window's
-    totals); else ``res``, with a note where the residuals drift. The notes to add."""
+    totals); else ``res``. The result, its options and the notes to add."""
     extra = res.estimate.extra
     drift = extra.get("drift", {})
     wander = float(extra.get("heading_wander", 0.0))
     if not drift and wander <= WANDER_Z and extra["chi2_per_dof"] < MAX_CHI2_PER_DOF:
-        return res, []
-    trial = rerun(dataclasses.replace(opts, base_motion=BaseMotion()))
+        return res, opts, []
+    moving = dataclasses.replace(opts, base_motion=BaseMotion())
+    trial = rerun(moving)
     n = int(trial.estimate.extra.get("tilt_coefficients", 0))
     gain = float(extra["chi2"]) - float(trial.estimate.extra["chi2"])
     ws = ", ".join(f"{k} W = {v:.3g}" for k, v in drift.items())
@@ -676,15 +686,34 @@ def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult
            f"the heading wandered by {wander:.3g} of its sigmas" if wander > WANDER_Z
            else f"the model misfits (chi2/dof = {extra['chi2_per_dof']:.3g})")
     if n and gain > n + WHITE_Z * math.sqrt(2.0 * n):
-        return trial, [f"moving base turned on over the whole log: {why} though the log's "
-                       "first minutes showed a still base, and a slowly tilting base explains "
-                       f"it (the window gains {gain:.3g} in chi2 for {n} spline coefficients; "
-                       "it ran twice)"]
-    if not drift:   # the misfit note says the rest
-        return res, []
-    return res, [f"the residuals drift over the log ({ws}) and a moving base does not explain "
-                 "it: a bias drift the window's first minutes did not show (the batch, "
-                 "`smooth` without --window, models it); the sigmas may be too small"]
+        return trial, moving, [
+            f"moving base turned on over the whole log: {why} though the log's first minutes "
+            "showed a still base, and a slowly tilting base explains it (the window gains "
+            f"{gain:.3g} in chi2 for {n} spline coefficients; it ran again)"]
+    return res, opts, []
+
+
+def _late_walk(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult],
+               noise: ImuNoise, opts: ModelOptions) -> tuple[WindowResult, list[str]]:
+    """Residuals that drift over the whole log (``extra["drift"]``) with constant biases: the
+    window again with the batch's bias segments (:func:`_walk_on`, the same length rule), and
+    ``extra["bias_walk"]`` as the batch's; a note where they still drift. The result and the
+    notes to add."""
+    drift = res.estimate.extra["drift"]
+    walk_opts, walk, note = _walk_on(noise, opts, res.estimate.duration_s, drift, 0.0)
+    trial = rerun(walk_opts)
+    est = trial.estimate
+    notes = [note.replace("turned on", "turned on over the whole log", 1)
+             + " (the window's first minutes did not show it; it ran again)"]
+    after = est.extra.get("drift", {})
+    if after:
+        notes.append("the residuals still drift with the bias segments ("
+                     + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())
+                     + "): a bias drift faster than the segments or unmodelled motion; the "
+                       "sigmas may be too small")
+    trial = dataclasses.replace(trial, estimate=dataclasses.replace(
+        est, extra={**est.extra, "bias_walk": walk}))
+    return trial, notes
 
 
 __all__ = ["AdaptiveFit", "head_of", "noise_from_head", "window_adaptive", "HEAD_S", "Components",

@@ -95,16 +95,21 @@ def test_a_still_turning_log_with_constant_biases_runs_the_window_once(tmp_path,
     assert abs(_z(run.estimate.to_json_dict())) < 4.0
 
 
-def test_a_drifting_accelerometer_bias_is_not_taken_for_a_moving_base(tmp_path, monkeypatch):
-    """The same still log with nav-FOG's bias walk and instability: the residuals drift
-    (as the batch's test also finds), the window tries the moving base (two runs), the
-    likelihood ratio keeps the base fixed, and a note says the residuals drift."""
+def test_a_drifting_bias_is_not_taken_for_a_moving_base_and_turns_the_walk_on(tmp_path,
+                                                                             monkeypatch):
+    """The same still log with nav-FOG's bias walk and instability: the residuals drift (as
+    the batch's test also finds), the window tries the moving base, the likelihood ratio keeps
+    the base fixed, and the window runs once more with the batch's bias segments (three runs;
+    a note and ``bias_walk`` say so, as the batch's); the heading within 4 sigma."""
     run, calls = _counted_window_run(monkeypatch, _simulate(tmp_path, STILL, "walk"))
-    assert "accelerometer" in run.estimate.extra["drift"]
-    assert calls == 2
     notes = run.estimate.notes
+    assert calls == 3
     assert not any("moving base turned on" in n for n in notes), notes
-    assert any(n.startswith("the residuals drift over the log") for n in notes), notes
+    assert any(n.startswith("bias random walk turned on over the whole log") for n in notes), \
+        notes
+    walk = run.estimate.extra["bias_walk"]
+    assert walk["source"] == "log" and walk["bias_segment_s"] > 0, walk
+    assert run.estimate.extra["bias_segments"] is not None
     assert abs(_z(run.estimate.to_json_dict())) < 4.0
 
 
