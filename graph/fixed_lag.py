@@ -99,11 +99,11 @@ def linearize_stack(st: FactorStack, x: lz.GraphState, lay: lz.Layout
     n = min(hi, len(x.R) - 1) - lo + 1
     local = restack(st, n, shift=lo)
     assert local is not None
-    A, b, has_j, _, _ = lz.linear_system(local, lz.GraphState(x.R[lo:lo + n], x.T, x.v),
-                                           replace(lay, n_kf=n))
-    unit = gtsam.noiseModel.Unit.Create(A.shape[1])
+    A_R, A_c, b, has_j, _, _ = lz.linear_blocks(
+        local, lz.GraphState(x.R[lo:lo + n], x.T, x.v), replace(lay, n_kf=n))
+    unit = gtsam.noiseModel.Unit.Create(A_R.shape[1])
     r_lo, kc = K.R(lo), K.C            # K.R(lo + k) == K.R(lo) + k
-    A_i, A_j, A_c = A[..., 0:3], A[..., 3:6], A[..., 6:]
+    A_i, A_j = A_R[..., 0:3], A_R[..., 3:6]
     couple = (has_j & (np.arange(len(has_j)) + 1 < n)).tolist()
     for k in (ks - lo).tolist():
         if couple[k]:

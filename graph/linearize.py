@@ -513,15 +513,20 @@ def error(st: FactorStack, x: GraphState, lay: Layout | None = None) -> float:
     return total + 0.5 * float(e_c @ e_c)
 
 
-def linear_system(st: FactorStack, x: GraphState, lay: Layout
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per-keyframe groups of robust-reweighted whitened rows: ``A`` (K+1, m, 6 + dim) over
-    ``[R(k) | R(k+1) | C]``, ``b`` (K+1, m) (``= -e``), which groups touch ``R(k+1)`` (K+1,),
-    and the constant-only rows ``A_c`` (p, dim), ``b_c`` (p,). Rows a group lacks are zero."""
+def linear_blocks(st: FactorStack, x: GraphState, lay: Layout, n_rows: int | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray]:
+    """Per-keyframe groups of robust-reweighted whitened rows, the keyframe columns apart from
+    the constants': ``A_R`` (n_rows, m, 6) over ``[R(k) | R(k+1)]``, ``A_C`` (n_rows, m, dim)
+    over ``C``, ``b`` (n_rows, m) (``= -e``), which groups touch ``R(k+1)`` (n_rows,), and the
+    constant-only rows ``A_c`` (p, dim), ``b_c`` (p,). ``n_rows`` (default ``K + 1``, at least
+    that) pads with zero groups; rows a group lacks are zero. Two contiguous arrays, so that
+    a keyframe group's constant block is a view (:func:`linearize` copies it once, into GTSAM)."""
     rows = all_rows(st, x, lay, True)
     m = sum(r.e.shape[-1] for r in rows)
-    n = lay.n_kf
-    A = np.zeros((n, m, 6 + lay.dim))
+    n = max(lay.n_kf, lay.n_kf if n_rows is None else n_rows)
+    A_R = np.zeros((n, m, 6))
+    A_C = np.zeros((n, m, lay.dim))
     b = np.zeros((n, m))
     has_j = np.zeros(n, dtype=bool)
     o = 0
@@ -536,14 +541,22 @@ def linear_system(st: FactorStack, x: GraphState, lay: Layout
         if len(r.k) and r.k[-1] - r.k[0] + 1 == len(r.k) and np.all(np.diff(r.k) == 1):
             kk = slice(int(r.k[0]), int(r.k[-1]) + 1)
         b[kk, sl] = -r.e * w
-        A[kk, sl, 0:3] = r.D_i * w[..., None]
+        A_R[kk, sl, 0:3] = r.D_i * w[..., None]
         if r.D_j is not None:
-            A[kk, sl, 3:6] = r.D_j * w[..., None]
+            A_R[kk, sl, 3:6] = r.D_j * w[..., None]
             has_j[kk] = True
-        _put(A, kk, sl, 6, r.parts, w[..., None])
+        _put(A_C, kk, sl, 0, r.parts, w[..., None])
         o += d
     e_c, D_c = constant_rows(st, x, lay)
-    return A, b, has_j, D_c, -e_c
+    return A_R, A_C, b, has_j, D_c, -e_c
+
+
+def linear_system(st: FactorStack, x: GraphState, lay: Layout
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`linear_blocks` with the columns side by side: ``A`` (K+1, m, 6 + dim) over
+    ``[R(k) | R(k+1) | C]``, ``b``, ``has_j``, ``A_c``, ``b_c``."""
+    A_R, A_C, b, has_j, A_c, b_c = linear_blocks(st, x, lay)
+    return np.concatenate([A_R, A_C], axis=-1), b, has_j, A_c, b_c
 
 
 _UNIT: dict[int, gtsam.noiseModel.Diagonal] = {}
@@ -564,8 +577,8 @@ def linearize(st: FactorStack, x: GraphState, lay: Layout | None = None
     the CustomFactor graph's ``graph.linearize(values)`` up to round-off and the variables'
     grouping."""
     lay = Layout.of(st) if lay is None else lay
-    A, b, has_j, A_c, b_c = linear_system(st, x, lay)
-    V, W, C, bg, couple = _grouped(A, b, has_j, lay)
+    A_R, A_C, b, has_j, A_c, b_c = linear_blocks(st, x, lay, lay.n_var * lay.group)
+    V, W, C, bg, couple = _grouped(A_R, A_C, b, has_j, lay)
     gfg = gtsam.GaussianFactorGraph()
     unit = _unit(V.shape[1])
     kc = K.C
@@ -581,20 +594,17 @@ def linearize(st: FactorStack, x: GraphState, lay: Layout | None = None
     return gfg
 
 
-def _grouped(A: np.ndarray, b: np.ndarray, has_j: np.ndarray, lay: Layout
+def _grouped(A_R: np.ndarray, A_C: np.ndarray, b: np.ndarray, has_j: np.ndarray, lay: Layout
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The per-keyframe rows of :func:`linear_system` stacked per keyframe variable: the
-    blocks ``V`` (n_var, g m, 3 g) on ``v_j``, ``W`` (n_var, g m, 3 g) on ``v_j+1`` and ``C``
-    (n_var, g m, dim) on the constants (a view of ``A`` where it can be), ``b`` (n_var, g m)
-    and whether ``v_j+1`` appears (n_var,); keyframes past the end are zero rows."""
-    g, n, m = lay.group, lay.n_kf, A.shape[1]
+    """The per-keyframe rows of :func:`linear_blocks` (padded to ``n_var * group`` groups)
+    stacked per keyframe variable: the blocks ``V`` (n_var, g m, 3 g) on ``v_j``, ``W``
+    (n_var, g m, 3 g) on ``v_j+1`` and ``C`` (n_var, g m, dim) on the constants (a view of
+    ``A_C``), ``b`` (n_var, g m) and whether ``v_j+1`` appears (n_var,); keyframes past the end
+    are zero rows."""
+    g, n, m = lay.group, lay.n_kf, A_R.shape[1]
     nv = lay.n_var
-    pad = nv * g - n
-    if pad:
-        A = np.concatenate([A, np.zeros((pad,) + A.shape[1:])])
-        b = np.concatenate([b, np.zeros((pad, m))])
-        has_j = np.concatenate([has_j, np.zeros(pad, dtype=bool)])
-    A = A.reshape(nv, g, m, A.shape[-1])
+    assert len(A_R) == nv * g, "linear_blocks must pad to n_var * group groups"
+    A = A_R.reshape(nv, g, m, 6)
     has_j = has_j.reshape(nv, g).copy()
     has_j[-1, (n - 1) - g * (nv - 1)] = False        # the last keyframe has no successor
     V = np.zeros((nv, g, m, 3 * g))
@@ -605,7 +615,7 @@ def _grouped(A: np.ndarray, b: np.ndarray, has_j: np.ndarray, lay: Layout
         nxt[...] = A[:, i, :, 3:6]                    # v_j's next or v_j+1's first
     couple = has_j[:, -1] & (np.arange(nv) + 1 < nv)
     return (V.reshape(nv, g * m, -1), W.reshape(nv, g * m, -1),
-            A[..., 6:].reshape(nv, g * m, -1), b.reshape(nv, g * m), couple)
+            A_C.reshape(nv, g * m, -1), b.reshape(nv, g * m), couple)
 
 
 def split_step(delta: gtsam.VectorValues, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
