@@ -21,7 +21,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from northfinder.factors.output_counts import count_to_white, output_quantum
+from northfinder.factors.units import MM
+
 if TYPE_CHECKING:
+    from northfinder.factors.imu_log import ImuLog
+    from northfinder.factors.imu_noise import ImuNoise
     from northfinder.graph.model import BuiltGraph
 
 #: whitened residual sum of squares per degree of freedom above which the base is declared
@@ -73,6 +78,33 @@ def white_band(e: np.ndarray) -> float:
     return 1.0 + WHITE_Z * math.sqrt(2.0 / (WHITE_STRETCHES * e.shape[-1]))
 
 
+#: the note on output counts: a sample's count error above this many times the white noise
+COUNT_NOTE_RATIO = 1.0
+
+
+def count_note(log: ImuLog, noise: ImuNoise) -> str | None:
+    """The note on accelerometer output counts (factors.output_counts) whose error per sample
+    exceeds :data:`COUNT_NOTE_RATIO` times the white noise of ``noise`` (the model before any
+    fit to the log), else None. The estimators take the counts as white noise, which a sum of
+    samples does not show: the sigmas come out large (benchmarks/RESULTS.md, every-term
+    Monte Carlo: NEES 0.21 with coarse counts, 1.76 without)."""
+    if log.n < 2:
+        return None
+    dt = float(np.median(np.diff(log.t)))
+    found = [q for q in (output_quantum(log.f_ib_b[:, i], dt) for i in range(3)) if q is not None]
+    if not found or not noise.accelerometer_noise_density > 0:
+        return None
+    q = max(found)
+    ratio = count_to_white(q, noise.accelerometer_noise_density, dt)
+    if ratio <= COUNT_NOTE_RATIO:
+        return None
+    return (f"the accelerometers output whole counts of {q / MM:.3g} mm/s, whose error per "
+            f"sample is {ratio:.3g}x the {noise.name} model's white noise: the estimator takes "
+            "it as white noise, but it does not grow over a sum of samples, so the sigmas are "
+            "likely larger than the errors (the heading's about 2x on simulated turning "
+            "tables with such counts: benchmarks/RESULTS.md)")
+
+
 def convergence_notes(converged: bool, iterations: int) -> list[str]:
     """The note of a solver that stopped before meeting its tolerance, else none."""
     if converged:
@@ -81,5 +113,5 @@ def convergence_notes(converged: bool, iterations: int) -> list[str]:
             "sigmas are not to be trusted (a longer log is easier)"]
 
 
-__all__ = ["MAX_CHI2_PER_DOF", "WHITE_STRETCHES", "WHITE_Z", "data_dof", "misfit",
-           "misfit_notes", "convergence_notes", "whiteness", "white_band"]
+__all__ = ["COUNT_NOTE_RATIO", "count_note", "MAX_CHI2_PER_DOF", "WHITE_STRETCHES", "WHITE_Z",
+           "data_dof", "misfit", "misfit_notes", "convergence_notes", "whiteness", "white_band"]

@@ -91,6 +91,7 @@ from northfinder.graph.lm import LM_GROUP, chain_ordering, damping
 from northfinder.graph.misfit import (
     MAX_CHI2_PER_DOF,
     WHITE_Z,
+    count_note,
     white_band,
     whiteness,
 )
@@ -557,11 +558,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         passes += n
         walk["bias_segment_s"] = opts.bias_segment_s
         notes[walk_note] = _walk_note(float(opts.bias_segment_s or 0.0), walk["reason"])
-    if after:
-        notes.append("the residuals still drift after the noise fit ("
-                     + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())
-                     + "): unmodelled motion (a moving base) or a bias drift faster than the "
-                       "segments; the sigmas are not to be trusted")
+    notes += [n for n in (_drift_note(after), count_note(log, base)) if n is not None]
     extra_s = time.perf_counter() - t_first
     est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
     info = {"source": "log" if estimated else ("file" if noise_fixed else "model"),
@@ -570,6 +567,17 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     est = dataclasses.replace(est, notes=tuple(notes) + est.notes,
                               extra={**est.extra, "noise": info, "bias_walk": walk})
     return AdaptiveFit(est, sol, noise, opts)
+
+
+def _drift_note(after: dict[str, float]) -> str | None:
+    """The note of residuals that still drift after the noise fit (``after``: kind -> ``W``),
+    else None."""
+    if not after:
+        return None
+    return ("the residuals still drift after the noise fit ("
+            + ", ".join(f"{k} W = {v:.3g}" for k, v in after.items())
+            + "): unmodelled motion (a moving base) or a bias drift faster than the "
+              "segments; the sigmas are not to be trusted")
 
 
 #: the window's noise levels come from a batch fit of this much of the log's start [s]
@@ -604,7 +612,8 @@ def noise_from_head(head: ImuLog, noise: ImuNoise, opts: ModelOptions, *, lat_ra
                           segment_fixed=True, base_fixed=base_fixed)
     where = f"from the log's first {head.duration_s:.0f} s"
     said = [n.replace("from the log", where, 1) for n in fit.estimate.notes
-            if n.startswith(("noise levels estimated", "moving base turned on"))]
+            if n.startswith(("noise levels estimated", "moving base turned on",
+                             "the accelerometers output whole counts"))]
     if fit.opts.base_motion is not None and opts.base_motion is None:
         opts = dataclasses.replace(opts, base_motion=fit.opts.base_motion)
         said = [n.replace("moving base turned on", f"moving base turned on {where}", 1)

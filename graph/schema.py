@@ -247,6 +247,10 @@ def info_schema() -> dict[str, Any]:
         "interval_mean": {"type": "boolean"}, "t0_ns": {"type": "integer"},
         "gaps": {"type": "array", "items": _vec(2)}, "bridged_dropouts": _INT,
         "site": _OBJ, "mean_gyro_radps": _vec(3), "mean_accel_mps2": _vec(3),
+        "output_counts": {"type": "object", "required": ["gyro_rad", "accel_mps"],
+                          "properties": {k: {"type": "array", "minItems": 3, "maxItems": 3,
+                                             "items": {"type": ["number", "null"]}}
+                                         for k in ("gyro_rad", "accel_mps")}},
         "warnings": _STRINGS,
     }
     return _document("info", "northfinder log summary",
@@ -409,7 +413,7 @@ def demo_schema() -> dict[str, Any]:
 
 
 #: every kind of JSON document a command writes, with the version its writers put in it
-VERSIONS: dict[str, str] = {"estimate": SCHEMA_VERSION, "calibration": "1.0", "info": "1.0",
+VERSIONS: dict[str, str] = {"estimate": SCHEMA_VERSION, "calibration": "1.0", "info": "1.1",
                             "plan": "1.0", "allan": "1.1", "simulate": "1.0", "demo": "1.0",
                             "budget": "1.0"}
 

@@ -89,6 +89,7 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
         "site": log.site,
         "mean_gyro_radps": [float(x) for x in mean_w],
         "mean_accel_mps2": [float(x) for x in mean_f],
+        "output_counts": _counts(log, finite),
         "warnings": read_warnings + check_warnings,
     }
     if log.truth is not None:
@@ -96,6 +97,17 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
     if problem is not None:
         out["problem"] = problem
     return out
+
+
+def _counts(log: Any, finite: np.ndarray) -> dict[str, list[float | None]]:
+    """Each axis's output quantum (factors.output_counts; None: not quantised): gyro [rad],
+    accelerometer [m/s]."""
+    from northfinder.factors.output_counts import log_quanta
+
+    if finite.sum() < 2:
+        return {"gyro_rad": [None] * 3, "accel_mps": [None] * 3}
+    g, a = log_quanta(log.t[finite], log.omega_ib_b[finite], log.f_ib_b[finite])
+    return {"gyro_rad": g, "accel_mps": a}
 
 
 def _size_bytes(p: Path) -> int:
@@ -111,6 +123,21 @@ def _fmt(v: Any) -> str:
     if isinstance(v, (dict, list)):
         return json.dumps(v, sort_keys=True, default=str)
     return str(v)
+
+
+def _counts_text(counts: dict[str, list[float | None]]) -> str:
+    """``gyro 0.1 arcsec, accel 1.22 mm/s`` (per axis where the axes differ; ``-``: not
+    quantised)."""
+    from northfinder.factors.units import ARCSEC, MM
+
+    def one(qs: list[float | None], unit: float) -> str:
+        shown = ["-" if q is None else f"{q / unit:.4g}" for q in qs]
+        return shown[0] if len(set(shown)) == 1 else " / ".join(shown)
+
+    g, a = one(counts["gyro_rad"], ARCSEC), one(counts["accel_mps"], MM)
+    if g == "-" and a == "-":
+        return "none (the rates are not whole increment counts)"
+    return f"gyro {g} arcsec, accel {a} mm/s per count"
 
 
 def render(info: dict[str, Any]) -> str:
@@ -143,6 +170,7 @@ def render(info: dict[str, Any]) -> str:
                                                       for k, v in info["truth"].items()))
     lines.append("mean_gyro_radps  " + "  ".join(f"{x:+.6e}" for x in info["mean_gyro_radps"]))
     lines.append("mean_accel_mps2  " + "  ".join(f"{x:+.6f}" for x in info["mean_accel_mps2"]))
+    lines.append("output counts    " + _counts_text(info["output_counts"]))
     for i, msg in enumerate(info["warnings"]):
         lines.append(f"{'warnings' if i == 0 else '':16s} {msg}")
     if "problem" in info:
