@@ -336,10 +336,11 @@ def smooth(source: str | os.PathLike[str] | ImuLog, *, window_s: float | None = 
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
              "moving_base": bool(moving_base), "calib": calib}
-    if window_s is not None:
+    if window_s is not None:   # the base model's three states (None: tried) as they are
         return window_run(source, window_s=window_s, imu=imu, lat_deg=lat_deg,
                           use_encoder=use_encoder, opts=opts, update_s=update_s,
-                          progress=progress, **model, **read).estimate
+                          progress=progress, **{**model, "moving_base": moving_base},
+                          **read).estimate
     from northfinder.graph.noise_fit import smooth_adaptive
 
     log = _checked(source, use_encoder=use_encoder, progress=progress, **read)

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 import northfinder as nf
+from northfinder.api import window_run
 from northfinder.graph.cli.main import build_parser, main
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.results import estimate_document
@@ -51,9 +52,11 @@ def _same(a: Any, b: Any, where: str = "") -> None:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
 
-def _as_cli_writes(est: Any, log_path: Any, imu: str = "navgrade") -> dict[str, Any]:
-    """The API's estimate as the command's JSON (via json, so floats compare as written)."""
-    return json.loads(json.dumps(estimate_document(est, nf.PRESETS[imu], str(log_path))))
+def _as_cli_writes(est: Any, log_path: Any, imu: Any = "navgrade") -> dict[str, Any]:
+    """The API's estimate as the command's JSON (via json, so floats compare as written);
+    ``imu`` a preset's name or the noise model."""
+    noise = nf.PRESETS[imu] if isinstance(imu, str) else imu
+    return json.loads(json.dumps(estimate_document(est, noise, str(log_path))))
 
 
 def test_batch_smooth_is_the_cli(log_path, tmp_path):
@@ -73,6 +76,25 @@ def test_window_smooth_is_the_cli(log_path, tmp_path):
     assert abs(est.to_json_dict()["heading_deg"] - cli["heading_deg"]) <= 1e-12
     _same(cli, _as_cli_writes(est, log_path))
     assert cli["method"] == "fg-window" and len(cli["series"]["t_s"]) > 3
+
+
+def test_window_smooth_is_the_cli_on_a_tilting_base(tmp_path):
+    """On a base that tilts (20000 / -10000 arcsec/h), where the window's head turns the moving
+    base on, nf.smooth(path, window_s=60) is `smooth --window 60 --json` to 1e-12 (the base
+    model's default, None = tried, reaches the window; it had arrived as False: fixed)."""
+    scen = tmp_path / "tilt.toml"
+    scen.write_text('profile = "reciprocate"\nduration = 150\nrate = 100\nseed = 4\n'
+                    '[instrument]\npreset = "nav-fog"\n'
+                    "base_tilt_rate_arcsec_per_h = [20000, -10000]\n")
+    p = tmp_path / "tilt.mcap"
+    assert main(["simulate", "--scenario", str(scen), "-o", str(p), "--quiet"]) == 0
+    cli = _cli_json(tmp_path, ["smooth", str(p), "--window", "60"])
+    assert any(n.startswith("moving base turned on") for n in cli["notes"])
+    est = nf.smooth(str(p), window_s=60.0)
+    assert abs(est.to_json_dict()["heading_deg"] - cli["heading_deg"]) <= 1e-12
+    run = window_run(str(p), window_s=60.0)   # what nf.smooth runs, with the levels solved at
+    _same(est.to_json_dict(), run.estimate.to_json_dict())
+    _same(cli, _as_cli_writes(est, p, imu=run.noise))
 
 
 def test_calibrate_is_the_cli(log_path, tmp_path):
