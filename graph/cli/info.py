@@ -102,11 +102,12 @@ def summarize(path: str | Path, imu_topic: str = DEFAULT_IMU_TOPIC,
 def _counts(log: Any, finite: np.ndarray) -> dict[str, list[float | None]]:
     """Each axis's output quantum (factors.output_counts; None: not quantised): gyro [rad],
     accelerometer [m/s]."""
-    from northfinder.factors.output_counts import log_quanta
+    from northfinder.factors.output_counts import MAX_SAMPLES, log_quanta
 
-    if finite.sum() < 2:
+    head = np.flatnonzero(finite)[:MAX_SAMPLES]     # the rows examined: no copy of a long log
+    if len(head) < 2:
         return {"gyro_rad": [None] * 3, "accel_mps": [None] * 3}
-    g, a = log_quanta(log.t[finite], log.omega_ib_b[finite], log.f_ib_b[finite])
+    g, a = log_quanta(log.t[head], log.omega_ib_b[head], log.f_ib_b[head])
     return {"gyro_rad": g, "accel_mps": a}
 
 
