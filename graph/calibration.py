@@ -143,9 +143,15 @@ class ArmCalibration:
 
 
 def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
-              lat_rad: float | None = None, source: str = "",
-              require_arms: bool = True) -> tuple[ArmCalibration, Estimate]:
-    """Estimate the arms and scale factor of ``log``.
+              lat_rad: float | None = None, source: str = "", require_arms: bool = True,
+              noise_fixed: bool = False, base_fixed: bool = False
+              ) -> tuple[ArmCalibration, Estimate]:
+    """Estimate the arms and scale factor of ``log`` with ``smooth``'s choices
+    (graph.noise_fit.smooth_adaptive: the noise levels from the log unless ``noise_fixed``,
+    the user's file; the moving base tried on a turning table unless ``base_fixed``; the bias
+    walk where the residuals drift): a calibration at a noise model the log does not fit would
+    carry sigmas too small by the square root of its chi2/dof into every later run. The file's
+    noise keys are the levels solved with.
 
     Unobservable entries are kept at their prior (value and variance, correlations dropped: the
     batch's Estimate already holds them so). Raises NorthfinderError when ``require_arms`` and
@@ -153,11 +159,14 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
     """
     # the batch (and GTSAM) load when a calibration runs: the file reader, ``kf`` and ``info``
     # use ArmCalibration without them (graph.model also holds it as a prior)
-    from northfinder.graph.batch import smooth_batch
     from northfinder.graph.model import ModelOptions
+    from northfinder.graph.noise_fit import smooth_adaptive
 
-    est = smooth_batch(log, noise, ModelOptions() if opts is None else opts, lat_rad=lat_rad,
-                       method="fg-calibrate")
+    o = ModelOptions() if opts is None else opts
+    fit = smooth_adaptive(log, noise, o, lat_rad=log.latitude_rad if lat_rad is None else lat_rad,
+                          noise_fixed=noise_fixed, segment_fixed=o.bias_segment_s is not None,
+                          base_fixed=base_fixed, method="fg-calibrate")
+    est, noise = fit.estimate, fit.noise
     obs = {k: est.observable[k] for k in P.CALIBRATED_NAMES}
     if require_arms and not (obs["r1"] or obs["r2"]):
         reason = "; ".join(est.notes) or "the motion does not excite the arms"

@@ -399,7 +399,7 @@ def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
               keyframe_s: float = DEFAULT_KEYFRAME_S, arm_prior_mm: float = DEFAULT_ARM_PRIOR_MM,
               tilt_arcsec: float | None = None, robust: float = DEFAULT_ROBUST_K,
               bias_segment_s: float | None = None, extended_model: bool = False,
-              instrument_model: str | None = None, moving_base: bool = False,
+              instrument_model: str | None = None, moving_base: bool | None = None,
               opts: ModelOptions | None = None,
               **read: Any) -> tuple[ArmCalibration, Estimate]:
     """Arm self-calibration: ``northfinder calibrate``.
@@ -427,9 +427,10 @@ def calibrate(source: str | os.PathLike[str] | ImuLog, *, imu: Any = None,
     model = {"keyframe_s": keyframe_s, "arm_prior_mm": arm_prior_mm, "tilt_arcsec": tilt_arcsec,
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
-             "moving_base": moving_base}
+             "moving_base": bool(moving_base)}
     return _calibrate(log, noise, _options(log, opts, use_encoder, model), lat_rad=lat,
-                      source=str(source) if _is_path(source) else "")
+                      source=str(source) if _is_path(source) else "",
+                      noise_fixed=imu is not None, base_fixed=moving_base is False)
 
 
 def _kf_arms(arms: Any) -> Any:

@@ -1,0 +1,53 @@
+"""`calibrate` makes `smooth`'s choices: the noise levels from the log where the model does not
+fit it (and a user's noise file kept as given), so a calibration file carries the sigmas the
+log supports."""
+from __future__ import annotations
+
+import pytest
+import yaml
+
+import northfinder as nf
+from northfinder.graph.cli.main import main
+from northfinder.graph.parameters import index
+
+UNTRUSTED = "the sigmas are not to be trusted"
+
+
+@pytest.fixture(scope="module")
+def counted_log(tmp_path_factory):
+    """120 s reciprocating nav-fog log whose accelerometers output 1.2 mm/s counts: the nav-fog
+    model's white noise misfits it (chi2/dof in the thousands)."""
+    d = tmp_path_factory.mktemp("cal")
+    scen = d / "cnt.toml"
+    scen.write_text('profile = "reciprocate"\nduration = 120\nrate = 100\nseed = 2\n'
+                    '[instrument]\npreset = "nav-fog"\nvelocity_quantum_mps = 1.2e-3\n')
+    p = d / "cnt.mcap"
+    assert main(["simulate", "--scenario", str(scen), "-o", str(p), "--quiet"]) == 0
+    return p
+
+
+def test_calibration_is_smooth_s_estimate_at_the_log_s_levels(counted_log, tmp_path):
+    """The calibration's arms and sigmas are plain `smooth`'s to 1e-12 (noise levels from the
+    log, chi2/dof near 1, no untrusted note), and the file records the levels solved with."""
+    cal, est = nf.calibrate(counted_log)
+    smooth = nf.smooth(counted_log)
+    for name in ("r1", "r2", "gyro_z_scale"):
+        i = index(name)
+        assert est.values[i] == pytest.approx(smooth.values[i], rel=1e-12, abs=1e-15), name
+        assert est.sigmas[i] == pytest.approx(smooth.sigmas[i], rel=1e-12), name
+    assert cal.sigmas[0] == pytest.approx(smooth.sigmas[index("r1")], rel=1e-12)
+    assert est.extra["noise"]["source"] == "log"
+    assert 0.8 < est.extra["chi2_per_dof"] < 1.3
+    assert not any(UNTRUSTED in n for n in est.notes)
+    out = tmp_path / "arms.yaml"
+    assert main(["calibrate", str(counted_log), "-o", str(out), "--quiet"]) == 0
+    written = yaml.safe_load(out.read_text())["accelerometer_noise_density"]
+    site = nf.read_log(counted_log).site["imu"]["accelerometer_noise_density"]
+    assert written > 5.0 * site                                  # the log's level, not the model's
+
+
+def test_a_noise_file_is_kept_as_given(counted_log):
+    """With `imu=` the user's model is not rescaled: the misfit stays and is said."""
+    _, est = nf.calibrate(counted_log, imu="navgrade")
+    assert est.extra["noise"]["source"] == "file"
+    assert any(UNTRUSTED in n for n in est.notes)
