@@ -21,14 +21,12 @@ def window_method(log, window_s: float = WINDOW_S) -> dict[str, Any]:
     graph.noise_fit.HEAD_S seconds, then the window: graph.noise_fit.window_adaptive), as its
     JSON dict with the head's notes first."""
     from northfinder.graph.inputs import latitude_rad, model_options, resolve_noise
-    from northfinder.graph.noise_fit import HEAD_S, window_adaptive
+    from northfinder.graph.noise_fit import window_of_log
 
     site_noise, _, _ = resolve_noise(None, log.site)
     opts = model_options(motion_log=log, tilt_log=log, rate_hz=log.rate_hz)
-    lat = latitude_rad(None, log.site)
-    t0 = float(log.t[0])
-    res, _ = window_adaptive(log, log.slice_time(t0, t0 + HEAD_S), site_noise, opts,
-                             window_s=window_s, lat_rad=lat)
+    res, _ = window_of_log(log, site_noise, opts, window_s=window_s,
+                           lat_rad=latitude_rad(None, log.site))
     est = res.estimate
     return est.to_json_dict()
 

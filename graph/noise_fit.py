@@ -671,6 +671,18 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
     return res, noise
 
 
+def window_of_log(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, window_s: float,
+                  lat_rad: float, base_fixed: bool = False, noise_fixed: bool = False,
+                  progress: bool = False) -> tuple[WindowResult, ImuNoise]:
+    """:func:`window_adaptive` on a log in memory (its first :data:`HEAD_S` the head, the log
+    its own replay): ``smooth --window`` on a log that is not streamed (``--report``,
+    ``report``, the benchmarks)."""
+    t0 = float(log.t[0])
+    return window_adaptive(log, log.slice_time(t0, t0 + HEAD_S), noise, opts, window_s=window_s,
+                           lat_rad=lat_rad, base_fixed=base_fixed, noise_fixed=noise_fixed,
+                           progress=progress)
+
+
 def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult],
                  opts: ModelOptions) -> tuple[WindowResult, ModelOptions, list[str]]:
     """A base that starts to move after the window's head (on a turning table): where the
@@ -725,6 +737,7 @@ def _late_walk(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult],
     return trial, notes
 
 
-__all__ = ["AdaptiveFit", "head_of", "noise_from_head", "window_adaptive", "HEAD_S", "Components",
+__all__ = ["AdaptiveFit", "head_of", "noise_from_head", "window_adaptive", "window_of_log",
+           "HEAD_S", "Components",
            "smooth_adaptive", "score_gain", "variance_components", "drifting",
            "segment_length", "MIN_CHI2_PER_DOF", "MAX_PASSES", "SCREEN_Z"]

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -30,25 +29,25 @@ def register(subparsers: Any) -> None:
 
 
 def _estimate(args: argparse.Namespace, log: Any, noise: Any, lat: float, opts: Any
-              ) -> tuple[Any, Any, Any]:
-    """The estimate, its time series (window) and whitened residuals (when available)."""
+              ) -> tuple[Any, Any, Any, Any]:
+    """The estimate as ``smooth`` makes it (graph.noise_fit: the noise levels, base model and
+    bias walk its choices), its time series (window), whitened residuals (batch) and the noise
+    model solved with."""
     from northfinder.graph.analysis.report import whitened_residuals
+    from northfinder.graph.noise_fit import smooth_adaptive, window_of_log
 
     if args.window is not None:
-        from northfinder.graph.window import smooth_window
-
-        res = smooth_window(log, noise, opts, window_s=args.window, lat_rad=lat,
-                            progress=options.show_progress(args))
-        sol = getattr(res, "solution", None)
-        return res.estimate, res.series, None if sol is None else whitened_residuals(sol, log)
-    from northfinder.graph.batch import estimate_from_solution, solve
-
-    t0 = time.perf_counter()
+        res, noise = window_of_log(log, noise, opts, window_s=args.window, lat_rad=lat,
+                                   base_fixed=getattr(args, "fixed_base", False),
+                                   noise_fixed=args.imu is not None,
+                                   progress=options.show_progress(args))
+        return res.estimate, res.series, None, noise
     if options.show_progress(args):
         sys.stderr.write("northfinder: solving the batch graph...\n")
-    sol = solve(log, noise, opts, lat_rad=lat)
-    est = estimate_from_solution(log, noise, opts, sol, lat, t0, "fg-batch")
-    return est, None, whitened_residuals(sol, log)
+    fit = smooth_adaptive(log, noise, opts, lat_rad=lat, noise_fixed=args.imu is not None,
+                          segment_fixed=getattr(args, "bias_segment_s", None) is not None,
+                          base_fixed=getattr(args, "fixed_base", False))
+    return fit.estimate, None, whitened_residuals(fit.solution, log), fit.noise
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     out, src = Path(args.output), Path(args.log)
     log, noise, lat, opts = options.model_inputs(args)
     check_duration(log, opts)
-    est, series, residuals = _estimate(args, log, noise, lat, opts)
+    est, series, residuals, noise = _estimate(args, log, noise, lat, opts)
     truth = options.usable_truth(args, log)
     with options.stage(args, "report", "plot", 7) as step, atomic_dir(out) as tmp:
         rep = write_report(log, est, series, tmp, truth, residuals=residuals,

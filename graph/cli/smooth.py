@@ -49,11 +49,13 @@ def run(args: argparse.Namespace) -> int:
         return _run_window_streaming(args)
     log, noise, lat, opts = options.model_inputs(args)
     series = sol = None
-    if args.window is not None:
-        from northfinder.graph.window import smooth_window
+    if args.window is not None:   # with --report: the log in memory, the streamed run's choices
+        from northfinder.graph.noise_fit import window_of_log
 
-        res = smooth_window(log, noise, opts, window_s=args.window, lat_rad=lat,
-                            progress=options.show_progress(args))
+        res, noise = window_of_log(log, noise, opts, window_s=args.window, lat_rad=lat,
+                                   base_fixed=getattr(args, "fixed_base", False),
+                                   noise_fixed=args.imu is not None,
+                                   progress=options.show_progress(args))
         est, series = res.estimate, res.series
     else:
         from northfinder.graph.noise_fit import smooth_adaptive
