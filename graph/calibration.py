@@ -142,6 +142,11 @@ class ArmCalibration:
             raise ValueError(f"calibration file is missing or has a malformed entry: {e}") from None
 
 
+#: the words of every note that says an estimate's sigmas cannot be relied on (graph.misfit,
+#: graph.noise_fit)
+UNTRUSTED = "not to be trusted"
+
+
 def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
               lat_rad: float | None = None, source: str = "", require_arms: bool = True,
               noise_fixed: bool = False, base_fixed: bool = False
@@ -155,7 +160,9 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
 
     Unobservable entries are kept at their prior (value and variance, correlations dropped: the
     batch's Estimate already holds them so). Raises NorthfinderError when ``require_arms`` and
-    neither inner arm is observable: such a file would only repeat the prior.
+    neither inner arm is observable (such a file would only repeat the prior), and when a note
+    says the estimate is not to be trusted (a misfit of the user's noise model, residuals that
+    still drift, no convergence): a later run would take its sigmas as a prior, unseen.
     """
     # the batch (and GTSAM) load when a calibration runs: the file reader, ``kf`` and ``info``
     # use ArmCalibration without them (graph.model also holds it as a prior)
@@ -171,6 +178,9 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
     if require_arms and not (obs["r1"] or obs["r2"]):
         reason = "; ".join(est.notes) or "the motion does not excite the arms"
         raise NorthfinderError(f"the arms are not observable from this log ({reason})")
+    untrusted = [n for n in est.notes if UNTRUSTED in n]
+    if untrusted:   # a later --calib run would take these sigmas as a prior, unseen
+        raise NorthfinderError(f"no calibration written: {'; '.join(untrusted)}")
     v = dict(zip(P.CALIBRATED_NAMES, est.values[P.CALIBRATED], strict=True))
     cov = est.arms_cov
     noise_keys = {k: getattr(noise, k) for k in KALIBR_KEYS}
@@ -183,4 +193,4 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
     return cal, est
 
 
-__all__ = ["CALIB_NAMES", "ArmCalibration", "calibrate"]
+__all__ = ["CALIB_NAMES", "ArmCalibration", "calibrate", "UNTRUSTED"]

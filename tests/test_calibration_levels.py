@@ -1,6 +1,6 @@
 """`calibrate` makes `smooth`'s choices: the noise levels from the log where the model does not
-fit it (and a user's noise file kept as given), so a calibration file carries the sigmas the
-log supports."""
+fit it (a user's noise file kept as given, and a misfit of it refused), so a calibration file
+carries the sigmas the log supports."""
 from __future__ import annotations
 
 import pytest
@@ -8,6 +8,7 @@ import yaml
 
 import northfinder as nf
 from northfinder.graph.cli.main import main
+from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.parameters import index
 
 UNTRUSTED = "the sigmas are not to be trusted"
@@ -46,8 +47,13 @@ def test_calibration_is_smooth_s_estimate_at_the_log_s_levels(counted_log, tmp_p
     assert written > 5.0 * site                                  # the log's level, not the model's
 
 
-def test_a_noise_file_is_kept_as_given(counted_log):
-    """With `imu=` the user's model is not rescaled: the misfit stays and is said."""
-    _, est = nf.calibrate(counted_log, imu="navgrade")
-    assert est.extra["noise"]["source"] == "file"
-    assert any(UNTRUSTED in n for n in est.notes)
+def test_a_noise_file_is_kept_and_its_misfit_refused(counted_log, tmp_path, capsys):
+    """With `--imu` the user's model is not rescaled; where the log misfits it, no calibration
+    is written (a one-line error naming the misfit, exit 2, no file)."""
+    with pytest.raises(NorthfinderError, match="no calibration written: .*chi2/dof"):
+        nf.calibrate(counted_log, imu="navgrade")
+    out = tmp_path / "arms.yaml"
+    assert main(["calibrate", str(counted_log), "--imu", "navgrade", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no calibration written" in err[0] and UNTRUSTED in err[0]
+    assert not out.exists()

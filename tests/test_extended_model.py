@@ -375,7 +375,12 @@ def test_calibration_carries_the_instrument_terms(tmp_path):
     from northfinder.sim import simulate
     from tests.sim_cases import scenario
 
-    sc = _installed(scenario("reciprocate", 120.0), noise_free=False)
+    from northfinder.sim import ImuErrors
+
+    # navgrade noise in the log: calibrate makes smooth's choices, and a noise-free log's
+    # residuals are the model's own approximation, which its drift test reads as a drift
+    sc = _installed(scenario("reciprocate", 120.0, ImuErrors.preset("navgrade")),
+                    noise_free=False)
     cal, est = calibrate(simulate(sc), NAVGRADE, ModelOptions(instrument_model="extended"),
                          lat_rad=sc.latitude_rad)
     assert set(cal.instrument) == set(P.INSTRUMENT_NAMES)
