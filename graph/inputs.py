@@ -176,6 +176,13 @@ def resolve_noise(imu: str | ImuNoise | Mapping[str, Any] | None, site: Any, *,
 # --------------------------------------------------------------------------------------------
 # latitude
 # --------------------------------------------------------------------------------------------
+def is_error_free(site: Any) -> bool:
+    """The site metadata says the IMU is an error-free simulation (``imu.model == "ideal"``):
+    its residuals are then the model's own approximation, not noise."""
+    imu = site.get("imu") if isinstance(site, dict) else None
+    return isinstance(imu, dict) and str(imu.get("model", "")).lower() == "ideal"
+
+
 def check_latitude_deg(lat_deg: Any, what: str = "--lat") -> float:
     """The latitude [deg] as a float; refused when not a number or beyond
     :data:`MAX_ABS_LATITUDE_DEG` (the one latitude check of every command).
@@ -345,6 +352,7 @@ def model_options(*, keyframe_s: float = DEFAULT_KEYFRAME_S, use_encoder: bool =
 
 
 __all__ = [
+    "is_error_free",
     "DEFAULT_PRESET", "MAX_ABS_LATITUDE_DEG", "KEYFRAME_S_RANGE", "MIN_SAMPLES_PER_KEYFRAME",
     "ARM_PRIOR_MM_RANGE", "TILT_ARCSEC_RANGE", "ROBUST_K_MAX", "NOISE_LIMITS",
     "DEFAULT_KEYFRAME_S", "DEFAULT_ARM_PRIOR_MM", "DEFAULT_TILT_ARCSEC", "DEFAULT_ROBUST_K",

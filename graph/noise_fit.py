@@ -80,6 +80,7 @@ from northfinder.graph.batch import (
     solve,
     start_state,
 )
+from northfinder.graph.inputs import is_error_free
 from northfinder.graph.linearize import (
     Layout,
     constant_rows,
@@ -484,6 +485,9 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
         With ``estimate.extra["noise"]`` and ``estimate.extra["bias_walk"]``.
     """
     t_start = time.perf_counter()
+    given = noise_fixed           # the user's file (extra["noise"]["source"])
+    if is_error_free(log.site):   # no noise: no levels to fit and no drift to read in it
+        noise_fixed = segment_fixed = True
     sol = solve(log, noise, opts, lat_rad=lat_rad)
     fit0 = chi2_per_dof(sol)
     # the re-solves start from the solved first attitude instead of a new coarse alignment
@@ -561,7 +565,7 @@ def smooth_adaptive(log: Any, noise: ImuNoise, opts: ModelOptions = ModelOptions
     notes += [n for n in (_drift_note(after), count_note(log, base)) if n is not None]
     extra_s = time.perf_counter() - t_first
     est = estimate_from_solution(log, noise, opts, sol, lat_rad, t_start, method)
-    info = {"source": "log" if estimated else ("file" if noise_fixed else "model"),
+    info = {"source": "log" if estimated else ("file" if given else "model"),
             "model": base.name, "passes": passes, "chi2_per_dof_before": fit0,
             "extra_passes_s": extra_s, **_levels(noise, scale, after)}
     est = dataclasses.replace(est, notes=tuple(notes) + est.notes,
@@ -657,11 +661,14 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
         def rerun(o: ModelOptions) -> WindowResult:
             return run(again(), o)
 
-        if (not base_fixed and opts.base_motion is None and seen is not None
+        if is_error_free(getattr(seen, "site", None)):
+            pass    # an error-free simulation: no drift or misfit to read (smooth_adaptive)
+        elif (not base_fixed and opts.base_motion is None and seen is not None
                 and Motion.of(seen).moves):
             res, opts, late = _late_motion(res, rerun, opts)
             said += late
-        if opts.bias_segment_s is None and res.estimate.extra.get("drift"):
+        if (opts.bias_segment_s is None and res.estimate.extra.get("drift")
+                and not is_error_free(getattr(seen, "site", None))):
             res, late = _late_walk(res, rerun, noise, opts)
             said += late
     if said:

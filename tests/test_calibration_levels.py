@@ -57,3 +57,19 @@ def test_a_noise_file_is_kept_and_its_misfit_refused(counted_log, tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no calibration written" in err[0] and UNTRUSTED in err[0]
     assert not out.exists()
+
+
+def test_an_error_free_simulation_keeps_its_model(tmp_path):
+    """On a log whose site says the IMU is error-free (`simulate --imu ideal`) the residuals are
+    the model's own approximation: smooth keeps the model's levels and bias model (no drift
+    read into them, no untrusted note), the window too, and calibrate writes its file."""
+    p = tmp_path / "ideal.mcap"
+    assert main(["simulate", "-o", str(p), "--duration", "120", "--imu", "ideal",
+                 "--quiet"]) == 0
+    est = nf.smooth(p)
+    assert est.extra["noise"]["source"] == "model" and est.extra["bias_walk"]["source"] == "off"
+    assert not any(UNTRUSTED in n for n in est.notes)
+    assert abs(est.to_json_dict()["heading_deg"] - 30.0) < 1e-3
+    win = nf.smooth(p, window_s=30.0)
+    assert not any(UNTRUSTED in n for n in win.notes)
+    assert main(["calibrate", str(p), "-o", str(tmp_path / "arms.yaml"), "--quiet"]) == 0

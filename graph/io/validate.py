@@ -34,8 +34,8 @@ import numpy as np
 from northfinder.factors.earth import OMEGA_IE, normal_gravity
 from northfinder.factors.imu_log import GAP_FACTOR, MAX_BRIDGE_SAMPLES, ImuLog, gap_steps
 from northfinder.factors.units import DEG, G0
-
 from northfinder.graph.errors import NorthfinderError
+from northfinder.graph.inputs import is_error_free as site_error_free
 
 __all__ = ["check_log", "find_gaps", "split_at_gaps", "LogCheck", "inspect_log",
            "claimed_rate_hz"]
@@ -442,9 +442,9 @@ def gaps_warning(gaps: list[tuple[float, float]]) -> str:
 
 
 def is_error_free(log: ImuLog) -> bool:
-    """The site says the IMU is an error-free simulation (exempt from the repeat rules)."""
-    imu_meta = (log.site or {}).get("imu")
-    return isinstance(imu_meta, dict) and str(imu_meta.get("model", "")).lower() == "ideal"
+    """The site says the IMU is an error-free simulation (exempt from the repeat rules;
+    graph.inputs.is_error_free)."""
+    return site_error_free(log.site)
 
 
 def dead_axis_message(name: str, axis: int, value: float) -> str:
