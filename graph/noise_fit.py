@@ -655,20 +655,18 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
 
     res = run(source, opts)
     seen = head if head is not None else source if isinstance(source, ImuLog) else None
-    if replay is not None:
+    # an error-free simulation has no drift or misfit to read (as smooth_adaptive)
+    if replay is not None and not is_error_free(getattr(seen, "site", None)):
         again = replay
 
         def rerun(o: ModelOptions) -> WindowResult:
             return run(again(), o)
 
-        if is_error_free(getattr(seen, "site", None)):
-            pass    # an error-free simulation: no drift or misfit to read (smooth_adaptive)
-        elif (not base_fixed and opts.base_motion is None and seen is not None
+        if (not base_fixed and opts.base_motion is None and seen is not None
                 and Motion.of(seen).moves):
             res, opts, late = _late_motion(res, rerun, opts)
             said += late
-        if (opts.bias_segment_s is None and res.estimate.extra.get("drift")
-                and not is_error_free(getattr(seen, "site", None))):
+        if opts.bias_segment_s is None and res.estimate.extra.get("drift"):
             res, late = _late_walk(res, rerun, noise, opts)
             said += late
     if said:

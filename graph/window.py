@@ -275,7 +275,7 @@ class WindowSmoother:
         #: wall time per stage [s] (Estimate.extra["timing_s"])
         self.timing: dict[str, float] = dict.fromkeys(TIMING_STAGES, 0.0)
         self.t_first = math.nan   #: time of the first keyframe [s]
-        #: whitened rotation and accelerometer residuals of the rows that left, in time order
+        #: whitened residuals of the :data:`DRIFT_KINDS` rows that left, in time order
         self.left_rows: dict[str, list[np.ndarray]] = {}
 
     def _keyframe_attitudes(self, sub: ImuLog, kf_loc: np.ndarray, k0: int, k1: int
@@ -432,7 +432,7 @@ class WindowSmoother:
         self.converged, self.settle_steps = self.good.converged, self.good.iterations
 
     def drift(self) -> dict[str, float]:
-        """The kinds (``rotation``, ``accelerometer``) whose residuals over the log drift:
+        """The kinds of :data:`DRIFT_KINDS` whose residuals over the log drift:
         graph.misfit's whiteness ``W`` above the white band (the rows that left at their
         estimates then, the rest at the last update's); their ``W``."""
         assert self.good is not None and self.good.fit.fw is not None

@@ -32,8 +32,7 @@ def run(args: argparse.Namespace) -> int:
     options.guard_outputs(args, {"-o": args.output, "--json": args.json})
     log, noise, lat, opts = options.model_inputs(args)
     cal, est = calibrate(log, noise, opts, lat_rad=lat, source=str(args.log),
-                         noise_fixed=args.imu is not None,
-                         base_fixed=getattr(args, "fixed_base", False))
+                         **options.fixed_choices(args))
     config = options.effective_config(args)
     save_calibration(cal, args.output, args.json, config=config, rostopic=args.imu_topic,
                      update_rate_hz=log.rate_hz)

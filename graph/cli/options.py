@@ -392,6 +392,30 @@ def resolve_noise(spec: str | None, site: Any) -> tuple[ImuNoise, str, str | Non
     return _resolve_noise(spec, site, read=load_structured)
 
 
+def fixed_choices(args: argparse.Namespace) -> dict[str, bool]:
+    """What the user fixed, which graph.noise_fit then keeps: the noise model (``--imu``) and
+    the base (``--fixed-base``)."""
+    return {"noise_fixed": args.imu is not None, "base_fixed": getattr(args, "fixed_base", False)}
+
+
+def smooth_log(args: argparse.Namespace, log: ImuLog, noise: ImuNoise, lat: float, opts: Any
+               ) -> tuple[Any, Any, Any, ImuNoise, Any]:
+    """``smooth``'s estimate of a log in memory, the batch or ``--window`` (graph.noise_fit's
+    choices: the noise levels, the base model, the bias walk): the estimate, its series (the
+    window's), the batch's solution (None for the window), and the noise model and options
+    solved with."""
+    from northfinder.graph.noise_fit import smooth_adaptive, window_of_log
+
+    if args.window is not None:
+        res, noise = window_of_log(log, noise, opts, window_s=args.window, lat_rad=lat,
+                                   progress=show_progress(args), **fixed_choices(args))
+        return res.estimate, res.series, None, noise, opts
+    fit = smooth_adaptive(log, noise, opts, lat_rad=lat,
+                          segment_fixed=getattr(args, "bias_segment_s", None) is not None,
+                          **fixed_choices(args))
+    return fit.estimate, None, fit.solution, fit.noise, fit.opts
+
+
 def model_inputs(args: argparse.Namespace) -> tuple[ImuLog, ImuNoise, float, Any]:
     """The checked log, its IMU noise (see the module docstring; a problem warns), latitude
     [rad] (:func:`graph.inputs.latitude_rad`) and model options of a smoother command."""

@@ -30,24 +30,14 @@ def register(subparsers: Any) -> None:
 
 def _estimate(args: argparse.Namespace, log: Any, noise: Any, lat: float, opts: Any
               ) -> tuple[Any, Any, Any, Any]:
-    """The estimate as ``smooth`` makes it (graph.noise_fit: the noise levels, base model and
-    bias walk its choices), its time series (window), whitened residuals (batch) and the noise
-    model solved with."""
+    """The estimate as ``smooth`` makes it (:func:`options.smooth_log`), its time series
+    (window), whitened residuals (batch) and the noise model solved with."""
     from northfinder.graph.analysis.report import whitened_residuals
-    from northfinder.graph.noise_fit import smooth_adaptive, window_of_log
 
-    if args.window is not None:
-        res, noise = window_of_log(log, noise, opts, window_s=args.window, lat_rad=lat,
-                                   base_fixed=getattr(args, "fixed_base", False),
-                                   noise_fixed=args.imu is not None,
-                                   progress=options.show_progress(args))
-        return res.estimate, res.series, None, noise
-    if options.show_progress(args):
+    if args.window is None and options.show_progress(args):
         sys.stderr.write("northfinder: solving the batch graph...\n")
-    fit = smooth_adaptive(log, noise, opts, lat_rad=lat, noise_fixed=args.imu is not None,
-                          segment_fixed=getattr(args, "bias_segment_s", None) is not None,
-                          base_fixed=getattr(args, "fixed_base", False))
-    return fit.estimate, None, whitened_residuals(fit.solution, log), fit.noise
+    est, series, sol, noise, _ = options.smooth_log(args, log, noise, lat, opts)
+    return est, series, None if sol is None else whitened_residuals(sol, log), noise
 
 
 def run(args: argparse.Namespace) -> int:

@@ -48,22 +48,8 @@ def run(args: argparse.Namespace) -> int:
     if args.window is not None and not args.report:
         return _run_window_streaming(args)
     log, noise, lat, opts = options.model_inputs(args)
-    series = sol = None
-    if args.window is not None:   # with --report: the log in memory, the streamed run's choices
-        from northfinder.graph.noise_fit import window_of_log
-
-        res, noise = window_of_log(log, noise, opts, window_s=args.window, lat_rad=lat,
-                                   base_fixed=getattr(args, "fixed_base", False),
-                                   noise_fixed=args.imu is not None,
-                                   progress=options.show_progress(args))
-        est, series = res.estimate, res.series
-    else:
-        from northfinder.graph.noise_fit import smooth_adaptive
-
-        fit = smooth_adaptive(log, noise, opts, lat_rad=lat, noise_fixed=args.imu is not None,
-                              segment_fixed=getattr(args, "bias_segment_s", None) is not None,
-                              base_fixed=getattr(args, "fixed_base", False))
-        est, sol, noise, opts = fit.estimate, fit.solution, fit.noise, fit.opts
+    # with --window here (--report): the log in memory, the streamed run's choices
+    est, series, sol, noise, opts = options.smooth_log(args, log, noise, lat, opts)
     if tolerances is not None:
         est = _with_model_uncertainty(args, est, log, noise, opts, lat, tolerances)
     truth = options.usable_truth(args, log)
