@@ -66,6 +66,7 @@ from northfinder.benchmarks.window_vs_batch import (
     window_method,
 )
 from northfinder.factors.units import ARCSEC, MM, UG
+from northfinder.graph.misfit import UNTRUSTED
 
 #: profiles of the acceptance list (names of benchmarks.common)
 PROFILES: tuple[str, ...] = ("reciprocating", "indexed-4", "slow-oscillation", "constant")
@@ -95,8 +96,6 @@ INSTRUMENT_TERMS: tuple[str, ...] = ("mount_tilt_x", "mount_tilt_y", "gyro_xy_z_
 #: quantities of :func:`shift_vs_twin`
 SHIFT_KEYS: tuple[str, ...] = ("heading", "r1", "r2", "accel_bias_x", "accel_bias_y",
                                "accel_bias_z")
-#: "not to be trusted": the words of every note that says a result must not be used
-UNTRUSTED = "not to be trusted"
 #: the words of the note that says the data turned the moving base on (graph.noise_fit)
 MOVING_BASE_ON = "moving base turned on"
 

@@ -142,11 +142,6 @@ class ArmCalibration:
             raise ValueError(f"calibration file is missing or has a malformed entry: {e}") from None
 
 
-#: the words of every note that says an estimate's sigmas cannot be relied on (graph.misfit,
-#: graph.noise_fit)
-UNTRUSTED = "not to be trusted"
-
-
 def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
               lat_rad: float | None = None, source: str = "", require_arms: bool = True,
               noise_fixed: bool = False, base_fixed: bool = False
@@ -166,6 +161,7 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
     """
     # the batch (and GTSAM) load when a calibration runs: the file reader, ``kf`` and ``info``
     # use ArmCalibration without them (graph.model also holds it as a prior)
+    from northfinder.graph.misfit import UNTRUSTED
     from northfinder.graph.model import ModelOptions
     from northfinder.graph.noise_fit import smooth_adaptive
 
@@ -193,4 +189,4 @@ def calibrate(log: ImuLog, noise: ImuNoise, opts: ModelOptions | None = None, *,
     return cal, est
 
 
-__all__ = ["CALIB_NAMES", "ArmCalibration", "calibrate", "UNTRUSTED"]
+__all__ = ["CALIB_NAMES", "ArmCalibration", "calibrate"]

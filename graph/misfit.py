@@ -29,6 +29,9 @@ if TYPE_CHECKING:
     from northfinder.factors.imu_noise import ImuNoise
     from northfinder.graph.model import BuiltGraph
 
+#: the words of every note that says an estimate's sigmas must not be relied on (this module's,
+#: graph.noise_fit's, the KF's): what calibrate refuses and the benchmarks count
+UNTRUSTED = "not to be trusted"
 #: whitened residual sum of squares per degree of freedom above which the base is declared
 #: not stationary (about 1 when the model holds; the Huber loss caps short shocks)
 MAX_CHI2_PER_DOF = 3.0
@@ -113,5 +116,6 @@ def convergence_notes(converged: bool, iterations: int) -> list[str]:
             "sigmas are not to be trusted (a longer log is easier)"]
 
 
-__all__ = ["COUNT_NOTE_RATIO", "count_note", "MAX_CHI2_PER_DOF", "WHITE_STRETCHES", "WHITE_Z",
-           "data_dof", "misfit", "misfit_notes", "convergence_notes", "whiteness", "white_band"]
+__all__ = ["UNTRUSTED", "COUNT_NOTE_RATIO", "count_note", "MAX_CHI2_PER_DOF", "WHITE_STRETCHES",
+           "WHITE_Z", "data_dof", "misfit", "misfit_notes", "convergence_notes", "whiteness",
+           "white_band"]
