@@ -58,14 +58,23 @@ def output_quantum(x: np.ndarray, dt: float) -> float | None:
     return q
 
 
+def sample_step(t: np.ndarray) -> float:
+    """The median sample step [s] of stamps ``t`` (N,) [s] (nan with fewer than two)."""
+    return float(np.median(np.diff(t))) if len(t) > 1 else math.nan
+
+
+def axis_quanta(x: np.ndarray, dt: float) -> list[float | None]:
+    """:func:`output_quantum` of each axis of ``x`` (N, 3) sampled every ``dt`` [s]."""
+    return [output_quantum(x[:, i], dt) for i in range(x.shape[1])]
+
+
 def log_quanta(t: np.ndarray, omega_ib_b: np.ndarray, f_ib_b: np.ndarray
                ) -> tuple[list[float | None], list[float | None]]:
     """The gyro [rad] and accelerometer [m/s] quantum of each axis of a log (None where an axis
-    is not quantised; :func:`output_quantum` with the median step of ``t`` (N,) [s];
+    is not quantised; :func:`axis_quanta` at the :func:`sample_step` of ``t`` (N,) [s];
     ``omega_ib_b``, ``f_ib_b`` (N, 3) [rad/s], [m/s^2])."""
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else math.nan
-    return ([output_quantum(omega_ib_b[:, i], dt) for i in range(3)],
-            [output_quantum(f_ib_b[:, i], dt) for i in range(3)])
+    dt = sample_step(t)
+    return axis_quanta(omega_ib_b, dt), axis_quanta(f_ib_b, dt)
 
 
 def count_to_white(quantum: float, density: float, dt: float) -> float:
@@ -74,4 +83,5 @@ def count_to_white(quantum: float, density: float, dt: float) -> float:
     return COUNT_SIGMA_PER_SAMPLE * quantum / dt / (density / math.sqrt(dt))
 
 
-__all__ = ["output_quantum", "log_quanta", "count_to_white", "COUNT_SIGMA_PER_SAMPLE"]
+__all__ = ["output_quantum", "sample_step", "axis_quanta", "log_quanta", "count_to_white",
+           "COUNT_SIGMA_PER_SAMPLE"]

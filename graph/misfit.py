@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from northfinder.factors.output_counts import count_to_white, output_quantum
+from northfinder.factors.output_counts import axis_quanta, count_to_white, sample_step
 from northfinder.factors.units import MM
 
 if TYPE_CHECKING:
@@ -91,10 +91,8 @@ def count_note(log: ImuLog, noise: ImuNoise) -> str | None:
     fit to the log), else None. The estimators take the counts as white noise, which a sum of
     samples does not show: the sigmas come out large (benchmarks/RESULTS.md, every-term
     Monte Carlo: NEES 0.21 with coarse counts, 1.76 without)."""
-    if log.n < 2:
-        return None
-    dt = float(np.median(np.diff(log.t)))
-    found = [q for q in (output_quantum(log.f_ib_b[:, i], dt) for i in range(3)) if q is not None]
+    dt = sample_step(log.t)
+    found = [q for q in axis_quanta(log.f_ib_b, dt) if q is not None]
     if not found or not noise.accelerometer_noise_density > 0:
         return None
     q = max(found)
