@@ -678,14 +678,15 @@ def window_adaptive(source: Any, head: ImuLog | None, noise: ImuNoise, opts: Mod
 
 def window_of_log(log: ImuLog, noise: ImuNoise, opts: ModelOptions, *, window_s: float,
                   lat_rad: float, base_fixed: bool = False, noise_fixed: bool = False,
-                  progress: bool = False) -> tuple[WindowResult, ImuNoise]:
+                  update_s: float | None = None, progress: bool = False
+                  ) -> tuple[WindowResult, ImuNoise]:
     """:func:`window_adaptive` on a log in memory (its first :data:`HEAD_S` the head, the log
-    its own replay): ``smooth --window`` on a log that is not streamed (``--report``,
-    ``report``, the benchmarks)."""
+    its own replay): ``smooth --window`` on a log that is not streamed (the Python API's log,
+    ``--report``, ``report``, the benchmarks)."""
     t0 = float(log.t[0])
     return window_adaptive(log, log.slice_time(t0, t0 + HEAD_S), noise, opts, window_s=window_s,
                            lat_rad=lat_rad, base_fixed=base_fixed, noise_fixed=noise_fixed,
-                           progress=progress)
+                           update_s=update_s, progress=progress)
 
 
 def _late_motion(res: WindowResult, rerun: Callable[[ModelOptions], WindowResult],

@@ -371,7 +371,7 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
              "robust": robust, "bias_segment_s": bias_segment_s,
              "extended_model": extended_model, "instrument_model": instrument_model,
              "moving_base": bool(moving_base), "calib": calib}
-    from northfinder.graph.noise_fit import HEAD_S, head_of, window_adaptive
+    from northfinder.graph.noise_fit import head_of, window_adaptive, window_of_log
 
     checked, first, data = _pieces(source, use_encoder, read)
     noise, noise_source = _noise_of(imu, first.site)
@@ -379,17 +379,16 @@ def window_run(source: str | os.PathLike[str] | ImuLog, *, window_s: float, imu:
     o = _options(first, opts, use_encoder, model, whole_log=checked is None)
     # as the batch: noise levels from the log where the model misfits (not a noise file's),
     # and the moving base tried on a turning table, on the head
-    if checked is not None:
-        head, data = head_of(data)
+    fixed = {"base_fixed": moving_base is False or opts is not None, "noise_fixed": imu is not None}
+    if checked is None:   # a log in memory
+        res, noise = window_of_log(data, noise, o, window_s=window_s, lat_rad=lat,
+                                   update_s=update_s, progress=progress, **fixed)
     else:
-        head = first.slice_time(float(first.t[0]), float(first.t[0]) + HEAD_S)
-    res, noise = window_adaptive(data, head, noise, o, window_s=window_s, lat_rad=lat,
-                                 base_fixed=moving_base is False or opts is not None,
-                                 noise_fixed=imu is not None, update_s=update_s,
-                                 progress=progress,
-                                 prefetch=checked is not None,
-                                 replay=lambda: _pieces(source, use_encoder, read)[2])
-    if checked is not None:
+        head, data = head_of(data)
+        res, noise = window_adaptive(data, head, noise, o, window_s=window_s, lat_rad=lat,
+                                     update_s=update_s, progress=progress, prefetch=True,
+                                     replay=lambda: _pieces(source, use_encoder, read)[2],
+                                     **fixed)
         _warn_all(checked.warnings)
     return Run(res.estimate, noise, noise_source, first, res.series)
 
