@@ -1,6 +1,8 @@
 """Simulated scenarios shared by the estimator tests (seeded)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from northfinder.factors.units import DEG, DPH, MM, UG
@@ -40,4 +42,19 @@ def simulate_case(*a, **k):
     return sc, simulate(sc)
 
 
-__all__ = ["scenario", "simulate_case", "errors_all_on", "PROFILES", "RHO", "MM"]
+def simulated_nav_fog(folder: Path, name: str, *, duration_s: float, seed: int,
+                      instrument: str = "") -> Path:
+    """``northfinder simulate --scenario``'s log ``folder/name.mcap`` of a reciprocating
+    100 Hz nav-fog scenario, with more ``[instrument]`` lines ``instrument`` (TOML)."""
+    from northfinder.graph.cli.main import main
+
+    scen = folder / f"{name}.toml"
+    scen.write_text(f'profile = "reciprocate"\nduration = {duration_s:g}\nrate = 100\n'
+                    f'seed = {seed}\n[instrument]\npreset = "nav-fog"\n{instrument}\n')
+    p = folder / f"{name}.mcap"
+    assert main(["simulate", "--scenario", str(scen), "-o", str(p), "--quiet"]) == 0
+    return p
+
+
+__all__ = ["scenario", "simulate_case", "simulated_nav_fog", "errors_all_on", "PROFILES", "RHO",
+           "MM"]

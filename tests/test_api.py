@@ -16,6 +16,7 @@ from northfinder.api import window_run
 from northfinder.graph.cli.main import build_parser, main
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.results import estimate_document
+from tests.sim_cases import simulated_nav_fog
 
 #: keys that are not results: wall times, and the options the command echoes (``config``)
 TIMES = {"runtime_s", "timing_s", "extra_passes_s", "config"}   #: wall times, not answers
@@ -82,12 +83,8 @@ def test_window_smooth_is_the_cli_on_a_tilting_base(tmp_path):
     """On a base that tilts (20000 / -10000 arcsec/h), where the window's head turns the moving
     base on, nf.smooth(path, window_s=60) is `smooth --window 60 --json` to 1e-12 (the base
     model's default, None = tried, reaches the window; it had arrived as False: fixed)."""
-    scen = tmp_path / "tilt.toml"
-    scen.write_text('profile = "reciprocate"\nduration = 150\nrate = 100\nseed = 4\n'
-                    '[instrument]\npreset = "nav-fog"\n'
-                    "base_tilt_rate_arcsec_per_h = [20000, -10000]\n")
-    p = tmp_path / "tilt.mcap"
-    assert main(["simulate", "--scenario", str(scen), "-o", str(p), "--quiet"]) == 0
+    p = simulated_nav_fog(tmp_path, "tilt", duration_s=150, seed=4,
+                          instrument="base_tilt_rate_arcsec_per_h = [20000, -10000]")
     cli = _cli_json(tmp_path, ["smooth", str(p), "--window", "60"])
     assert any(n.startswith("moving base turned on") for n in cli["notes"])
     est = nf.smooth(str(p), window_s=60.0)

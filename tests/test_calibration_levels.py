@@ -10,6 +10,7 @@ import northfinder as nf
 from northfinder.graph.cli.main import main
 from northfinder.graph.errors import NorthfinderError
 from northfinder.graph.parameters import index
+from tests.sim_cases import simulated_nav_fog
 
 UNTRUSTED = "the sigmas are not to be trusted"
 
@@ -18,13 +19,8 @@ UNTRUSTED = "the sigmas are not to be trusted"
 def counted_log(tmp_path_factory):
     """120 s reciprocating nav-fog log whose accelerometers output 1.2 mm/s counts: the nav-fog
     model's white noise misfits it (chi2/dof in the thousands)."""
-    d = tmp_path_factory.mktemp("cal")
-    scen = d / "cnt.toml"
-    scen.write_text('profile = "reciprocate"\nduration = 120\nrate = 100\nseed = 2\n'
-                    '[instrument]\npreset = "nav-fog"\nvelocity_quantum_mps = 1.2e-3\n')
-    p = d / "cnt.mcap"
-    assert main(["simulate", "--scenario", str(scen), "-o", str(p), "--quiet"]) == 0
-    return p
+    return simulated_nav_fog(tmp_path_factory.mktemp("cal"), "cnt", duration_s=120, seed=2,
+                             instrument="velocity_quantum_mps = 1.2e-3")
 
 
 def test_calibration_is_smooth_s_estimate_at_the_log_s_levels(counted_log, tmp_path):

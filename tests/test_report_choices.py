@@ -7,17 +7,9 @@ import json
 import pytest
 
 from northfinder.graph.cli.main import main
+from tests.sim_cases import simulated_nav_fog
 
 UNTRUSTED = "the sigmas are not to be trusted"
-
-
-def _simulated(tmp_path, name: str, instrument: str):
-    scen = tmp_path / f"{name}.toml"
-    scen.write_text('profile = "reciprocate"\nduration = 120\nrate = 100\nseed = 4\n'
-                    f'[instrument]\npreset = "nav-fog"\n{instrument}\n')
-    p = tmp_path / f"{name}.mcap"
-    assert main(["simulate", "--scenario", str(scen), "-o", str(p), "--quiet"]) == 0
-    return p
 
 
 def _doc(tmp_path, argv: list[str]) -> dict:
@@ -29,7 +21,8 @@ def _doc(tmp_path, argv: list[str]) -> dict:
 def test_report_is_smooth_on_a_log_the_model_misfits(tmp_path):
     """With 1.2 mm/s accelerometer counts (nav-fog's model misfits by thousands in chi2/dof)
     `report` gives `smooth`'s heading, sigma and notes, with the noise levels from the log."""
-    p = _simulated(tmp_path, "cnt", "velocity_quantum_mps = 1.2e-3")
+    p = simulated_nav_fog(tmp_path, "cnt", duration_s=120, seed=4,
+                          instrument="velocity_quantum_mps = 1.2e-3")
     smooth = _doc(tmp_path, ["smooth", str(p)])
     rep = _doc(tmp_path, ["report", str(p), "-o", str(tmp_path / "rep")])
     assert rep["heading_deg"] == pytest.approx(smooth["heading_deg"], abs=1e-12)
@@ -41,7 +34,8 @@ def test_report_is_smooth_on_a_log_the_model_misfits(tmp_path):
 def test_window_report_is_the_streamed_window_on_a_tilting_base(tmp_path):
     """On a tilting base `smooth --window 60 --report DIR` (the log in memory) gives the streamed
     `smooth --window 60`'s heading and notes: the moving base turned on in both."""
-    p = _simulated(tmp_path, "tilt", "base_tilt_rate_arcsec_per_h = [20000, -10000]")
+    p = simulated_nav_fog(tmp_path, "tilt", duration_s=120, seed=4,
+                          instrument="base_tilt_rate_arcsec_per_h = [20000, -10000]")
     streamed = _doc(tmp_path, ["smooth", str(p), "--window", "60"])
     assert any(n.startswith("moving base turned on") for n in streamed["notes"])
     reported = _doc(tmp_path, ["smooth", str(p), "--window", "60", "--report",
